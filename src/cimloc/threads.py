@@ -2,24 +2,40 @@
 
 Waking the other threads of a numba parallel region costs more than small inputs take,
 most of all on a busy 2-core machine (joining waits up to a scheduler tick, ~4 ms), so
-each caller runs small work on one thread and large work on all of them.
+each caller runs small work on one thread and large work on all of them.  A caller may
+give a second, higher threshold that applies while the machine is busy (its one-minute
+load average at or above its core count): medium work then stays on one thread, since
+the other cores are taken anyway.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 from typing import Iterator
 
 import numba
 
 
+def machine_busy() -> bool:
+    """Whether the one-minute load average is at or above the number of cores."""
+    try:
+        return os.getloadavg()[0] >= (os.cpu_count() or 1)
+    except OSError:  # no load average on this platform
+        return False
+
+
 @contextlib.contextmanager
-def threads_for(work: float, threshold: float) -> Iterator[None]:
+def threads_for(work: float, threshold: float, busy_threshold: float | None = None) -> Iterator[None]:
     """Run the enclosed numba parallel kernels on one thread when ``work < threshold``.
 
-    ``work`` and ``threshold`` are in the caller's unit of work (point-component pairs for
-    the maps, lookups for the CIM table).  At or above the threshold all threads are used.
+    ``work`` and the thresholds are in the caller's unit of work (point-component pairs
+    for the maps, lookups for the CIM table).  At or above the threshold all threads are
+    used; with ``busy_threshold`` given, a busy machine (:func:`machine_busy`) uses
+    ``busy_threshold`` instead.
     """
+    if busy_threshold is not None and work < busy_threshold and machine_busy():
+        threshold = busy_threshold
     if work >= threshold:
         yield
         return

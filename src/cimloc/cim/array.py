@@ -121,12 +121,14 @@ def _check_finite(p: np.ndarray, clipped: np.ndarray) -> None:
         raise CimError(f"points contain {int((~np.isfinite(p[rows])).sum())} non-finite values", field="points")
 
 
-#: Lookups (points) from which the table path runs on all threads.  Below it one thread is
-#: faster: 2^21 lookups take ~8 ms on one core, while joining the threads of a parallel
-#: region waits up to a scheduler tick (~4 ms) whenever the machine is busy (measured: the
-#: benchmark's 307,200 lookups, ~1.2 ms on one thread, took 4-12 ms median on two threads
-#: at a load average of 5 on 2 cores).
-PARALLEL_LOOKUPS = 1 << 21
+#: Lookups (points) from which the table path runs on all threads of an idle machine, and
+#: from which it does so on a busy one (load average at or above the core count; see
+#: :func:`cimloc.threads.threads_for`).  Measured on 2 cores at a load average of 0.3: the
+#: benchmark's 307,200 lookups take 1.5-1.9 ms on one thread and 0.9-1.1 ms on two; at a
+#: load average of 5, two threads took 4-12 ms, since joining a parallel region then waits
+#: up to a scheduler tick (~4 ms), while one thread took ~1.2-2.5 ms.
+PARALLEL_LOOKUPS = 1 << 17
+BUSY_PARALLEL_LOOKUPS = 1 << 21
 
 
 # ----------------------------------------------------------------------------- results
@@ -383,7 +385,7 @@ class ProgrammedArray:
         code_sum = np.empty(K, dtype=np.int64)
         low = np.empty(K, dtype=np.int64)
         high = np.empty(K, dtype=np.int64)
-        with threads_for(K * N, PARALLEL_LOOKUPS):
+        with threads_for(K * N, PARALLEL_LOOKUPS, BUSY_PARALLEL_LOOKUPS):
             kernels.lookup_kernel(p, lo, inv_tile, ntiles, max_code, self._tables.reshape(-1),
                                   self._base_of_bank, top, bool(return_codes),
                                   max(1, min(K, 4 * numba.get_num_threads())), codes, code_sum, clipped,
