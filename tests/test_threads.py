@@ -24,10 +24,12 @@ def test_large_work_keeps_all_threads(monkeypatch):
 
 def test_busy_machine_raises_the_threshold_to_the_busy_one(monkeypatch):
     all_threads = numba.get_num_threads()
-    # idle: above the threshold -> all threads; busy (load >= cores): below the busy threshold -> one
+    # idle: above the threshold -> all threads; busy (load >= cores + 1): below the busy threshold -> one;
+    # the caller's own two threads (load 2 on 2 cores) do not count as busy
     assert _threads_inside(monkeypatch, 0.3, 1000, 100, 10_000) == all_threads
-    assert _threads_inside(monkeypatch, 2.0, 1000, 100, 10_000) == 1
-    assert _threads_inside(monkeypatch, 2.0, 20_000, 100, 10_000) == all_threads
+    assert _threads_inside(monkeypatch, 2.0, 1000, 100, 10_000) == all_threads
+    assert _threads_inside(monkeypatch, 3.0, 1000, 100, 10_000) == 1
+    assert _threads_inside(monkeypatch, 3.0, 20_000, 100, 10_000) == all_threads
     assert threads.machine_busy() is True
 
 

@@ -4,8 +4,9 @@ Waking the other threads of a numba parallel region costs more than small inputs
 most of all on a busy 2-core machine (joining waits up to a scheduler tick, ~4 ms), so
 each caller runs small work on one thread and large work on all of them.  A caller may
 give a second, higher threshold that applies while the machine is busy (its one-minute
-load average at or above its core count): medium work then stays on one thread, since
-the other cores are taken anyway.
+load average at least one above its core count): medium work then stays on one thread, since
+the other cores are taken anyway.  "Busy" means a load average above the core count by
+one or more, since the caller's own threads alone can bring it up to the core count.
 """
 
 from __future__ import annotations
@@ -18,9 +19,9 @@ import numba
 
 
 def machine_busy() -> bool:
-    """Whether the one-minute load average is at or above the number of cores."""
+    """Whether the one-minute load average is at least one above the number of cores."""
     try:
-        return os.getloadavg()[0] >= (os.cpu_count() or 1)
+        return os.getloadavg()[0] >= (os.cpu_count() or 1) + 1
     except OSError:  # no load average on this platform
         return False
 

@@ -122,7 +122,7 @@ def _check_finite(p: np.ndarray, clipped: np.ndarray) -> None:
 
 
 #: Lookups (points) from which the table path runs on all threads of an idle machine, and
-#: from which it does so on a busy one (load average at or above the core count; see
+#: from which it does so on a busy one (load average one or more above the core count; see
 #: :func:`cimloc.threads.threads_for`).  Measured on 2 cores at a load average of 0.3: the
 #: benchmark's 307,200 lookups take 1.5-1.9 ms on one thread and 0.9-1.1 ms on two; at a
 #: load average of 5, two threads took 4-12 ms, since joining a parallel region then waits
