@@ -148,6 +148,33 @@ def test_estimate_mean_bounds_covariance():
                                atol=1e-12)
 
 
+@pytest.mark.parametrize("rotvec", [[0.1, 0.2, 0.3], [0.0, 0.0, np.pi - 1e-3], [0.0, np.pi / 2, 0.0]])
+def test_estimate_kernel_matches_the_numpy_formulas(rotvec):
+    """The compiled estimate equals the formulas written with the NumPy geometry helpers,
+    also at the yaw wrap-around and at gimbal lock."""
+    rng = np.random.default_rng(9)
+    K = 150
+    qs = quat_multiply(quat_from_rotvec(np.array(rotvec)), quat_from_rotvec(rng.normal(0, 0.2, (K, 3))))
+    p = ParticleSet(rng.normal(0, 1, (K, 3)), qs, rng.normal(0, 2, K))
+    est = estimate_pose(p)
+    w = p.weights
+    q_mean = weighted_mean_quaternion(p.quaternions, w)
+    p_mean = w @ p.positions
+    drot = quat_to_rotvec(quat_multiply((q_mean * [1, -1, -1, -1])[None], p.quaternions))
+    dev = np.concatenate([p.positions - p_mean, drot], axis=1)
+    np.testing.assert_allclose(est.covariance, (dev * w[:, None]).T @ dev, atol=1e-12)
+    np.testing.assert_allclose(est.T_mean, pose_from_quat_trans(q_mean, p_mean), atol=1e-12)
+    eul_mean = np.array(rotmat_to_euler(quat_to_rotmat(q_mean)))
+    d = np.angle(np.exp(1j * (p.euler() - eul_mean)))
+    states = np.concatenate([p.positions, eul_mean + d], axis=1)
+    order = np.argsort(states, axis=0)
+    for a in range(6):
+        xs, ws = states[order[:, a], a], w[order[:, a]]
+        cdf = (np.cumsum(ws) - 0.5 * ws) / ws.sum()
+        np.testing.assert_allclose([est.lower[a], est.upper[a]], np.interp([0.025, 0.975], cdf, xs), atol=1e-12)
+    assert est.ess == pytest.approx(1.0 / np.sum(w * w))
+
+
 def test_recovery_monitor_injects_when_likelihood_drops():
     mon = InjectionMonitor(alpha_slow=0.05, alpha_fast=0.5, max_fraction=0.3)
     lw = np.full(10, -np.log(10))

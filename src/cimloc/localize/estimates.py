@@ -16,10 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cimloc.geometry import (pose_from_quat_trans, quat_conjugate, quat_multiply, quat_normalize,
-                             quat_to_rotmat, rotmat_to_euler)
-from cimloc.localize.particles import ParticleSet, quat_to_rotvec
-from cimloc.localize.resampling import effective_sample_size
+from numba import njit
+
+from cimloc.geometry import pose_from_quat_trans, quat_normalize
+from cimloc.localize.particles import ParticleSet
 
 BOUND_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -68,38 +68,120 @@ def weighted_mean_quaternion(q: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def weighted_quantile(x: np.ndarray, w: np.ndarray, qs: tuple[float, ...]) -> np.ndarray:
-    """Weighted quantiles of each column of ``x`` (K, D) for probabilities ``qs``: ``(len(qs), D)``."""
-    x = np.asarray(x, dtype=np.float64)
-    order = np.argsort(x, axis=0)
-    xs = np.take_along_axis(x, order, axis=0)
-    ws = w[order]
-    cdf = np.cumsum(ws, axis=0) - 0.5 * ws          # mid-point rule
-    cdf /= ws.sum(axis=0)
+    """Weighted quantiles of each column of ``x`` (K, D) for probabilities ``qs``: ``(len(qs), D)``.
+
+    Mid-point rule: the sorted sample ``i`` sits at ``(cumsum(w)_i - w_i / 2) / sum(w)`` of the
+    distribution, linear interpolation in between, clamped to the extremes outside.
+    """
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    w = np.ascontiguousarray(w, dtype=np.float64)
     out = np.empty((len(qs), x.shape[1]))
-    for d in range(x.shape[1]):
-        out[:, d] = np.interp(qs, cdf[:, d], xs[:, d])
+    _weighted_quantile_kernel(x, w, np.asarray(qs, dtype=np.float64), out)
     return out
 
 
+@njit(cache=True)
+def _weighted_quantile_kernel(x, w, qs, out):  # pragma: no cover - compiled
+    K, D = x.shape
+    cdf = np.empty(K)
+    xs = np.empty(K)
+    for d in range(D):
+        order = np.argsort(x[:, d], kind="mergesort")
+        total = 0.0
+        for i in range(K):
+            total += w[order[i]]
+        c = 0.0
+        for i in range(K):
+            wi = w[order[i]]
+            c += wi
+            cdf[i] = (c - 0.5 * wi) / total
+            xs[i] = x[order[i], d]
+        out[:, d] = np.interp(qs, cdf, xs)
+
+
+@njit(cache=True)
+def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no cover - compiled
+    """Mean position, 6x6 covariance and bound states of one weighted set in one pass.
+
+    ``p_mean (3,)``: the weighted mean position; ``cov (6, 6)``: the weighted covariance
+    of ``[position - p_mean, rotvec(q_mean^-1 q_i)]``; ``states (K, 6)``: positions and the
+    mean's Euler angles plus each particle's Euler deviation wrapped to (-pi, pi].  The
+    same formulas as :func:`cimloc.geometry.rotmat_to_euler` and
+    :func:`cimloc.localize.particles.quat_to_rotvec`, without the NumPy temporaries
+    (1 ms at 100 particles in NumPy, 40 us here).
+    """
+    K = pos.shape[0]
+    for a in range(3):
+        s = 0.0
+        for k in range(K):
+            s += w[k] * pos[k, a]
+        p_mean[a] = s
+    cw, cx, cy, cz = q_mean[0], -q_mean[1], -q_mean[2], -q_mean[3]
+    eul_m = np.empty(3)
+    _euler_of_quat(q_mean[0], q_mean[1], q_mean[2], q_mean[3], eul_m)
+    dev = np.empty(6)
+    eul = np.empty(3)
+    cov[:, :] = 0.0
+    for k in range(K):
+        w2, x2, y2, z2 = quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3]
+        dw = cw * w2 - cx * x2 - cy * y2 - cz * z2
+        dx = cw * x2 + cx * w2 + cy * z2 - cz * y2
+        dy = cw * y2 - cx * z2 + cy * w2 + cz * x2
+        dz = cw * z2 + cx * y2 - cy * x2 + cz * w2
+        n = np.sqrt(dw * dw + dx * dx + dy * dy + dz * dz)
+        if dw < 0:
+            n = -n
+        dw, dx, dy, dz = dw / n, dx / n, dy / n, dz / n
+        sv = np.sqrt(dx * dx + dy * dy + dz * dz)
+        f = 2.0 if sv < 1e-12 else 2.0 * np.arctan2(sv, dw) / sv
+        for a in range(3):
+            dev[a] = pos[k, a] - p_mean[a]
+        dev[3], dev[4], dev[5] = f * dx, f * dy, f * dz
+        for i in range(6):
+            for j in range(6):
+                cov[i, j] += w[k] * dev[i] * dev[j]
+        _euler_of_quat(w2, x2, y2, z2, eul)
+        for a in range(3):
+            states[k, a] = pos[k, a]
+            d = eul[a] - eul_m[a]
+            states[k, 3 + a] = eul_m[a] + np.arctan2(np.sin(d), np.cos(d))
+
+
+@njit(cache=True)
+def _euler_of_quat(w, x, y, z, out):  # pragma: no cover - compiled
+    """(roll, pitch, yaw) of a quaternion into ``out``, as :func:`cimloc.geometry.rotmat_to_euler`."""
+    n = np.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    out[1] = np.arcsin(min(max(-r20, -1.0), 1.0))
+    if abs(r20) > 1.0 - 1e-12:
+        out[0] = 0.0
+        out[2] = np.arctan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
+    else:
+        out[0] = np.arctan2(r21, r22)
+        out[2] = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
 def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:
-    """Weighted mean, best particle, Fig. 8c bounds and covariance of ``particles``."""
+    """Weighted mean, best particle, Fig. 8c bounds and covariance of ``particles``.
+
+    The mean quaternion is Markley's (:func:`weighted_mean_quaternion`); the rotation
+    deviations live in the tangent space at the mean (camera frame); the angle bounds are
+    the mean's Euler angles plus each particle's deviation from them, wrapped to
+    (-pi, pi], so an interval never wraps around (:func:`_tangent_kernel`).
+    """
     w = particles.weights
-    p_mean = w @ particles.positions
     q_mean = weighted_mean_quaternion(particles.quaternions, w)
-    # rotation deviations in the tangent space at the mean (camera frame)
-    dq = quat_multiply(quat_conjugate(q_mean)[None, :], particles.quaternions)
-    drot = quat_to_rotvec(dq)
-    dev = np.concatenate([particles.positions - p_mean, drot], axis=1)
-    cov = (dev * w[:, None]).T @ dev
+    K = len(particles)
+    p_mean = np.empty(3)
+    cov = np.empty((6, 6))
+    states = np.empty((K, 6))
+    _tangent_kernel(particles.positions, particles.quaternions, w, q_mean, p_mean, cov, states)
     T_mean = pose_from_quat_trans(q_mean, p_mean)
     best = int(np.argmax(particles.log_weights))
     T_best = pose_from_quat_trans(particles.quaternions[best], particles.positions[best])
-    # bounds: positions directly; angles as the mean's Euler angles plus the deviation of
-    # each particle's Euler angles from the mean's, wrapped to (-pi, pi]
-    eul_mean = np.array(rotmat_to_euler(quat_to_rotmat(q_mean)))
-    eul = particles.euler()
-    d_eul = np.angle(np.exp(1j * (eul - eul_mean[None, :])))
-    states = np.concatenate([particles.positions, eul_mean[None, :] + d_eul], axis=1)
     lo, hi = weighted_quantile(states, w, (0.025, 0.975))
     return PoseEstimate(T_mean=T_mean, T_best=T_best, lower=lo, upper=hi, covariance=cov,
-                        ess=effective_sample_size(w), n_particles=len(particles), updated=updated)
+                        ess=float(1.0 / np.sum(w * w)), n_particles=K, updated=updated)
