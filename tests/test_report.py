@@ -106,6 +106,24 @@ def test_analysis_reads_the_paper_claims():
     assert analysis.tolerable_sigma([10, 20], [0.1, 0.1]) is None
 
 
+def test_analysis_keeps_the_two_cim_modes_apart():
+    import pandas as pd
+
+    rows = [{"param": "dac", "scene": "s", "mode": "local", "cim_mode": cim, "bits": b, "ate_rmse_m": r}
+            for cim, rs in (("paper", (0.5, 0.1, 0.1)), ("banked", (0.11, 0.1, 0.1)))
+            for b, r in zip(("2", "8", "fp"), rs)]
+    comp = analysis.competitive_summary(pd.DataFrame(rows))
+    got = {(r["scene"], r["cim_mode"]): r["competitive_bits"] for _, r in comp.iterrows()}
+    assert got == {("s", "paper"): 8, ("s", "banked"): 2, ("all", "paper"): 8, ("all", "banked"): 2}
+    # sweeps that predate the option are the paper's mode
+    old = pd.DataFrame(rows[:3]).drop(columns="cim_mode")
+    assert set(analysis.competitive_summary(old)["cim_mode"]) == {"paper"}
+    var = pd.DataFrame([{"scene": "s", "mode": "local", "vth_sigma_mV": v, "ate_rmse_m": 0.1, "trial": t}
+                        for v in (0.0, 20.0) for t in range(3)])
+    s = analysis.variability_summary(var)
+    assert list(s["trials"]) == [3, 3] and list(s["tolerable_sigma_mV"]) == [20.0, 20.0]
+
+
 def test_report_cli_bad_input_exits_2_and_writes_nothing(tmp_path):
     out = tmp_path / "r.html"
     r = subprocess.run([sys.executable, "-m", "cimloc", "report", str(tmp_path / "nope"), "-o", str(out)],

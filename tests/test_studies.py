@@ -115,6 +115,20 @@ def test_store_writes_manifest_and_cells_and_refuses_another_sweep(tmp_path):
     assert len(store.read()) == 3
 
 
+def test_more_trials_extend_a_folder_and_keep_the_finished_cells(tmp_path):
+    store = ResultStore(tmp_path / "r")
+    cells = store.open(_sweep(trials=2))
+    for c in cells:
+        store.write_cell(cell_frame(_sweep(trials=2), c, [{"x": 1.0}]), c.id)
+    more = ResultStore(tmp_path / "r").open(_sweep(trials=3))
+    assert len(more) == 6 and {c.id for c in cells} <= {c.id for c in more}
+    m = json.loads((tmp_path / "r" / "manifest.json").read_text())
+    assert m["sweep"]["trials"] == 3 and len(m["cells"]) == 6 and len(m["runs"]) == 2
+    assert store.finished_ids() == {c.id for c in cells}
+    with pytest.raises(StudyError, match="field 'trials'.*another sweep"):  # fewer trials: refused
+        ResultStore(tmp_path / "r").open(_sweep(trials=1))
+
+
 def test_cell_rows_may_not_overwrite_identifiers(tmp_path):
     sweep = _sweep()
     c = sweep.cells()[0]

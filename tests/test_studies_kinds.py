@@ -75,3 +75,23 @@ def test_unknown_scene_is_refused():
                  settings=TINY).cells()[0]
     with pytest.raises(StudyError, match="no-such-scene"):
         execute_cell(cell)
+
+
+def test_cim_mode_banked_runs_the_physically_consistent_array():
+    grid, settings = _parse("precision", ["--cim-mode", "banked", "--param", "dac", "--bits", "4"])
+    assert settings["cim_mode"] == "banked"
+    assert _parse("variability", [])[1]["cim_mode"] == "paper"
+    s = dict(TINY, cim_mode="banked")
+    prec = Sweep(kind="precision", grid={"param": ("dac",), "bits": (4,)}, scenes=("synthetic",),
+                 settings=s).cells()[0]
+    var = Sweep(kind="variability", grid={"vth_sigma_mV": (20.0,)}, scenes=("synthetic",),
+                settings=s).cells()[0]
+    paper = _cells("precision", {"param": ("dac",), "bits": (4,)})[0]
+    rb, rv, rp = execute_cell(prec)[0], execute_cell(var)[0], execute_cell(paper)[0]
+    assert rb["cim_mode"] == "banked" and rb["n_banks"] > 1 and rb["dac_bits"] == 4
+    assert rv["cim_mode"] == "banked" and rv["dac_bits"] == 6  # the banked mode's default DAC
+    assert rp["cim_mode"] == "paper" and rp["n_banks"] == 1
+    assert np.isfinite(rb["ate_rmse_m"]) and np.isfinite(rv["ate_rmse_m"])
+    with pytest.raises(StudyError, match="cim_mode"):
+        execute_cell(Sweep(kind="precision", grid={"param": ("dac",), "bits": (4,)},
+                           scenes=("synthetic",), settings=dict(TINY, cim_mode="digital")).cells()[0])

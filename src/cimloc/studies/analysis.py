@@ -18,6 +18,13 @@ import pandas as pd
 TOLERANCE = 0.25
 
 
+def with_cim_mode(df: pd.DataFrame) -> pd.DataFrame:
+    """The rows with a ``cim_mode`` column (``"paper"`` where a sweep predates the option)."""
+    if "cim_mode" in df.columns:
+        return df.assign(cim_mode=df["cim_mode"].fillna("paper"))
+    return df.assign(cim_mode="paper")
+
+
 def bits_value(label) -> float:
     """A bit width label as a number: ``"8"`` -> 8.0, ``"fp"`` -> inf."""
     s = str(label).strip().lower()
@@ -87,27 +94,28 @@ def tolerable_sigma(sigma_mV, rmse, tolerance: float = TOLERANCE) -> float | Non
 
 
 def precision_table(df: pd.DataFrame, metric: str = "ate_rmse_m") -> pd.DataFrame:
-    """Mean RMSE per (param, scene, mode, bits) of a precision sweep, bits sorted (fp last)."""
-    g = df.groupby(["param", "scene", "mode", "bits"], sort=False)[metric].agg(["mean", "std", "count"])
+    """Mean RMSE per (param, scene, mode, cim_mode, bits) of a precision sweep, bits sorted (fp last)."""
+    keys = ["param", "scene", "mode", "cim_mode"]
+    g = with_cim_mode(df).groupby([*keys, "bits"], sort=False)[metric].agg(["mean", "std", "count"])
     t = g.reset_index()
     t["bits_value"] = t["bits"].map(bits_value)
-    return t.sort_values(["param", "scene", "mode", "bits_value"]).reset_index(drop=True)
+    return t.sort_values([*keys, "bits_value"]).reset_index(drop=True)
 
 
 def competitive_summary(df: pd.DataFrame, metric: str = "ate_rmse_m",
                         tolerance: float = TOLERANCE) -> pd.DataFrame:
-    """Competitive bit width per (param, scene, mode) and over all scenes (``scene="all"``)."""
+    """Competitive bit width per (param, scene, mode, cim_mode) and over all scenes (``scene="all"``)."""
     t = precision_table(df, metric)
     rows = []
-    for (param, scene, mode), g in t.groupby(["param", "scene", "mode"], sort=False):
+    for (param, scene, mode, cim), g in t.groupby(["param", "scene", "mode", "cim_mode"], sort=False):
         fp = g.loc[np.isinf(g["bits_value"]), "mean"]
-        rows.append({"param": param, "scene": scene, "mode": mode,
+        rows.append({"param": param, "scene": scene, "mode": mode, "cim_mode": cim,
                      "fp_rmse_m": float(fp.mean()) if len(fp) else float("nan"),
                      "competitive_bits": competitive_bits(g["bits"], g["mean"], tolerance)})
-    for (param, mode), g in t.groupby(["param", "mode"], sort=False):
+    for (param, mode, cim), g in t.groupby(["param", "mode", "cim_mode"], sort=False):
         m = g.groupby("bits", sort=False)["mean"].mean()
         fp = [v for k, v in m.items() if math.isinf(bits_value(k))]
-        rows.append({"param": param, "scene": "all", "mode": mode,
+        rows.append({"param": param, "scene": "all", "mode": mode, "cim_mode": cim,
                      "fp_rmse_m": float(np.mean(fp)) if fp else float("nan"),
                      "competitive_bits": competitive_bits(list(m.index), list(m.values), tolerance)})
     return pd.DataFrame(rows)
@@ -115,13 +123,14 @@ def competitive_summary(df: pd.DataFrame, metric: str = "ate_rmse_m",
 
 def variability_summary(df: pd.DataFrame, metric: str = "ate_rmse_m",
                         tolerance: float = TOLERANCE) -> pd.DataFrame:
-    """Median RMSE per sigma and the tolerable sigma, per (scene, mode) and over all scenes."""
+    """Median RMSE per sigma and the tolerable sigma, per (scene, mode, cim_mode) and over all scenes."""
     rows = []
-    keyed = list(df.groupby(["scene", "mode"], sort=False)) + \
-        [(("all", mode), g) for mode, g in df.groupby("mode", sort=False)]
-    for (scene, mode), g in keyed:
+    df = with_cim_mode(df)
+    keyed = list(df.groupby(["scene", "mode", "cim_mode"], sort=False)) + \
+        [(("all", mode, cim), g) for (mode, cim), g in df.groupby(["mode", "cim_mode"], sort=False)]
+    for (scene, mode, cim), g in keyed:
         med = g.groupby("vth_sigma_mV")[metric].median()
-        rows.append({"scene": scene, "mode": mode,
+        rows.append({"scene": scene, "mode": mode, "cim_mode": cim, "trials": int(g.groupby("vth_sigma_mV").size().min()),
                      "rmse_at_0_m": float(med.get(0, np.nan)) if 0 in med.index else float("nan"),
                      "tolerable_sigma_mV": tolerable_sigma(med.index.values, med.values, tolerance)})
     return pd.DataFrame(rows)

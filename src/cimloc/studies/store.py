@@ -110,7 +110,9 @@ class ResultStore:
         """Create the manifest for ``sweep`` or check that the folder holds the same sweep.
 
         Returns the sweep's cells.  A folder holding another sweep is refused with the
-        fields that differ, so results of different configurations are never mixed.
+        fields that differ, so results of different configurations are never mixed.  The one
+        change accepted is more trials: a cell's id and seeds do not depend on the number of
+        trials, so the finished trials stay valid and only the new ones run.
         """
         cells = sweep.cells()
         spec = sweep.to_dict()
@@ -119,6 +121,9 @@ class ResultStore:
             m = self.read_manifest()
             old = m["sweep"]
             diff = sorted(k for k in set(old) | set(spec) if old.get(k) != spec.get(k))
+            if diff == ["trials"] and int(spec["trials"]) > int(old["trials"]):
+                m["sweep"], m["cells"] = spec, self._cell_records(cells)
+                diff = []
             if diff:
                 details = "; ".join(f"{k}: folder has {old.get(k)!r}, this run asks {spec.get(k)!r}"
                                     for k in diff)
@@ -129,12 +134,15 @@ class ResultStore:
             m = {"format": MANIFEST_FORMAT, "format_version": MANIFEST_VERSION, "sweep": spec,
                  "cimloc_version": cimloc.__version__, "git_revision": git_revision(),
                  "created": now, "runs": [self._run_record(now)],
-                 "cells": [{"id": c.id, "params": c.params, "scene": c.scene, "mode": c.mode,
-                            "trial": c.trial, "seed": c.seed, "trial_seed": c.trial_seed}
-                           for c in cells]}
+                 "cells": self._cell_records(cells)}
         self.cells_dir.mkdir(parents=True, exist_ok=True)
         write_json(self.manifest_path, m)
         return cells
+
+    @staticmethod
+    def _cell_records(cells: list[Cell]) -> list[dict[str, Any]]:
+        return [{"id": c.id, "params": c.params, "scene": c.scene, "mode": c.mode, "trial": c.trial,
+                 "seed": c.seed, "trial_seed": c.trial_seed} for c in cells]
 
     @staticmethod
     def _run_record(now: str) -> dict[str, Any]:

@@ -49,7 +49,11 @@ DEFAULTS: dict[str, Any] = {
     "map_iter": 30,
     "map_seed": 0,
     "preset": "fgcim45",
+    "cim_mode": "paper",     # precision, variability: "paper" (widths in metres) or "banked"
 }
+
+#: The two named ways to put a map on the array (cimloc.localize.pipeline, README).
+CIM_MODES = ("paper", "banked")
 
 
 def setting(cell: Cell, name: str):
@@ -209,26 +213,51 @@ def _cim_row(cell: Cell, model, cfg, sd) -> dict[str, Any]:
 
     array = program_array(model, config=cfg, seed=cell.trial_seed)
     row = localize(cell, CimLikelihood(array), sd, model.means_)
+    row["cim_mode"] = "banked" if cfg.banking.enabled else "paper"
     row.update(chip_numbers(array, cfg, scene_points(sd, 8, PAPER_PIXELS, cell.settings.get("noise_seed", 0))))
     return row
 
 
 # ------------------------------------------------------------------ cell functions
+def cim_map_and_config(cell: Cell, sd, **fields):
+    """The HMGM and the array configuration of the cell's CIM mode, with ``fields`` replaced.
+
+    ``cim_mode = "paper"``: the map's widths in metres (``sigma_m``, ``alpha_m``), one DAC
+    range over the whole map, no banking.  ``"banked"`` (physically consistent): the card's
+    widths over the DAC scale of one tile of :data:`cimloc.localize.pipeline.BANK_TILE_M`,
+    one bank of columns per tile, the DAC at the banked default of
+    :data:`cimloc.localize.pipeline.BANK_DAC_BITS` bits unless ``dac_bits`` is given, and at
+    least one column per component.  Same tiling and overlap as ``cimloc localize``.
+    """
+    from cimloc.localize.pipeline import BANK_DAC_BITS, BANK_TILE_M
+
+    mode = str(setting(cell, "cim_mode"))
+    comps = int(setting(cell, "components"))
+    preset, columns = str(setting(cell, "preset")), int(setting(cell, "columns"))
+    if mode == "paper":
+        model, _ = _map(cell, "hmgm", comps, _metres(cell))
+        return model, cim_config(preset, columns=columns, width_mode="metres", **fields)
+    if mode != "banked":
+        raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field="cim_mode")
+    fields = {"dac_bits": BANK_DAC_BITS, **fields}
+    model, _ = _map(cell, "hmgm", comps, ("device", BANK_TILE_M))
+    return model, cim_config(preset, tile_m=BANK_TILE_M, bounds=sd.bounds, columns=max(columns, comps),
+                             **fields)
+
+
 def precision_cell(cell: Cell) -> list[dict[str, Any]]:
     """Fig. 10: one converter (``param`` = dac, adc or mean) at ``bits``, the others at 16 bits.
 
     ``bits = "fp"`` puts the swept converter at 16 bits too: the emulator's floating-point
-    limit, the reference every finite width is compared with.
+    limit (DAC steps of (range)/65535, mean steps of 18 uV), the reference every finite
+    width is compared with: the same map, array, programming draws and filter seeds.
     """
     param, bits = cell.params["param"], cell.params["bits"]
     b = FP_BITS if str(bits) == "fp" else int(bits)
     sd = _scene(cell)
-    comps = int(setting(cell, "components"))
-    model, _ = _map(cell, "hmgm", comps, _metres(cell))
     widths = {"dac_bits": FP_BITS, "adc_bits": FP_BITS, "mean_bits": FP_BITS}
     widths[f"{param}_bits"] = b
-    cfg = cim_config(str(setting(cell, "preset")), columns=int(setting(cell, "columns")),
-                     width_mode="metres", **widths)
+    model, cfg = cim_map_and_config(cell, sd, **widths)
     row = _cim_row(cell, model, cfg, sd)
     row.update({k: float(v) for k, v in widths.items()})
     return [row]
@@ -237,10 +266,11 @@ def precision_cell(cell: Cell) -> list[dict[str, Any]]:
 def variability_cell(cell: Cell) -> list[dict[str, Any]]:
     """Fig. 11: the preset's converters with sigma(V_TH) = ``vth_sigma_mV``, one Monte Carlo trial."""
     sd = _scene(cell)
-    model, _ = _map(cell, "hmgm", int(setting(cell, "components")), _metres(cell))
-    cfg = cim_config(str(setting(cell, "preset")), columns=int(setting(cell, "columns")), width_mode="metres",
-                     sigma_vth_V=float(cell.params["vth_sigma_mV"]) * 1e-3)
-    return [_cim_row(cell, model, cfg, sd)]
+    model, cfg = cim_map_and_config(cell, sd, sigma_vth_V=float(cell.params["vth_sigma_mV"]) * 1e-3)
+    row = _cim_row(cell, model, cfg, sd)
+    row.update({"dac_bits": float(cfg.dac.bits), "adc_bits": float(cfg.adc.bits),
+                "mean_bits": float(cfg.programming.mean_bits)})
+    return [row]
 
 
 def components_cell(cell: Cell) -> list[dict[str, Any]]:
@@ -302,7 +332,20 @@ def _settings(args) -> dict[str, Any]:
             "map_seed": DEFAULTS["map_seed"], "noise_seed": args.seed}
 
 
+def _cim_mode_arg(p):
+    p.add_argument("--cim-mode", default=DEFAULTS["cim_mode"], choices=CIM_MODES, dest="cim_mode",
+                   help="paper's mode (widths in metres, one DAC range) or banked (physically "
+                        "consistent, tiles of 0.5 m) (default: %(default)s)")
+
+
+def _cim_settings(args) -> dict[str, Any]:
+    s = _settings(args)
+    s["cim_mode"] = args.cim_mode
+    return s
+
+
 def _precision_args(p):
+    _cim_mode_arg(p)
     p.add_argument("--param", default="dac,adc,mean", help="dac, adc, mean or a comma list")
     p.add_argument("--bits", default="2,4,6,8,12,16,fp", help="bit widths; fp = floating point (16-bit limit)")
     _common_settings(p)
@@ -316,10 +359,11 @@ def _precision_build(args):
     bits = parse_list(args.bits, field="--bits", convert=int, allowed=("fp",))
     if any(isinstance(b, int) and not 1 <= b <= 16 for b in bits):
         raise StudyError(f"bit widths {list(bits)} must be 1..16 or fp", field="--bits")
-    return {"param": params, "bits": bits}, _settings(args)
+    return {"param": params, "bits": bits}, _cim_settings(args)
 
 
 def _variability_args(p):
+    _cim_mode_arg(p)
     p.add_argument("--vth-sigma-mv", default="0,10,20,30,40,50", help="sigma(V_TH) values in mV")
     _common_settings(p)
 
@@ -328,7 +372,7 @@ def _variability_build(args):
     s = parse_list(args.vth_sigma_mv, field="--vth-sigma-mv", convert=float)
     if any(v < 0 or v > 200 for v in s):
         raise StudyError(f"sigma values {list(s)} must be within 0..200 mV", field="--vth-sigma-mv")
-    return {"vth_sigma_mV": s}, _settings(args)
+    return {"vth_sigma_mV": s}, _cim_settings(args)
 
 
 def _components_args(p):

@@ -106,7 +106,7 @@ def _bits_claims(inputs: Inputs) -> list[Claim]:
         for _, r in c.iterrows():
             b = r["competitive_bits"]
             vals.append(b)
-            parts.append(f"{r['mode']}: " + ("none of the widths tried" if b is None or pd.isna(b)
+            parts.append(f"{r['mode']}, {r['cim_mode']}'s array: " + ("none of the widths tried" if b is None or pd.isna(b)
                                                else f"{b:g}-bit") + f" (fp RMSE {r['fp_rmse_m']:.3f} m)")
         ok = [v for v in vals if v is not None and not pd.isna(v)]
         status = "agrees" if ok and all(v <= paper_b for v in ok) else "gap"
@@ -139,8 +139,8 @@ def _sigma_claim(inputs: Inputs) -> Claim:
                      "no variability sweep among the inputs (cimloc sweep variability)")
     s = analysis.variability_summary(df)
     s = s[s["scene"] == "all"]
-    parts = [f"{r['mode']}: up to {r['tolerable_sigma_mV']:g} mV (median RMSE at 0 mV "
-             f"{r['rmse_at_0_m']:.3f} m)" for _, r in s.iterrows() if r["tolerable_sigma_mV"] is not None]
+    parts = [f"{r['mode']}, {r['cim_mode']}'s array: up to {r['tolerable_sigma_mV']:g} mV (median RMSE "
+             f"at 0 mV {r['rmse_at_0_m']:.3f} m, {r['trials']} trials per sigma)" for _, r in s.iterrows() if r["tolerable_sigma_mV"] is not None]
     vals = [r["tolerable_sigma_mV"] for _, r in s.iterrows() if r["tolerable_sigma_mV"] is not None]
     if not vals:
         return Claim(q, "< 20 mV", "-", "not measured", "the variability sweep lacks sigma = 0")

@@ -48,10 +48,10 @@ def precision_section(inputs: Inputs) -> Section:
         g = t[t["param"] == param]
         labels = sorted(set(g["bits"]), key=analysis.bits_value)
         xpos = {lab: i for i, lab in enumerate(labels)}
-        for (scene, mode), h in g.groupby(["scene", "mode"], sort=False):
+        for (scene, mode, cim), h in g.groupby(["scene", "mode", "cim_mode"], sort=False):
             x = [xpos[b] for b in h["bits"]]
             ax.errorbar(x, 100 * h["mean"], yerr=100 * h["std"].fillna(0), marker="o", capsize=3,
-                        linestyle=_STYLE.get(mode, "-"), label=f"{scene} ({mode})")
+                        linestyle=_STYLE.get(mode, "-"), label=f"{scene} ({mode}, {cim}'s array)")
         ax.set_xticks(range(len(labels)), labels)
         ax.set_xlabel("bits")
         ax.set_ylabel("RMSE of predicted pose (cm)")
@@ -78,16 +78,17 @@ def variability_section(inputs: Inputs) -> Section:
                                 "0,10,20,30,40,50 --trials 100"))
         return sec
     plt = _plt()
-    groups = list(df.groupby(["scene", "mode"], sort=False))
+    groups = list(analysis.with_cim_mode(df).groupby(["scene", "mode", "cim_mode"], sort=False))
     fig, axes = plt.subplots(1, len(groups), figsize=(4.4 * len(groups), 3.4), squeeze=False)
-    for ax, ((scene, mode), g) in zip(axes[0], groups):
+    for ax, ((scene, mode, cim), g) in zip(axes[0], groups):
         sig = sorted(g["vth_sigma_mV"].unique())
         data = [100 * g.loc[g["vth_sigma_mV"] == s, "ate_rmse_m"].to_numpy() for s in sig]
         ax.boxplot(data, positions=range(len(sig)), widths=0.6)
         ax.set_xticks(range(len(sig)), [f"{s:g}" for s in sig])
         ax.set_xlabel("sigma(V_TH) (mV)")
         ax.set_ylabel("RMSE of predicted pose (cm)")
-        ax.set_title(f"{scene} ({mode}), {len(g) // max(len(sig), 1)} trials per sigma")
+        ax.set_title(f"{scene} ({mode}, {cim}), {min(len(d) for d in data)} trials per sigma",
+                     fontsize=9)
         ax.grid(alpha=0.3)
     fig.tight_layout()
     sec.figures.append(Figure("RMSE distribution per sigma(V_TH)", figure_png(fig),
