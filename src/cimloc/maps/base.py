@@ -90,6 +90,8 @@ class MixtureModel:
 
     _kind = ""
     _version = 1
+    #: Culling-grid cell side as a fraction of the median component box (:func:`~cimloc.maps.culling.build_grid`).
+    _cell_fraction = 1.0
 
     def __init__(self, n_components: int, max_iter: int, tol: float, init: Any,
                  random_state: int | np.random.Generator | None, cull_tol: float):
@@ -182,7 +184,7 @@ class MixtureModel:
 
     def _build_grid(self) -> ComponentGrid:
         from cimloc.maps.culling import build_grid
-        return build_grid(self.means_, self._radii(self._tau), self._tau)
+        return build_grid(self.means_, self._radii(self._tau), self._tau, self._cell_fraction)
 
     def _reseed_means(self, bad: np.ndarray, X: np.ndarray, loglik: np.ndarray,
                       rng: np.random.Generator) -> None:

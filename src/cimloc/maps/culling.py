@@ -122,7 +122,8 @@ def _off(m: int) -> ComponentGrid:
                          np.zeros(0, np.int32), np.arange(m, dtype=np.int32), -np.inf)
 
 
-def build_grid(means: np.ndarray, radii: np.ndarray, tau: float) -> ComponentGrid:
+def build_grid(means: np.ndarray, radii: np.ndarray, tau: float,
+               cell_fraction: float = 1.0) -> ComponentGrid:
     """Grid over the union of the component boxes ``[mu_j - R_j, mu_j + R_j]``.
 
     Parameters
@@ -130,12 +131,17 @@ def build_grid(means: np.ndarray, radii: np.ndarray, tau: float) -> ComponentGri
     means : (M, 3) float64, metres
     radii : (M, 3) float64, metres; ``inf`` anywhere turns culling off.
     tau : float, the threshold (1/m^3) the radii were made for.
+    cell_fraction : float
+        Cell side as a fraction of the median box side (> 0).  Smaller cells list fewer
+        components per point (a cell lists every box it touches, and a box of side ``2R``
+        touches a volume up to ``(2R + cell)^3``) for more cells and listed items.
 
     Returns
     -------
     ComponentGrid
-        The cell size per axis is the median box side (so a box spans about two cells),
-        enlarged when needed to keep at most 2^18 cells and 2^24 listed items.
+        The cell size per axis is ``cell_fraction`` times the median box side (at 1, a
+        box spans about two cells), at least 1/64 of the grid's extent, enlarged when
+        needed to keep at most 2^18 cells and 2^24 listed items.
     """
     m = means.shape[0]
     if m == 0 or not np.all(np.isfinite(radii)):
@@ -145,7 +151,7 @@ def build_grid(means: np.ndarray, radii: np.ndarray, tau: float) -> ComponentGri
     g_lo = lo.min(axis=0)
     g_hi = hi.max(axis=0)
     extent = np.maximum(g_hi - g_lo, 1e-9)
-    cell = np.maximum(np.median(2.0 * radii, axis=0), extent / 64.0)
+    cell = np.maximum(float(cell_fraction) * np.median(2.0 * radii, axis=0), extent / 64.0)
     cell = np.maximum(cell, extent / 1e6)
     for _ in range(64):
         dims = np.maximum(np.ceil(extent / cell).astype(np.int64), 1)

@@ -31,7 +31,7 @@ _FMAX = float(np.finfo(np.float64).max)
 
 __all__ = [
     "gaussian_like_exponent", "log_gaussian_like", "log_hmg",
-    "gaussian_like_exponent_nb", "log_hmg3_nb", "widths_from_device",
+    "gaussian_like_exponent_nb", "gaussian_like_exponent_inv_nb", "log_hmg3_nb", "widths_from_device",
 ]
 
 
@@ -120,6 +120,23 @@ def gaussian_like_exponent_nb(d, sigma, alpha):
     if ad < 1e150:  # one division; ad * ad cannot overflow
         return ad * ad / (sigma * (alpha + ad)) if ad > 0.0 else 0.0
     return min((ad / sigma) * (ad / (alpha + ad)), _FMAX)
+
+
+@njit(cache=True, inline="always")
+def gaussian_like_exponent_inv_nb(d, inv_sigma, alpha):
+    """Compiled eq. 10 exponent from the reciprocal width: ``(g(d), 1 / (alpha + |d|))``.
+
+    ``g = (|d| / (alpha + |d|)) (|d| / sigma)`` with ``inv_sigma = 1 / sigma`` given, so the
+    one division is by ``alpha + |d|``, whose reciprocal is returned for the derivatives
+    of :func:`cimloc.maps.kernels._g_derivs`.  Equal to :func:`gaussian_like_exponent_nb`
+    up to rounding; clipped to the largest float like it; ``(0, 0)`` for ``alpha = d = 0``.
+    """
+    ad = abs(d)
+    den = alpha + ad
+    if den <= 0.0:
+        return 0.0, 0.0
+    iden = 1.0 / den
+    return min((ad * iden) * (ad * inv_sigma), _FMAX), iden
 
 
 @njit(cache=True, inline="always")

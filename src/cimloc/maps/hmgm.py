@@ -19,12 +19,14 @@ The M-step (weights in closed form, means by Newton):
   damped Newton step per EM iteration from the current mean (the EM-gradient algorithm,
   Lange 1995), with the step clipped to twice the component's e^-2 half-width per axis
   (a trust region for points in the linear tails, where the curvature vanishes) and the
-  mean kept inside the bounding box of the points, followed by a line search: ``Q_j``
-  is evaluated at the fractions 1, 1/2, 1/4, 1/8 and 0 of the step over the
+  mean kept inside the bounding box of the points, followed by a line search over the
   (point, component) pairs with responsibility ``>= 1e-8`` kept by the E-step
-  (:func:`~cimloc.maps.kernels.hmgm_q_pairs`) and the best is kept.  Since 0 is among
-  them no ``Q_j`` decreases (up to the pairs below 1e-8), so this is a generalized EM
-  and the model score does not decrease (except at re-seeding).
+  (:func:`~cimloc.maps.kernels.hmgm_q_pairs`): ``Q_j`` at the full step is compared with
+  ``Q_j`` at the current mean (summed by the E-step over the same pairs), and only where
+  the full step lowers it are the fractions 1/2, 1/4, 1/8 of the step evaluated and the
+  best of them and of the current mean kept.  So no ``Q_j`` decreases (up to the pairs
+  below 1e-8 and float rounding), this is a generalized EM and the model score does not
+  decrease (except at re-seeding).
 
 Width modes (``width_mode``): ``"metres"`` (the paper's mode: widths chosen in metres)
 and ``"device"`` (physically consistent: widths from a device card's ``sigma_V``,
@@ -46,7 +48,7 @@ from cimloc.maps.normalizer import hmg_inverse_exponent, log_hmg_normalizer
 __all__ = ["HMGM"]
 
 _TINY = 1e-300
-_STEPS = np.array([1.0, 0.5, 0.25, 0.125, 0.0])
+_BACKOFF = np.array([0.5, 0.25, 0.125])   # fractions of the Newton step tried when the full step fails
 
 
 def _widths(value, name: str, m: int, positive: bool) -> np.ndarray:
@@ -96,6 +98,9 @@ class HMGM(MixtureModel):
 
     _kind = "cimloc.maps.HMGM"
     _version = 1
+    # The linear tails of eq. 10 make the culling boxes wide (tens of widths): cells of a
+    # quarter box list about a third as many components per point as cells of a whole one.
+    _cell_fraction = 0.25
 
     def __init__(self, n_components: int = 256, sigma=0.01, alpha=0.05, max_iter: int = 100,
                  tol: float = 1e-5, init: Any = "k-means++", random_state=None,
@@ -142,6 +147,7 @@ class HMGM(MixtureModel):
         self.alpha_ = alpha.copy()
         self._sig = np.ascontiguousarray(np.broadcast_to(sigma, (m, 3)), dtype=np.float64)
         self._alp = np.ascontiguousarray(np.broadcast_to(alpha, (m, 3)), dtype=np.float64)
+        self._inv_sig = 1.0 / self._sig            # 1/m, for the kernels' division-free bounds
         if sigma.ndim == 1 and alpha.ndim == 1:
             self.log_norm_ = np.full(m, log_hmg_normalizer(sigma, alpha))
         else:
@@ -153,6 +159,7 @@ class HMGM(MixtureModel):
         self._logc = np.log(np.maximum(self.weights_, _TINY)) - self.log_norm_
 
     def _init_from_means(self, X, w, means) -> None:
+        self.n_backoffs_ = 0
         self.means_ = np.ascontiguousarray(means, dtype=np.float64)
         labels = kernels.nearest_labels(X, self.means_)
         counts = np.bincount(labels, weights=w, minlength=self.n_components)
@@ -169,7 +176,7 @@ class HMGM(MixtureModel):
     # ------------------------------------------------------------------ EM
     def _em_pass(self, X, w, grid):
         loglik, stats, self._pair_j, self._pair_wr = kernels.hmgm_em_pass(
-            X, w, self.means_, self._sig, self._alp, self._logc, *grid.arrays,
+            X, w, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays,
             kernels.n_chunks_for(X.shape[0]))
         return loglik, stats
 
@@ -189,17 +196,40 @@ class HMGM(MixtureModel):
         step = np.clip(step, -self._step_cap, self._step_cap)
         good = n_j >= 1e-3 * mean_w
         step[~good] = 0.0
-        # line search: Q_j at the step fractions _STEPS (0 included, so Q_j never decreases)
-        trials = np.clip(self.means_[None] + _STEPS[:, None, None] * step[None],
-                         self.bounds_[0], self.bounds_[1])
-        with kernels.threads_for(X.shape[0] * self.n_components):
-            q = kernels.hmgm_q_pairs(X, self._pair_j, self._pair_wr, self._sig, self._alp,
-                                     np.ascontiguousarray(trials), kernels.n_chunks_for(X.shape[0]))
-        best = np.argmax(q, axis=1)
-        self.means_ = np.ascontiguousarray(trials[best, np.arange(self.n_components)])
+        self.means_ = self._line_search(step, stats[:, 10], good, X)
         self.weights_ = np.where(good, n_j, 0.0) / n_j[good].sum()
         self._update_logc()
         return bad
+
+    def _line_search(self, step: np.ndarray, q0: np.ndarray, good: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """New means: the full Newton step where it does not decrease ``Q_j``, else the best back-off.
+
+        ``Q_j`` is summed over the E-step's kept pairs (:func:`~cimloc.maps.kernels.hmgm_q_pairs`);
+        ``q0`` is its value at the current means, summed by the E-step over the same pairs.
+        The full step (clipped to the bounding box) is evaluated for every component; only
+        where it lowers ``Q_j`` are the fractions ``_BACKOFF`` of the step evaluated, and the
+        best of them and of the current mean (fraction 0) is kept.  So no ``Q_j`` decreases.
+        """
+        lo, hi = self.bounds_
+        n_chunks = kernels.n_chunks_for(X.shape[0])
+        full = np.clip(self.means_ + step, lo, hi)
+        with kernels.threads_for(X.shape[0] * self.n_components):
+            q1 = kernels.hmgm_q_pairs(X, self._pair_j, self._pair_wr, self._sig, self._alp,
+                                      np.ascontiguousarray(full[None]), good, n_chunks)[:, 0]
+        take = ~good | (q1 >= q0)
+        means = np.where(take[:, None], full, self.means_)
+        back = ~take
+        if back.any():
+            trials = np.clip(self.means_[None] + _BACKOFF[:, None, None] * step[None], lo, hi)
+            with kernels.threads_for(X.shape[0] * self.n_components):
+                q = kernels.hmgm_q_pairs(X, self._pair_j, self._pair_wr, self._sig, self._alp,
+                                         np.ascontiguousarray(trials), back, n_chunks)
+            best = np.argmax(np.concatenate([q0[:, None], q], axis=1), axis=1)
+            move = back & (best > 0)
+            idx = np.flatnonzero(move)
+            means[idx] = trials[best[idx] - 1, idx]
+        self.n_backoffs_ += int(back.sum())
+        return np.ascontiguousarray(means)
 
     def _reseed(self, bad, X, loglik, rng) -> None:
         self._reseed_means(bad, X, loglik, rng)
@@ -247,10 +277,11 @@ class HMGM(MixtureModel):
 
     # ------------------------------------------------------------- scoring
     def _score_kernel(self, X, grid):
-        return kernels.hmgm_score_samples(X, self.means_, self._sig, self._alp, self._logc, *grid.arrays)
+        return kernels.hmgm_score_samples(X, self.means_, self._alp, self._inv_sig, self._logc,
+                                          *grid.arrays)
 
     def _llsum_kernel(self, P, grid):
-        return kernels.hmgm_log_likelihood_sum(P, self.means_, self._sig, self._alp, self._logc,
+        return kernels.hmgm_log_likelihood_sum(P, self.means_, self._alp, self._inv_sig, self._logc,
                                                *grid.arrays)
 
     # --------------------------------------------------------------- files

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
-from cimloc.maps.hmg import gaussian_like_exponent_nb, log_hmg3_nb
+from cimloc.maps.hmg import gaussian_like_exponent_inv_nb, log_hmg3_nb
 from cimloc.threads import threads_for as _threads_for
 
 R_MIN = 1e-14
@@ -36,6 +36,10 @@ N_PAIRS = 8
 PAIR_R_MIN = 1e-8
 SKIP = 36.04  # e^-36.04 = 2.2e-16: terms this far below the largest change no float sum
 N_STATS = 10  # [sum w r, 3 first-order terms, 6 second-order terms (xx, yy, zz, xy, xz, yz)]
+N_HMGM_STATS = 11  # N_STATS and the M-step objective at the current means over the kept pairs
+N_AUX = 7  # per evaluated HMGM term: axis softmax (3), 1 / (alpha + |d|) (3), responsibility
+LOG3 = float(np.log(3.0))
+_FMAX = float(np.finfo(np.float64).max)
 
 
 #: Point-component pairs from which the maps' kernels use all threads.
@@ -64,34 +68,85 @@ def _lse_buf(buf, k, mx):
 
 
 @njit(cache=True, inline="always")
-def _hmgm_logs(x0, x1, x2, means, sig, alp, logc, cand, lo, hi, buf):
-    """Log weighted component densities of one point into ``buf``; returns ``log p(x)``.
+def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save):
+    """Log weighted component densities of one point; returns ``(log p(x), k)``.
 
-    ``log_hmg <= -max_a g_a``; a component whose bound ``logc_j - max_a g_a`` is already
-    ``SKIP`` below the best term so far is stored with that bound, unevaluated: it adds
-    less than ``e^-SKIP = 2.3e-16`` of the largest term.
+    Two passes over the candidates ``cand[lo:hi]``:
+
+    1. division-free bounds from ``(|d| - alpha) / sigma <= g(d) <= |d| / sigma`` (eq. 10):
+       ``ub_j = logc_j - max_a (|d_a| - alpha_a) / sigma_a`` bounds ``log lambda_j f_j`` from
+       above, ``logc_j - log 3 - max_a |d_a| / sigma_a`` from below; ``L`` is the largest
+       lower bound, so the largest term is at least ``L``;
+    2. eq. 11 exactly only for the candidates with ``ub_j >= L - SKIP``: every other term
+       is below ``e^-SKIP = 2.3e-16`` times the largest and is dropped, the same terms
+       the log-sum-exp drops (the candidate with the largest lower bound is always kept).
+
+    The ``k`` evaluated terms go to ``buf[:k]`` with their components in ``keep[:k]``.
+    A term whose bound ``logc_j - max_a g_a`` (``log_hmg <= -max_a g_a``) is already
+    ``SKIP`` below the best so far is stored with that bound, its exponentials skipped.
+    With ``save``, ``aux[t]`` receives what the M-step statistics reuse: the axis
+    softmax ``p_a = exp(g_a) / sum_b exp(g_b)`` (0:3), ``1 / (alpha_a + |d_a|)`` (3:6) and
+    ``r_t = exp(buf[t] - log p)`` (6), the term's responsibility.
     """
-    mx = -np.inf
+    big = -np.inf
     for t in range(lo, hi):
         j = cand[t]
-        g0 = gaussian_like_exponent_nb(x0 - means[j, 0], sig[j, 0], alp[j, 0])
-        g1 = gaussian_like_exponent_nb(x1 - means[j, 1], sig[j, 1], alp[j, 1])
-        g2 = gaussian_like_exponent_nb(x2 - means[j, 2], sig[j, 2], alp[j, 2])
+        a0 = abs(x0 - means[j, 0])
+        a1 = abs(x1 - means[j, 1])
+        a2 = abs(x2 - means[j, 2])
+        far = min(max(a0 * inv_sig[j, 0], max(a1 * inv_sig[j, 1], a2 * inv_sig[j, 2])), _FMAX)
+        near = min(max((a0 - alp[j, 0]) * inv_sig[j, 0],
+                       max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2])), _FMAX)
+        buf[t - lo] = logc[j] - near
+        lb = (logc[j] - LOG3) - far
+        if lb > big:
+            big = lb
+    cut = big - SKIP
+    mx = -np.inf
+    k = 0
+    for t in range(lo, hi):
+        if buf[t - lo] < cut:
+            continue
+        j = cand[t]
+        g0, i0 = gaussian_like_exponent_inv_nb(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
+        g1, i1 = gaussian_like_exponent_inv_nb(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
+        g2, i2 = gaussian_like_exponent_inv_nb(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
         gm = max(g0, max(g1, g2))
         v = logc[j] - gm
         if v > mx - SKIP:
-            e = 0.0
-            if g0 - gm > -SKIP:
-                e += np.exp(g0 - gm)
-            if g1 - gm > -SKIP:
-                e += np.exp(g1 - gm)
-            if g2 - gm > -SKIP:
-                e += np.exp(g2 - gm)
+            e0 = np.exp(g0 - gm) if g0 - gm > -SKIP else 0.0
+            e1 = np.exp(g1 - gm) if g1 - gm > -SKIP else 0.0
+            e2 = np.exp(g2 - gm) if g2 - gm > -SKIP else 0.0
+            e = e0 + e1 + e2
             v -= np.log(e)          # eq. 11: -(max g + log sum_a exp(g_a - max g))
             if v > mx:
                 mx = v
-        buf[t - lo] = v
-    return _lse_buf(buf, hi - lo, mx)
+            if save:
+                ie = 1.0 / e
+                aux[k, 0] = e0 * ie
+                aux[k, 1] = e1 * ie
+                aux[k, 2] = e2 * ie
+                aux[k, 3] = i0
+                aux[k, 4] = i1
+                aux[k, 5] = i2
+        buf[k] = v                  # k <= t - lo: the bound there has been read
+        keep[k] = j
+        k += 1
+    ssum = 0.0
+    for t in range(k):
+        dv = buf[t] - mx
+        if dv > -SKIP:
+            ex = np.exp(dv)
+            ssum += ex
+        else:
+            ex = 0.0
+        if save:
+            aux[t, 6] = ex
+    if save:
+        inv = 1.0 / ssum
+        for t in range(k):
+            aux[t, 6] *= inv
+    return mx + np.log(ssum), k
 
 
 @njit(cache=True, inline="always")
@@ -115,14 +170,17 @@ def _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf):
 
 
 @njit(cache=True, inline="always")
-def _g_derivs(d, s, al):
-    """eq. 10 exponent ``g(d)`` and its first two derivatives ``g'(d)``, ``g''(d)``."""
+def _g_derivs(d, iden, inv_s, al):
+    """First two derivatives ``g'(d)``, ``g''(d)`` of the eq. 10 exponent, without a division.
+
+    ``g' = sign(d) |d| (|d| + 2 al) / (s (al + |d|)^2)`` and ``g'' = 2 al^2 / (s (al + |d|)^3)``
+    from ``iden = 1 / (al + |d|)`` (:func:`~cimloc.maps.hmg.gaussian_like_exponent_inv_nb`)
+    and ``inv_s = 1 / s``; written as products of factors ``<= 2`` so nothing overflows.
+    """
     ad = abs(d)
-    den = al + ad
-    if den <= 0.0:
-        return 0.0, 0.0, 0.0
-    g = gaussian_like_exponent_nb(d, s, al)
-    return g, np.sign(d) * (ad * ad + 2.0 * al * ad) / (s * den * den), 2.0 * al * al / (s * den * den * den)
+    gp = (ad * iden) * ((ad + 2.0 * al) * iden) * inv_s
+    ai = al * iden
+    return gp if d >= 0.0 else -gp, 2.0 * ai * ai * iden * inv_s
 
 
 @njit(cache=True, inline="always")
@@ -134,17 +192,17 @@ def _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items):
 
 
 @njit(cache=True, inline="always")
-def _hmgm_point(x0, x1, x2, means, sig, alp, logc, origin, inv_cell, dims, start, items, all_items,
-                log_floor, buf):
-    """``(log p(x), cand, lo, hi)`` of one point: its cell's components, or all of them when the
-    point is off the grid or its culled density is below ``exp(log_floor)`` (where the
-    culling bound would not be small relative to it)."""
+def _hmgm_point(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items,
+                all_items, log_floor, buf, keep, aux, save):
+    """``(log p(x), k)`` of one point (:func:`_hmgm_logs`): its cell's components, or all of
+    them when the point is off the grid or its culled density is below ``exp(log_floor)``
+    (where the culling bound would not be small relative to it)."""
     cand, lo, hi = _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items)
-    lp = _hmgm_logs(x0, x1, x2, means, sig, alp, logc, cand, lo, hi, buf)
+    lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save)
     if lp < log_floor and hi - lo < all_items.shape[0]:
-        cand, lo, hi = all_items, 0, all_items.shape[0]
-        lp = _hmgm_logs(x0, x1, x2, means, sig, alp, logc, cand, lo, hi, buf)
-    return lp, cand, lo, hi
+        lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0],
+                           buf, keep, aux, save)
+    return lp, k
 
 
 @njit(cache=True, inline="always")
@@ -160,17 +218,23 @@ def _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start
 
 
 @njit(cache=True, parallel=True)
-def hmgm_score_samples(X, means, sig, alp, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
-    """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,)."""
+def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items,
+                       log_floor):
+    """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
+
+    ``inv_sig`` is ``1 / sig`` (1/m), for the division-free bounds of :func:`_hmgm_logs`.
+    """
     n = X.shape[0]
     out = np.empty(n)
     m = means.shape[0]
     n_chunks = max(1, min(n // 256, 64))
     for c in prange(n_chunks):
         buf = np.empty(m)
+        keep = np.empty(m, np.int32)
+        aux = np.empty((1, N_AUX))
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            out[i] = _hmgm_point(X[i, 0], X[i, 1], X[i, 2], means, sig, alp, logc, origin, inv_cell, dims,
-                                 start, items, all_items, log_floor, buf)[0]
+            out[i] = _hmgm_point(X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, origin, inv_cell,
+                                 dims, start, items, all_items, log_floor, buf, keep, aux, False)[0]
     return out
 
 
@@ -190,7 +254,7 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
 
 
 @njit(cache=True, parallel=True)
-def hmgm_log_likelihood_sum(P, means, sig, alp, logc, origin, inv_cell, dims, start, items,
+def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items,
                             all_items, log_floor):
     """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,)."""
     k_n = P.shape[0]
@@ -198,13 +262,12 @@ def hmgm_log_likelihood_sum(P, means, sig, alp, logc, origin, inv_cell, dims, st
     m = means.shape[0]
     for k in prange(k_n):
         buf = np.empty(m)
+        keep = np.empty(m, np.int32)
+        aux = np.empty((1, N_AUX))
         acc = 0.0
         for i in range(P.shape[1]):
-            x0 = P[k, i, 0]
-            x1 = P[k, i, 1]
-            x2 = P[k, i, 2]
-            acc += _hmgm_point(x0, x1, x2, means, sig, alp, logc, origin, inv_cell, dims, start, items,
-                               all_items, log_floor, buf)[0]
+            acc += _hmgm_point(P[k, i, 0], P[k, i, 1], P[k, i, 2], means, alp, inv_sig, logc, origin,
+                               inv_cell, dims, start, items, all_items, log_floor, buf, keep, aux, False)[0]
         out[k] = acc
     return out
 
@@ -230,7 +293,7 @@ def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, st
 
 
 @njit(cache=True, parallel=True)
-def hmgm_em_pass(X, sw, means, sig, alp, logc, origin, inv_cell, dims, start, items, all_items,
+def hmgm_em_pass(X, sw, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items,
                  log_floor, n_chunks):
     """One E-step of HMGM EM with the statistics of one Newton step for every mean.
 
@@ -240,12 +303,14 @@ def hmgm_em_pass(X, sw, means, sig, alp, logc, origin, inv_cell, dims, start, it
     accumulated weighted by ``w_i r_ij``.
 
     It also keeps, per point, up to ``N_PAIRS`` (component, ``w r``) pairs with
-    ``r >= PAIR_R_MIN`` for the line search of :func:`hmgm_q_pairs`.
+    ``r >= PAIR_R_MIN`` for the line search of :func:`hmgm_q_pairs`, and sums over exactly
+    these pairs the M-step objective at the current means, ``Q_j(mu_j) = sum w r log_hmg``
+    (the step-0 value of the line search, taken from the E-step's own eq. 11 values).
 
     Returns
     -------
     loglik : (N,) per-point log-density at the current parameters
-    stats : (M, 10) ``[sum w r, gradient (3), Hessian (xx, yy, zz, xy, xz, yz)]``
+    stats : (M, 11) ``[sum w r, gradient (3), Hessian (xx, yy, zz, xy, xz, yz), Q_j(mu_j)]``
     pair_j : (N, N_PAIRS) int32 component indices (-1 = empty slot)
     pair_wr : (N, N_PAIRS) float64 ``w_i r_ij``
     """
@@ -254,41 +319,38 @@ def hmgm_em_pass(X, sw, means, sig, alp, logc, origin, inv_cell, dims, start, it
     loglik = np.empty(n)
     pair_j = np.full((n, N_PAIRS), -1, np.int32)
     pair_wr = np.zeros((n, N_PAIRS))
-    acc = np.zeros((n_chunks, m, N_STATS))
+    acc = np.zeros((n_chunks, m, N_HMGM_STATS))
     for c in prange(n_chunks):
         buf = np.empty(m)
+        keep = np.empty(m, np.int32)
+        aux = np.empty((m, N_AUX))
         a = acc[c]
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
             x0 = X[i, 0]
             x1 = X[i, 1]
             x2 = X[i, 2]
-            lp, cand, lo, hi = _hmgm_point(x0, x1, x2, means, sig, alp, logc, origin, inv_cell, dims, start,
-                                           items, all_items, log_floor, buf)
+            lp, k = _hmgm_point(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start,
+                                items, all_items, log_floor, buf, keep, aux, True)
             loglik[i] = lp
             w = sw[i]
             slot = 0
-            for t in range(lo, hi):
-                lr = buf[t - lo] - lp
-                if lr < LOG_R_MIN:
+            for t in range(k):
+                r = aux[t, 6]
+                if r < R_MIN:
                     continue
-                r = np.exp(lr)
-                j = cand[t]
+                j = keep[t]
                 wr = w * r
                 if r >= PAIR_R_MIN and slot < N_PAIRS:
                     pair_j[i, slot] = j
                     pair_wr[i, slot] = wr
                     slot += 1
-                ge0, gp0, gpp0 = _g_derivs(x0 - means[j, 0], sig[j, 0], alp[j, 0])
-                ge1, gp1, gpp1 = _g_derivs(x1 - means[j, 1], sig[j, 1], alp[j, 1])
-                ge2, gp2, gpp2 = _g_derivs(x2 - means[j, 2], sig[j, 2], alp[j, 2])
-                gm = max(ge0, max(ge1, ge2))
-                e0 = np.exp(ge0 - gm)
-                e1 = np.exp(ge1 - gm)
-                e2 = np.exp(ge2 - gm)
-                es = e0 + e1 + e2
-                p0 = e0 / es
-                p1 = e1 / es
-                p2 = e2 / es
+                    a[j, 10] += wr * (buf[t] - logc[j])
+                gp0, gpp0 = _g_derivs(x0 - means[j, 0], aux[t, 3], inv_sig[j, 0], alp[j, 0])
+                gp1, gpp1 = _g_derivs(x1 - means[j, 1], aux[t, 4], inv_sig[j, 1], alp[j, 1])
+                gp2, gpp2 = _g_derivs(x2 - means[j, 2], aux[t, 5], inv_sig[j, 2], alp[j, 2])
+                p0 = aux[t, 0]
+                p1 = aux[t, 1]
+                p2 = aux[t, 2]
                 q0 = p0 * gp0
                 q1 = p1 * gp1
                 q2 = p2 * gp2
@@ -376,13 +438,14 @@ def nearest_labels(X, means):
 
 
 @njit(cache=True, parallel=True)
-def hmgm_q_pairs(X, pair_j, pair_wr, sig, alp, trial_means, n_chunks):
+def hmgm_q_pairs(X, pair_j, pair_wr, sig, alp, trial_means, active, n_chunks):
     """The HMGM M-step objective at trial means, for the line search along the Newton steps.
 
     ``Q[j, s] = sum_i w_i r_ij log_hmg(x_i, trial_means[s, j])`` over the pairs kept by
     :func:`hmgm_em_pass` (responsibilities ``>= PAIR_R_MIN``, at most ``N_PAIRS`` per
-    point; the rest weigh less than ``N_PAIRS * PAIR_R_MIN`` of a point).  ``Z_j`` does
-    not depend on the mean, so ``Q[j, s]`` ranks the trial means as the EM objective does.
+    point; the rest weigh less than ``N_PAIRS * PAIR_R_MIN`` of a point), for the
+    components with ``active[j]`` (0 for the others).  ``Z_j`` does not depend on the
+    mean, so ``Q[j, s]`` ranks the trial means as the EM objective does.
 
     Returns
     -------
@@ -399,6 +462,8 @@ def hmgm_q_pairs(X, pair_j, pair_wr, sig, alp, trial_means, n_chunks):
                 j = pair_j[i, k]
                 if j < 0:
                     break
+                if not active[j]:
+                    continue
                 wr = pair_wr[i, k]
                 for s in range(n_s):
                     a[j, s] += wr * log_hmg3_nb(X[i, 0] - trial_means[s, j, 0], X[i, 1] - trial_means[s, j, 1],
