@@ -5,8 +5,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from cimloc.maps import MapError
-from cimloc.maps.hmg import (gaussian_like_exponent, gaussian_like_exponent_nb, log_gaussian_like,
-                             log_hmg, log_hmg3_nb, widths_from_device)
+from cimloc.maps.hmg import (gaussian_like_exponent, gaussian_like_exponent_inv_nb, gaussian_like_exponent_nb,
+                             log_gaussian_like, log_hmg, log_hmg3_nb, widths_from_device)
 
 
 def test_eq10_values_quadratic_core_linear_tail():
@@ -43,8 +43,12 @@ def test_log_domain_is_finite_and_kernels_agree(d, sigma, alpha):
     nb = log_hmg3_nb(d[0], d[1], d[2], sigma, sigma, sigma, alpha, alpha, alpha)
     assert nb == pytest.approx(float(val), rel=1e-12)
     for a in range(3):
-        assert gaussian_like_exponent_nb(d[a], sigma, alpha) == pytest.approx(
-            float(gaussian_like_exponent(d[a], sigma, alpha)), rel=1e-12)
+        expected = float(gaussian_like_exponent(d[a], sigma, alpha))
+        assert gaussian_like_exponent_nb(d[a], sigma, alpha) == pytest.approx(expected, rel=1e-12)
+        g, iden = gaussian_like_exponent_inv_nb(d[a], 1.0 / sigma, alpha)   # reciprocal-width form
+        assert g == pytest.approx(expected, rel=1e-12)
+        if alpha + abs(d[a]) > 0:
+            assert iden == pytest.approx(1.0 / (alpha + abs(d[a])), rel=1e-15)
 
 
 def test_widths_from_device_is_the_eq10_substitution():

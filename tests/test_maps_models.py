@@ -109,6 +109,43 @@ def test_culled_and_exhaustive_agree_within_the_bound(truth, clusters):
         assert np.all(exact - approx <= np.log1p(REL_BOUND) + 1e-12)       # relative bound
 
 
+def test_compiled_scores_match_numpy_eq11_mixture(truth, clusters):
+    """The kernels' bounds-first evaluation (eq. 11 only where a term can matter) gives the
+    exhaustive NumPy mixture, for tied and per-component widths, near and far from the map."""
+    import copy
+
+    from cimloc.maps.culling import REL_BOUND
+    from cimloc.maps.hmg import log_hmg
+
+    model, X = truth
+    per = HMGM(8, np.linspace(0.03, 0.08, 8)[:, None] * np.array([1.0, 1.5, 2.0]), 0.1, max_iter=3,
+               random_state=0).fit(clusters[::2])
+    far = np.random.default_rng(3).uniform(-3, 6, (500, 3))
+    for m, pts in ((model, np.concatenate([X[:1000], far])), (per, np.concatenate([clusters[:1000], far]))):
+        terms = np.stack([log_hmg(pts, m.means_[j], m._sig[j], m._alp[j]) + m._logc[j]
+                          for j in range(m.n_components)], axis=1)
+        top = terms.max(axis=1)
+        expected = top + np.log(np.exp(terms - top[:, None]).sum(axis=1))
+        culled = m.score_samples(pts)                    # within the culling bound
+        assert np.all(expected - culled >= -1e-12 * np.abs(expected))
+        assert np.all(expected - culled <= np.log1p(REL_BOUND) + 1e-12)
+        exhaustive = copy.copy(m)                        # every component listed everywhere
+        exhaustive.cull_tol, exhaustive._tau, exhaustive._grid = 0.0, 0.0, None
+        np.testing.assert_allclose(exhaustive.score_samples(pts), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_hmgm_backs_off_newton_steps_that_lower_q():
+    """Narrow widths on wide clusters make full Newton steps overshoot: those components are
+    backed off (checked by the next E-step) and the model score still never decreases."""
+    rng = np.random.default_rng(0)
+    centres = rng.uniform(0, 3, (8, 3))
+    X = np.concatenate([rng.normal(c, 0.08 + 0.1 * rng.random(3), (400, 3)) for c in centres])
+    model = HMGM(30, 0.005, 0.001, max_iter=40, tol=0, random_state=0).fit(X)
+    assert model.n_backoffs_ > 0
+    assert np.all(np.diff(model.trace_) >= -1e-9)
+    assert model.trace_[-1] == pytest.approx(model.score(X), rel=1e-12)
+
+
 def test_log_likelihood_sum_is_eq12_per_particle(truth):
     model, X = truth
     P = X[:600].reshape(4, 150, 3) + np.array([0.0, 0.01, 0.5, 3.0])[:, None, None]

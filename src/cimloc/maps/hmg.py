@@ -140,6 +140,12 @@ def gaussian_like_exponent_inv_nb(d, inv_sigma, alpha):
 
 
 @njit(cache=True, inline="always")
+def _exp_below(g, m):
+    """``exp(g - m)`` for ``g <= m``; exactly 1, without the call, at the maximum ``g == m``."""
+    return 1.0 if g == m else np.exp(g - m)
+
+
+@njit(cache=True, inline="always")
 def log_hmg3_nb(d0, d1, d2, s0, s1, s2, a0, a1, a2):
     """Compiled scalar log of eq. 11 without ``I0``: ``-log sum_a exp(g(d_a))``.
 
@@ -150,7 +156,7 @@ def log_hmg3_nb(d0, d1, d2, s0, s1, s2, a0, a1, a2):
     g1 = gaussian_like_exponent_nb(d1, s1, a1)
     g2 = gaussian_like_exponent_nb(d2, s2, a2)
     m = max(g0, max(g1, g2))
-    return -(m + np.log(np.exp(g0 - m) + np.exp(g1 - m) + np.exp(g2 - m)))
+    return -(m + np.log(_exp_below(g0, m) + _exp_below(g1, m) + _exp_below(g2, m)))
 
 
 def widths_from_device(sigma_V, alpha_V, scale_V_per_m):

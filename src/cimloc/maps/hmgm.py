@@ -160,6 +160,7 @@ class HMGM(MixtureModel):
 
     def _init_from_means(self, X, w, means) -> None:
         self.n_backoffs_ = 0
+        self._proposal = None
         self.means_ = np.ascontiguousarray(means, dtype=np.float64)
         labels = kernels.nearest_labels(X, self.means_)
         counts = np.bincount(labels, weights=w, minlength=self.n_components)
@@ -175,12 +176,37 @@ class HMGM(MixtureModel):
 
     # ------------------------------------------------------------------ EM
     def _em_pass(self, X, w, grid):
-        loglik, stats, self._pair_j, self._pair_wr = kernels.hmgm_em_pass(
-            X, w, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays,
-            kernels.n_chunks_for(X.shape[0]))
+        """E-step; it also checks the previous M-step's means (see :meth:`_m_step`).
+
+        A component whose new mean lowered ``Q_j`` (summed over the previous pass's pairs,
+        column 11 of the statistics, against the previous pass's value, column 10) is
+        moved to the best of the back-off fractions of its step and its old mean
+        (:meth:`_back_off`), and the E-step is redone at the corrected means.
+        """
+        prop, self._proposal = self._proposal, None
+        n_chunks = kernels.n_chunks_for(X.shape[0])
+        none_j, none_wr = np.zeros((0, kernels.N_PAIRS), np.int32), np.zeros((0, kernels.N_PAIRS))
+        prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else (none_j, none_wr)
+        out = kernels.hmgm_em_pass(X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc,
+                                   *grid.arrays, n_chunks, *prev)
+        if prop is not None:
+            back = prop["good"] & (out[1][:, 11] < prop["q0"])
+            if back.any():
+                self.n_backoffs_ += int(back.sum())
+                self.means_ = self._back_off(prop, back, X)
+                out = kernels.hmgm_em_pass(X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc,
+                                           *self._current_grid().arrays, n_chunks, none_j, none_wr)
+        loglik, stats, self._pair_j, self._pair_wr = out
         return loglik, stats
 
     def _m_step(self, stats: np.ndarray, mean_w: float, X: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Weights in closed form; every mean moved by its (clipped) Newton step.
+
+        The step is checked by the next E-step (:meth:`_em_pass`), which has the new
+        means' eq. 11 values at hand: ``Q_j`` at the new mean against ``Q_j`` at the old one,
+        both over this E-step's kept pairs.  Only components whose ``Q_j`` fell are backed
+        off, so no ``Q_j`` decreases.
+        """
         n_j = stats[:, 0]
         bad = np.flatnonzero(n_j < 1e-3 * mean_w)
         grad = stats[:, 1:4]
@@ -196,39 +222,29 @@ class HMGM(MixtureModel):
         step = np.clip(step, -self._step_cap, self._step_cap)
         good = n_j >= 1e-3 * mean_w
         step[~good] = 0.0
-        self.means_ = self._line_search(step, stats[:, 10], good, X)
+        self._proposal = {"means": self.means_.copy(), "step": step, "good": good, "q0": stats[:, 10].copy(),
+                          "pair_j": self._pair_j, "pair_wr": self._pair_wr}
+        full = np.clip(self.means_ + step, self.bounds_[0], self.bounds_[1])
+        self.means_ = np.ascontiguousarray(np.where(good[:, None], full, self.means_))
         self.weights_ = np.where(good, n_j, 0.0) / n_j[good].sum()
         self._update_logc()
         return bad
 
-    def _line_search(self, step: np.ndarray, q0: np.ndarray, good: np.ndarray, X: np.ndarray) -> np.ndarray:
-        """New means: the full Newton step where it does not decrease ``Q_j``, else the best back-off.
+    def _back_off(self, prop: dict, back: np.ndarray, X: np.ndarray) -> np.ndarray:
+        """Means of the components ``back`` whose full Newton step lowered ``Q_j``.
 
-        ``Q_j`` is summed over the E-step's kept pairs (:func:`~cimloc.maps.kernels.hmgm_q_pairs`);
-        ``q0`` is its value at the current means, summed by the E-step over the same pairs.
-        The full step (clipped to the bounding box) is evaluated for every component; only
-        where it lowers ``Q_j`` are the fractions ``_BACKOFF`` of the step evaluated, and the
-        best of them and of the current mean (fraction 0) is kept.  So no ``Q_j`` decreases.
+        ``Q_j`` is evaluated over the proposing E-step's kept pairs
+        (:func:`~cimloc.maps.kernels.hmgm_q_pairs`) at the fractions ``_BACKOFF`` of the step;
+        the best of them and of the old mean (fraction 0, value ``prop["q0"]``) is kept.
         """
-        lo, hi = self.bounds_
-        n_chunks = kernels.n_chunks_for(X.shape[0])
-        full = np.clip(self.means_ + step, lo, hi)
-        with kernels.threads_for(X.shape[0] * self.n_components):
-            q1 = kernels.hmgm_q_pairs(X, self._pair_j, self._pair_wr, self._sig, self._alp,
-                                      np.ascontiguousarray(full[None]), good, n_chunks)[:, 0]
-        take = ~good | (q1 >= q0)
-        means = np.where(take[:, None], full, self.means_)
-        back = ~take
-        if back.any():
-            trials = np.clip(self.means_[None] + _BACKOFF[:, None, None] * step[None], lo, hi)
-            with kernels.threads_for(X.shape[0] * self.n_components):
-                q = kernels.hmgm_q_pairs(X, self._pair_j, self._pair_wr, self._sig, self._alp,
-                                         np.ascontiguousarray(trials), back, n_chunks)
-            best = np.argmax(np.concatenate([q0[:, None], q], axis=1), axis=1)
-            move = back & (best > 0)
-            idx = np.flatnonzero(move)
-            means[idx] = trials[best[idx] - 1, idx]
-        self.n_backoffs_ += int(back.sum())
+        old, step = prop["means"], prop["step"]
+        trials = np.clip(old[None] + _BACKOFF[:, None, None] * step[None], self.bounds_[0], self.bounds_[1])
+        q = kernels.hmgm_q_pairs(X, prop["pair_j"], prop["pair_wr"], self._sig, self._alp,
+                                 np.ascontiguousarray(trials), back, kernels.n_chunks_for(X.shape[0]))
+        best = np.argmax(np.concatenate([prop["q0"][:, None], q], axis=1), axis=1)
+        means = self.means_.copy()
+        idx = np.flatnonzero(back)
+        means[idx] = np.where((best[idx] > 0)[:, None], trials[np.maximum(best[idx] - 1, 0), idx], old[idx])
         return np.ascontiguousarray(means)
 
     def _reseed(self, bad, X, loglik, rng) -> None:

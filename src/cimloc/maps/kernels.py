@@ -36,7 +36,7 @@ N_PAIRS = 8
 PAIR_R_MIN = 1e-8
 SKIP = 36.04  # e^-36.04 = 2.2e-16: terms this far below the largest change no float sum
 N_STATS = 10  # [sum w r, 3 first-order terms, 6 second-order terms (xx, yy, zz, xy, xz, yz)]
-N_HMGM_STATS = 11  # N_STATS and the M-step objective at the current means over the kept pairs
+N_HMGM_STATS = 12  # N_STATS, then the M-step objective at the current means over this pass's and the previous pass's pairs
 N_AUX = 7  # per evaluated HMGM term: axis softmax (3), 1 / (alpha + |d|) (3), responsibility
 LOG3 = float(np.log(3.0))
 _FMAX = float(np.finfo(np.float64).max)
@@ -68,6 +68,16 @@ def _lse_buf(buf, k, mx):
 
 
 @njit(cache=True, inline="always")
+def _axis_exp(g, gm):
+    """``exp(g - gm)`` for ``g <= gm``: exactly 1 at the maximum, 0 below ``-SKIP``, no call there."""
+    if g == gm:
+        return 1.0
+    if g - gm > -SKIP:
+        return np.exp(g - gm)
+    return 0.0
+
+
+@njit(cache=True, inline="always")
 def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save):
     """Log weighted component densities of one point; returns ``(log p(x), k)``.
 
@@ -77,16 +87,17 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
        ``ub_j = logc_j - max_a (|d_a| - alpha_a) / sigma_a`` bounds ``log lambda_j f_j`` from
        above, ``logc_j - log 3 - max_a |d_a| / sigma_a`` from below; ``L`` is the largest
        lower bound, so the largest term is at least ``L``;
-    2. eq. 11 exactly only for the candidates with ``ub_j >= L - SKIP``: every other term
-       is below ``e^-SKIP = 2.3e-16`` times the largest and is dropped, the same terms
-       the log-sum-exp drops (the candidate with the largest lower bound is always kept).
+    2. eq. 11 only for the candidates with ``ub_j >= L - SKIP`` (every other term is below
+       ``e^-SKIP = 2.3e-16`` times the largest; the candidate with the largest lower bound
+       is always kept), as ``log lambda_j f_j = u_j - log e_j`` with ``u_j = logc_j - max_a g_a``
+       and ``e_j = sum_a exp(g_a - max_a g_a)`` in ``[1, 3]``.
 
-    The ``k`` evaluated terms go to ``buf[:k]`` with their components in ``keep[:k]``.
-    A term whose bound ``logc_j - max_a g_a`` (``log_hmg <= -max_a g_a``) is already
-    ``SKIP`` below the best so far is stored with that bound, its exponentials skipped.
-    With ``save``, ``aux[t]`` receives what the M-step statistics reuse: the axis
-    softmax ``p_a = exp(g_a) / sum_b exp(g_b)`` (0:3), ``1 / (alpha_a + |d_a|)`` (3:6) and
-    ``r_t = exp(buf[t] - log p)`` (6), the term's responsibility.
+    The log-sum-exp is taken around ``U = max_j u_j`` as ``U + log sum_j exp(u_j - U) / e_j``
+    (one log per point); terms with ``u_j < U - SKIP`` (below ``3 e^-SKIP`` of the largest)
+    are dropped without their exponentials.  ``buf[t] = (u, e)`` for the ``k`` evaluated
+    terms, their components in ``keep[:k]``.  With ``save``, ``aux[t]`` receives what the
+    M-step statistics reuse: the axis softmax ``exp(g_a - max g) / e`` (0:3),
+    ``1 / (alpha_a + |d_a|)`` (3:6) and the responsibility ``r_t`` (6).
     """
     big = -np.inf
     for t in range(lo, hi):
@@ -97,30 +108,30 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
         far = min(max(a0 * inv_sig[j, 0], max(a1 * inv_sig[j, 1], a2 * inv_sig[j, 2])), _FMAX)
         near = min(max((a0 - alp[j, 0]) * inv_sig[j, 0],
                        max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2])), _FMAX)
-        buf[t - lo] = logc[j] - near
+        buf[t - lo, 0] = logc[j] - near
         lb = (logc[j] - LOG3) - far
         if lb > big:
             big = lb
     cut = big - SKIP
-    mx = -np.inf
+    top = -np.inf
     k = 0
     for t in range(lo, hi):
-        if buf[t - lo] < cut:
+        if buf[t - lo, 0] < cut:
             continue
         j = cand[t]
         g0, i0 = gaussian_like_exponent_inv_nb(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
         g1, i1 = gaussian_like_exponent_inv_nb(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
         g2, i2 = gaussian_like_exponent_inv_nb(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
         gm = max(g0, max(g1, g2))
-        v = logc[j] - gm
-        if v > mx - SKIP:
-            e0 = np.exp(g0 - gm) if g0 - gm > -SKIP else 0.0
-            e1 = np.exp(g1 - gm) if g1 - gm > -SKIP else 0.0
-            e2 = np.exp(g2 - gm) if g2 - gm > -SKIP else 0.0
-            e = e0 + e1 + e2
-            v -= np.log(e)          # eq. 11: -(max g + log sum_a exp(g_a - max g))
-            if v > mx:
-                mx = v
+        u = logc[j] - gm
+        e = 0.0
+        if u > top - SKIP:          # else dropped below: no exponentials
+            if u > top:
+                top = u
+            e0 = _axis_exp(g0, gm)
+            e1 = _axis_exp(g1, gm)
+            e2 = _axis_exp(g2, gm)
+            e = e0 + e1 + e2        # eq. 11: log_hmg = -(max g + log e)
             if save:
                 ie = 1.0 / e
                 aux[k, 0] = e0 * ie
@@ -129,24 +140,22 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
                 aux[k, 3] = i0
                 aux[k, 4] = i1
                 aux[k, 5] = i2
-        buf[k] = v                  # k <= t - lo: the bound there has been read
+        buf[k, 0] = u               # k <= t - lo: the bound there has been read
+        buf[k, 1] = e
         keep[k] = j
         k += 1
     ssum = 0.0
     for t in range(k):
-        dv = buf[t] - mx
-        if dv > -SKIP:
-            ex = np.exp(dv)
-            ssum += ex
-        else:
-            ex = 0.0
+        du = buf[t, 0] - top
+        ex = np.exp(du) / buf[t, 1] if du > -SKIP else 0.0
+        ssum += ex
         if save:
             aux[t, 6] = ex
     if save:
         inv = 1.0 / ssum
         for t in range(k):
             aux[t, 6] *= inv
-    return mx + np.log(ssum), k
+    return top + np.log(ssum), k
 
 
 @njit(cache=True, inline="always")
@@ -229,7 +238,7 @@ def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, sta
     m = means.shape[0]
     n_chunks = max(1, min(n // 256, 64))
     for c in prange(n_chunks):
-        buf = np.empty(m)
+        buf = np.empty((m, 2))
         keep = np.empty(m, np.int32)
         aux = np.empty((1, N_AUX))
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
@@ -261,7 +270,7 @@ def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims
     out = np.empty(k_n)
     m = means.shape[0]
     for k in prange(k_n):
-        buf = np.empty(m)
+        buf = np.empty((m, 2))
         keep = np.empty(m, np.int32)
         aux = np.empty((1, N_AUX))
         acc = 0.0
@@ -293,8 +302,8 @@ def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, st
 
 
 @njit(cache=True, parallel=True)
-def hmgm_em_pass(X, sw, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items,
-                 log_floor, n_chunks):
+def hmgm_em_pass(X, sw, means, sig, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items,
+                 log_floor, n_chunks, prev_j, prev_wr):
     """One E-step of HMGM EM with the statistics of one Newton step for every mean.
 
     For ``log f_j = -LSE_a g_a(x_a - mu_ja) - log Z_j`` (eq. 11 normalized) the gradient
@@ -303,25 +312,30 @@ def hmgm_em_pass(X, sw, means, alp, inv_sig, logc, origin, inv_cell, dims, start
     accumulated weighted by ``w_i r_ij``.
 
     It also keeps, per point, up to ``N_PAIRS`` (component, ``w r``) pairs with
-    ``r >= PAIR_R_MIN`` for the line search of :func:`hmgm_q_pairs`, and sums over exactly
-    these pairs the M-step objective at the current means, ``Q_j(mu_j) = sum w r log_hmg``
-    (the step-0 value of the line search, taken from the E-step's own eq. 11 values).
+    ``r >= PAIR_R_MIN`` (the largest ones when there are more), and sums the M-step
+    objective ``Q_j(mu_j) = sum w r log_hmg`` at the current means over them (column 10:
+    the objective the next M-step must not lower) and over the previous pass's pairs
+    ``prev_j, prev_wr`` (column 11: the previous M-step's objective at its new means, for
+    its check; ``prev_j`` of shape (0, N_PAIRS) when there is none).  Both come from
+    this pass's own eq. 11 values, or :func:`~cimloc.maps.hmg.log_hmg3_nb` for a previous
+    pair whose component this pass dropped.
 
     Returns
     -------
     loglik : (N,) per-point log-density at the current parameters
-    stats : (M, 11) ``[sum w r, gradient (3), Hessian (xx, yy, zz, xy, xz, yz), Q_j(mu_j)]``
+    stats : (M, 12) ``[sum w r, gradient (3), Hessian (xx, yy, zz, xy, xz, yz), Q_j, Q_j over prev pairs]``
     pair_j : (N, N_PAIRS) int32 component indices (-1 = empty slot)
     pair_wr : (N, N_PAIRS) float64 ``w_i r_ij``
     """
     n = X.shape[0]
     m = means.shape[0]
+    check = prev_j.shape[0] == n
     loglik = np.empty(n)
-    pair_j = np.full((n, N_PAIRS), -1, np.int32)
-    pair_wr = np.zeros((n, N_PAIRS))
+    pair_j = np.empty((n, N_PAIRS), np.int32)
+    pair_wr = np.empty((n, N_PAIRS))
     acc = np.zeros((n_chunks, m, N_HMGM_STATS))
     for c in prange(n_chunks):
-        buf = np.empty(m)
+        buf = np.empty((m, 2))
         keep = np.empty(m, np.int32)
         aux = np.empty((m, N_AUX))
         a = acc[c]
@@ -340,11 +354,19 @@ def hmgm_em_pass(X, sw, means, alp, inv_sig, logc, origin, inv_cell, dims, start
                     continue
                 j = keep[t]
                 wr = w * r
-                if r >= PAIR_R_MIN and slot < N_PAIRS:
-                    pair_j[i, slot] = j
-                    pair_wr[i, slot] = wr
-                    slot += 1
-                    a[j, 10] += wr * (buf[t] - logc[j])
+                if r >= PAIR_R_MIN:
+                    if slot < N_PAIRS:
+                        pair_j[i, slot] = t
+                        pair_wr[i, slot] = wr
+                        slot += 1
+                    else:           # full: replace the smallest kept pair if this one is larger
+                        low = 0
+                        for q in range(1, N_PAIRS):
+                            if pair_wr[i, q] < pair_wr[i, low]:
+                                low = q
+                        if wr > pair_wr[i, low]:
+                            pair_j[i, low] = t
+                            pair_wr[i, low] = wr
                 gp0, gpp0 = _g_derivs(x0 - means[j, 0], aux[t, 3], inv_sig[j, 0], alp[j, 0])
                 gp1, gpp1 = _g_derivs(x1 - means[j, 1], aux[t, 4], inv_sig[j, 1], alp[j, 1])
                 gp2, gpp2 = _g_derivs(x2 - means[j, 2], aux[t, 5], inv_sig[j, 2], alp[j, 2])
@@ -364,6 +386,31 @@ def hmgm_em_pass(X, sw, means, alp, inv_sig, logc, origin, inv_cell, dims, start
                 a[j, 7] += wr * q0 * q1
                 a[j, 8] += wr * q0 * q2
                 a[j, 9] += wr * q1 * q2
+            for q in range(slot):   # slots held term positions t: turn them into components
+                t = pair_j[i, q]
+                j = keep[t]
+                pair_j[i, q] = j
+                a[j, 10] += pair_wr[i, q] * ((buf[t, 0] - logc[j]) - np.log(buf[t, 1]))
+            for q in range(slot, N_PAIRS):
+                pair_j[i, q] = -1
+                pair_wr[i, q] = 0.0
+            if check:
+                for q in range(N_PAIRS):
+                    j = prev_j[i, q]
+                    if j < 0:
+                        break
+                    lh = 0.0
+                    found = False
+                    for t in range(k):
+                        if keep[t] == j:
+                            found = buf[t, 1] > 0.0
+                            if found:
+                                lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
+                            break
+                    if not found:
+                        lh = log_hmg3_nb(x0 - means[j, 0], x1 - means[j, 1], x2 - means[j, 2], sig[j, 0],
+                                         sig[j, 1], sig[j, 2], alp[j, 0], alp[j, 1], alp[j, 2])
+                    a[j, 11] += prev_wr[i, q] * lh
     return loglik, acc.sum(axis=0), pair_j, pair_wr
 
 
