@@ -44,6 +44,13 @@ BANK_DAC_BITS = 6
 COLUMNS_PER_COMPONENT = 2
 #: Default number of components of a map fitted for localization.
 DEFAULT_COMPONENTS = 512
+#: GMM baseline: covariance floor added to every component (m^2), a standard deviation of at
+#: least 1 cm along every axis, the depth noise of a Kinect at about 2 m.  With scikit-learn's
+#: 1e-6 (1 mm) a component fitted on a flat patch of 40 points is a few mm thin, and the
+#: filter's likelihood punishes the sensor's own noise: on scene 03 (local, 100 particles,
+#: 512 components) the ATE is 0.062 m with 1e-6 and 0.040 / 0.041 / 0.041 m (seeds 0, 1, 2)
+#: with 1e-4 (0.041 m with 4e-4).
+GMM_REG_COVAR_M2 = 1e-4
 
 
 class PipelineError(InputError):
@@ -129,7 +136,8 @@ def fit_map(points: np.ndarray, model: str = "hmgm", *, n_components: int = DEFA
     pts = np.asarray(points, dtype=np.float64)
     n = int(min(n_components, max(1, pts.shape[0] // 4)))
     if model == "gmm":
-        gmm = maps.GMM(n_components=n, covariance_type="full", max_iter=max_iter, random_state=seed)
+        gmm = maps.GMM(n_components=n, covariance_type="full", max_iter=max_iter, reg_covar=GMM_REG_COVAR_M2,
+                       random_state=seed)
         return gmm.fit(pts, desc=desc)
     _check(cim_mode, CIM_MODES, "cim_mode")
     if cim_mode == "paper":
