@@ -95,3 +95,13 @@ def test_cim_mode_banked_runs_the_physically_consistent_array():
     with pytest.raises(StudyError, match="cim_mode"):
         execute_cell(Sweep(kind="precision", grid={"param": ("dac",), "bits": (4,)},
                            scenes=("synthetic",), settings=dict(TINY, cim_mode="digital")).cells()[0])
+
+
+def test_global_and_banks_cells_use_the_localize_layers_settings():
+    g = Sweep(kind="precision", grid={"param": ("dac",), "bits": (6,)}, scenes=("synthetic",),
+              modes=("global",), settings=TINY).cells()[0]
+    rg = execute_cell(g)[0]
+    assert np.isfinite(rg["ate_rmse_m"]) and rg["frames"] == 3
+    b = _cells("banks", {"tile_m": (0.5,)})[0]
+    rb = execute_cell(b)[0]
+    assert rb["dac_bits"] == 6 and rb["n_banks"] > 1 and rb["cim_mode"] == "banked"

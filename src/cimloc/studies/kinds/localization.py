@@ -174,11 +174,11 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
                                gravity_world=sd.gravity_world)
         config = FilterConfig(n_pixels=int(setting(cell, "pixels")))
     else:
+        # the localize layer's global settings (KLD-adaptive count, pixel budget, adaptive
+        # tempering, roughening): without the last two the set does not survive its first frames
         k = int(setting(cell, "global_particles"))
         settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world)
-        config = FilterConfig(n_pixels=int(setting(cell, "pixels")), kld=True,
-                              pixel_budget=int(setting(cell, "particles")) * int(setting(cell, "pixels")),
-                              kld_n_max=k, kld_n_min=min(k, int(setting(cell, "particles"))))
+        config = FilterConfig.for_global(k, int(setting(cell, "pixels")))
     free = FreeSpace(sd.bounds, map_points)
     t0 = time.perf_counter()
     run = localize_sequence(sd.sequence, backend, settings=settings, config=config, seed=cell.trial_seed,
@@ -296,14 +296,21 @@ def _tile(value) -> float:
 
 
 def banks_cell(cell: Cell) -> list[dict[str, Any]]:
-    """The banked, physically consistent array with tiles of ``tile_m`` (``whole`` = one bank)."""
+    """The banked, physically consistent array with tiles of ``tile_m`` (``whole`` = one bank).
+
+    The DACs have the banked mode's :data:`cimloc.localize.pipeline.BANK_DAC_BITS` bits at
+    every tile size (8-bit tables for hundreds of 0.25 m tiles exceed the lookup-table cap).
+    """
+    from cimloc.localize.pipeline import BANK_DAC_BITS
+
     sd = _scene(cell)
     tile = _tile(cell.params["tile_m"])
     comps = int(setting(cell, "components"))
     model, _ = _map(cell, "hmgm", comps, ("device", tile))
     cfg = cim_config(str(setting(cell, "preset")), tile_m=tile, bounds=sd.bounds,
-                     columns=max(int(setting(cell, "columns")), comps))
+                     columns=max(int(setting(cell, "columns")), comps), dac_bits=BANK_DAC_BITS)
     row = _cim_row(cell, model, cfg, sd)
+    row["dac_bits"] = float(cfg.dac.bits)
     row["tile_size_m"] = tile if tile > 0 else float(np.max(sd.bounds[1] - sd.bounds[0]))
     return [row]
 
