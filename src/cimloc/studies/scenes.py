@@ -44,6 +44,11 @@ class SceneData:
     bounds : (2, 3) array, metres
     gravity_world : (3,) tuple
         Gravity direction in the map frame (for the global mode's IMU prior).
+    odometry : bool
+        Whether the filter gets noisy odometry ``u_t`` (eq. 4a's control input, simulated
+        from the ground-truth increments): on for the procedural drone flight (up to about
+        1 m/s, faster than a random walk follows, as in the localize layer's procedural
+        tests), off for the recorded hand-held trajectories.
     """
 
     name: str
@@ -51,6 +56,7 @@ class SceneData:
     map_points: np.ndarray
     bounds: np.ndarray
     gravity_world: tuple
+    odometry: bool = False
 
 
 def _bounds(points: np.ndarray) -> np.ndarray:
@@ -85,7 +91,7 @@ def load_scene(spec: str, frames: int, image_scale: float = 0.25, noise: str = "
         seq = scene.sequence(sl, noise=_noise(noise), seed=noise_seed)
         pts = np.asarray(scene.cloud.points, dtype=np.float64)
         gravity = tuple(float(g) for g in getattr(scene, "gravity_world", (0.0, 0.0, -1.0)))
-        return SceneData(spec, seq, pts, np.asarray(scene.bounds, dtype=np.float64), gravity)
+        return SceneData(spec, seq, pts, np.asarray(scene.bounds, dtype=np.float64), gravity, odometry=True)
     m = re.fullmatch(r"scene(\d\d)", spec)
     if m:
         from cimloc.paths import shared_data_dir

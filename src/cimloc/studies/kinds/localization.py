@@ -171,13 +171,14 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
 
     if cell.mode == "local":
         settings = RunSettings(mode="local", n_particles=int(setting(cell, "particles")),
-                               gravity_world=sd.gravity_world)
+                               gravity_world=sd.gravity_world, odometry=sd.odometry)
         config = FilterConfig(n_pixels=int(setting(cell, "pixels")))
     else:
         # the localize layer's global settings (KLD-adaptive count, pixel budget, adaptive
         # tempering, roughening): without the last two the set does not survive its first frames
         k = int(setting(cell, "global_particles"))
-        settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world)
+        settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world,
+                               odometry=sd.odometry)
         config = FilterConfig.for_global(k, int(setting(cell, "pixels")))
     free = FreeSpace(sd.bounds, map_points)
     t0 = time.perf_counter()
@@ -189,6 +190,7 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
     out = {k: (np.nan if m.get(k) is None else float(m[k])) for k in keys}
     out["run_s"] = time.perf_counter() - t0
     out["backend"] = run.backend
+    out["odometry"] = float(sd.odometry)
     return out
 
 
