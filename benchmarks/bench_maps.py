@@ -6,10 +6,16 @@ weights/covariances for both implementations.  scikit-learn's full 50-iteration 
 takes minutes on a 2-core machine, so it is timed for ``SK_ITERS`` iterations and its
 time scaled per iteration to 50 (said in each row's params); the model scores are
 compared after the same ``SK_ITERS`` iterations.
+
+Our GMM and HMGM fits (the same points, components, initial means and iterations) run
+alternately ``FIT_REPEATS`` times and each is timed by its median, so that a load change on
+the shared machine hits both; each row carries the one-minute load average, the single
+times and the process CPU seconds.
 """
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
 
@@ -18,6 +24,7 @@ import numpy as np
 from benchmarks.harness import median_time, row
 
 N_POINTS, N_COMP, ITERS, SK_ITERS = 100_000, 256, 50, 5
+FIT_REPEATS = 3
 SIGMA, ALPHA = 0.0125, 0.05   # HMGM widths (m): e^-2 half-width 5 cm, shape ratio of the 0.6 V card
 
 
@@ -34,6 +41,20 @@ def _once(fn):
     t0 = time.perf_counter()
     out = fn()
     return time.perf_counter() - t0, out
+
+
+def _alternating(fns: dict, repeats: int):
+    """Run the callables of ``fns`` in turn ``repeats`` times: per name (median s, times, CPU s, last result)."""
+    times = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    out = {}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            c0 = time.process_time()
+            dt, out[k] = _once(fn)
+            cpu[k].append(time.process_time() - c0)
+            times[k].append(dt)
+    return {k: (float(np.median(times[k])), times[k], cpu[k], out[k]) for k in fns}
 
 
 def rows() -> list[dict]:
@@ -57,7 +78,13 @@ def rows() -> list[dict]:
                                    means_init=mu0, precisions_init=np.linalg.inv(c0)).fit(X)
 
     out = []
-    gmm_s, gmm = _once(lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0).fit(X))
+    load0 = os.getloadavg()[0]
+    fits = _alternating({"gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0).fit(X),
+                         "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0).fit(X)},
+                        FIT_REPEATS)
+    load_fits = os.getloadavg()[0]
+    gmm_s, gmm_times, gmm_cpu, gmm = fits["gmm"]
+    hmgm_s, hmgm_times, hmgm_cpu, hmgm = fits["hmgm"]
     sk_s, sk_model = _once(lambda: sk(SK_ITERS))
     ours_short = GMM(N_COMP, "full", max_iter=SK_ITERS, tol=0, init=means0).fit(X)
     s_ours, s_sk = ours_short.score(X), sk_model.score(X)
@@ -66,24 +93,26 @@ def rows() -> list[dict]:
                    sklearn_timed_iterations=SK_ITERS, sklearn_time_scaled_per_iteration=True,
                    sklearn_measured_s=sk_s, score_ours_at_5=s_ours, score_sklearn_at_5=s_sk,
                    score_rel_diff=abs(s_ours - s_sk) / abs(s_sk), score_ours_at_50=float(gmm.trace_[-1]),
-                   target="ratio >= 10 and score_rel_diff <= 0.01", repeats=1))
-
-    hmgm_s, hmgm = _once(lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0).fit(X))
+                   load_avg_1min=os.getloadavg()[0], ours_times_s=gmm_times,
+                   target="ratio >= 10 and score_rel_diff <= 0.01", repeats=FIT_REPEATS))
     out.append(row("hmgm_fit_100k_256", hmgm_s, "cimloc GMM(full), same data and iterations", gmm_s,
                    n_points=N_POINTS, n_components=N_COMP, iterations=ITERS, sigma_m=SIGMA, alpha_m=ALPHA,
                    score_hmgm=float(hmgm.trace_[-1]), score_gmm=float(gmm.trace_[-1]),
-                   target="ratio >= 1", repeats=1))
+                   hmgm_times_s=hmgm_times, gmm_times_s=gmm_times, hmgm_cpu_s=hmgm_cpu, gmm_cpu_s=gmm_cpu,
+                   cpu_ratio=float(np.median(gmm_cpu) / np.median(hmgm_cpu)), hmgm_backoffs=int(hmgm.n_backoffs_),
+                   load_avg_1min_before=load0, load_avg_1min_after=load_fits,
+                   target="ratio >= 1", repeats=FIT_REPEATS, alternated=True))
 
     pc = N_POINTS * N_COMP
     ours_ss = median_time(lambda: gmm.score_samples(X), repeats=5)
     sk_ss = median_time(lambda: sk_model.score_samples(X), repeats=3)
     out.append(row("gmm_score_samples_100k_256", ours_ss, "sklearn GaussianMixture.score_samples", sk_ss,
                    point_components=pc, ours_pc_per_s=pc / ours_ss, sklearn_pc_per_s=pc / sk_ss,
-                   max_abs_diff_vs_sklearn_model=None, target="ratio >= 20", repeats=5))
+                   max_abs_diff_vs_sklearn_model=None, target="ratio >= 20", repeats=5, load_avg_1min=os.getloadavg()[0]))
     hm_ss = median_time(lambda: hmgm.score_samples(X), repeats=5)
     out.append(row("hmgm_score_samples_100k_256", hm_ss, "sklearn GaussianMixture.score_samples", sk_ss,
                    point_components=pc, ours_pc_per_s=pc / hm_ss, sklearn_pc_per_s=pc / sk_ss,
-                   target="ratio >= 20", repeats=5))
+                   target="ratio >= 20", repeats=5, load_avg_1min=os.getloadavg()[0]))
 
     rng = np.random.default_rng(2)
     K, N = 100, 3072
@@ -92,6 +121,6 @@ def rows() -> list[dict]:
     ll_s = median_time(lambda: hmgm.log_likelihood_sum(P), repeats=5)
     gl_s = median_time(lambda: gmm.log_likelihood_sum(P), repeats=5)
     out.append(row("hmgm_log_likelihood_sum_100x3072_256", ll_s, "cimloc GMM log_likelihood_sum", gl_s,
-                   particles=K, points=N, n_components=N_COMP, target="float baseline of localization",
+                   particles=K, points=N, n_components=N_COMP, target="float baseline of localization", load_avg_1min=os.getloadavg()[0],
                    repeats=5))
     return out

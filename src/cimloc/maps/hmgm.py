@@ -161,6 +161,7 @@ class HMGM(MixtureModel):
     def _init_from_means(self, X, w, means) -> None:
         self.n_backoffs_ = 0
         self._proposal = None
+        self._pair_bufs = None      # two (pair_j, pair_wr) buffers the E-steps alternate between
         self.means_ = np.ascontiguousarray(means, dtype=np.float64)
         labels = kernels.nearest_labels(X, self.means_)
         counts = np.bincount(labels, weights=w, minlength=self.n_components)
@@ -184,20 +185,24 @@ class HMGM(MixtureModel):
         (:meth:`_back_off`), and the E-step is redone at the corrected means.
         """
         prop, self._proposal = self._proposal, None
-        n_chunks = kernels.n_chunks_for(X.shape[0])
-        none_j, none_wr = np.zeros((0, kernels.N_PAIRS), np.int32), np.zeros((0, kernels.N_PAIRS))
-        prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else (none_j, none_wr)
+        n, n_chunks = X.shape[0], kernels.n_chunks_for(X.shape[0])
+        if getattr(self, "_pair_bufs", None) is None or self._pair_bufs[0][0].shape[0] != n:
+            self._pair_bufs = [(np.empty((n, kernels.N_PAIRS), np.int32), np.empty((n, kernels.N_PAIRS)))
+                               for _ in range(2)]
+        none = (np.zeros((0, kernels.N_PAIRS), np.int32), np.zeros((0, kernels.N_PAIRS)))
+        prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else none
+        cur = self._pair_bufs[1] if prev[0] is self._pair_bufs[0][0] else self._pair_bufs[0]
         out = kernels.hmgm_em_pass(X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc,
-                                   *grid.arrays, n_chunks, *prev)
+                                   *grid.arrays, n_chunks, *prev, *cur)
         if prop is not None:
             back = prop["good"] & (out[1][:, 11] < prop["q0"])
             if back.any():
                 self.n_backoffs_ += int(back.sum())
                 self.means_ = self._back_off(prop, back, X)
                 out = kernels.hmgm_em_pass(X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc,
-                                           *self._current_grid().arrays, n_chunks, none_j, none_wr)
-        loglik, stats, self._pair_j, self._pair_wr = out
-        return loglik, stats
+                                           *self._current_grid().arrays, n_chunks, *none, *cur)
+        self._pair_j, self._pair_wr = cur
+        return out
 
     def _m_step(self, stats: np.ndarray, mean_w: float, X: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Weights in closed form; every mean moved by its (clipped) Newton step.
