@@ -43,22 +43,29 @@ def precision_section(inputs: Inputs) -> Section:
     plt = _plt()
     t = analysis.precision_table(df)
     params = [p for p in ("mean", "adc", "dac") if p in set(t["param"])]
-    fig, axes = plt.subplots(1, len(params), figsize=(4.2 * len(params), 3.4), squeeze=False)
+    keys = ["scene", "mode", "cim_mode"]
+    series = list(dict.fromkeys(map(tuple, t[keys].to_numpy().tolist())))
+    colour = {k: f"C{i % 10}" for i, k in enumerate(series)}  # one colour per series in every panel
+    fig, axes = plt.subplots(1, len(params), figsize=(4.2 * len(params), 3.6), squeeze=False)
     for ax, param in zip(axes[0], params):
         g = t[t["param"] == param]
         labels = sorted(set(g["bits"]), key=analysis.bits_value)
         xpos = {lab: i for i, lab in enumerate(labels)}
-        for (scene, mode, cim), h in g.groupby(["scene", "mode", "cim_mode"], sort=False):
+        for key, h in g.groupby(keys, sort=False):
             x = [xpos[b] for b in h["bits"]]
             ax.errorbar(x, 100 * h["mean"], yerr=100 * h["std"].fillna(0), marker="o", capsize=3,
-                        linestyle=_STYLE.get(mode, "-"), label=f"{scene} ({mode}, {cim}'s array)")
+                        color=colour[key], linestyle=_STYLE.get(key[1], "-"))
+        if g["mean"].max() > 10 * g["mean"].min() > 0:
+            ax.set_yscale("log")
         ax.set_xticks(range(len(labels)), labels)
         ax.set_xlabel("bits")
         ax.set_ylabel("RMSE of predicted pose (cm)")
         ax.set_title(PARAM_TITLES.get(param, param))
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    fig.tight_layout()
+        ax.grid(alpha=0.3, which="both")
+    handles = [plt.Line2D([], [], color=colour[k], marker="o", linestyle=_STYLE.get(k[1], "-")) for k in series]
+    fig.legend(handles, [f"{sc} ({mo}, {cim}'s array)" for sc, mo, cim in series], fontsize=7,
+               loc="lower center", ncol=min(len(series), 4), frameon=False)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     sec.figures.append(Figure("RMSE against bit width", figure_png(fig),
                               "Mean +- standard deviation over trials; the other two converters "
                               "at the sweep's base setting. fp = floating point."))
