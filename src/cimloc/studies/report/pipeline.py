@@ -73,7 +73,7 @@ def maps_section(inputs: Inputs) -> Section:
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     sec.figures.append(Figure("model score against EM iteration", figure_png(fig),
-                              "eq. 13 after each EM iteration (lower = better fit)."))
+                              "eq. 13 after each EM iteration (mean log-density per point, higher = better fit)."))
     return sec
 
 

@@ -130,12 +130,12 @@ def components_section(inputs: Inputs) -> Section:
         ax.set_ylabel(lab)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    axes[0].set_title("model score (lower = better fit)")
+    axes[0].set_title("model score (higher = better fit)")
     axes[1].set_title("localization accuracy")
     fig.tight_layout()
     sec.figures.append(Figure("Model score and accuracy against components", figure_png(fig),
-                              "Model score as eq. 13 (mean negative log-density of the map's "
-                              "points); accuracy of the particle filter with that map."))
+                              "Model score as eq. 13 read as the paper's text and Fig. 4b do (mean "
+                              "log-density of the map's points, higher is better; cimloc.maps.model_score); accuracy of the particle filter with that map."))
     sec.tables.append(("Means over trials", summarize(df, ["components"], extra_keys=("model",))))
     return sec
 
