@@ -50,16 +50,22 @@ def scene03_sequence(data_dir: str | Path | None = None, *, scale: float = 0.25,
 
 def scene03_run(model, backend: str, *, mode: str = "local", seed: int = 0, n_particles: int | None = None,
                 n_pixels: int = 256, frames: int | None = None, sequence=None, vth_sigma_mV: float = 0.0,
-                weighting: str = "bayesian", out_dir: str | Path | None = None, **config_changes) -> dict:
+                weighting: str = "bayesian", out_dir: str | Path | None = None,
+                columns_per_component: int | None = None, **config_changes) -> dict:
     """One localization run on scene 03; returns the metrics (and writes the run's files to ``out_dir``).
 
     ``model`` is the fitted map (an HMGM for ``hmgm``/``cim``, a GMM for ``gmm``); ``cim``
-    programs it in the mode it was fitted for (paper's or banked).
+    programs it in the mode it was fitted for (paper's or banked), with
+    ``columns_per_component * n_components`` columns when given (else the pipeline's
+    default budget): identical columns of one component average their V_TH offsets.
     """
     from cimloc.localize.run import write_run
 
     seq = sequence if sequence is not None else scene03_sequence(frames=frames)[0]
-    be = build_backend(backend, model, vth_sigma_mV=vth_sigma_mV, seed=seed)
+    columns = None
+    if backend == "cim" and columns_per_component is not None:
+        columns = int(columns_per_component) * int(model.n_components)
+    be = build_backend(backend, model, vth_sigma_mV=vth_sigma_mV, seed=seed, columns=columns)
     K = n_particles or (100 if mode == "local" else 20000)
     cfg = FilterConfig(n_pixels=n_pixels, weighting=weighting) if mode == "local" else FilterConfig.for_global(K, n_pixels)
     if config_changes:
@@ -67,7 +73,8 @@ def scene03_run(model, backend: str, *, mode: str = "local", seed: int = 0, n_pa
     free = FreeSpace(model.bounds_, model.means_)
     run = localize_sequence(seq, be, settings=RunSettings(mode=mode, n_particles=K, gravity_world=SCENE03_GRAVITY),
                             config=cfg, seed=seed, free_space=free, frames=frames, desc=f"scene 03 {backend} {mode}")
-    extra = {"scene": "rgbd-scenes-v2/03", "cim_mode": getattr(be, "cim_mode", None), "vth_sigma_mV": vth_sigma_mV}
+    extra = {"scene": "rgbd-scenes-v2/03", "cim_mode": getattr(be, "cim_mode", None), "vth_sigma_mV": vth_sigma_mV,
+             "cim_columns": getattr(getattr(be, "array", None), "n_columns", None)}
     if out_dir is not None:
         return write_run(run, out_dir, metrics_extra=extra, title=f"scene 03, {backend}, {mode}")
     m = run.metrics()
@@ -106,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--particles", type=int, default=None)
     ap.add_argument("--components", type=int, default=512)
     ap.add_argument("--runs", default="gmm,hmgm,cim-paper,cim-banked")
+    ap.add_argument("--columns-per-component", type=int, default=None,
+                    help="cim runs: columns per map component (default: the pipeline's budget)")
     a = ap.parse_args(argv)
     summary_path = a.out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
@@ -123,10 +132,11 @@ def main(argv: list[str] | None = None) -> int:
             backend, _, cim_mode = name.partition("-")
             model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "paper")
             m = scene03_run(model, backend, mode="local", sequence=seq, frames=a.frames, n_particles=a.particles,
-                            vth_sigma_mV=20.0 if backend == "cim" else 0.0, out_dir=a.out / f"local-{name}")
+                            vth_sigma_mV=20.0 if backend == "cim" else 0.0, out_dir=a.out / f"local-{name}",
+                            columns_per_component=a.columns_per_component)
             summary[f"local-{name}"] = {k: m.get(k) for k in ("ate_rmse_m", "mean_position_error_m",
                                                              "max_position_error_m", "mean_rotation_error_deg",
-                                                             "ms_per_frame", "chip", "cim_mode")}
+                                                             "ms_per_frame", "chip", "cim_mode", "cim_columns")}
             write_json(summary_path, summary)
             print(name, summary[f"local-{name}"], flush=True)
     else:
@@ -137,7 +147,8 @@ def main(argv: list[str] | None = None) -> int:
             model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "paper")
             for seed in range(a.seeds):
                 m = scene03_run(model, backend, mode="global", sequence=seq, frames=frames, seed=seed,
-                                n_particles=a.particles, vth_sigma_mV=20.0 if backend == "cim" else 0.0)
+                                n_particles=a.particles, vth_sigma_mV=20.0 if backend == "cim" else 0.0,
+                                columns_per_component=a.columns_per_component)
                 summary[f"global-{name}-{seed}"] = {k: m.get(k) for k in (
                     "converged_frame", "ate_rmse_converged_m", "particles_first", "particles_last",
                     "ms_per_frame", "chip", "cim_mode")}
