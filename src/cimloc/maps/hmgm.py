@@ -93,7 +93,8 @@ class HMGM(MixtureModel):
     log_norm_ : (M,) log Z_j (log m^3);  bounds_ : (2, 3) bounding box of the training points;
     width_mode : "metres" or "device";  device_ : dict with ``sigma_V``, ``alpha_V``,
     ``scale_V_per_m`` in device mode, else None;  converged_, n_iter_, trace_ (model score
-    after each iteration), initial_score_, n_reseeded_, fit_time_s_.
+    after each iteration), initial_score_, n_reseeded_, fit_time_s_;  n_backoffs_: how many
+    (component, iteration) Newton steps the next E-step found lowering ``Q_j`` and backed off.
     """
 
     _kind = "cimloc.maps.HMGM"
