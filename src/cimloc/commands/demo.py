@@ -75,14 +75,22 @@ def stage_write(ctx: dict) -> list:
     return [("written", f"{out}/sequence (TUM layout), scene_cloud.ply, scene_mesh.ply")]
 
 
-#: Map sizes of the demo (the 20,000-point cloud of a 4-6 m room).
+#: Map sizes of the demo (the 20,000-point cloud of a 4-6 m room).  The GMM has as many
+#: components as the HMGMs: with 128 its furniture was too coarse to tell the room from its
+#: mirror image, and global gmm runs locked onto the pose turned by ~180 degrees (seed 0:
+#: never converged with 128 components, converged at frame 18 with 400).
 DEMO_HMGM_COMPONENTS = 400
-DEMO_GMM_COMPONENTS = 128
+DEMO_GMM_COMPONENTS = 400
 #: Particles of the local runs and at the start of the global ones.
 DEMO_LOCAL_PARTICLES = 100
 DEMO_GLOBAL_PARTICLES = 5000
 #: Device-to-device sigma(V_TH) of the demo's array (the paper finds < 20 mV tolerable, Fig. 11).
 DEMO_VTH_SIGMA_MV = 20.0
+#: Pixels per frame of the local runs and of the global runs once their particle set has
+#: shrunk (the global runs start with ``n_pixels // 8`` per particle, see
+#: ``FilterConfig.for_global``).  With 128 instead of 256 the global cim-banked run of seed
+#: 0 hovered at 0.2 m and never counted as converged; with 256 it converged at frame 14.
+DEMO_PIXELS = 256
 
 
 def stage_map(ctx: dict) -> list:
@@ -160,7 +168,7 @@ def stage_localize(ctx: dict) -> list:
     for mode in ("local", "global"):
         K = DEMO_LOCAL_PARTICLES if mode == "local" else ctx["global_particles"]
         frames = ctx["frames"] if mode == "local" else min(ctx["frames"], ctx["global_frames"])
-        cfg = FilterConfig(n_pixels=256) if mode == "local" else FilterConfig.for_global(K, 128)
+        cfg = FilterConfig(n_pixels=DEMO_PIXELS) if mode == "local" else FilterConfig.for_global(K, DEMO_PIXELS)
         for name, be in backends.items():
             if mode == "global" and name == "cim-paper":
                 continue  # 20 mV of V_TH spread is ~12 cm at the whole room's DAC scale: it cannot relocalize
