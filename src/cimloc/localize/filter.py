@@ -348,10 +348,13 @@ class ParticleFilter:
             if self.monitor is not None:
                 fraction = self.monitor.update(loglik, pts_cam.shape[0], self.particles.log_weights)
             self.weigh(loglik, pts_cam.shape[0])
+            timings["weigh"] = time.perf_counter() - t3
             info.n_pixels = pts_cam.shape[0]
             info.loglik = loglik
+        t_w = time.perf_counter()
         est = estimate_pose(self.particles, updated=updated)
         t4 = time.perf_counter()
+        timings["estimate"] = t4 - t_w
         if updated:
             info.resampled = self.resample()
             if info.resampled and self.monitor is not None:
