@@ -47,7 +47,7 @@ def test_log_domain_is_finite_and_kernels_agree(d, sigma, alpha):
         assert gaussian_like_exponent_nb(d[a], sigma, alpha) == pytest.approx(expected, rel=1e-12)
         g, iden = gaussian_like_exponent_inv_nb(d[a], 1.0 / sigma, alpha)   # reciprocal-width form
         assert g == pytest.approx(expected, rel=1e-12)
-        if alpha + abs(d[a]) > 0:
+        if alpha + abs(d[a]) >= 1e-300:
             assert iden == pytest.approx(1.0 / (alpha + abs(d[a])), rel=1e-15)
 
 

@@ -132,6 +132,12 @@ def test_compiled_scores_match_numpy_eq11_mixture(truth, clusters):
         exhaustive = copy.copy(m)                        # every component listed everywhere
         exhaustive.cull_tol, exhaustive._tau, exhaustive._grid = 0.0, 0.0, None
         np.testing.assert_allclose(exhaustive.score_samples(pts), expected, rtol=1e-12, atol=1e-12)
+    # alpha = 0 (eq. 10 becomes |d| / sigma) with a subnormal offset from a mean
+    kink = HMGM(2, 0.05, 0.0, max_iter=0, init=np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])).fit(
+        np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.5, 0.5, 0.5]]))
+    pts = np.array([[0.0, 0.0, 2.2e-313], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])
+    terms = np.stack([log_hmg(pts, kink.means_[j], 0.05, 0.0) + kink._logc[j] for j in range(2)], axis=1)
+    np.testing.assert_allclose(kink.score_samples(pts), np.logaddexp(terms[:, 0], terms[:, 1]), rtol=1e-12)
 
 
 def test_hmgm_backs_off_newton_steps_that_lower_q():

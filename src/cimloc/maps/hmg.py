@@ -130,11 +130,15 @@ def gaussian_like_exponent_inv_nb(d, inv_sigma, alpha):
     one division is by ``alpha + |d|``, whose reciprocal is returned for the derivatives
     of :func:`cimloc.maps.kernels._g_derivs`.  Equal to :func:`gaussian_like_exponent_nb`
     up to rounding; clipped to the largest float like it; ``(0, 0)`` for ``alpha = d = 0``.
+    Below ``alpha + |d| = 1e-300`` (where the reciprocal could overflow) ``g`` is computed
+    by a division and the reciprocal returned is capped at ``1e300``.
     """
     ad = abs(d)
     den = alpha + ad
     if den <= 0.0:
         return 0.0, 0.0
+    if den < 1e-300:
+        return (ad / den) * (ad * inv_sigma), 1e300
     iden = 1.0 / den
     return min((ad * iden) * (ad * inv_sigma), _FMAX), iden
 
