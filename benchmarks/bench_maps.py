@@ -79,14 +79,17 @@ def rows() -> list[dict]:
 
     out = []
     load0 = os.getloadavg()[0]
-    fits = _alternating({"gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0).fit(X),
-                         "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0).fit(X)},
+    # seeded: re-seeding of emptied components draws from random_state, so the scores repeat
+    fits = _alternating({"gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0,
+                                            random_state=0).fit(X),
+                         "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0,
+                                              random_state=0).fit(X)},
                         FIT_REPEATS)
     load_fits = os.getloadavg()[0]
     gmm_s, gmm_times, gmm_cpu, gmm = fits["gmm"]
     hmgm_s, hmgm_times, hmgm_cpu, hmgm = fits["hmgm"]
     sk_s, sk_model = _once(lambda: sk(SK_ITERS))
-    ours_short = GMM(N_COMP, "full", max_iter=SK_ITERS, tol=0, init=means0).fit(X)
+    ours_short = GMM(N_COMP, "full", max_iter=SK_ITERS, tol=0, init=means0, random_state=0).fit(X)
     s_ours, s_sk = ours_short.score(X), sk_model.score(X)
     out.append(row("gmm_fit_full_100k_256", gmm_s, "sklearn GaussianMixture(full)", sk_s * ITERS / SK_ITERS,
                    n_points=N_POINTS, n_components=N_COMP, iterations=ITERS,
