@@ -140,7 +140,7 @@ def _sigma_claim(inputs: Inputs) -> Claim:
     s = analysis.variability_summary(df)
     s = s[s["scene"] == "all"]
     parts = [f"{r['mode']}, {r['cim_mode']}'s array: up to {r['tolerable_sigma_mV']:g} mV (median RMSE "
-             f"at 0 mV {r['rmse_at_0_m']:.3f} m, {r['trials']} trials per sigma)" for _, r in s.iterrows() if r["tolerable_sigma_mV"] is not None]
+             f"at 0 mV {r['rmse_at_0_m']:.3f} m, {r['trials']} runs per sigma over the scenes)" for _, r in s.iterrows() if r["tolerable_sigma_mV"] is not None]
     vals = [r["tolerable_sigma_mV"] for _, r in s.iterrows() if r["tolerable_sigma_mV"] is not None]
     if not vals:
         return Claim(q, "< 20 mV", "-", "not measured", "the variability sweep lacks sigma = 0")
