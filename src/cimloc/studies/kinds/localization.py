@@ -75,9 +75,12 @@ def fitted_map(scene: str, frames: int, image_scale: float, noise: str, noise_se
     sd = load_scene(scene, frames, image_scale, noise, noise_seed)
     t0 = time.perf_counter()
     if model == "gmm":
+        from cimloc.localize.pipeline import GMM_REG_COVAR_M2
         from cimloc.maps import GMM
 
-        m = GMM(components, covariance_type="full", max_iter=map_iter, random_state=map_seed)
+        # the localize layer's 1 cm covariance floor, so a sweep's GMM is the GMM of cimloc localize
+        m = GMM(components, covariance_type="full", max_iter=map_iter, reg_covar=GMM_REG_COVAR_M2,
+                random_state=map_seed)
     elif widths[0] == "metres":
         m = HMGM(components, sigma=widths[1], alpha=widths[2], max_iter=map_iter, random_state=map_seed)
     else:

@@ -130,7 +130,8 @@ def localization_sections(inputs: Inputs) -> list[Section]:
         ax.set_ylabel("position error (cm)")
         ax.set_yscale("log")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7, ncol=3)
+        if rows:  # no run with trajectories: no legend to draw (matplotlib would warn)
+            ax.legend(fontsize=7, ncol=3)
         fig.tight_layout()
         sec.figures.append(Figure(f"position error of every run on {scene}", figure_png(fig),
                                   "Fig. 8(d): error of the weighted-mean pose against ground truth."))
