@@ -209,6 +209,11 @@ def test_banked_lookup_tables_equal_the_direct_path():
     np.testing.assert_array_equal(lut.codes, direct.codes)
     np.testing.assert_array_equal(lut.dac_clipped, direct.dac_clipped)
     assert (arr._slot_of_bank >= 0).sum() == 6                  # one table per touched bank
+    for bad in (np.nan, np.inf):                                # the banked lookup refuses them too
+        pts_bad = pts.copy()
+        pts_bad[7, 11, 1] = bad
+        with pytest.raises(CimError, match="non-finite"):
+            arr.evaluate(pts_bad, "lut")
     # a cap smaller than the touched banks need is refused, naming the field
     small = program_array(hm, card, cfg.with_overrides({"lut.max_MiB": 0.5}), seed=2)
     with pytest.raises(CimError, match="lut.max_MiB"):
@@ -262,8 +267,13 @@ def test_bad_inputs():
     cfg = load_preset("fgcim45")
     hm = _map(cfg, card, [[0.5, 0.5, 0.5]], [1.0])
     arr = program_array(hm, card, cfg)
-    with pytest.raises(CimError, match="non-finite"):
-        arr.evaluate(np.array([[[np.nan, 0, 0]]]))
+    for bad in (np.nan, np.inf, -np.inf):
+        for axis in range(3):
+            pts = np.full((3, 4, 3), 0.5)
+            pts[1, 2, axis] = bad          # one bad coordinate in the middle particle
+            for path in ("lut", "direct"):
+                with pytest.raises(CimError, match="non-finite"):
+                    arr.evaluate(pts, path)
     with pytest.raises(CimError, match="points"):
         arr.evaluate(np.zeros((2, 3, 2)))
     with pytest.raises(CimError, match="up to 8 bits"):

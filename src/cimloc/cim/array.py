@@ -385,12 +385,15 @@ class ProgrammedArray:
         code_sum = np.empty(K, dtype=np.int64)
         low = np.empty(K, dtype=np.int64)
         high = np.empty(K, dtype=np.int64)
+        nonfinite = np.empty(K, dtype=np.int64)
         with threads_for(K * N, PARALLEL_LOOKUPS, BUSY_PARALLEL_LOOKUPS):
             kernels.lookup_kernel(p, lo, inv_tile, ntiles, max_code, self._tables.reshape(-1),
                                   self._base_of_bank, top, bool(return_codes),
                                   max(1, min(K, 4 * numba.get_num_threads())), codes, code_sum, clipped,
-                                  low, high)
-        _check_finite(p, clipped)
+                                  low, high, nonfinite)
+        if nonfinite.any():
+            raise CimError(f"points contain {int(nonfinite.sum())} points with non-finite coordinates",
+                           field="points")
         return Evaluation(code_sum=code_sum, codes=codes if return_codes else None, currents_A=None,
                           dac_clipped=clipped, adc_low=low, adc_high=high, path="lut")
 

@@ -179,14 +179,17 @@ def touched_banks_kernel(points, lo, inv_tile, ntiles, max_code, n_banks):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code,
-                  want_codes, n_chunks, codes, code_sum, dac_clipped, low_rail, high_rail):
+                  want_codes, n_chunks, codes, code_sum, dac_clipped, low_rail, high_rail, nonfinite):
     """Lookup-table path: DAC-quantize, index the bank's table, sum codes per particle.
 
     ``flat`` is every built table end to end (each in Morton order), ``base_of_bank[b]``
     the offset of bank ``b``'s table (all banks the points touch must be built).  Writes
     ``code_sum (K,)`` (the log-likelihood buffers of Fig. 2), ``dac_clipped (K,)``, the
     counts of codes on the ADC's rails per particle (``low_rail``: 0, ``high_rail``:
-    ``top_code``) and, when ``want_codes``, the per-pixel ``codes (K, N)``.
+    ``top_code``), the points with a non-finite coordinate per particle (``nonfinite``;
+    ``v - v`` is 0 exactly for finite ``v`` and NaN otherwise, so the test costs a few
+    vector operations instead of a second pass over the points) and, when ``want_codes``,
+    the per-pixel ``codes (K, N)``.
 
     Takes the particle filter's ``(K, N, 3)`` C-contiguous points (float32 or float64) as
     they are.  Threaded over chunks of particles, each with its own index row (reused
@@ -204,25 +207,32 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
         for k in range(ch * K // n_chunks, (ch + 1) * K // n_chunks):
             pf = points[k].reshape(3 * N)
             nclip = 0
+            nbad = 0
             if single:
                 b0 = base_of_bank[0]
                 for n in range(N):
-                    c0, k0 = dac_code_nb(np.float64(pf[3 * n]), lo[0], inv_tile[0], max_code)
-                    c1, k1 = dac_code_nb(np.float64(pf[3 * n + 1]), lo[1], inv_tile[1], max_code)
-                    c2, k2 = dac_code_nb(np.float64(pf[3 * n + 2]), lo[2], inv_tile[2], max_code)
+                    x = np.float64(pf[3 * n])
+                    y = np.float64(pf[3 * n + 1])
+                    z = np.float64(pf[3 * n + 2])
+                    c0, k0 = dac_code_nb(x, lo[0], inv_tile[0], max_code)
+                    c1, k1 = dac_code_nb(y, lo[1], inv_tile[1], max_code)
+                    c2, k2 = dac_code_nb(z, lo[2], inv_tile[2], max_code)
                     idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1)
                                    | morton_spread_nb(c2))
                     nclip += k0 | k1 | k2
+                    nbad += ((x - x) + (y - y) + (z - z)) != 0.0
             else:
                 for n in range(N):
-                    t0, c0, k0 = dac_locate_nb(np.float64(pf[3 * n]), lo[0], inv_tile[0], ntiles[0], max_code)
-                    t1, c1, k1 = dac_locate_nb(np.float64(pf[3 * n + 1]), lo[1], inv_tile[1], ntiles[1],
-                                               max_code)
-                    t2, c2, k2 = dac_locate_nb(np.float64(pf[3 * n + 2]), lo[2], inv_tile[2], ntiles[2],
-                                               max_code)
+                    x = np.float64(pf[3 * n])
+                    y = np.float64(pf[3 * n + 1])
+                    z = np.float64(pf[3 * n + 2])
+                    t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
+                    t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
+                    t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
                     idx[n] = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
                         (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
                     nclip += k0 | k1 | k2
+                    nbad += ((x - x) + (y - y) + (z - z)) != 0.0
             if want_codes:
                 for n in range(N):
                     codes[k, n] = flat[idx[n]]
@@ -236,5 +246,6 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
                 nhigh += q == top_code
             code_sum[k] = s
             dac_clipped[k] = nclip
+            nonfinite[k] = nbad
             low_rail[k] = nlow
             high_rail[k] = nhigh
