@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 from cimloc.maps import MapError
 from cimloc.maps.hmg import (gaussian_like_exponent, gaussian_like_exponent_inv_nb, gaussian_like_exponent_nb,
@@ -36,6 +36,8 @@ def test_eq11_is_minus_logsumexp_of_eq10_exponents():
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(-1e300, 1e300, allow_nan=False), min_size=3, max_size=3),
        st.floats(1e-4, 10.0), st.floats(0.0, 10.0))
+@example([0.0, 0.0, 5e-324], 0.5, 0.0)   # subnormal offset, alpha 0: sigma * |d| rounds to 0 (was 0 / 0)
+@example([1e-160, -1e-151, 1e149], 1e-4, 0.0)
 def test_log_domain_is_finite_and_kernels_agree(d, sigma, alpha):
     d = np.array(d)
     val = log_hmg(d, np.zeros(3), sigma, alpha)

@@ -117,8 +117,12 @@ def log_hmg(x, mu, sigma, alpha):
 def gaussian_like_exponent_nb(d, sigma, alpha):
     """Compiled scalar ``g(d) = d^2 / (sigma (alpha + |d|))`` (eq. 10); see :func:`gaussian_like_exponent`."""
     ad = abs(d)
-    if ad < 1e150:  # one division; ad * ad cannot overflow
-        return ad * ad / (sigma * (alpha + ad)) if ad > 0.0 else 0.0
+    if ad == 0.0:
+        return 0.0
+    if 1e-150 < ad < 1e150:  # one division; ad * ad neither overflows nor underflows
+        return ad * ad / (sigma * (alpha + ad))
+    # two divisions, each finite: ad / (alpha + ad) <= 1, and for a subnormal ad with
+    # alpha = 0 the one-division form would be 0 / 0 (sigma * ad rounds to 0)
     return min((ad / sigma) * (ad / (alpha + ad)), _FMAX)
 
 
