@@ -3,10 +3,10 @@
 Waking the other threads of a numba parallel region costs more than small inputs take,
 most of all on a busy 2-core machine (joining waits up to a scheduler tick, ~4 ms), so
 each caller runs small work on one thread and large work on all of them.  A caller may
-give a second, higher threshold that applies while the machine is busy (its one-minute
-load average at least one above its core count): medium work then stays on one thread, since
-the other cores are taken anyway.  "Busy" means a load average above the core count by
-one or more, since the caller's own threads alone can bring it up to the core count.
+give a second, higher threshold that applies while the machine is busy: medium work then
+stays on one thread, since the other cores are taken anyway.  "Busy" means a one-minute
+load average at least one above the core count, since the caller's own threads alone can
+bring it up to the core count.
 """
 
 from __future__ import annotations

@@ -113,12 +113,11 @@ def _points(points) -> np.ndarray:
     return np.ascontiguousarray(p)
 
 
-def _check_finite(p: np.ndarray, clipped: np.ndarray) -> None:
-    # non-finite coordinates quantize safely and count as clipped: look only in the
-    # particles with clipped points
-    rows = np.flatnonzero(clipped)
-    if rows.size and not np.all(np.isfinite(p[rows])):
-        raise CimError(f"points contain {int((~np.isfinite(p[rows])).sum())} non-finite values", field="points")
+def _check_finite(nonfinite: np.ndarray) -> None:
+    # the kernels quantize non-finite coordinates safely and count them per particle
+    if nonfinite.any():
+        raise CimError(f"points contain {int(nonfinite.sum())} points with non-finite coordinates",
+                       field="points")
 
 
 #: Lookups (points) from which the table path runs on all threads of an idle machine, and
@@ -359,6 +358,7 @@ class ProgrammedArray:
             path = "lut" if self.mapping.bits <= 8 else "direct"
         lo, inv_tile, ntiles, max_code = self._kernel_args()
         clipped = np.zeros(K, dtype=np.int64)
+        nonfinite = np.empty(K, dtype=np.int64)
         top = self.config.adc.levels - 1
         if path == "direct":
             codes = np.empty((K, N), dtype=np.uint16)
@@ -366,8 +366,8 @@ class ProgrammedArray:
             kernels.direct_kernel(p, lo, inv_tile, ntiles, max_code, self.mapping.v_lo_V, self.mapping.lsb_V,
                                   self.mu_V, self.sigma_V, self.alpha_V, self._i0_rel, self.i_ref_A,
                                   self.bank_start,
-                                  *self._adc_args(), codes, cur, clipped)
-            _check_finite(p, clipped)
+                                  *self._adc_args(), codes, cur, clipped, nonfinite)
+            _check_finite(nonfinite)
             return Evaluation(code_sum=codes.sum(axis=1, dtype=np.int64), codes=codes, currents_A=cur,
                               dac_clipped=clipped, adc_low=(codes == 0).sum(axis=1),
                               adc_high=(codes == top).sum(axis=1), path="direct")
@@ -385,15 +385,12 @@ class ProgrammedArray:
         code_sum = np.empty(K, dtype=np.int64)
         low = np.empty(K, dtype=np.int64)
         high = np.empty(K, dtype=np.int64)
-        nonfinite = np.empty(K, dtype=np.int64)
         with threads_for(K * N, PARALLEL_LOOKUPS, BUSY_PARALLEL_LOOKUPS):
             kernels.lookup_kernel(p, lo, inv_tile, ntiles, max_code, self._tables.reshape(-1),
                                   self._base_of_bank, top, bool(return_codes),
                                   max(1, min(K, 4 * numba.get_num_threads())), codes, code_sum, clipped,
                                   low, high, nonfinite)
-        if nonfinite.any():
-            raise CimError(f"points contain {int(nonfinite.sum())} points with non-finite coordinates",
-                           field="points")
+        _check_finite(nonfinite)
         return Evaluation(code_sum=code_sum, codes=codes if return_codes else None, currents_A=None,
                           dac_clipped=clipped, adc_low=low, adc_high=high, path="lut")
 

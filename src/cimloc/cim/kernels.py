@@ -30,7 +30,7 @@ from numba import njit, prange
 from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb
 from cimloc.maps.hmg import gaussian_like_exponent_nb
 
-__all__ = ["axis_factor_nb", "column_current_nb", "axis_factor_table", "direct_kernel",
+__all__ = ["axis_factor_nb", "column_current_nb", "nonfinite3_nb", "axis_factor_table", "direct_kernel",
            "build_table_kernel", "lookup_kernel", "touched_banks_kernel", "morton_spread", "morton_index",
            "morton_spread_nb"]
 
@@ -74,6 +74,13 @@ def column_current_nb(i0, fx, fy, fz):
     return i0 / ((fx + fy) + fz)
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def nonfinite3_nb(x, y, z):
+    """Whether a point has a non-finite coordinate: ``v - v`` is 0 exactly for finite ``v``
+    and NaN otherwise, so the test is a few vector operations inside the quantizing loop."""
+    return ((x - x) + (y - y) + (z - z)) != 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def axis_factor_table(v_lo, lsb, L, mu, sig, alp):
     """Factors ``exp(g(V_code - mu_ca))`` (float32) for every column c, axis a and DAC code: (C, 3, L).
@@ -92,21 +99,26 @@ def axis_factor_table(v_lo, lsb, L, mu, sig, alp):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def direct_kernel(points, lo, inv_tile, ntiles, max_code, v_lo, lsb, mu, sig, alp, i0_rel, i_ref, bank_start,
-                  gain, v_range, inv_ln_c, adc_levels, codes, currents, dac_clipped):
+                  gain, v_range, inv_ln_c, adc_levels, codes, currents, dac_clipped, nonfinite):
     """Column-by-column evaluation of every point: DAC -> columns (eq. 10-11) -> sum -> TIA -> log-ADC.
 
     ``i0_rel`` (float32) is each column's ``I0 / i_ref``.  Writes ``codes (K, N)``,
-    ``currents (K, N)`` (summed column current, A) and ``dac_clipped (K,)`` (points with a
-    clipped coordinate, per particle).
+    ``currents (K, N)`` (summed column current, A), ``dac_clipped (K,)`` (points with a
+    clipped coordinate, per particle) and ``nonfinite (K,)`` (points with a non-finite
+    coordinate, per particle: :func:`nonfinite3_nb`, as the lookup path counts them).
     """
     K = points.shape[0]
     N = points.shape[1]
     for k in prange(K):
         nclip = 0
+        nbad = 0
         for n in range(N):
-            t0, c0, k0 = dac_locate_nb(np.float64(points[k, n, 0]), lo[0], inv_tile[0], ntiles[0], max_code)
-            t1, c1, k1 = dac_locate_nb(np.float64(points[k, n, 1]), lo[1], inv_tile[1], ntiles[1], max_code)
-            t2, c2, k2 = dac_locate_nb(np.float64(points[k, n, 2]), lo[2], inv_tile[2], ntiles[2], max_code)
+            x = np.float64(points[k, n, 0])
+            y = np.float64(points[k, n, 1])
+            z = np.float64(points[k, n, 2])
+            t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
+            t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
+            t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
             bank = (t0 * ntiles[1] + t1) * ntiles[2] + t2
             vx = dac_voltage_nb(c0, v_lo, lsb)
             vy = dac_voltage_nb(c1, v_lo, lsb)
@@ -121,7 +133,9 @@ def direct_kernel(points, lo, inv_tile, ntiles, max_code, v_lo, lsb, mu, sig, al
             currents[k, n] = cur
             codes[k, n] = log_adc_code_nb(cur * gain, v_range, inv_ln_c, adc_levels)
             nclip += k0 | k1 | k2
+            nbad += nonfinite3_nb(x, y, z)
         dac_clipped[k] = nclip
+        nonfinite[k] = nbad
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -186,10 +200,8 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
     the offset of bank ``b``'s table (all banks the points touch must be built).  Writes
     ``code_sum (K,)`` (the log-likelihood buffers of Fig. 2), ``dac_clipped (K,)``, the
     counts of codes on the ADC's rails per particle (``low_rail``: 0, ``high_rail``:
-    ``top_code``), the points with a non-finite coordinate per particle (``nonfinite``;
-    ``v - v`` is 0 exactly for finite ``v`` and NaN otherwise, so the test costs a few
-    vector operations instead of a second pass over the points) and, when ``want_codes``,
-    the per-pixel ``codes (K, N)``.
+    ``top_code``), the points with a non-finite coordinate per particle (``nonfinite``,
+    :func:`nonfinite3_nb`) and, when ``want_codes``, the per-pixel ``codes (K, N)``.
 
     Takes the particle filter's ``(K, N, 3)`` C-contiguous points (float32 or float64) as
     they are.  Threaded over chunks of particles, each with its own index row (reused
@@ -220,7 +232,7 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
                     idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1)
                                    | morton_spread_nb(c2))
                     nclip += k0 | k1 | k2
-                    nbad += ((x - x) + (y - y) + (z - z)) != 0.0
+                    nbad += nonfinite3_nb(x, y, z)
             else:
                 for n in range(N):
                     x = np.float64(pf[3 * n])
@@ -232,7 +244,7 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
                     idx[n] = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
                         (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
                     nclip += k0 | k1 | k2
-                    nbad += ((x - x) + (y - y) + (z - z)) != 0.0
+                    nbad += nonfinite3_nb(x, y, z)
             if want_codes:
                 for n in range(N):
                     codes[k, n] = flat[idx[n]]
