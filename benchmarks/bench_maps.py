@@ -111,7 +111,7 @@ def rows() -> list[dict]:
     sk_ss = median_time(lambda: sk_model.score_samples(X), repeats=3)
     out.append(row("gmm_score_samples_100k_256", ours_ss, "sklearn GaussianMixture.score_samples", sk_ss,
                    point_components=pc, ours_pc_per_s=pc / ours_ss, sklearn_pc_per_s=pc / sk_ss,
-                   max_abs_diff_vs_sklearn_model=None, target="ratio >= 20", repeats=5, load_avg_1min=os.getloadavg()[0]))
+                   target="ratio >= 20", repeats=5, load_avg_1min=os.getloadavg()[0]))
     hm_ss = median_time(lambda: hmgm.score_samples(X), repeats=5)
     out.append(row("hmgm_score_samples_100k_256", hm_ss, "sklearn GaussianMixture.score_samples", sk_ss,
                    point_components=pc, ours_pc_per_s=pc / hm_ss, sklearn_pc_per_s=pc / sk_ss,
@@ -120,7 +120,6 @@ def rows() -> list[dict]:
     rng = np.random.default_rng(2)
     K, N = 100, 3072
     P = (X[rng.integers(0, N_POINTS, N)][None] + rng.normal(0, 0.05, (K, 1, 3))).astype(np.float64)
-    hmgm.log_likelihood_sum(P[:2])
     ll_s = median_time(lambda: hmgm.log_likelihood_sum(P), repeats=5)
     gl_s = median_time(lambda: gmm.log_likelihood_sum(P), repeats=5)
     out.append(row("hmgm_log_likelihood_sum_100x3072_256", ll_s, "cimloc GMM log_likelihood_sum", gl_s,

@@ -178,7 +178,6 @@ class MixtureModel:
         return self
 
     def _pass(self, X, w):
-        self._grid = None
         with threads_for(X.shape[0] * self.n_components):
             return self._em_pass(X, w, self._current_grid())
 

@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
-from cimloc.maps.hmg import gaussian_like_exponent_inv_nb, log_hmg3_nb
+from cimloc.maps.hmg import _exp_below, gaussian_like_exponent_inv_nb, log_hmg3_nb
 from cimloc.threads import threads_for as _threads_for
 
 R_MIN = 1e-14
@@ -91,12 +91,9 @@ def _lse_buf(buf, k, mx):
 
 @njit(cache=True, inline="always")
 def _axis_exp(g, gm):
-    """``exp(g - gm)`` for ``g <= gm``: exactly 1 at the maximum, 0 below ``-SKIP``, no call there."""
-    if g == gm:
-        return 1.0
-    if g - gm > -SKIP:
-        return np.exp(g - gm)
-    return 0.0
+    """``exp(g - gm)`` for ``g <= gm``: :func:`~cimloc.maps.hmg._exp_below` (exactly 1 at the
+    maximum), and 0 below ``-SKIP``, with no call there."""
+    return _exp_below(g, gm) if g - gm > -SKIP else 0.0
 
 
 @njit(cache=True, inline="always")
