@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # Debian packages the tests and the demo need: ngspice (device layer), libusb (Open3D's
 # import), chromium (the report is checked in a headless browser).
 
-.PHONY: demo test bench sysdeps venv clean
+.PHONY: demo test lint bench sysdeps venv clean
 
 sysdeps:
 	@missing=""; \
@@ -28,7 +28,11 @@ $(STAMP): pyproject.toml
 
 venv: sysdeps $(STAMP)
 
-test: venv
+lint: venv
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+test: venv lint
 	$(BIN)/python -m pytest -q
 
 demo: venv

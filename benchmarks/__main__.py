@@ -21,7 +21,7 @@ def main(argv: list[str]) -> int:
     for info in sorted(pkgutil.iter_modules(benchmarks.__path__), key=lambda m: m.name):
         if not info.name.startswith("bench_"):
             continue
-        short = info.name[len("bench_"):]
+        short = info.name[len("bench_") :]
         if wanted and short not in wanted:
             continue
         mod = importlib.import_module(f"benchmarks.{info.name}")

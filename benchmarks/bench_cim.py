@@ -71,14 +71,28 @@ def rows() -> list[dict]:
     lut = arr.evaluate(pts, path="lut", return_codes=True)
     direct = arr.evaluate(pts, path="direct")
     exact = bool(np.array_equal(lut.codes, direct.codes))
-    out = [compare("cim_lut_loglik", lambda: arr.log_likelihood(pts, path="lut"),
-                   "direct path (column by column, same run)", lambda: arr.log_likelihood(pts, path="direct"),
-                   repeats=21, baseline_repeats=1, particles=N_PARTICLES, pixels=N_PIXELS,
-                   components=N_COMPONENTS, physical_columns=arr.n_columns, dac_bits=8, adc_bits=8,
-                   bit_exact=exact, dac_clipped=int(lut.dac_clipped.sum()),
-                   cpu_s_per_call=_cpu_s(lambda: arr.log_likelihood(pts, path="lut"), 21),
-                   load_average_1min=os.getloadavg()[0], cpus=os.cpu_count(),
-                   target="ours_s <= 1.33e-3 and ratio >= 100")]
+    out = [
+        compare(
+            "cim_lut_loglik",
+            lambda: arr.log_likelihood(pts, path="lut"),
+            "direct path (column by column, same run)",
+            lambda: arr.log_likelihood(pts, path="direct"),
+            repeats=21,
+            baseline_repeats=1,
+            particles=N_PARTICLES,
+            pixels=N_PIXELS,
+            components=N_COMPONENTS,
+            physical_columns=arr.n_columns,
+            dac_bits=8,
+            adc_bits=8,
+            bit_exact=exact,
+            dac_clipped=int(lut.dac_clipped.sum()),
+            cpu_s_per_call=_cpu_s(lambda: arr.log_likelihood(pts, path="lut"), 21),
+            load_average_1min=os.getloadavg()[0],
+            cpus=os.cpu_count(),
+            target="ours_s <= 1.33e-3 and ratio >= 100",
+        )
+    ]
 
     def build():
         arr._tables = None
@@ -91,10 +105,21 @@ def rows() -> list[dict]:
     codes = np.column_stack([np.full(len(jk), 128), jk]).astype(np.float64)
     plane = (m.lo_m + codes / 255.0 * m.tile_m)[None]
     plane_s = median_time(lambda: arr.evaluate(plane, path="direct"), repeats=1, warmup=1)
-    assert np.array_equal(arr.evaluate(plane, path="direct").codes[0],
-                          arr.table_codes(0)[128].reshape(-1)), "table plane differs from the direct path"
-    out.append(row("cim_lut_build", build_s, "direct path over all 2^24 code triples (1/256 timed, x256)",
-                   plane_s * 256, components=N_COMPONENTS, physical_columns=arr.n_columns, entries=2 ** 24,
-                   table_MiB=arr.table_bytes_per_bank / 2 ** 20, load_average_1min=os.getloadavg()[0],
-                   target="ours_s <= 10"))
+    assert np.array_equal(arr.evaluate(plane, path="direct").codes[0], arr.table_codes(0)[128].reshape(-1)), (
+        "table plane differs from the direct path"
+    )
+    out.append(
+        row(
+            "cim_lut_build",
+            build_s,
+            "direct path over all 2^24 code triples (1/256 timed, x256)",
+            plane_s * 256,
+            components=N_COMPONENTS,
+            physical_columns=arr.n_columns,
+            entries=2**24,
+            table_MiB=arr.table_bytes_per_bank / 2**20,
+            load_average_1min=os.getloadavg()[0],
+            target="ours_s <= 10",
+        )
+    )
     return out

@@ -29,8 +29,19 @@ def rows() -> list[dict]:
     def one_by_one():
         return [peaks_of_inputs(spec, d[None], window_V=0.1) for d in offsets]
 
-    out = [compare("device/peaks_6_inverters", batched, "one ngspice run per inverter", one_by_one,
-                   repeats=1, baseline_repeats=1, warmup=0, target="ratio >= 3", n_inverters=6)]
+    out = [
+        compare(
+            "device/peaks_6_inverters",
+            batched,
+            "one ngspice run per inverter",
+            one_by_one,
+            repeats=1,
+            baseline_repeats=1,
+            warmup=0,
+            target="ratio >= 3",
+            n_inverters=6,
+        )
+    ]
 
     card = load_default_card("nom")
     rng = np.random.default_rng(1)
@@ -38,8 +49,15 @@ def rows() -> list[dict]:
     mu = np.tile(card.programmed_mu(rng.uniform(-0.1, 0.1, (100, 3))), (1000, 1))
     ln_i0 = float(np.log(card.i0_A))
     hmg_log_current_nb(v[:10], mu[:10], ln_i0, card.sigma_V, card.alpha_V)  # compile outside the timing
-    out.append(compare("device/card_log_current_100k", lambda: hmg_log_current_nb(v, mu, ln_i0, card.sigma_V,
-                                                                                  card.alpha_V),
-                       "numpy log_hmg", lambda: hmg_log_current(v, mu, card.i0_A, card.sigma_V, card.alpha_V),
-                       repeats=3, target="ratio >= 2", n_points=len(v)))
+    out.append(
+        compare(
+            "device/card_log_current_100k",
+            lambda: hmg_log_current_nb(v, mu, ln_i0, card.sigma_V, card.alpha_V),
+            "numpy log_hmg",
+            lambda: hmg_log_current(v, mu, card.i0_A, card.sigma_V, card.alpha_V),
+            repeats=3,
+            target="ratio >= 2",
+            n_points=len(v),
+        )
+    )
     return out

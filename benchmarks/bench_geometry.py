@@ -35,12 +35,30 @@ def rows() -> list[dict]:
     buf = np.empty((T.shape[0], v.size, 3), np.float32)
     ours = transform_points(T, backproject(depth, cam, v, u), out=buf)
     assert np.allclose(ours, numpy_backproject_transform(depth, cam, v, u, T), atol=1e-4)
-    out = [compare("eq5 backproject+transform N=3072 K=100",
-                   lambda: transform_points(T, backproject(depth, cam, v, u), out=buf),
-                   "numpy broadcast matmul", lambda: numpy_backproject_transform(depth, cam, v, u, T),
-                   repeats=200, warmup=5, N=3072, K=100, target="ours_s <= 1 ms"),
-           compare("eq5b transform only N=3072 K=100 (fresh output)",
-                   lambda: transform_points(T, ours[0]), "numpy broadcast matmul",
-                   lambda: np.matmul(ours[0][None], np.swapaxes(T[:, :3, :3].astype(np.float32), 1, 2))
-                   + T[:, None, :3, 3].astype(np.float32), repeats=200, warmup=5, N=3072, K=100)]
+    out = [
+        compare(
+            "eq5 backproject+transform N=3072 K=100",
+            lambda: transform_points(T, backproject(depth, cam, v, u), out=buf),
+            "numpy broadcast matmul",
+            lambda: numpy_backproject_transform(depth, cam, v, u, T),
+            repeats=200,
+            warmup=5,
+            N=3072,
+            K=100,
+            target="ours_s <= 1 ms",
+        ),
+        compare(
+            "eq5b transform only N=3072 K=100 (fresh output)",
+            lambda: transform_points(T, ours[0]),
+            "numpy broadcast matmul",
+            lambda: (
+                np.matmul(ours[0][None], np.swapaxes(T[:, :3, :3].astype(np.float32), 1, 2))
+                + T[:, None, :3, 3].astype(np.float32)
+            ),
+            repeats=200,
+            warmup=5,
+            N=3072,
+            K=100,
+        ),
+    ]
     return out

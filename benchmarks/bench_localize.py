@@ -31,7 +31,7 @@ def _setup():
     cam = PinholeCamera.rgbd_scenes_v2()
     depth = render_cloud_depth(cloud, cam, T[:1])[0]
     hmgm = fit_map(cloud.points, "hmgm", n_components=256, max_iter=20, seed=0)
-    cfg = FilterConfig(n_pixels=3072, ess_fraction=1.0)   # resample every step, as the paper does
+    cfg = FilterConfig(n_pixels=3072, ess_fraction=1.0)  # resample every step, as the paper does
 
     def make(name):
         be = build_backend(name, hmgm, seed=0)
@@ -54,10 +54,20 @@ def rows() -> list[dict]:
     for n in sorted({threads, 1}, reverse=True):
         numba.set_num_threads(n)
         try:
-            r = compare(f"filter step 100 particles x 3072 pixels (cim LUT), {n} thread(s)", lambda: cim.step(depth),
-                        "same step, float HMGM likelihood", lambda: hmgm.step(depth), repeats=30,
-                        baseline_repeats=5, particles=100, pixels=3072, components=256, image="640x480",
-                        numba_threads=n, target="ours_s <= 0.005 (200 frames/s)")
+            r = compare(
+                f"filter step 100 particles x 3072 pixels (cim LUT), {n} thread(s)",
+                lambda: cim.step(depth),
+                "same step, float HMGM likelihood",
+                lambda: hmgm.step(depth),
+                repeats=30,
+                baseline_repeats=5,
+                particles=100,
+                pixels=3072,
+                components=256,
+                image="640x480",
+                numba_threads=n,
+                target="ours_s <= 0.005 (200 frames/s)",
+            )
         finally:
             numba.set_num_threads(threads)
         r["params"]["frames_per_s"] = 1.0 / r["ours_s"]

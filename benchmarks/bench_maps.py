@@ -25,7 +25,7 @@ from benchmarks.harness import median_time, row
 
 N_POINTS, N_COMP, ITERS, SK_ITERS = 100_000, 256, 50, 5
 FIT_REPEATS = 3
-SIGMA, ALPHA = 0.0125, 0.05   # HMGM widths (m): e^-2 half-width 5 cm, shape ratio of the 0.6 V card
+SIGMA, ALPHA = 0.0125, 0.05  # HMGM widths (m): e^-2 half-width 5 cm, shape ratio of the 0.6 V card
 
 
 def _points() -> np.ndarray:
@@ -68,61 +68,137 @@ def rows() -> list[dict]:
     X = _points()
     means0 = kmeans_pp_means(X, N_COMP, np.random.default_rng(1))
     w0, mu0, c0 = parameters_from_means(X, means0, np.ones(len(X)))
-    GMM(8, max_iter=2).fit(X[:2000])                  # compile (cached) outside the timings
+    GMM(8, max_iter=2).fit(X[:2000])  # compile (cached) outside the timings
     HMGM(8, SIGMA, ALPHA, max_iter=2).fit(X[:2000])
 
     def sk(iters):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
-            return GaussianMixture(N_COMP, covariance_type="full", max_iter=iters, tol=0, weights_init=w0,
-                                   means_init=mu0, precisions_init=np.linalg.inv(c0)).fit(X)
+            return GaussianMixture(
+                N_COMP,
+                covariance_type="full",
+                max_iter=iters,
+                tol=0,
+                weights_init=w0,
+                means_init=mu0,
+                precisions_init=np.linalg.inv(c0),
+            ).fit(X)
 
     out = []
     load0 = os.getloadavg()[0]
     # seeded: re-seeding of emptied components draws from random_state, so the scores repeat
-    fits = _alternating({"gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0,
-                                            random_state=0).fit(X),
-                         "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0,
-                                              random_state=0).fit(X)},
-                        FIT_REPEATS)
+    fits = _alternating(
+        {
+            "gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0, random_state=0).fit(X),
+            "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0).fit(X),
+        },
+        FIT_REPEATS,
+    )
     load_fits = os.getloadavg()[0]
     gmm_s, gmm_times, gmm_cpu, gmm = fits["gmm"]
     hmgm_s, hmgm_times, hmgm_cpu, hmgm = fits["hmgm"]
     sk_s, sk_model = _once(lambda: sk(SK_ITERS))
     ours_short = GMM(N_COMP, "full", max_iter=SK_ITERS, tol=0, init=means0, random_state=0).fit(X)
     s_ours, s_sk = ours_short.score(X), sk_model.score(X)
-    out.append(row("gmm_fit_full_100k_256", gmm_s, "sklearn GaussianMixture(full)", sk_s * ITERS / SK_ITERS,
-                   n_points=N_POINTS, n_components=N_COMP, iterations=ITERS,
-                   sklearn_timed_iterations=SK_ITERS, sklearn_time_scaled_per_iteration=True,
-                   sklearn_measured_s=sk_s, score_ours_at_5=s_ours, score_sklearn_at_5=s_sk,
-                   score_rel_diff=abs(s_ours - s_sk) / abs(s_sk), score_ours_at_50=float(gmm.trace_[-1]),
-                   load_avg_1min=os.getloadavg()[0], ours_times_s=gmm_times,
-                   target="ratio >= 10 and score_rel_diff <= 0.01", repeats=FIT_REPEATS))
-    out.append(row("hmgm_fit_100k_256", hmgm_s, "cimloc GMM(full), same data and iterations", gmm_s,
-                   n_points=N_POINTS, n_components=N_COMP, iterations=ITERS, sigma_m=SIGMA, alpha_m=ALPHA,
-                   score_hmgm=float(hmgm.trace_[-1]), score_gmm=float(gmm.trace_[-1]),
-                   hmgm_times_s=hmgm_times, gmm_times_s=gmm_times, hmgm_cpu_s=hmgm_cpu, gmm_cpu_s=gmm_cpu,
-                   cpu_ratio=float(np.median(gmm_cpu) / np.median(hmgm_cpu)), hmgm_backoffs=int(hmgm.n_backoffs_),
-                   load_avg_1min_before=load0, load_avg_1min_after=load_fits,
-                   target="ratio >= 1", repeats=FIT_REPEATS, alternated=True))
+    out.append(
+        row(
+            "gmm_fit_full_100k_256",
+            gmm_s,
+            "sklearn GaussianMixture(full)",
+            sk_s * ITERS / SK_ITERS,
+            n_points=N_POINTS,
+            n_components=N_COMP,
+            iterations=ITERS,
+            sklearn_timed_iterations=SK_ITERS,
+            sklearn_time_scaled_per_iteration=True,
+            sklearn_measured_s=sk_s,
+            score_ours_at_5=s_ours,
+            score_sklearn_at_5=s_sk,
+            score_rel_diff=abs(s_ours - s_sk) / abs(s_sk),
+            score_ours_at_50=float(gmm.trace_[-1]),
+            load_avg_1min=os.getloadavg()[0],
+            ours_times_s=gmm_times,
+            target="ratio >= 10 and score_rel_diff <= 0.01",
+            repeats=FIT_REPEATS,
+        )
+    )
+    out.append(
+        row(
+            "hmgm_fit_100k_256",
+            hmgm_s,
+            "cimloc GMM(full), same data and iterations",
+            gmm_s,
+            n_points=N_POINTS,
+            n_components=N_COMP,
+            iterations=ITERS,
+            sigma_m=SIGMA,
+            alpha_m=ALPHA,
+            score_hmgm=float(hmgm.trace_[-1]),
+            score_gmm=float(gmm.trace_[-1]),
+            hmgm_times_s=hmgm_times,
+            gmm_times_s=gmm_times,
+            hmgm_cpu_s=hmgm_cpu,
+            gmm_cpu_s=gmm_cpu,
+            cpu_ratio=float(np.median(gmm_cpu) / np.median(hmgm_cpu)),
+            hmgm_backoffs=int(hmgm.n_backoffs_),
+            load_avg_1min_before=load0,
+            load_avg_1min_after=load_fits,
+            target="ratio >= 1",
+            repeats=FIT_REPEATS,
+            alternated=True,
+        )
+    )
 
     pc = N_POINTS * N_COMP
     ours_ss = median_time(lambda: gmm.score_samples(X), repeats=5)
     sk_ss = median_time(lambda: sk_model.score_samples(X), repeats=3)
-    out.append(row("gmm_score_samples_100k_256", ours_ss, "sklearn GaussianMixture.score_samples", sk_ss,
-                   point_components=pc, ours_pc_per_s=pc / ours_ss, sklearn_pc_per_s=pc / sk_ss,
-                   target="ratio >= 20", repeats=5, load_avg_1min=os.getloadavg()[0]))
+    out.append(
+        row(
+            "gmm_score_samples_100k_256",
+            ours_ss,
+            "sklearn GaussianMixture.score_samples",
+            sk_ss,
+            point_components=pc,
+            ours_pc_per_s=pc / ours_ss,
+            sklearn_pc_per_s=pc / sk_ss,
+            target="ratio >= 20",
+            repeats=5,
+            load_avg_1min=os.getloadavg()[0],
+        )
+    )
     hm_ss = median_time(lambda: hmgm.score_samples(X), repeats=5)
-    out.append(row("hmgm_score_samples_100k_256", hm_ss, "sklearn GaussianMixture.score_samples", sk_ss,
-                   point_components=pc, ours_pc_per_s=pc / hm_ss, sklearn_pc_per_s=pc / sk_ss,
-                   target="ratio >= 20", repeats=5, load_avg_1min=os.getloadavg()[0]))
+    out.append(
+        row(
+            "hmgm_score_samples_100k_256",
+            hm_ss,
+            "sklearn GaussianMixture.score_samples",
+            sk_ss,
+            point_components=pc,
+            ours_pc_per_s=pc / hm_ss,
+            sklearn_pc_per_s=pc / sk_ss,
+            target="ratio >= 20",
+            repeats=5,
+            load_avg_1min=os.getloadavg()[0],
+        )
+    )
 
     rng = np.random.default_rng(2)
     K, N = 100, 3072
     P = (X[rng.integers(0, N_POINTS, N)][None] + rng.normal(0, 0.05, (K, 1, 3))).astype(np.float64)
     ll_s = median_time(lambda: hmgm.log_likelihood_sum(P), repeats=5)
     gl_s = median_time(lambda: gmm.log_likelihood_sum(P), repeats=5)
-    out.append(row("hmgm_log_likelihood_sum_100x3072_256", ll_s, "cimloc GMM log_likelihood_sum", gl_s,
-                   particles=K, points=N, n_components=N_COMP, target="float baseline of localization", load_avg_1min=os.getloadavg()[0],
-                   repeats=5))
+    out.append(
+        row(
+            "hmgm_log_likelihood_sum_100x3072_256",
+            ll_s,
+            "cimloc GMM log_likelihood_sum",
+            gl_s,
+            particles=K,
+            points=N,
+            n_components=N_COMP,
+            target="float baseline of localization",
+            load_avg_1min=os.getloadavg()[0],
+            repeats=5,
+        )
+    )
     return out

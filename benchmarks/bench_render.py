@@ -54,8 +54,9 @@ def numpy_splat(points, normals, radii, cam: PinholeCamera, T_wc) -> np.ndarray:
 
 
 def open3d_point_projection(o3d, pcd, intr, T_wc, cam):
-    return pcd.project_to_depth_image(cam.width, cam.height, intr, o3d.core.Tensor(pose_inverse(T_wc)),
-                                      depth_scale=1.0, depth_max=10.0)
+    return pcd.project_to_depth_image(
+        cam.width, cam.height, intr, o3d.core.Tensor(pose_inverse(T_wc)), depth_scale=1.0, depth_max=10.0
+    )
 
 
 def rows() -> list[dict]:
@@ -71,25 +72,50 @@ def rows() -> list[dict]:
     agree = float(np.mean(np.abs(ours[3] - ref) < 1e-3))
     # per-frame times: ours renders a batch of 16 frames per call, the NumPy baseline two single frames
     ours_s = median_time(lambda: splat.render(frames), repeats=5) / BATCH
-    base_s = median_time(lambda: [numpy_splat(cloud.points, cloud.normals, splat.radii.astype(np.float64), cam, f)
-                                  for f in frames[2:4]], repeats=1, warmup=0) / 2
-    row = harness_row("surfel splat scene 03 640x480, per frame (batches of 16)", ours_s, "numpy surfel splat",
-                      base_s, target="ours fps >= 50", ours_fps=1.0 / ours_s, numpy_fps=1.0 / base_s,
-                      pixel_agreement_with_numpy=agree, valid_fraction=float((ours > 0).mean()))
+    base_s = (
+        median_time(
+            lambda: [
+                numpy_splat(cloud.points, cloud.normals, splat.radii.astype(np.float64), cam, f) for f in frames[2:4]
+            ],
+            repeats=1,
+            warmup=0,
+        )
+        / 2
+    )
+    row = harness_row(
+        "surfel splat scene 03 640x480, per frame (batches of 16)",
+        ours_s,
+        "numpy surfel splat",
+        base_s,
+        target="ours fps >= 50",
+        ours_fps=1.0 / ours_s,
+        numpy_fps=1.0 / base_s,
+        pixel_agreement_with_numpy=agree,
+        valid_fraction=float((ours > 0).mean()),
+    )
 
     pcd = o3d.t.geometry.PointCloud(o3d.core.Tensor(cloud.points.astype(np.float32)))
     intr = o3d.core.Tensor(cam.K)
     proj = open3d_point_projection(o3d, pcd, intr, frames[3], cam)
-    row2 = compare("surfel splat scene 03, one frame per call", lambda: splat.render(frames[3]),
-                   "open3d project_to_depth_image (points, no surfels)",
-                   lambda: open3d_point_projection(o3d, pcd, intr, frames[3], cam), repeats=10,
-                   ours_valid=float((ours[3] > 0).mean()),
-                   open3d_valid=float((np.asarray(proj.as_tensor().numpy()) > 0).mean()))
+    row2 = compare(
+        "surfel splat scene 03, one frame per call",
+        lambda: splat.render(frames[3]),
+        "open3d project_to_depth_image (points, no surfels)",
+        lambda: open3d_point_projection(o3d, pcd, intr, frames[3], cam),
+        repeats=10,
+        ours_valid=float((ours[3] > 0).mean()),
+        open3d_valid=float((np.asarray(proj.as_tensor().numpy()) > 0).mean()),
+    )
     row2["params"]["ours_fps"] = 1.0 / row2["ours_s"]
 
     scene = procedural_scene(0, n_frames=4)
     caster = MeshRaycaster(scene.mesh, scene.camera)
-    row3 = compare("ray cast procedural room 640x480 (4 frames per call)",
-                   lambda: caster.render(scene.poses), "none", None, repeats=3)
+    row3 = compare(
+        "ray cast procedural room 640x480 (4 frames per call)",
+        lambda: caster.render(scene.poses),
+        "none",
+        None,
+        repeats=3,
+    )
     row3["params"]["ours_fps"] = 4 / row3["ours_s"]
     return [row, row2, row3]

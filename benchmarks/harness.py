@@ -10,7 +10,8 @@ asserted in the unit tests.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -27,17 +28,29 @@ def median_time(fn: Callable[[], Any], repeats: int = 7, warmup: int = 1) -> flo
     return float(np.median(times))
 
 
-def row(name: str, ours_s: float, baseline: str, baseline_s: float | None,
-        **params: Any) -> dict[str, Any]:
+def row(name: str, ours_s: float, baseline: str, baseline_s: float | None, **params: Any) -> dict[str, Any]:
     """One results row; ``ratio`` is ``baseline_s / ours_s`` (None without a baseline)."""
     ratio = None if baseline_s is None or ours_s <= 0 else baseline_s / ours_s
-    return {"name": name, "ours_s": ours_s, "baseline": baseline, "baseline_s": baseline_s,
-            "ratio": ratio, "params": params}
+    return {
+        "name": name,
+        "ours_s": ours_s,
+        "baseline": baseline,
+        "baseline_s": baseline_s,
+        "ratio": ratio,
+        "params": params,
+    }
 
 
-def compare(name: str, ours: Callable[[], Any], baseline_name: str,
-            baseline: Callable[[], Any] | None, repeats: int = 7, baseline_repeats: int | None = None,
-            warmup: int = 1, **params: Any) -> dict[str, Any]:
+def compare(
+    name: str,
+    ours: Callable[[], Any],
+    baseline_name: str,
+    baseline: Callable[[], Any] | None,
+    repeats: int = 7,
+    baseline_repeats: int | None = None,
+    warmup: int = 1,
+    **params: Any,
+) -> dict[str, Any]:
     """Time ``ours`` and ``baseline`` in the same run and return a results row."""
     ours_s = median_time(ours, repeats=repeats, warmup=warmup)
     base_s = None

@@ -8,7 +8,6 @@ import pytest
 from cimloc.cim import CimError, device_scale_V_per_m, device_widths_m, load_preset, program_array
 from cimloc.device.card import load_default_card
 from cimloc.device.model import hmg_log_current
-from cimloc.maps.hmg import log_hmg
 from cimloc.maps.hmgm import HMGM
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [2.0, 2.0, 1.0]])
@@ -28,15 +27,28 @@ def _card():
 def _map(cfg, card, means, weights, bounds=BOUNDS, sigma=None, alpha=None):
     if sigma is None:
         sigma, alpha = device_widths_m(card, bounds, cfg)
-    return SimpleNamespace(means_=np.asarray(means, float), weights_=np.asarray(weights, float),
-                           sigma_=np.asarray(sigma), alpha_=np.asarray(alpha), log_norm_=np.zeros(len(weights)),
-                           bounds_=bounds, width_mode_="device")
+    return SimpleNamespace(
+        means_=np.asarray(means, float),
+        weights_=np.asarray(weights, float),
+        sigma_=np.asarray(sigma),
+        alpha_=np.asarray(alpha),
+        log_norm_=np.zeros(len(weights)),
+        bounds_=bounds,
+        width_mode_="device",
+    )
 
 
 def _precise(cfg, bits=16):
-    return cfg.with_overrides({"dac.bits": bits, "adc.bits": 16, "programming.mean_bits": 16,
-                               "programming.fine_step_V": 5e-5, "programming.verify_tol_V": 5e-5,
-                               "programming.max_pulses": 2000})
+    return cfg.with_overrides(
+        {
+            "dac.bits": bits,
+            "adc.bits": 16,
+            "programming.mean_bits": 16,
+            "programming.fine_step_V": 5e-5,
+            "programming.verify_tol_V": 5e-5,
+            "programming.max_pulses": 2000,
+        }
+    )
 
 
 def test_16bit_emulation_matches_float_hmgm_within_1_percent():
@@ -45,19 +57,19 @@ def test_16bit_emulation_matches_float_hmgm_within_1_percent():
     rng = np.random.default_rng(0)
     centers = np.array([[0.5, 0.5, 0.3], [1.5, 0.7, 0.5], [1.0, 1.5, 0.8], [0.3, 1.7, 0.2]])
     cloud = np.clip(centers[rng.integers(0, 4, 3000)] + rng.normal(0, 0.15, (3000, 3)), BOUNDS[0], BOUNDS[1])
-    cloud[:2] = BOUNDS                             # the fitted box is the DAC box
+    cloud[:2] = BOUNDS  # the fitted box is the DAC box
     s = device_scale_V_per_m(BOUNDS, cfg)
     hm = HMGM.from_device_card(card, s, n_components=4, max_iter=5, random_state=0).fit(cloud)
     arr = program_array(hm, card, cfg, seed=0)
     assert arr.width_mode == "device" and arr.allocation.max_abs_error < 1 / 2000
     pts = rng.uniform(BOUNDS[0], BOUNDS[1], (4, 500, 3))
     ev = arr.evaluate(pts, path="direct")
-    ll = ev.codes * arr.nats_per_code + arr.nats_offset   # = arr.pixel_log_likelihood(pts)
-    ok = (ev.codes > 0) & (ev.codes < 65535)      # where the ADC is not clipped
+    ll = ev.codes * arr.nats_per_code + arr.nats_offset  # = arr.pixel_log_likelihood(pts)
+    ok = (ev.codes > 0) & (ev.codes < 65535)  # where the ADC is not clipped
     assert ok.mean() > 0.9
     ref = hm.score_samples(pts.reshape(-1, 3)).reshape(4, 500)
     err = np.abs(ll - ref)[ok]
-    assert err.max() < 0.01                       # within 1% in likelihood
+    assert err.max() < 0.01  # within 1% in likelihood
     # per particle: affine in the code sums, equal to the float HMGM's sum (eq. 12)
     np.testing.assert_allclose(arr.log_likelihood(pts, path="direct"), hm.log_likelihood_sum(pts), rtol=2e-3)
     np.testing.assert_allclose(arr.pixel_log_likelihood(pts[:1], path="direct"), ll[:1])
@@ -73,9 +85,10 @@ def test_column_current_is_eq11_of_the_card():
     codes = np.round((x[0, 0] - BOUNDS[0]) / (BOUNDS[1] - BOUNDS[0]) * 255)
     v = codes / 255.0
     # the separable eq. 11 of the kernels is the card's eq. 11 model, column by column
-    expect = sum(np.exp(hmg_log_current(v, arr.mu_V[c], arr.i0_A[c], card.sigma_V, card.alpha_V))
-                 for c in range(arr.n_columns))
-    assert ev.currents_A[0, 0] == pytest.approx(expect, rel=1e-6, abs=0)   # float32 column sums
+    expect = sum(
+        np.exp(hmg_log_current(v, arr.mu_V[c], arr.i0_A[c], card.sigma_V, card.alpha_V)) for c in range(arr.n_columns)
+    )
+    assert ev.currents_A[0, 0] == pytest.approx(expect, rel=1e-6, abs=0)  # float32 column sums
     # a nominal column is the card's own current model
     nominal = program_array(hm, card, _precise(load_preset("fgcim45"), bits=8), seed=0, variability=False)
     c0 = nominal.evaluate(x, path="direct").currents_A[0, 0]
@@ -99,7 +112,7 @@ def test_lut_equals_direct_bit_for_bit_on_100k_inputs():
     np.testing.assert_array_equal(lut.dac_clipped, direct.dac_clipped)
     np.testing.assert_array_equal(lut.adc_low, direct.adc_low)
     np.testing.assert_array_equal(lut.adc_high, direct.adc_high)
-    assert lut.dac_clipped.sum() > 10000          # clipped inputs are in the set and counted
+    assert lut.dac_clipped.sum() > 10000  # clipped inputs are in the set and counted
     np.testing.assert_array_equal(arr.log_likelihood(pts, "lut"), arr.log_likelihood(pts, "direct"))
     assert arr.evaluate(pts, path="lut").code_sum.tolist() == lut.code_sum.tolist()
     with pytest.raises(CimError, match="path"):
@@ -147,8 +160,9 @@ def test_one_bank_equals_unbanked_exactly():
     cfg = load_preset("fgcim45").with_overrides({"variability.sigma_vth_V": 0.01})
     rng = np.random.default_rng(2)
     hm = _map(cfg, card, rng.uniform(BOUNDS[0], BOUNDS[1], (20, 3)), rng.dirichlet(np.ones(20)))
-    banked_cfg = cfg.with_overrides({"banking.enabled": True, "banking.tiles": [1, 1, 1],
-                                     "banking.overlap_m": [0.3, 0.3, 0.3]})
+    banked_cfg = cfg.with_overrides(
+        {"banking.enabled": True, "banking.tiles": [1, 1, 1], "banking.overlap_m": [0.3, 0.3, 0.3]}
+    )
     a = program_array(hm, card, cfg, seed=4)
     b = program_array(hm, card, banked_cfg, seed=4)
     assert b.n_banks == 1 and b.config.banking.enabled
@@ -165,8 +179,8 @@ def test_many_banks_continuous_across_tile_borders_within_the_bound():
     card = _card()
     bounds = np.array([[0.0, 0.0, 0.0], [3.0, 1.0, 1.0]])
     base = _precise(load_preset("fgcim45"), bits=12).with_overrides(
-        {"columns": 400, "banking.enabled": True, "banking.tiles": [3, 1, 1],
-         "programming.dvth_max_V": 1.2})
+        {"columns": 400, "banking.enabled": True, "banking.tiles": [3, 1, 1], "programming.dvth_max_V": 1.2}
+    )
     rng = np.random.default_rng(8)
     M = 60
     means = rng.uniform(bounds[0], bounds[1], (M, 3))
@@ -190,26 +204,34 @@ def test_many_banks_continuous_across_tile_borders_within_the_bound():
             jumps[ov] = max(jumps.get(ov, 0.0), float(jump.max()))
             # the overlap's bound plus what the separate programming of the two banks' columns allows
             assert np.all(jump <= bound + 2e-3 * np.maximum(s_l, s_r))
-    assert jumps[0.6] < 1e-3 * jumps[0.0]          # without overlap the border is visibly broken
+    assert jumps[0.6] < 1e-3 * jumps[0.0]  # without overlap the border is visibly broken
 
 
 def test_banked_lookup_tables_equal_the_direct_path():
     card = _card()
     bounds = np.array([[0.0, 0.0, 0.0], [3.0, 2.0, 1.0]])
     cfg = load_preset("fgcim45").with_overrides(
-        {"dac.bits": 6, "columns": 150, "variability.sigma_vth_V": 0.01, "banking.enabled": True,
-         "banking.tiles": [3, 2, 1], "banking.overlap_m": [0.4, 0.4, 0.0], "programming.dvth_max_V": 0.9})
+        {
+            "dac.bits": 6,
+            "columns": 150,
+            "variability.sigma_vth_V": 0.01,
+            "banking.enabled": True,
+            "banking.tiles": [3, 2, 1],
+            "banking.overlap_m": [0.4, 0.4, 0.0],
+            "programming.dvth_max_V": 0.9,
+        }
+    )
     rng = np.random.default_rng(4)
     hm = _map(cfg, card, rng.uniform(bounds[0], bounds[1], (30, 3)), rng.dirichlet(np.ones(30)), bounds=bounds)
     arr = program_array(hm, card, cfg, seed=2)
-    assert arr.n_banks == 6 and arr.n_columns > 150            # overlaps duplicate columns
+    assert arr.n_banks == 6 and arr.n_columns > 150  # overlaps duplicate columns
     pts = rng.uniform(bounds[0] - 0.3, bounds[1] + 0.3, (20, 500, 3))
     lut = arr.evaluate(pts, "lut", return_codes=True)
     direct = arr.evaluate(pts, "direct")
     np.testing.assert_array_equal(lut.codes, direct.codes)
     np.testing.assert_array_equal(lut.dac_clipped, direct.dac_clipped)
-    assert (arr._slot_of_bank >= 0).sum() == 6                  # one table per touched bank
-    for bad in (np.nan, np.inf):                                # the banked lookup refuses them too
+    assert (arr._slot_of_bank >= 0).sum() == 6  # one table per touched bank
+    for bad in (np.nan, np.inf):  # the banked lookup refuses them too
         pts_bad = pts.copy()
         pts_bad[7, 11, 1] = bad
         with pytest.raises(CimError, match="non-finite"):
@@ -270,7 +292,7 @@ def test_bad_inputs():
     for bad in (np.nan, np.inf, -np.inf):
         for axis in range(3):
             pts = np.full((3, 4, 3), 0.5)
-            pts[1, 2, axis] = bad          # one bad coordinate in the middle particle
+            pts[1, 2, axis] = bad  # one bad coordinate in the middle particle
             for path in ("lut", "direct"):
                 with pytest.raises(CimError, match="non-finite"):
                     arr.evaluate(pts, path)
@@ -281,8 +303,9 @@ def test_bad_inputs():
     flat = SimpleNamespace(**{**vars(hm), "bounds_": np.array([[0, 0, 0], [1, 1, 0.0]])})
     with pytest.raises(CimError, match="positive extent"):
         program_array(flat, card, cfg)
-    banked = cfg.with_overrides({"banking.enabled": True, "banking.tiles": [2, 2, 1],
-                                 "banking.overlap_m": [0.9, 0.9, 0.0]})
+    banked = cfg.with_overrides(
+        {"banking.enabled": True, "banking.tiles": [2, 2, 1], "banking.overlap_m": [0.9, 0.9, 0.0]}
+    )
     with pytest.raises(CimError, match="dvth_max_V"):
         program_array(_map(banked, card, [[0.5, 0.5, 0.5]], [1.0]), card, banked)
     with pytest.raises(CimError, match="lacks"):

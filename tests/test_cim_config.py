@@ -42,18 +42,21 @@ def test_round_trip_and_overrides(tmp_path):
     assert load_preset(str(p)) == cfg
 
 
-@pytest.mark.parametrize("override, field", [
-    ({"dac.bits": 0}, "dac.bits"),
-    ({"dac.bits": 17}, "dac.bits"),
-    ({"dac.v_hi_V": -1.0}, "dac.v_hi_V"),
-    ({"adc.code_efficiency": 1.0}, "adc.code_efficiency"),
-    ({"columns": 0}, "columns"),
-    ({"width_mode": "inches"}, "width_mode"),
-    ({"programming.verify_tol_V": 1e-4}, "programming.verify_tol_V"),
-    ({"banking.tiles": [2, 2]}, "banking.tiles"),
-    ({"variability.sigma_vth_V": -0.01}, "variability.sigma_vth_V"),
-    ({"digital.ops_per_tuple": {"fma": 3}}, "digital.ops_per_tuple.fma"),
-])
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ({"dac.bits": 0}, "dac.bits"),
+        ({"dac.bits": 17}, "dac.bits"),
+        ({"dac.v_hi_V": -1.0}, "dac.v_hi_V"),
+        ({"adc.code_efficiency": 1.0}, "adc.code_efficiency"),
+        ({"columns": 0}, "columns"),
+        ({"width_mode": "inches"}, "width_mode"),
+        ({"programming.verify_tol_V": 1e-4}, "programming.verify_tol_V"),
+        ({"banking.tiles": [2, 2]}, "banking.tiles"),
+        ({"variability.sigma_vth_V": -0.01}, "variability.sigma_vth_V"),
+        ({"digital.ops_per_tuple": {"fma": 3}}, "digital.ops_per_tuple.fma"),
+    ],
+)
 def test_bad_values_name_the_field(override, field):
     with pytest.raises(CimError) as ei:
         load_preset("fgcim45").with_overrides(override)

@@ -4,14 +4,15 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from cimloc.cim import dac_locate, dac_voltage, log_adc_code, log_adc_level, tia_voltage
 from cimloc.cim.converters import dac_locate_nb, log_adc_code_nb
 
 
 def test_log_adc_eq14_codes_and_rails():
-    C, vr, bits = 2.0 ** 20, 1.0, 8
+    C, vr, bits = 2.0**20, 1.0, 8
     # full scale -> top code; V_range / C -> code 0; geometric steps of C^(1/2^N) per code
     assert log_adc_code(vr, vr, C, bits) == 255
     assert log_adc_code(vr / C, vr, C, bits) == 0

@@ -4,11 +4,29 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from cimloc.datasets import (DatasetError, MemorySequence, PointCloud, associate_timestamps, fuse_frames,
-                             open_sequence, read_depth_png, read_open3d_intrinsics, read_open3d_trajectory_log,
-                             read_point_cloud, read_rgbd_scenes_poses, read_scene_pair, read_tum_trajectory,
-                             voxel_downsample, write_depth_png, write_open3d_intrinsics, write_open3d_trajectory_log,
-                             write_ply, write_rgbd_scenes_poses, write_tum_sequence, write_tum_trajectory)
+from cimloc.datasets import (
+    DatasetError,
+    MemorySequence,
+    PointCloud,
+    associate_timestamps,
+    fuse_frames,
+    open_sequence,
+    read_depth_png,
+    read_open3d_intrinsics,
+    read_open3d_trajectory_log,
+    read_point_cloud,
+    read_rgbd_scenes_poses,
+    read_scene_pair,
+    read_tum_trajectory,
+    voxel_downsample,
+    write_depth_png,
+    write_open3d_intrinsics,
+    write_open3d_trajectory_log,
+    write_ply,
+    write_rgbd_scenes_poses,
+    write_tum_sequence,
+    write_tum_trajectory,
+)
 from cimloc.geometry import PinholeCamera, pose_from_quat_trans
 
 
@@ -18,6 +36,7 @@ def random_poses(n, seed=0):
 
 
 # ------------------------------------------------------------------ real data
+
 
 def test_scene03_cloud_and_poses(scene03_ply, scene03_pose):
     cloud = read_point_cloud(scene03_ply)
@@ -39,6 +58,7 @@ def test_tum_depth_png_decodes_to_metres(shared_data):
 
 # ------------------------------------------------------------------ round trips
 
+
 @pytest.mark.parametrize("ascii", [True, False])
 def test_ply_round_trip(tmp_path, ascii):
     rng = np.random.default_rng(0)
@@ -51,16 +71,20 @@ def test_ply_round_trip(tmp_path, ascii):
 
 def test_binary_ply_float32_big_endian_without_normals(tmp_path):
     pts = np.arange(12, dtype=">f4").reshape(4, 3)
-    head = b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n" \
-           b"property float z\nend_header\n"
+    head = (
+        b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+        b"property float z\nend_header\n"
+    )
     (tmp_path / "b.ply").write_bytes(head + pts.tobytes())
     c = read_point_cloud(tmp_path / "b.ply")
     assert c.normals is None and np.array_equal(c.points, pts.astype(np.float64))
 
 
 def test_pcd_ascii_and_binary(tmp_path):
-    head = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z normal_x normal_y normal_z\nSIZE 4 4 4 4 4 4\n"
-            "TYPE F F F F F F\nCOUNT 1 1 1 1 1 1\nWIDTH 3\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 3\n")
+    head = (
+        "# .PCD v0.7\nVERSION 0.7\nFIELDS x y z normal_x normal_y normal_z\nSIZE 4 4 4 4 4 4\n"
+        "TYPE F F F F F F\nCOUNT 1 1 1 1 1 1\nWIDTH 3\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 3\n"
+    )
     (tmp_path / "a.pcd").write_text(head + "DATA ascii\n0 0 1 0 0 1\n1 2 3 0 1 0\nnan nan nan 0 0 1\n")
     a = read_point_cloud(tmp_path / "a.pcd")
     assert len(a) == 2 and np.allclose(a.points[1], [1, 2, 3]) and np.allclose(a.normals[1], [0, 1, 0])
@@ -174,6 +198,7 @@ def test_fuse_frames_and_voxels():
 
 # ------------------------------------------------------------------ bad input
 
+
 def write(tmp_path, name, text):
     p = tmp_path / name
     p.write_text(text) if isinstance(text, str) else p.write_bytes(text)
@@ -183,16 +208,19 @@ def write(tmp_path, name, text):
 PLY_HEAD = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
 
 
-@pytest.mark.parametrize("text, match", [
-    ("plx\n", "not a PLY file"),
-    ("ply\nformat ascii 1.0\nelement vertex 2\n", "end_header"),
-    ("ply\nformat weird 1.0\nend_header\n", "line 2.*format"),
-    (PLY_HEAD + "0 0 0\n", "line 9.*file ends after 1 of 2 vertex lines"),
-    (PLY_HEAD + "0 0 0\n1 2\n", "line 9.*2 values; expected 3"),
-    (PLY_HEAD + "0 0 0\n1 2 zz\n", "line 9.*non-numeric"),
-    (PLY_HEAD + "0 0 0\n1 2 inf\n", "line 9.*non-finite"),
-    ("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n", "lacks properties"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("plx\n", "not a PLY file"),
+        ("ply\nformat ascii 1.0\nelement vertex 2\n", "end_header"),
+        ("ply\nformat weird 1.0\nend_header\n", "line 2.*format"),
+        (PLY_HEAD + "0 0 0\n", "line 9.*file ends after 1 of 2 vertex lines"),
+        (PLY_HEAD + "0 0 0\n1 2\n", "line 9.*2 values; expected 3"),
+        (PLY_HEAD + "0 0 0\n1 2 zz\n", "line 9.*non-numeric"),
+        (PLY_HEAD + "0 0 0\n1 2 inf\n", "line 9.*non-finite"),
+        ("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n", "lacks properties"),
+    ],
+)
 def test_malformed_ply(tmp_path, text, match):
     p = write(tmp_path, "bad.ply", text)
     with pytest.raises(DatasetError, match=match) as exc:
@@ -201,20 +229,25 @@ def test_malformed_ply(tmp_path, text, match):
 
 
 def test_truncated_binary_ply(tmp_path):
-    head = b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n" \
-           b"property float z\nend_header\n"
+    head = (
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+        b"property float z\nend_header\n"
+    )
     p = write(tmp_path, "t.ply", head + b"\0" * 20)
     with pytest.raises(DatasetError, match="20 bytes; expected 48"):
         read_point_cloud(p)
 
 
-@pytest.mark.parametrize("text, match", [
-    ("1 0 0 0 0 0 0\n1 0 0 0 0 0\n", "line 2.*6 columns; expected 7"),
-    ("1 0 0 0 0 0 0\n1 0 0 nan 0 0 0\n", "line 2.*non-finite"),
-    ("1 0 0 0 0 0 0\n0 0 0 0 1 2 3\n", "line 2.*quaternion.*zero-norm"),
-    ("1 0 0 0 0 0 x\n", "line 1.*non-numeric"),
-    ("", "no data lines"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("1 0 0 0 0 0 0\n1 0 0 0 0 0\n", "line 2.*6 columns; expected 7"),
+        ("1 0 0 0 0 0 0\n1 0 0 nan 0 0 0\n", "line 2.*non-finite"),
+        ("1 0 0 0 0 0 0\n0 0 0 0 1 2 3\n", "line 2.*quaternion.*zero-norm"),
+        ("1 0 0 0 0 0 x\n", "line 1.*non-numeric"),
+        ("", "no data lines"),
+    ],
+)
 def test_bad_pose_files(tmp_path, text, match):
     p = write(tmp_path, "bad.pose", text)
     with pytest.raises(DatasetError, match=match) as exc:
@@ -232,8 +265,12 @@ def test_bad_tum_and_log(tmp_path):
 
 
 def test_missing_files(tmp_path):
-    for fn, name in [(read_point_cloud, "x.ply"), (read_rgbd_scenes_poses, "x.pose"),
-                     (read_tum_trajectory, "gt.txt"), (lambda p: read_depth_png(p, 1000), "d.png")]:
+    for fn, name in [
+        (read_point_cloud, "x.ply"),
+        (read_rgbd_scenes_poses, "x.pose"),
+        (read_tum_trajectory, "gt.txt"),
+        (lambda p: read_depth_png(p, 1000), "d.png"),
+    ]:
         with pytest.raises(DatasetError, match="file not found") as exc:
             fn(tmp_path / name)
         assert name in str(exc.value)

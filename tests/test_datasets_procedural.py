@@ -17,7 +17,9 @@ def test_room_and_objects(scene):
     assert 4.0 <= L <= 6.0 and 4.0 <= W <= 5.0 and 2.5 <= H <= 3.0
     kinds = {o.kind for o in scene.objects}
     assert kinds == {"box", "cylinder"} and 4 <= len(scene.objects) <= 10
-    assert np.all(scene.mesh.vertices >= scene.bounds[0] - 1e-9) and np.all(scene.mesh.vertices <= scene.bounds[1] + 1e-9)
+    assert np.all(scene.mesh.vertices >= scene.bounds[0] - 1e-9) and np.all(
+        scene.mesh.vertices <= scene.bounds[1] + 1e-9
+    )
 
 
 def test_flight_is_smooth_free_and_within_speed(scene):

@@ -12,13 +12,53 @@ from cimloc.fileio import read_json
 
 def test_demo_small_run(tmp_path, capsys):
     out = tmp_path / "demo"
-    assert main(["demo", "-o", str(out), "--frames", "12", "--global-frames", "6", "--scale", "0.25", "--seed", "2",
-                 "--hmgm-components", "48", "--gmm-components", "16", "--global-particles", "300"]) == 0
+    assert (
+        main(
+            [
+                "demo",
+                "-o",
+                str(out),
+                "--frames",
+                "12",
+                "--global-frames",
+                "6",
+                "--scale",
+                "0.25",
+                "--seed",
+                "2",
+                "--hmgm-components",
+                "48",
+                "--gmm-components",
+                "16",
+                "--global-particles",
+                "300",
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
-    for label in ("room (m)", "objects", "frames rendered", "valid pixels", "depth range (m)", "hmgm map",
-                  "hmgm_banked map", "gmm map", "device card", "array (paper)", "array (banked)", "gmm local",
-                  "hmgm local", "cim-paper local", "cim-banked local", "gmm global", "hmgm global",
-                  "cim-banked global", "report", "time (s)"):
+    for label in (
+        "room (m)",
+        "objects",
+        "frames rendered",
+        "valid pixels",
+        "depth range (m)",
+        "hmgm map",
+        "hmgm_banked map",
+        "gmm map",
+        "device card",
+        "array (paper)",
+        "array (banked)",
+        "gmm local",
+        "hmgm local",
+        "cim-paper local",
+        "cim-banked local",
+        "gmm global",
+        "hmgm global",
+        "cim-banked global",
+        "report",
+        "time (s)",
+    ):
         assert label in text, label
     seq = open_sequence(out / "sequence")
     assert len(seq) == 12 and seq.camera.width == 160
@@ -34,8 +74,15 @@ def test_demo_small_run(tmp_path, capsys):
     assert np.allclose(seq.poses, procedural_scene(2, n_frames=12).poses, atol=1e-7)
     # every run has its files; metrics.json holds them side by side, cim runs name their mode
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics) == {"gmm-local", "hmgm-local", "cim-paper-local", "cim-banked-local", "gmm-global",
-                            "hmgm-global", "cim-banked-global"}
+    assert set(metrics) == {
+        "gmm-local",
+        "hmgm-local",
+        "cim-paper-local",
+        "cim-banked-local",
+        "gmm-global",
+        "hmgm-global",
+        "cim-banked-global",
+    }
     for run, m in metrics.items():
         for name in ("trajectory.tum", "groundtruth.tum", "metrics.json", "bounds.csv", "error.png", "trajectory.png"):
             assert (out / "localize" / run / name).is_file(), (run, name)

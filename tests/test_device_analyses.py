@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cimloc.device.analyses import (dc_grid_3d, dc_sweep_1d, dc_sweep_2d, monte_carlo_vth, peak_of,
-                                    settling_time)
+from cimloc.device.analyses import dc_grid_3d, dc_sweep_1d, dc_sweep_2d, monte_carlo_vth, peak_of, settling_time
 from cimloc.device.card import load_default_card
 from cimloc.device.errors import DeviceInputError, SpiceError
 from cimloc.device.spice import InverterSpec
@@ -14,7 +13,7 @@ from cimloc.device.spice import InverterSpec
 
 def test_peak_of_refines_below_the_sweep_step():
     v = np.arange(0.0, 1.0001, 0.01)
-    i = 2e-6 * np.exp(-((v - 0.4637) ** 2) / (2 * 0.08 ** 2))
+    i = 2e-6 * np.exp(-((v - 0.4637) ** 2) / (2 * 0.08**2))
     mu, ip = peak_of(v, i)
     assert abs(mu - 0.4637) < 1e-9 and abs(ip / 2e-6 - 1) < 1e-9
     with pytest.raises(SpiceError, match="sweep's edge"):

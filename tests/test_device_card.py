@@ -46,10 +46,13 @@ def test_round_trip_and_validation(tmp_path, cards):
     back = DeviceCard.load(p)
     assert back.to_dict() == card.to_dict()
     d = json.loads(p.read_text())
-    for field, value, msg in [("dmu_dvth", [[0.0] * 6] * 2, "shape \\(3, 6\\)"),
-                              ("sigma_V", -0.01, "> 0"), ("i0_A", "big", "finite number"),
-                              ("kind", "cimloc.maps.HMGM", "expected a 'cimloc.device.DeviceCard'"),
-                              ("transistors", list(reversed(TRANSISTORS)), "transistor order")]:
+    for field, value, msg in [
+        ("dmu_dvth", [[0.0] * 6] * 2, "shape \\(3, 6\\)"),
+        ("sigma_V", -0.01, "> 0"),
+        ("i0_A", "big", "finite number"),
+        ("kind", "cimloc.maps.HMGM", "expected a 'cimloc.device.DeviceCard'"),
+        ("transistors", list(reversed(TRANSISTORS)), "transistor order"),
+    ]:
         bad = dict(d, **{field: value})
         q = tmp_path / f"bad_{field}.json"
         q.write_text(json.dumps(bad))
@@ -99,13 +102,13 @@ def test_settling_at_a_load_interpolates_the_ngspice_sweep(cards):
     from cimloc.device.analyses import transient_step
     from cimloc.device.characterize import DEFAULT_SPEC, SETTLE_LOADS_F
 
-    for corner, card in cards.items():
+    for card in cards.values():
         sv = card.curves["settle_vs_load"]
-        assert sv["c_load_F"] == list(SETTLE_LOADS_F)      # every shipped card has the whole sweep
+        assert sv["c_load_F"] == list(SETTLE_LOADS_F)  # every shipped card has the whole sweep
         assert card.settle_ns_at(card.c_load_F) == card.settle_ns
         assert card.settle_ns_at(10e-15) == card.settle_ns
         for c, t in zip(sv["c_load_F"], sv["settle_ns"]):
-            assert card.settle_ns_at(c) == t                   # exact at the simulated loads
+            assert card.settle_ns_at(c) == t  # exact at the simulated loads
     nom = cards["nom"]
     # between the simulated loads: a power law, within 1% of a fresh ngspice run
     sim = transient_step(replace(DEFAULT_SPEC, c_load_F=12.5e-15)).settle_ns

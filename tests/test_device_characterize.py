@@ -21,8 +21,22 @@ from cimloc.device.spice import INPUTS, InverterSpec
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("characterize")
-    rc = cli.main(["characterize", "--pdk", "freepdk45", "--corner", "nom", "-o", str(out / "card.json"),
-                   "--plots", str(out / "plots"), "--mc-trials", "0", "--no-load-sweep"])
+    rc = cli.main(
+        [
+            "characterize",
+            "--pdk",
+            "freepdk45",
+            "--corner",
+            "nom",
+            "-o",
+            str(out / "card.json"),
+            "--plots",
+            str(out / "plots"),
+            "--mc-trials",
+            "0",
+            "--no-load-sweep",
+        ]
+    )
     assert rc == 0
     return DeviceCard.load(out / "card.json"), out / "plots"
 

@@ -6,11 +6,20 @@ import numpy as np
 import pytest
 
 from cimloc.device.errors import DeviceInputError
-from cimloc.device.fit import (fit_compact, fit_gaussian_like, fit_hmg, fitted_region, rms_log10_error,
-                               tail_slopes)
-from cimloc.device.model import (CompactParams, compact_current, drive_voltages, hmg_log_current,
-                                 hmg_log_current_nb, near_peak_current, peak_voltage, saturation_currents,
-                                 subthreshold_current, thermal_voltage, vout_saturation)
+from cimloc.device.fit import fit_compact, fit_gaussian_like, fit_hmg, fitted_region, rms_log10_error, tail_slopes
+from cimloc.device.model import (
+    CompactParams,
+    compact_current,
+    drive_voltages,
+    hmg_log_current,
+    hmg_log_current_nb,
+    near_peak_current,
+    peak_voltage,
+    saturation_currents,
+    subthreshold_current,
+    thermal_voltage,
+    vout_saturation,
+)
 from cimloc.maps.hmg import log_gaussian_like, log_hmg
 
 
@@ -57,8 +66,8 @@ def test_eq6_eq7_eq8_are_consistent():
     vdd, vtn, vtp, beta, lam = 1.0, 0.3, 0.35, 2e-5, 0.2
     vin = np.linspace(0.4, 0.6, 21)
     vn, vp = drive_voltages(vin, vdd, vtn, vtp)
-    vout = vout_saturation(vn, vp, vdd, beta, beta, lam, lam)                 # eq. 7
-    i_n, i_p = saturation_currents(vn, vp, vout, vdd, beta, beta, lam, lam)   # eq. 6
+    vout = vout_saturation(vn, vp, vdd, beta, beta, lam, lam)  # eq. 7
+    i_n, i_p = saturation_currents(vn, vp, vout, vdd, beta, beta, lam, lam)  # eq. 6
     assert np.allclose(i_n, i_p)
     # with lambda -> 0, eq. 6-7 give beta Vn Vp (2 + lambda VDD) / (Vn + Vp) -> 2 x eq. 8
     assert np.allclose(i_n, near_peak_current(vn, vp, beta) * (2 + lam * vdd))

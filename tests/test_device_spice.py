@@ -16,8 +16,9 @@ from cimloc.device.spice import TRANSISTORS, InverterSpec, SpiceDeck, inverter_n
 
 
 def test_netlist_has_the_six_transistor_stack_with_shifts_and_load():
-    spec = InverterSpec(vdd_V=1.05, w_m=120e-9, l_m=60e-9, corner="ss", c_load_F=5e-15,
-                        delvto=[0.01, 0.02, 0.03, -0.01, -0.02, -0.03])
+    spec = InverterSpec(
+        vdd_V=1.05, w_m=120e-9, l_m=60e-9, corner="ss", c_load_F=5e-15, delvto=[0.01, 0.02, 0.03, -0.01, -0.02, -0.03]
+    )
     net = inverter_netlist(spec, ["op"])
     lines = net.splitlines()
     assert any(ln.startswith(".lib ") and ln.endswith(" SS") and "freepdk45.spi" in ln for ln in lines)
@@ -100,9 +101,16 @@ def test_missing_table_and_timeout_are_spice_errors():
         run_ngspice(slow, timeout_s=0.3)
 
 
-@pytest.mark.parametrize("kw, field", [({"corner": "tt"}, "corner"), ({"pdk": "sky130"}, "pdk"),
-                                       ({"w_m": -1e-9}, "w_m"), ({"delvto": [0.0] * 5}, "delvto"),
-                                       ({"c_load_F": -1e-15}, "c_load_F")])
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"corner": "tt"}, "corner"),
+        ({"pdk": "sky130"}, "pdk"),
+        ({"w_m": -1e-9}, "w_m"),
+        ({"delvto": [0.0] * 5}, "delvto"),
+        ({"c_load_F": -1e-15}, "c_load_F"),
+    ],
+)
 def test_bad_spec_names_the_field(kw, field):
     with pytest.raises(DeviceInputError, match=f"field '{field}'"):
         InverterSpec(**kw)

@@ -2,13 +2,19 @@
 
 import json
 
-import numpy as np
 import pytest
 
 from cimloc.cim import CimError, load_preset
 from cimloc.cim.array import load_card
-from cimloc.cim.energy import (PAPER_REFERENCE, ArrayActivity, array_activity, array_settling, estimate_energy,
-                               frame_time_s, pixel_latency_ns)
+from cimloc.cim.energy import (
+    PAPER_REFERENCE,
+    ArrayActivity,
+    array_activity,
+    array_settling,
+    estimate_energy,
+    frame_time_s,
+    pixel_latency_ns,
+)
 from cimloc.cim.workload import localization_workload
 from cimloc.cli import main
 
@@ -20,8 +26,7 @@ def card():
 
 @pytest.fixture(scope="module")
 def workload(card):
-    return localization_workload(load_preset("fgcim45"), particles=100, pixels=185, n_components=50, card=card,
-                                 seed=0)
+    return localization_workload(load_preset("fgcim45"), particles=100, pixels=185, n_components=50, card=card, seed=0)
 
 
 def test_frame_time_of_the_preset(card):
@@ -30,7 +35,7 @@ def test_frame_time_of_the_preset(card):
     # array settling from the shipped card's ngspice sweep at the preset's stated array load
     assert cfg.array_settle_ns is None and cfg.array_load_F == 17e-15
     assert lat["array_settle"] == card.settle_ns_at(cfg.array_load_F)
-    assert lat["array_settle"] == pytest.approx(11.0, rel=0.02)          # the paper's Fig. 12a
+    assert lat["array_settle"] == pytest.approx(11.0, rel=0.02)  # the paper's Fig. 12a
     assert "Fig. 12a" in cfg.source_of("array_load_F") and "states no load" in cfg.source_of("array_load_F")
     st = array_settling(cfg, card)
     assert st["source"] == "card" and st["load_F"] == 17e-15 and st["card_settle_ns"] == card.settle_ns
@@ -38,7 +43,7 @@ def test_frame_time_of_the_preset(card):
     t = frame_time_s(cfg, card, 100, 185)
     assert t == pytest.approx(100 * 185 * lat["total"] * 1e-9)
     assert frame_time_s(cfg, card, 200, 185) == pytest.approx(2 * t)
-    assert t == pytest.approx(1.33e-3, rel=0.05)                        # the paper's frame time
+    assert t == pytest.approx(1.33e-3, rel=0.05)  # the paper's frame time
     # at the card's own 10 fF the column settles in settle_ns
     at_card = cfg.with_overrides({"array_load_F": 10e-15})
     assert pixel_latency_ns(at_card, card)["array_settle"] == card.settle_ns
@@ -82,8 +87,14 @@ def test_energy_breakdown_from_simulated_currents(card, workload):
 
 def test_power_barely_grows_with_columns(card):
     cfg = load_preset("fgcim45")
-    base = ArrayActivity(mean_current_A=1e-6, evaluations=18500, bank_switch_fraction=0.0,
-                         physical_columns=100, n_banks=1, n_components=100)
+    base = ArrayActivity(
+        mean_current_A=1e-6,
+        evaluations=18500,
+        bank_switch_fraction=0.0,
+        physical_columns=100,
+        n_banks=1,
+        n_components=100,
+    )
     more = ArrayActivity(**{**vars(base), "mean_current_A": 2e-6, "physical_columns": 200})
     r1 = estimate_energy(cfg, card, base, 100, 185)
     r2 = estimate_energy(cfg, card, more, 100, 185)
@@ -94,18 +105,40 @@ def test_power_barely_grows_with_columns(card):
 
 def test_banking_energy_is_counted(card):
     cfg = load_preset("fgcim45").with_overrides({"banking.enabled": True, "banking.tiles": [2, 2, 1]})
-    act = ArrayActivity(mean_current_A=1e-6, evaluations=100, bank_switch_fraction=0.25,
-                        physical_columns=140, n_banks=4, n_components=100)
+    act = ArrayActivity(
+        mean_current_A=1e-6,
+        evaluations=100,
+        bank_switch_fraction=0.25,
+        physical_columns=140,
+        n_banks=4,
+        n_components=100,
+    )
     rep = estimate_energy(cfg, card, act, 100, 185)
-    expect = 100 * 185 * (cfg.banking.decode_energy_J + 0.25 * cfg.banking.switch_capacitance_F * card.vdd_V ** 2)
+    expect = 100 * 185 * (cfg.banking.decode_energy_J + 0.25 * cfg.banking.switch_capacitance_F * card.vdd_V**2)
     assert rep.energy_J["banking"] == pytest.approx(expect)
     with pytest.raises(CimError):
         estimate_energy(cfg, card, act, 0, 185)
 
 
 def test_energy_cli_table_and_json(capsys):
-    assert main(["energy", "--preset", "fgcim45", "--particles", "20", "--pixels", "50", "--columns", "20",
-                 "--width-mode", "metres"]) == 0
+    assert (
+        main(
+            [
+                "energy",
+                "--preset",
+                "fgcim45",
+                "--particles",
+                "20",
+                "--pixels",
+                "50",
+                "--columns",
+                "20",
+                "--width-mode",
+                "metres",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "frame time" in out and "ratio digital / CIM" in out and "log_adc" in out and "metres" in out
     # the array's settling: its load and where it came from

@@ -11,8 +11,7 @@ from cimloc.fileio import atomic_dir, load_npz, read_json, save_npz, write_json
 
 def test_npz_round_trip_exact(tmp_path):
     a = np.random.default_rng(0).normal(size=(5, 3))
-    p = save_npz(tmp_path / "m.npz", {"a": a, "n": np.arange(4)}, kind="test.Thing", version=2,
-                 meta={"note": "x"})
+    p = save_npz(tmp_path / "m.npz", {"a": a, "n": np.arange(4)}, kind="test.Thing", version=2, meta={"note": "x"})
     data, meta = load_npz(p, kind="test.Thing", version=2, required=("a",))
     assert np.array_equal(data["a"], a) and data["a"].dtype == a.dtype
     assert meta == {"kind": "test.Thing", "format_version": 2, "note": "x"}

@@ -14,8 +14,28 @@ def _trace_rows(path):
 
 def test_fit_scene03_writes_map_and_trace(scene03_ply, tmp_path, capsys):
     out, trace = tmp_path / "map.npz", tmp_path / "trace.csv"
-    rc = main(["fit", str(scene03_ply), "--model", "hmgm", "--components", "32", "--sigma", "0.0125",
-               "--alpha", "0.05", "--max-iter", "8", "--seed", "1", "-o", str(out), "--trace", str(trace)])
+    rc = main(
+        [
+            "fit",
+            str(scene03_ply),
+            "--model",
+            "hmgm",
+            "--components",
+            "32",
+            "--sigma",
+            "0.0125",
+            "--alpha",
+            "0.05",
+            "--max-iter",
+            "8",
+            "--seed",
+            "1",
+            "-o",
+            str(out),
+            "--trace",
+            str(trace),
+        ]
+    )
     assert rc == 0
     line = capsys.readouterr().out.strip()
     assert line.startswith("fit hmgm: 32 components on 20510 points, model score") and "iterations" in line
@@ -25,15 +45,47 @@ def test_fit_scene03_writes_map_and_trace(scene03_ply, tmp_path, capsys):
     assert rows[-1, 1] == np.float64(f"{model.trace_[-1]:.10g}")
     assert model.means_.shape == (32, 3) and model.width_mode == "metres"
 
-    rc = main(["fit", str(scene03_ply), "--model", "gmm", "-m", "16", "--covariance", "diag",
-               "--max-iter", "5", "-o", str(tmp_path / "gmm.npz")])
+    rc = main(
+        [
+            "fit",
+            str(scene03_ply),
+            "--model",
+            "gmm",
+            "-m",
+            "16",
+            "--covariance",
+            "diag",
+            "--max-iter",
+            "5",
+            "-o",
+            str(tmp_path / "gmm.npz"),
+        ]
+    )
     assert rc == 0 and GMM.load(tmp_path / "gmm.npz").covariance_type == "diag"
 
 
 def test_fit_device_card_widths(scene03_ply, tmp_path):
     out = tmp_path / "dev.npz"
-    assert main(["fit", str(scene03_ply), "--device-card", "nom", "--dac-range", "0", "1", "-m", "8",
-                 "--max-iter", "2", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                str(scene03_ply),
+                "--device-card",
+                "nom",
+                "--dac-range",
+                "0",
+                "1",
+                "-m",
+                "8",
+                "--max-iter",
+                "2",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     model = HMGM.load(out)
     assert model.width_mode == "device"
     scale = np.array(model.device_["scale_V_per_m"])
@@ -51,21 +103,22 @@ def test_fit_fuses_a_sequence(tmp_path):
     seq = MemorySequence(cam, np.arange(3) / 30.0, poses, np.full((3, 48, 64), 2.0, np.float32))
     root = write_tum_sequence(tmp_path / "seq", seq)
     out = tmp_path / "seq_map.npz"
-    assert main(["fit", str(root), "--model", "gmm", "-m", "4", "--max-iter", "3", "--voxel", "0.05",
-                 "-o", str(out)]) == 0
+    assert (
+        main(["fit", str(root), "--model", "gmm", "-m", "4", "--max-iter", "3", "--voxel", "0.05", "-o", str(out)]) == 0
+    )
     model = GMM.load(out)
-    assert abs(model.means_[:, 2] - 2.0).max() < 0.05      # the fused wall at z = 2 m
+    assert abs(model.means_[:, 2] - 2.0).max() < 0.05  # the fused wall at z = 2 m
 
 
 def test_fit_bad_input_exits_2_without_output(tmp_path, scene03_ply, capsys):
     out = tmp_path / "never.npz"
     cases = [
         [str(tmp_path / "missing.ply"), "--sigma", "0.01", "--alpha", "0.05"],
-        [str(scene03_ply), "--model", "hmgm"],                                       # no widths
-        [str(scene03_ply), "--model", "gmm", "--sigma", "0.01"],                     # HMGM option
+        [str(scene03_ply), "--model", "hmgm"],  # no widths
+        [str(scene03_ply), "--model", "gmm", "--sigma", "0.01"],  # HMGM option
         [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "--device-card", "nom"],
         [str(scene03_ply), "--sigma", "-0.01", "--alpha", "0.05"],
-        [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "-m", "30000"],      # > points
+        [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "-m", "30000"],  # > points
     ]
     for extra in cases:
         capsys.readouterr()

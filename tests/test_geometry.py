@@ -7,10 +7,28 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from cimloc.errors import InputError
-from cimloc.geometry import (GeometryError, PinholeCamera, backproject, depth_to_world, euler_to_rotmat,
-                             pose_compose, pose_from_quat_trans, pose_interpolate, pose_inverse, pose_to_quat_trans,
-                             project_points, quat_multiply, quat_normalize, quat_slerp, quat_to_rotmat,
-                             quat_validate, rotmat_to_euler, rotmat_to_quat, select_pixels, transform_points)
+from cimloc.geometry import (
+    GeometryError,
+    PinholeCamera,
+    backproject,
+    depth_to_world,
+    euler_to_rotmat,
+    pose_compose,
+    pose_from_quat_trans,
+    pose_interpolate,
+    pose_inverse,
+    pose_to_quat_trans,
+    project_points,
+    quat_multiply,
+    quat_normalize,
+    quat_slerp,
+    quat_to_rotmat,
+    quat_validate,
+    rotmat_to_euler,
+    rotmat_to_quat,
+    select_pixels,
+    transform_points,
+)
 
 finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 quats = arrays(np.float64, 4, elements=finite).filter(lambda q: np.linalg.norm(q) > 1e-3)

@@ -21,9 +21,11 @@ from cimloc.localize.run import RunSettings, localize_sequence
 
 ROOM = np.array([[-2.0, -1.2, -2.5], [2.5, 1.2, 2.0]])
 # a pillar, a table standing on the floor (y points down) and a shelf on the left wall
-BOXES = [np.array([[0.6, -1.2, 0.8], [1.1, 1.2, 1.3]]),
-         np.array([[-0.5, 0.4, 0.9], [0.4, 1.2, 1.6]]),
-         np.array([[-2.0, -0.6, -0.5], [-1.6, -0.3, 1.0]])]
+BOXES = [
+    np.array([[0.6, -1.2, 0.8], [1.1, 1.2, 1.3]]),
+    np.array([[-0.5, 0.4, 0.9], [0.4, 1.2, 1.6]]),
+    np.array([[-2.0, -0.6, -0.5], [-1.6, -0.3, 1.0]]),
+]
 
 
 def _box_hits(o, d, lo, hi, inside):
@@ -74,7 +76,7 @@ class LikelihoodField:
 
 @pytest.fixture(scope="module")
 def scene():
-    cam = PinholeCamera.rgbd_scenes_v2().scaled(0.1)   # 64 x 48
+    cam = PinholeCamera.rgbd_scenes_v2().scaled(0.1)  # 64 x 48
     F = 30
     t = np.linspace(0, 1, F)
     pos = np.stack([-0.8 + 0.25 * t, 0.05 * np.sin(3 * t), -1.0 + 0.2 * t], axis=1)
@@ -119,9 +121,13 @@ def _filter(backend, cam, **cfg):
 
 def test_local_tracking_on_the_box_room(scene):
     cam, poses, depths, model = scene
-    run = localize_sequence(_Seq(cam, poses, depths), MapLikelihood(model, "field"),
-                            settings=RunSettings(mode="local", n_particles=100), config=FilterConfig(n_pixels=128),
-                            seed=3)
+    run = localize_sequence(
+        _Seq(cam, poses, depths),
+        MapLikelihood(model, "field"),
+        settings=RunSettings(mode="local", n_particles=100),
+        config=FilterConfig(n_pixels=128),
+        seed=3,
+    )
     err = position_errors(run.T_est, run.T_gt)
     assert err.max() < 0.1, err
     assert np.all(np.isfinite(run.covariance))
@@ -146,8 +152,13 @@ def test_all_zero_and_missing_frames_skip_the_update(scene):
     d[4] = 0.0
     seq = _Seq(cam, poses[:10], list(d))
     seq.depths[6] = None
-    run = localize_sequence(seq, MapLikelihood(model, "field"), settings=RunSettings(n_particles=40),
-                            config=FilterConfig(n_pixels=64), seed=0)
+    run = localize_sequence(
+        seq,
+        MapLikelihood(model, "field"),
+        settings=RunSettings(n_particles=40),
+        config=FilterConfig(n_pixels=64),
+        seed=0,
+    )
     assert run.n_pixels[4] == 0 and run.n_pixels[6] == 0 and run.n_pixels[5] == 64
     assert np.all(np.isfinite(run.T_est)) and np.all(np.isfinite(run.lower)) and np.all(np.isfinite(run.ess))
     assert position_errors(run.T_est, run.T_gt).max() < 0.1
@@ -163,8 +174,11 @@ def _particles(K, rng):
 def test_weights_stay_finite_when_every_likelihood_underflows(scene, weighting):
     cam, poses, depths, _ = scene
     rng = np.random.default_rng(0)
-    for values in (np.full(5, -np.inf), np.array([-1e300, -2e300, -5e299, -1e300, -3e300]),
-                   np.array([-1e5, -1e5 - 1000, -1e5 - 3, -np.inf, -1e5])):
+    for values in (
+        np.full(5, -np.inf),
+        np.array([-1e300, -2e300, -5e299, -1e300, -3e300]),
+        np.array([-1e5, -1e5 - 1000, -1e5 - 3, -np.inf, -1e5]),
+    ):
         pf = _filter(_Constant(values), cam, weighting=weighting, n_pixels=32)
         pf.initialize(_particles(5, rng))
         est = pf.step(depths[0])
@@ -195,7 +209,7 @@ def test_eq15_weighting_follows_its_formula(scene):
     pf = _filter(be, cam, weighting="eq15", n_pixels=64, ess_fraction=0.01)
     pf.initialize(_particles(4, rng))
     pf.step(depths[0])
-    ms = -ll / 64 + 2.0                    # eq. 13: negative mean log-likelihood in the chip's unit
+    ms = -ll / 64 + 2.0  # eq. 13: negative mean log-likelihood in the chip's unit
     inv = 1 / ms
     np.testing.assert_allclose(pf.particles.weights, inv / inv.sum(), rtol=1e-12)
 
@@ -215,14 +229,14 @@ def test_resampling_triggered_by_ess_and_kld_shrinks_a_concentrated_set(scene):
     pf = _filter(_Constant(np.zeros(K)), cam, n_pixels=32, ess_fraction=0.5)
     pf.initialize(_particles(K, rng))
     pf.step(depths[0])
-    assert not pf.info.resampled                # equal likelihoods: ESS stays K
+    assert not pf.info.resampled  # equal likelihoods: ESS stays K
 
 
 def test_pixel_budget_and_config_validation():
     cfg = FilterConfig(n_pixels=256, pixel_budget=100_000, min_pixels=32)
     assert cfg.pixels_for(100) == 256 and cfg.pixels_for(1000) == 100 and cfg.pixels_for(10_000) == 32
     for bad in (dict(n_pixels=0), dict(weighting="nope"), dict(resampler="nope"), dict(ess_fraction=0)):
-        with pytest.raises(Exception):
+        with pytest.raises(FilterError):
             FilterConfig(**bad)
     with pytest.raises(FilterError, match="initialize"):
         ParticleFilter(_Constant([0.0]), PinholeCamera.tum()).step(None)
@@ -243,11 +257,10 @@ def test_robust_likelihood_survives_an_occluder(scene):
     e_plain = position_errors(plain.T_est, plain.T_gt)
     e_rob = position_errors(rob.T_est, rob.T_gt)
     assert e_rob.max() < 0.12
-    assert np.sqrt(np.mean(e_rob ** 2)) < np.sqrt(np.mean(e_plain ** 2))
+    assert np.sqrt(np.mean(e_rob**2)) < np.sqrt(np.mean(e_plain**2))
     # the mixture formula itself
     ll = np.array([[-50.0, 2.0]])
-    np.testing.assert_allclose(robust_pixel_log_likelihood(ll, 0.1, 10.0),
-                               np.log(0.9 * np.exp(ll) + 0.1 / 10.0))
+    np.testing.assert_allclose(robust_pixel_log_likelihood(ll, 0.1, 10.0), np.log(0.9 * np.exp(ll) + 0.1 / 10.0))
     with pytest.raises(BackendError):
         RobustLikelihood(_Constant([0.0]))
 
@@ -260,10 +273,9 @@ def test_recovery_injects_particles_when_the_filter_is_kidnapped(scene):
     fs = FreeSpace(ROOM, model.means_, clearance_m=0.3)
     rng = np.random.default_rng(7)
     T_wrong = poses[0].copy()
-    T_wrong[:3, 3] += [1.0, 0.0, 1.2]             # the filter believes it is 1.6 m away
+    T_wrong[:3, 3] += [1.0, 0.0, 1.2]  # the filter believes it is 1.6 m away
     cfg = FilterConfig(n_pixels=96, recovery=True, alpha_slow=0.05, alpha_fast=0.5)
-    pf = ParticleFilter(be, cam, config=cfg, rng=1,
-                        injector=lambda n, r: global_particles(n, r, fs))
+    pf = ParticleFilter(be, cam, config=cfg, rng=1, injector=lambda n, r: global_particles(n, r, fs))
     pf.initialize(local_particles(300, rng, T_wrong, sigma_pos_m=0.05, sigma_rot_rad=0.05))
     injected = []
     for i in range(len(poses)):

@@ -5,11 +5,22 @@ import pytest
 
 from cimloc.geometry import pose_from_quat_trans, quat_multiply, quat_to_rotmat, rotmat_to_euler
 from cimloc.localize.estimates import estimate_pose, weighted_mean_quaternion, weighted_quantile
-from cimloc.localize.initialization import (FreeSpace, InitializationError, align_vectors_quat,
-                                            global_particles, gravity_aligned_quaternions,
-                                            local_particles, simulate_imu_gravity)
-from cimloc.localize.metrics import (ate_rmse, convergence_frame, position_errors, rotation_errors_deg,
-                                     trajectory_metrics)
+from cimloc.localize.initialization import (
+    FreeSpace,
+    InitializationError,
+    align_vectors_quat,
+    global_particles,
+    gravity_aligned_quaternions,
+    local_particles,
+    simulate_imu_gravity,
+)
+from cimloc.localize.metrics import (
+    ate_rmse,
+    convergence_frame,
+    position_errors,
+    rotation_errors_deg,
+    trajectory_metrics,
+)
 from cimloc.localize.motion import MotionError, NoisyOdometry, RandomWalk, odometry_increments
 from cimloc.localize.particles import ParticleError, ParticleSet, quat_from_rotvec, quat_to_rotvec
 from cimloc.localize.recovery import InjectionMonitor, RecoveryError
@@ -56,8 +67,8 @@ def test_random_walk_step_statistics():
 
 def test_noisy_odometry_applies_the_increment_in_the_camera_frame():
     rng = np.random.default_rng(2)
-    T0 = _pose([0, 0, np.pi / 2], [1.0, 2.0, 3.0])      # camera x axis points along world y
-    u = _pose([0, 0, 0.1], [0.5, 0, 0])                   # move 0.5 m along camera x, turn 0.1 rad
+    T0 = _pose([0, 0, np.pi / 2], [1.0, 2.0, 3.0])  # camera x axis points along world y
+    u = _pose([0, 0, 0.1], [0.5, 0, 0])  # move 0.5 m along camera x, turn 0.1 rad
     p = ParticleSet.from_poses(np.repeat(T0[None], 5000, axis=0))
     out = NoisyOdometry().predict(p, rng, u)
     np.testing.assert_allclose(out.positions.mean(axis=0), [1.0, 2.5, 3.0], atol=0.005)
@@ -106,7 +117,7 @@ def test_gravity_prior_fixes_roll_and_pitch_and_leaves_yaw_uniform():
     q = gravity_aligned_quaternions(4000, g_c, g_w, 0.02, rng)
     cosang = np.einsum("kij,j->ki", quat_to_rotmat(q), g_c) @ g_w
     ang = np.arccos(np.clip(cosang, -1, 1))
-    assert 0.015 < np.sqrt(np.mean(ang ** 2)) / np.sqrt(2) < 0.025
+    assert 0.015 < np.sqrt(np.mean(ang**2)) / np.sqrt(2) < 0.025
     q = align_vectors_quat(np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]))
     np.testing.assert_allclose(quat_to_rotmat(q) @ [1, 0, 0], [-1, 0, 0], atol=1e-12)
 
@@ -127,7 +138,7 @@ def test_estimate_mean_bounds_covariance():
     K = 20000
     q0 = quat_from_rotvec(np.array([0.0, 0.0, 3.1]))  # near the yaw wrap-around
     qs = quat_multiply(q0, quat_from_rotvec(rng.normal(0, 0.05, (K, 3))))
-    qs[::2] *= -1                                     # sign ambiguity must not matter
+    qs[::2] *= -1  # sign ambiguity must not matter
     pos = rng.normal([1, 2, 3], [0.1, 0.2, 0.3], (K, 3))
     est = estimate_pose(ParticleSet.uniform(pos, qs))
     np.testing.assert_allclose(est.T_mean[:3, 3], [1, 2, 3], atol=0.01)
@@ -144,8 +155,9 @@ def test_estimate_mean_bounds_covariance():
     est = estimate_pose(ParticleSet(pos, qs, lw))
     np.testing.assert_allclose(est.T_best[:3, 3], pos[7])
     np.testing.assert_allclose(weighted_quantile(np.arange(5.0)[:, None], np.ones(5), (0.5,)), [[2.0]])
-    np.testing.assert_allclose(np.abs(weighted_mean_quaternion(np.tile(q0, (3, 1)), np.ones(3) / 3)), np.abs(q0),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(weighted_mean_quaternion(np.tile(q0, (3, 1)), np.ones(3) / 3)), np.abs(q0), atol=1e-12
+    )
 
 
 @pytest.mark.parametrize("rotvec", [[0.1, 0.2, 0.3], [0.0, 0.0, np.pi - 1e-3], [0.0, np.pi / 2, 0.0]])

@@ -4,10 +4,16 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from cimloc.localize.resampling import (RESAMPLERS, ResamplingError, effective_sample_size,
-                                        get_resampler, kld_particle_count, kld_resample, occupied_bins)
-from cimloc.localize.weighting import (WeightingError, bayesian_weights,
-                                       inverse_model_score_weights)
+from cimloc.localize.resampling import (
+    RESAMPLERS,
+    ResamplingError,
+    effective_sample_size,
+    get_resampler,
+    kld_particle_count,
+    kld_resample,
+    occupied_bins,
+)
+from cimloc.localize.weighting import WeightingError, bayesian_weights, inverse_model_score_weights
 
 
 @pytest.mark.parametrize("name", sorted(RESAMPLERS))
@@ -25,7 +31,7 @@ def test_resampler_keeps_expected_counts(name):
         counts += c
         counts_sq += c * c
     mean = counts / trials
-    var = counts_sq / trials - mean ** 2
+    var = counts_sq / trials - mean**2
     se = np.sqrt(np.maximum(var, 1e-12) / trials)
     z = (mean - K * w) / np.maximum(se, 1e-9)
     # every particle's mean copy count agrees with K w_i (|z| < 4.5 over 20 tests)
@@ -70,7 +76,7 @@ def test_kld_resample_concentrated_vs_spread():
     states = rng.uniform(-5, 5, size=(2000, 3))
     bins = np.array([0.5, 0.5, 0.5])
     w_spread = np.ones(2000) / 2000
-    w_peak = np.exp(-np.sum(states ** 2, axis=1) / 0.05)
+    w_peak = np.exp(-np.sum(states**2, axis=1) / 0.05)
     w_peak /= w_peak.sum()
     n_spread = kld_resample(w_spread, states, rng, bin_size=bins, n_min=50, n_max=3000).size
     idx = kld_resample(w_peak, states, rng, bin_size=bins, n_min=50, n_max=3000)

@@ -16,7 +16,7 @@ from cimloc.localize.metrics import position_errors
 from cimloc.localize.pipeline import build_backend, fit_map
 from cimloc.localize.run import RunSettings, localize_sequence
 
-Z_DOWN = (0.0, 0.0, -1.0)   # gravity of the procedural scene (z up)
+Z_DOWN = (0.0, 0.0, -1.0)  # gravity of the procedural scene (z up)
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +29,14 @@ def world():
 
 
 def _local(seq, backend, seed=0, frames=40):
-    return localize_sequence(seq, backend, settings=RunSettings(n_particles=100, odometry=True, gravity_world=Z_DOWN),
-                             config=FilterConfig(n_pixels=256), seed=seed, frames=frames)
+    return localize_sequence(
+        seq,
+        backend,
+        settings=RunSettings(n_particles=100, odometry=True, gravity_world=Z_DOWN),
+        config=FilterConfig(n_pixels=256),
+        seed=seed,
+        frames=frames,
+    )
 
 
 @pytest.mark.parametrize("name", ["hmgm", "gmm"])
@@ -54,10 +60,15 @@ def test_local_tracking_on_the_emulated_chip(world):
 def test_global_localization_converges(world):
     seq, hmgm, _ = world
     K = 5000
-    run = localize_sequence(seq, build_backend("hmgm", hmgm),
-                            settings=RunSettings(mode="global", n_particles=K, odometry=True, gravity_world=Z_DOWN),
-                            config=FilterConfig.for_global(K, 128), seed=3,
-                            free_space=FreeSpace(hmgm.bounds_, hmgm.means_), frames=45)
+    run = localize_sequence(
+        seq,
+        build_backend("hmgm", hmgm),
+        settings=RunSettings(mode="global", n_particles=K, odometry=True, gravity_world=Z_DOWN),
+        config=FilterConfig.for_global(K, 128),
+        seed=3,
+        free_space=FreeSpace(hmgm.bounds_, hmgm.means_),
+        frames=45,
+    )
     m = run.metrics()
     assert m["converged_frame"] is not None and m["converged_frame"] < 40, m["converged_frame"]
     # the particle count adapts: thousands while lost, a few hundred once converged

@@ -17,5 +17,5 @@ def test_fig4_writes_csv_json_and_pngs(scene03_ply, tmp_path):
     assert np.all(np.diff(b[:, 1]) >= -1e-9) and np.all(np.diff(b[:, 2]) >= -1e-9)
     c = np.loadtxt(out / "fig4c.csv", delimiter=",", skiprows=1)
     np.testing.assert_array_equal(c[:, 0], [8, 16])
-    assert c[1, 1] > c[0, 1] and c[1, 2] > c[0, 2]          # more components, better score
+    assert c[1, 1] > c[0, 1] and c[1, 2] > c[0, 2]  # more components, better score
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]

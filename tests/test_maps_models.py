@@ -50,7 +50,7 @@ def test_hmgm_em_recovers_means_and_weights(truth):
     assert np.all(dist < 0.2 * width), dist / width
     np.testing.assert_allclose(fit.weights_[idx], model.weights_, atol=0.02)
     assert fit.converged_ and fit.n_iter_ == fit.trace_.size
-    assert np.all(np.diff(fit.trace_) >= -1e-9)          # generalized EM: never decreases
+    assert np.all(np.diff(fit.trace_) >= -1e-9)  # generalized EM: never decreases
     assert fit.trace_[-1] == pytest.approx(fit.score(X), rel=1e-12)
     # a proper density: the fitted model scores like the true one on its own samples
     assert fit.score(X) == pytest.approx(model.score(X), abs=0.01)
@@ -63,7 +63,7 @@ def test_hmgm_is_a_normalized_density(truth):
     n, scale = 300_000, 2 * np.sqrt(SIGMA * (ALPHA + SIGMA))
     U = model.means_[rng.integers(0, 6, n)] + rng.standard_cauchy((n, 3)) * scale
     z = (U[:, None, :] - model.means_[None]) / scale
-    q = np.mean(np.prod(1.0 / (np.pi * scale * (1 + z ** 2)), axis=2), axis=1)
+    q = np.mean(np.prod(1.0 / (np.pi * scale * (1 + z**2)), axis=2), axis=1)
     ratio = np.exp(model.score_samples(U)) / q
     assert abs(ratio.mean() - 1.0) < 4 * ratio.std() / np.sqrt(n) + 1e-3
 
@@ -81,8 +81,9 @@ def test_gmm_loglik_never_decreases_and_matches_sklearn(clusters):
         ours = GMM(8, cov_type, max_iter=25, tol=0, init=means0).fit(X)
         w0, mu0, c0 = parameters_from_means(X, means0, np.ones(len(X)), covariance_type=cov_type)
         prec = np.linalg.inv(c0) if cov_type == "full" else 1.0 / c0
-        sk = GaussianMixture(8, covariance_type=cov_type, max_iter=25, tol=0, weights_init=w0,
-                             means_init=mu0, precisions_init=prec).fit(X)
+        sk = GaussianMixture(
+            8, covariance_type=cov_type, max_iter=25, tol=0, weights_init=w0, means_init=mu0, precisions_init=prec
+        ).fit(X)
         assert ours.score(X) == pytest.approx(sk.score(X), rel=0.01)
         np.testing.assert_allclose(ours.score_samples(X), sk.score_samples(X), rtol=1e-6, atol=1e-6)
 
@@ -93,11 +94,11 @@ def test_culled_and_exhaustive_agree_within_the_bound(truth, clusters):
     model, X = truth
     for culled in (model, GMM(8, max_iter=5, random_state=1).fit(clusters)):
         pts = np.concatenate([X[:3000], clusters[:3000], np.random.default_rng(0).uniform(-2, 5, (2000, 3))])
-        culled.cull_tol = 1e-3                    # a loose tolerance so culling really drops terms
+        culled.cull_tol = 1e-3  # a loose tolerance so culling really drops terms
         culled._tau = cull_threshold(culled.cull_tol, culled.bounds_)
         approx = culled.score_samples(pts)
         grid = culled._grid
-        assert grid.dims[0] > 0                  # the grid is in use and its cells list fewer
+        assert grid.dims[0] > 0  # the grid is in use and its cells list fewer
         assert grid.items.size < 0.8 * culled.n_components * (grid.start.size - 1)  # than all components
         culled.cull_tol, culled._tau = 0.0, 0.0
         exact = culled.score_samples(pts)
@@ -105,8 +106,8 @@ def test_culled_and_exhaustive_agree_within_the_bound(truth, clusters):
         p, q = np.exp(exact), np.exp(approx)
         tau = cull_threshold(1e-3, culled.bounds_)
         assert np.all(p - q >= -1e-12 * p)
-        assert np.all(p - q <= culled.n_components * tau * (1 + 1e-9))     # absolute bound
-        assert np.all(exact - approx <= np.log1p(REL_BOUND) + 1e-12)       # relative bound
+        assert np.all(p - q <= culled.n_components * tau * (1 + 1e-9))  # absolute bound
+        assert np.all(exact - approx <= np.log1p(REL_BOUND) + 1e-12)  # relative bound
 
 
 def test_compiled_scores_match_numpy_eq11_mixture(truth, clusters):
@@ -118,23 +119,26 @@ def test_compiled_scores_match_numpy_eq11_mixture(truth, clusters):
     from cimloc.maps.hmg import log_hmg
 
     model, X = truth
-    per = HMGM(8, np.linspace(0.03, 0.08, 8)[:, None] * np.array([1.0, 1.5, 2.0]), 0.1, max_iter=3,
-               random_state=0).fit(clusters[::2])
+    per = HMGM(8, np.linspace(0.03, 0.08, 8)[:, None] * np.array([1.0, 1.5, 2.0]), 0.1, max_iter=3, random_state=0).fit(
+        clusters[::2]
+    )
     far = np.random.default_rng(3).uniform(-3, 6, (500, 3))
     for m, pts in ((model, np.concatenate([X[:1000], far])), (per, np.concatenate([clusters[:1000], far]))):
-        terms = np.stack([log_hmg(pts, m.means_[j], m._sig[j], m._alp[j]) + m._logc[j]
-                          for j in range(m.n_components)], axis=1)
+        terms = np.stack(
+            [log_hmg(pts, m.means_[j], m._sig[j], m._alp[j]) + m._logc[j] for j in range(m.n_components)], axis=1
+        )
         top = terms.max(axis=1)
         expected = top + np.log(np.exp(terms - top[:, None]).sum(axis=1))
-        culled = m.score_samples(pts)                    # within the culling bound
+        culled = m.score_samples(pts)  # within the culling bound
         assert np.all(expected - culled >= -1e-12 * np.abs(expected))
         assert np.all(expected - culled <= np.log1p(REL_BOUND) + 1e-12)
-        exhaustive = copy.copy(m)                        # every component listed everywhere
+        exhaustive = copy.copy(m)  # every component listed everywhere
         exhaustive.cull_tol, exhaustive._tau, exhaustive._grid = 0.0, 0.0, None
         np.testing.assert_allclose(exhaustive.score_samples(pts), expected, rtol=1e-12, atol=1e-12)
     # alpha = 0 (eq. 10 becomes |d| / sigma) with a subnormal offset from a mean
     kink = HMGM(2, 0.05, 0.0, max_iter=0, init=np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])).fit(
-        np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.5, 0.5, 0.5]]))
+        np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [0.5, 0.5, 0.5]])
+    )
     pts = np.array([[0.0, 0.0, 2.2e-313], [0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])
     terms = np.stack([log_hmg(pts, kink.means_[j], 0.05, 0.0) + kink._logc[j] for j in range(2)], axis=1)
     np.testing.assert_allclose(kink.score_samples(pts), np.logaddexp(terms[:, 0], terms[:, 1]), rtol=1e-12)
@@ -183,6 +187,7 @@ def test_per_component_widths_and_device_mode(clusters):
 
     class Card:
         sigma_V, alpha_V = 0.017, 1.08
+
     dev = HMGM.from_device_card(Card(), [10.0, 10.0, 20.0], n_components=4, max_iter=3).fit(X)
     assert dev.width_mode == "device" and dev.device_["sigma_V"] == 0.017
     np.testing.assert_allclose(dev.sigma_, 0.017 / np.array([10.0, 10.0, 20.0]))
@@ -223,13 +228,16 @@ def test_save_load_round_trip_and_bad_files(tmp_path, truth, clusters):
         HMGM.load(tmp_path / "tampered.npz")
 
 
-@pytest.mark.parametrize("bad, match", [
-    (np.zeros((0, 3)), "at least 1"),
-    (np.array([[0.0, np.nan, 1.0]] * 10), "not finite"),
-    (np.zeros((3, 3)), "fewer than"),
-    (np.zeros((10, 2)), r"\(P, 3\)"),
-    (np.zeros(30), r"\(P, 3\)"),
-])
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.zeros((0, 3)), "at least 1"),
+        (np.array([[0.0, np.nan, 1.0]] * 10), "not finite"),
+        (np.zeros((3, 3)), "fewer than"),
+        (np.zeros((10, 2)), r"\(P, 3\)"),
+        (np.zeros(30), r"\(P, 3\)"),
+    ],
+)
 def test_bad_input_raises(bad, match):
     for model in (HMGM(4, SIGMA, ALPHA), GMM(4)):
         with pytest.raises(MapError, match=match):

@@ -17,7 +17,9 @@ def test_inverse_exponent_inverts_eq10():
 
 def test_laplace_like_case_matches_adaptive_cubature():
     # alpha = 0: integrand 1 / (e^|x| + e^|y| + e^|z|), integrated by scipy over the positive octant
-    f = lambda z, y, x: 1.0 / (np.exp(x) + np.exp(y) + np.exp(z))
+    def f(z, y, x):
+        return 1.0 / (np.exp(x) + np.exp(y) + np.exp(z))
+
     val, _ = integrate.tplquad(f, 0, 45, 0, 45, 0, 45, epsabs=1e-8, epsrel=1e-7)
     assert np.exp(log_hmg_normalizer(1.0, 0.0)) == pytest.approx(8 * val, rel=1e-6)
 
@@ -40,8 +42,9 @@ def test_exact_scaling_and_batches():
     base = log_hmg_normalizer([0.01, 0.02, 0.04], [0.1, 0.2, 0.0])
     scaled = log_hmg_normalizer([0.02, 0.06, 0.04], [0.2, 0.6, 0.0])
     assert scaled == pytest.approx(base + np.log(2 * 3 * 1), abs=1e-10)
-    batch = log_hmg_normalizer(np.array([[0.01, 0.02, 0.04], [0.02, 0.06, 0.04]]),
-                               np.array([[0.1, 0.2, 0.0], [0.2, 0.6, 0.0]]))
+    batch = log_hmg_normalizer(
+        np.array([[0.01, 0.02, 0.04], [0.02, 0.06, 0.04]]), np.array([[0.1, 0.2, 0.0], [0.2, 0.6, 0.0]])
+    )
     np.testing.assert_allclose(batch, [base, scaled], atol=1e-12)
 
 

@@ -8,9 +8,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cimloc.datasets import (PointCloud, RenderedSequence, TriangleMesh, kinect_axial_sigma, kinect_noise,
-                             open_sequence, procedural_scene, read_point_cloud, read_rgbd_scenes_poses,
-                             render_cloud_depth, render_mesh_depth)
+from cimloc.datasets import (
+    PointCloud,
+    RenderedSequence,
+    TriangleMesh,
+    kinect_axial_sigma,
+    kinect_noise,
+    open_sequence,
+    procedural_scene,
+    read_point_cloud,
+    read_rgbd_scenes_poses,
+    render_cloud_depth,
+    render_mesh_depth,
+)
 from cimloc.geometry import PinholeCamera, depth_to_world, euler_to_rotmat
 
 CAM = PinholeCamera.rgbd_scenes_v2().scaled(0.25)  # 160 x 120
@@ -35,7 +45,7 @@ def test_ray_cast_plane_back_projects_onto_the_plane():
     d = render_mesh_depth(floor_mesh(), CAM, T[None])[0]
     assert d.shape == CAM.shape and d.dtype == np.float32
     valid = d > 0
-    assert 0.3 < valid.mean() < 1.0          # the upper rows see the horizon
+    assert 0.3 < valid.mean() < 1.0  # the upper rows see the horizon
     pts = depth_to_world(d, CAM, T)
     assert np.abs(pts[:, 2]).max() < 1e-4
     # depth grows towards the horizon (image up = smaller v)
@@ -56,7 +66,7 @@ def test_surfel_splat_plane_back_projects_onto_the_plane():
     assert both.sum() > 0.9 * ((ref > 0) & (d > 0) | (d > 0)).sum()
     v, u = np.nonzero(d > 0)
     world = depth_to_world(d, CAM, T)
-    assert np.abs(world[:, 2]).max() < 1e-4            # disks lie in the plane: exact depth
+    assert np.abs(world[:, 2]).max() < 1e-4  # disks lie in the plane: exact depth
     assert np.allclose(d[both], ref[both], rtol=1e-4)
 
 
@@ -90,7 +100,7 @@ def test_kinect_noise_statistics_and_seed():
     assert np.array_equal(a, kinect_noise(depth, np.random.default_rng(5)))
     assert not np.array_equal(a, kinect_noise(depth, 6))
     ok = a > 0
-    assert 0.98 < ok.mean() < 1.0                    # 1 % dropouts
+    assert 0.98 < ok.mean() < 1.0  # 1 % dropouts
     assert np.std(a[ok]) == pytest.approx(kinect_axial_sigma(2.0), rel=0.1)
     mm = a[ok] * 1000
     assert np.allclose(mm, np.round(mm), atol=1e-3)  # quantized to 1 mm
@@ -123,13 +133,27 @@ def cli(capsys):
         rc = main(list(args))
         out, err = capsys.readouterr()
         return Result(rc, out, err)
+
     return run
 
 
 def test_render_cli_scene03_subset_is_read_by_evo(tmp_path, scene03_ply, scene03_pose, cli):
     out = tmp_path / "s03"
-    r = cli("render", "--scene", str(scene03_ply), "--trajectory", str(scene03_pose), "--noise", "kinect",
-            "--frames", "0:30", "--scale", "0.5", "-o", str(out))
+    r = cli(
+        "render",
+        "--scene",
+        str(scene03_ply),
+        "--trajectory",
+        str(scene03_pose),
+        "--noise",
+        "kinect",
+        "--frames",
+        "0:30",
+        "--scale",
+        "0.5",
+        "-o",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
     assert "wrote 30 depth frames" in r.stdout
     assert len(list((out / "depth").glob("*.png"))) == 30
@@ -137,8 +161,12 @@ def test_render_cli_scene03_subset_is_read_by_evo(tmp_path, scene03_ply, scene03
     assert len(seq) == 30 and seq.camera.width == 320
     assert (seq[0].depth_m > 0).mean() > 0.6
     evo = Path(sys.executable).with_name("evo_traj")
-    e = subprocess.run([str(evo), "tum", str(out / "groundtruth.txt")], capture_output=True, text=True,
-                       env=dict(os.environ, HOME=str(tmp_path)))
+    e = subprocess.run(
+        [str(evo), "tum", str(out / "groundtruth.txt")],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, HOME=str(tmp_path)),
+    )
     assert e.returncode == 0, e.stderr
     assert "30 poses" in e.stdout
 
@@ -152,18 +180,22 @@ def test_render_cli_synthetic(tmp_path, cli):
     assert (seq[1].depth_m > 0).all()
 
 
-@pytest.mark.parametrize("args, match", [
-    (["--trajectory", "missing.pose"], "missing.pose.*file not found"),
-    (["--frames", "5:2"], "--frames"),
-    (["--frames", "a:b"], "--frames"),
-    (["--scale", "-1"], "scale factor"),
-])
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--trajectory", "missing.pose"], "missing.pose.*file not found"),
+        (["--frames", "5:2"], "--frames"),
+        (["--frames", "a:b"], "--frames"),
+        (["--scale", "-1"], "scale factor"),
+    ],
+)
 def test_render_cli_bad_input(tmp_path, args, match, cli):
     out = tmp_path / "o"
     r = cli("render", "--scene", "synthetic", "--scale", "0.1", *args, "-o", str(out))
     assert r.returncode == 2
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
     import re
+
     assert re.search(match, r.stderr)
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".o")]
 
@@ -171,13 +203,19 @@ def test_render_cli_bad_input(tmp_path, args, match, cli):
 def test_render_cli_malformed_ply_leaves_nothing(tmp_path):
     """As a real process: exit status 2, one line on stderr, no traceback, no output folder."""
     bad = tmp_path / "bad.ply"
-    bad.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-                   "property float z\nend_header\n0 0 0\n")
+    bad.write_text(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        "property float z\nend_header\n0 0 0\n"
+    )
     pose = tmp_path / "bad.pose"
     pose.write_text("1 0 0 0 0 0 0\n")
     out = tmp_path / "o"
-    r = subprocess.run([sys.executable, "-m", "cimloc", "render", "--scene", str(bad), "--trajectory", str(pose),
-                        "-o", str(out)], capture_output=True, text=True, env=dict(os.environ, CIMLOC_NO_PROGRESS="1"))
+    r = subprocess.run(
+        [sys.executable, "-m", "cimloc", "render", "--scene", str(bad), "--trajectory", str(pose), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, CIMLOC_NO_PROGRESS="1"),
+    )
     assert len(r.stderr.strip().splitlines()) == 1
     assert r.returncode == 2 and "bad.ply" in r.stderr and "line 9" in r.stderr
     assert "Traceback" not in r.stderr and not out.exists()

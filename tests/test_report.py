@@ -10,13 +10,21 @@ import sys
 
 import pytest
 
-from cimloc.studies import ResultStore, Sweep, StudyError, analysis, execute_cell
+from cimloc.studies import ResultStore, StudyError, Sweep, analysis, execute_cell
 from cimloc.studies.report import build_report
 from cimloc.studies.store import cell_frame
 
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--no-first-run", "--disable-component-update", "--disable-sync",
-                  "--enable-logging=stderr", "--v=0"]
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--no-first-run",
+    "--disable-component-update",
+    "--disable-sync",
+    "--enable-logging=stderr",
+    "--v=0",
+]
 
 
 def chromium():
@@ -28,9 +36,19 @@ def chromium():
 
 def open_in_chromium(html_path, tmp_path, *extra):
     """Load a page headless; returns (DOM after load, console lines)."""
-    r = subprocess.run([chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'profile'}",
-                        *extra, "--dump-dom", html_path.resolve().as_uri()],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            chromium(),
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'profile'}",
+            *extra,
+            "--dump-dom",
+            html_path.resolve().as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     console = [ln for ln in r.stderr.splitlines() if ":CONSOLE" in ln]
     return r.stdout, console
@@ -38,8 +56,13 @@ def open_in_chromium(html_path, tmp_path, *extra):
 
 def real_sweep_folder(path, kind="kmeans-check", grid=None, trials=2):
     """A finished sweep folder whose cells are computed for real (in this process)."""
-    sweep = Sweep(kind=kind, grid=grid or {"k": (1, 2, 4, 8)}, trials=trials, scenes=("none",),
-                  settings={"n_points": 3000, "true_k": 4, "rounds": 1})
+    sweep = Sweep(
+        kind=kind,
+        grid=grid or {"k": (1, 2, 4, 8)},
+        trials=trials,
+        scenes=("none",),
+        settings={"n_points": 3000, "true_k": 4, "rounds": 1},
+    )
     store = ResultStore(path)
     for cell in store.open(sweep):
         store.write_cell(cell_frame(sweep, cell, execute_cell(cell)), cell.id)
@@ -60,14 +83,13 @@ def test_report_has_every_section_and_the_claims_table(report):
     for key in ("fig3", "fig4b", "fig4c", "fig8", "fig10", "fig11", "fig12", "banks", "claims"):
         assert f'id="{key}"' in page
     assert 'id="paper-vs-ours"' in page
-    for paper_number in ("0.08 m", "0.1125 m", "17 uW", "1.33 ms", "74% / 19% / 7%", "25x", "2-bit",
-                         "8-bit", "20 mV"):
+    for paper_number in ("0.08 m", "0.1125 m", "17 uW", "1.33 ms", "74% / 19% / 7%", "25x", "2-bit", "8-bit", "20 mV"):
         assert paper_number in page
     # self-contained: nothing fetched from outside the file
     assert not re.search(r'(src|href)="(https?:)?//', page)
     assert rep.n_figures >= 1 and page.count("data:image/png;base64,") == rep.n_figures
     # every section without its data says so
-    for key, what in rep.missing.items():
+    for what in rep.missing.values():
         assert what and all(w for w in what)
     assert page.count('class="missing"') == sum(len(v) for v in rep.missing.values())
 
@@ -81,9 +103,19 @@ def test_report_opens_in_headless_chromium_with_figures_and_no_console_errors(re
     assert int(m.group(1)) == rep.n_figures == int(m.group(2)) > 0
     assert dom.count("<tr") >= len(rep.claims) + 1
     shot = tmp_path / "report.png"
-    subprocess.run([chromium(), *CHROMIUM_FLAGS, f"--user-data-dir={tmp_path / 'p2'}",
-                    "--window-size=1200,2000", f"--screenshot={shot}", (d / "report.html").as_uri()],
-                   capture_output=True, timeout=120, check=True)
+    subprocess.run(
+        [
+            chromium(),
+            *CHROMIUM_FLAGS,
+            f"--user-data-dir={tmp_path / 'p2'}",
+            "--window-size=1200,2000",
+            f"--screenshot={shot}",
+            (d / "report.html").as_uri(),
+        ],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
     assert shot.stat().st_size > 10_000
 
 
@@ -109,26 +141,37 @@ def test_analysis_reads_the_paper_claims():
 def test_analysis_keeps_the_two_cim_modes_apart():
     import pandas as pd
 
-    rows = [{"param": "dac", "scene": "s", "mode": "local", "cim_mode": cim, "bits": b, "ate_rmse_m": r}
-            for cim, rs in (("paper", (0.5, 0.1, 0.1)), ("banked", (0.11, 0.1, 0.1)))
-            for b, r in zip(("2", "8", "fp"), rs)]
+    rows = [
+        {"param": "dac", "scene": "s", "mode": "local", "cim_mode": cim, "bits": b, "ate_rmse_m": r}
+        for cim, rs in (("paper", (0.5, 0.1, 0.1)), ("banked", (0.11, 0.1, 0.1)))
+        for b, r in zip(("2", "8", "fp"), rs)
+    ]
     comp = analysis.competitive_summary(pd.DataFrame(rows))
     got = {(r["scene"], r["cim_mode"]): r["competitive_bits"] for _, r in comp.iterrows()}
     assert got == {("s", "paper"): 8, ("s", "banked"): 2, ("all", "paper"): 8, ("all", "banked"): 2}
     # sweeps that predate the option are the paper's mode
     old = pd.DataFrame(rows[:3]).drop(columns="cim_mode")
     assert set(analysis.competitive_summary(old)["cim_mode"]) == {"paper"}
-    var = pd.DataFrame([{"scene": "s", "mode": "local", "vth_sigma_mV": v, "ate_rmse_m": 0.1, "trial": t}
-                        for v in (0.0, 20.0) for t in range(3)])
+    var = pd.DataFrame(
+        [
+            {"scene": "s", "mode": "local", "vth_sigma_mV": v, "ate_rmse_m": 0.1, "trial": t}
+            for v in (0.0, 20.0)
+            for t in range(3)
+        ]
+    )
     s = analysis.variability_summary(var)
     assert list(s["trials"]) == [3, 3] and list(s["tolerable_sigma_mV"]) == [20.0, 20.0]
 
 
 def test_report_cli_bad_input_exits_2_and_writes_nothing(tmp_path):
     out = tmp_path / "r.html"
-    r = subprocess.run([sys.executable, "-m", "cimloc", "report", str(tmp_path / "nope"), "-o", str(out)],
-                       capture_output=True, text=True, env=dict(os.environ, CIMLOC_NO_PROGRESS="1"),
-                       timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "cimloc", "report", str(tmp_path / "nope"), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, CIMLOC_NO_PROGRESS="1"),
+        timeout=120,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "nope" in r.stderr
     assert not out.exists()

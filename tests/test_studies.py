@@ -15,8 +15,13 @@ from cimloc.studies.summary import summarize
 
 
 def _sweep(**kw):
-    base = dict(kind="kmeans-check", grid={"k": (2, 4)}, trials=2, scenes=("none",),
-                settings={"n_points": 2000, "true_k": 4, "rounds": 1})
+    base = dict(
+        kind="kmeans-check",
+        grid={"k": (2, 4)},
+        trials=2,
+        scenes=("none",),
+        settings={"n_points": 2000, "true_k": 4, "rounds": 1},
+    )
     base.update(kw)
     return Sweep(**base)
 
@@ -52,15 +57,18 @@ def test_same_seed_same_numbers_in_process():
     assert execute_cell(other)[0]["distortion_m2"] != a[0]["distortion_m2"]
 
 
-@pytest.mark.parametrize("kw, field", [
-    (dict(trials=0), "trials"),
-    (dict(modes=("sideways",)), "modes"),
-    (dict(grid={"k": ()}), "k"),
-    (dict(grid={"k": (2, 2)}), "k"),
-    (dict(grid={"k": (np.nan,)}), "k"),
-    (dict(grid={"k": ([1, 2],)}), "k"),
-    (dict(scenes=()), "scenes"),
-])
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        (dict(trials=0), "trials"),
+        (dict(modes=("sideways",)), "modes"),
+        (dict(grid={"k": ()}), "k"),
+        (dict(grid={"k": (2, 2)}), "k"),
+        (dict(grid={"k": (np.nan,)}), "k"),
+        (dict(grid={"k": ([1, 2],)}), "k"),
+        (dict(scenes=()), "scenes"),
+    ],
+)
 def test_bad_specs_name_the_field(kw, field):
     with pytest.raises(StudyError, match=f"field '{field}'"):
         _sweep(**kw)
@@ -156,9 +164,19 @@ def test_a_cell_file_with_foreign_rows_is_rejected(tmp_path):
 
 
 def test_summarize_means_over_trials():
-    df = pd.DataFrame({"cell_id": list("abcd"), "kind": "k", "scene": "s", "mode": "local",
-                       "trial": [0, 1, 0, 1], "seed": 1, "trial_seed": 1, "bits": ["2", "2", "fp", "fp"],
-                       "rmse_m": [1.0, 3.0, 0.5, 0.7]})
+    df = pd.DataFrame(
+        {
+            "cell_id": list("abcd"),
+            "kind": "k",
+            "scene": "s",
+            "mode": "local",
+            "trial": [0, 1, 0, 1],
+            "seed": 1,
+            "trial_seed": 1,
+            "bits": ["2", "2", "fp", "fp"],
+            "rmse_m": [1.0, 3.0, 0.5, 0.7],
+        }
+    )
     t = summarize(df, ["bits"])
     assert t["rmse_m"].tolist() == [2.0, 0.6]
     assert t["n"].tolist() == [2, 2]

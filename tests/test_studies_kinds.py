@@ -10,8 +10,17 @@ import pytest
 from cimloc.studies import StudyError, Sweep, execute_cell
 from cimloc.studies.kinds import get_kind
 
-TINY = {"frames": 3, "image_scale": 0.1, "particles": 12, "global_particles": 40, "pixels": 24,
-        "components": 16, "columns": 32, "map_iter": 5, "noise": "none"}
+TINY = {
+    "frames": 3,
+    "image_scale": 0.1,
+    "particles": 12,
+    "global_particles": 40,
+    "pixels": 24,
+    "components": 16,
+    "columns": 32,
+    "map_iter": 5,
+    "noise": "none",
+}
 
 
 TIMINGS = ("ms_per_frame", "run_s")
@@ -71,8 +80,7 @@ def test_cli_grids_and_their_errors():
 
 
 def test_unknown_scene_is_refused():
-    cell = Sweep(kind="variability", grid={"vth_sigma_mV": (0.0,)}, scenes=("no-such-scene",),
-                 settings=TINY).cells()[0]
+    cell = Sweep(kind="variability", grid={"vth_sigma_mV": (0.0,)}, scenes=("no-such-scene",), settings=TINY).cells()[0]
     with pytest.raises(StudyError, match="no-such-scene"):
         execute_cell(cell)
 
@@ -82,10 +90,8 @@ def test_cim_mode_banked_runs_the_physically_consistent_array():
     assert settings["cim_mode"] == "banked"
     assert _parse("variability", [])[1]["cim_mode"] == "paper"
     s = dict(TINY, cim_mode="banked")
-    prec = Sweep(kind="precision", grid={"param": ("dac",), "bits": (4,)}, scenes=("synthetic",),
-                 settings=s).cells()[0]
-    var = Sweep(kind="variability", grid={"vth_sigma_mV": (20.0,)}, scenes=("synthetic",),
-                settings=s).cells()[0]
+    prec = Sweep(kind="precision", grid={"param": ("dac",), "bits": (4,)}, scenes=("synthetic",), settings=s).cells()[0]
+    var = Sweep(kind="variability", grid={"vth_sigma_mV": (20.0,)}, scenes=("synthetic",), settings=s).cells()[0]
     paper = _cells("precision", {"param": ("dac",), "bits": (4,)})[0]
     rb, rv, rp = execute_cell(prec)[0], execute_cell(var)[0], execute_cell(paper)[0]
     assert rb["cim_mode"] == "banked" and rb["n_banks"] > 1 and rb["dac_bits"] == 4
@@ -93,13 +99,24 @@ def test_cim_mode_banked_runs_the_physically_consistent_array():
     assert rp["cim_mode"] == "paper" and rp["n_banks"] == 1
     assert np.isfinite(rb["ate_rmse_m"]) and np.isfinite(rv["ate_rmse_m"])
     with pytest.raises(StudyError, match="cim_mode"):
-        execute_cell(Sweep(kind="precision", grid={"param": ("dac",), "bits": (4,)},
-                           scenes=("synthetic",), settings=dict(TINY, cim_mode="digital")).cells()[0])
+        execute_cell(
+            Sweep(
+                kind="precision",
+                grid={"param": ("dac",), "bits": (4,)},
+                scenes=("synthetic",),
+                settings=dict(TINY, cim_mode="digital"),
+            ).cells()[0]
+        )
 
 
 def test_global_and_banks_cells_use_the_localize_layers_settings():
-    g = Sweep(kind="precision", grid={"param": ("dac",), "bits": (6,)}, scenes=("synthetic",),
-              modes=("global",), settings=TINY).cells()[0]
+    g = Sweep(
+        kind="precision",
+        grid={"param": ("dac",), "bits": (6,)},
+        scenes=("synthetic",),
+        modes=("global",),
+        settings=TINY,
+    ).cells()[0]
     rg = execute_cell(g)[0]
     assert np.isfinite(rg["ate_rmse_m"]) and rg["frames"] == 3
     b = _cells("banks", {"tile_m": (0.5,)})[0]

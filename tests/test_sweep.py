@@ -8,10 +8,9 @@ import subprocess
 import sys
 
 import pytest
+from distributed import Client, LocalCluster
 
 from cimloc.studies import Sweep, SweepIncomplete, execute_cell, read_results, run_sweep
-
-from distributed import Client, LocalCluster
 
 # 2 grid points x 2 trials; each cell clusters 40,000 points (under a second of work).
 SETTINGS = {"true_k": 4, "n_points": 40000}
@@ -26,8 +25,7 @@ def _sweep(**kw):
 @pytest.fixture(scope="module")
 def cluster():
     env = {"CIMLOC_NO_PROGRESS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None,
-                      env=env) as c:
+    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None, env=env) as c:
         yield c
 
 
@@ -59,7 +57,7 @@ def test_tiny_sweep_on_a_default_local_cluster(tmp_path, reference):
     assert manifest["git_revision"] and manifest["cimloc_version"]
     k4 = df[df["k"] == 4]
     assert (k4["centre_error_m"] < 0.05).all()  # the real k-means found the real blobs
-    assert (df[df["k"] == 2]["distortion_m2"].min() > 5 * k4["distortion_m2"].max())
+    assert df[df["k"] == 2]["distortion_m2"].min() > 5 * k4["distortion_m2"].max()
     again = run_sweep(_sweep(), tmp_path / "s", n_workers=2)
     assert (again.n_skipped, again.n_run) == (4, 0)
 
@@ -112,9 +110,27 @@ def test_interrupted_client_resumes_without_duplicates(tmp_path, client, referen
 
 def test_cli_with_an_existing_scheduler(tmp_path, cluster, reference):
     out = tmp_path / "c"
-    cmd = [sys.executable, "-m", "cimloc", "sweep", "kmeans-check", "--k", "2,4", "--trials", "2",
-           "--points", str(SETTINGS["n_points"]), "--true-k", "4", "--scenes", "none",
-           "--scheduler", cluster.scheduler_address, "-o", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "cimloc",
+        "sweep",
+        "kmeans-check",
+        "--k",
+        "2,4",
+        "--trials",
+        "2",
+        "--points",
+        str(SETTINGS["n_points"]),
+        "--true-k",
+        "4",
+        "--scenes",
+        "none",
+        "--scheduler",
+        cluster.scheduler_address,
+        "-o",
+        str(out),
+    ]
     env = dict(os.environ, CIMLOC_NO_PROGRESS="1")
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
     assert r.returncode == 0, r.stderr
@@ -123,8 +139,13 @@ def test_cli_with_an_existing_scheduler(tmp_path, cluster, reference):
     again = run_sweep(_sweep(), out, scheduler=cluster.scheduler_address)
     assert (again.n_skipped, again.n_run) == (4, 0)
     # bad input: one line on stderr, exit 2, nothing written
-    bad = subprocess.run(cmd[:-1] + [str(tmp_path / "bad")] + ["--scheduler", "localhost:1"],
-                         capture_output=True, text=True, env=env, timeout=60)
+    bad = subprocess.run(
+        cmd[:-1] + [str(tmp_path / "bad")] + ["--scheduler", "localhost:1"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
     assert len(bad.stderr.strip().splitlines()) == 1 and "scheduler" in bad.stderr
     assert not (tmp_path / "bad").exists()

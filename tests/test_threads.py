@@ -36,5 +36,6 @@ def test_busy_machine_raises_the_threshold_to_the_busy_one(monkeypatch):
 def test_no_load_average_counts_as_idle(monkeypatch):
     def boom():
         raise OSError("no load average")
+
     monkeypatch.setattr(threads.os, "getloadavg", boom)
     assert threads.machine_busy() is False

@@ -25,8 +25,9 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     import cimloc.commands as commands
 
-    parser = _Parser(prog="cimloc", description="Probabilistic localization on floating-gate "
-                     "compute-in-memory inverter arrays.")
+    parser = _Parser(
+        prog="cimloc", description="Probabilistic localization on floating-gate compute-in-memory inverter arrays."
+    )
     parser.add_argument("--version", action="version", version=f"cimloc {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):

@@ -23,8 +23,9 @@ class InputError(CimlocError, ValueError):
     the field so that every such message names where the problem is.
     """
 
-    def __init__(self, message: str, *, path: str | os.PathLike | None = None,
-                 field: str | None = None, line: int | None = None):
+    def __init__(
+        self, message: str, *, path: str | os.PathLike | None = None, field: str | None = None, line: int | None = None
+    ):
         self.path = None if path is None else os.fspath(path)
         self.field = field
         self.line = line

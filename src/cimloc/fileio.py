@@ -14,8 +14,9 @@ import os
 import shutil
 import tempfile
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -34,8 +35,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix or ".tmp",
-                               dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix or ".tmp", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -108,8 +108,14 @@ def atomic_dir(path: str | os.PathLike, overwrite: bool = True) -> Iterator[Path
         raise
 
 
-def save_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray], *, kind: str,
-             version: int, meta: dict[str, Any] | None = None) -> Path:
+def save_npz(
+    path: str | os.PathLike,
+    arrays: dict[str, np.ndarray],
+    *,
+    kind: str,
+    version: int,
+    meta: dict[str, Any] | None = None,
+) -> Path:
     """Save ``arrays`` and JSON ``meta`` to ``path`` (``.npz``), atomically, never pickled.
 
     ``kind`` (for example ``"cimloc.maps.HMGM"``) and the format ``version`` are stored in
@@ -128,8 +134,9 @@ def save_npz(path: str | os.PathLike, arrays: dict[str, np.ndarray], *, kind: st
     return Path(path)
 
 
-def load_npz(path: str | os.PathLike, *, kind: str, version: int,
-             required: tuple[str, ...] = ()) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+def load_npz(
+    path: str | os.PathLike, *, kind: str, version: int, required: tuple[str, ...] = ()
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """Load a file written by :func:`save_npz`, checking kind, version and required arrays.
 
     Raises :class:`FormatError` naming the file and the field for a corrupt file, another
@@ -153,8 +160,11 @@ def load_npz(path: str | os.PathLike, *, kind: str, version: int,
         raise FormatError(f"holds a {meta.get('kind')!r}, expected a {kind!r}", path=path, field="kind")
     fv = meta.get("format_version")
     if not isinstance(fv, int) or fv > version or fv < 1:
-        raise FormatError(f"format version {fv!r} is not supported (this cimloc reads 1..{version})",
-                          path=path, field="format_version")
+        raise FormatError(
+            f"format version {fv!r} is not supported (this cimloc reads 1..{version})",
+            path=path,
+            field="format_version",
+        )
     for name in required:
         if name not in data:
             raise FormatError("array missing", path=path, field=name)

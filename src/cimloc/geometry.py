@@ -26,11 +26,28 @@ import numpy as np
 from cimloc.errors import InputError
 
 __all__ = [
-    "GeometryError", "quat_validate", "quat_normalize", "quat_to_rotmat", "rotmat_to_quat",
-    "quat_multiply", "quat_conjugate", "quat_slerp", "pose_from_quat_trans", "pose_to_quat_trans",
-    "pose_validate", "pose_inverse", "pose_compose", "pose_interpolate", "euler_to_rotmat",
-    "rotmat_to_euler", "PinholeCamera", "select_pixels", "backproject", "project_points",
-    "transform_points", "depth_to_world",
+    "GeometryError",
+    "quat_validate",
+    "quat_normalize",
+    "quat_to_rotmat",
+    "rotmat_to_quat",
+    "quat_multiply",
+    "quat_conjugate",
+    "quat_slerp",
+    "pose_from_quat_trans",
+    "pose_to_quat_trans",
+    "pose_validate",
+    "pose_inverse",
+    "pose_compose",
+    "pose_interpolate",
+    "euler_to_rotmat",
+    "rotmat_to_euler",
+    "PinholeCamera",
+    "select_pixels",
+    "backproject",
+    "project_points",
+    "transform_points",
+    "depth_to_world",
 ]
 
 _EPS_NORM = 1e-12
@@ -49,6 +66,7 @@ class GeometryError(InputError):
 
 
 # --------------------------------------------------------------------------- quaternions
+
 
 def quat_validate(q, *, where: str | None = None) -> np.ndarray:
     """Check quaternions ``(..., 4)`` (w, x, y, z): finite, non-zero norm.
@@ -78,14 +96,16 @@ def quat_validate(q, *, where: str | None = None) -> np.ndarray:
     bad_finite = ~np.isfinite(flat).all(axis=1)
     if bad_finite.any():
         i = int(np.argmax(bad_finite))
-        raise GeometryError(f"{label}: non-finite quaternion {flat[i].tolist()} (row {i}); "
-                            "expected finite (w, x, y, z)", index=i)
+        raise GeometryError(
+            f"{label}: non-finite quaternion {flat[i].tolist()} (row {i}); expected finite (w, x, y, z)", index=i
+        )
     norms = np.linalg.norm(flat, axis=1)
     bad_norm = norms < _EPS_NORM
     if bad_norm.any():
         i = int(np.argmax(bad_norm))
-        raise GeometryError(f"{label}: zero-norm quaternion {flat[i].tolist()} (row {i}); "
-                            "expected a non-zero (w, x, y, z)", index=i)
+        raise GeometryError(
+            f"{label}: zero-norm quaternion {flat[i].tolist()} (row {i}); expected a non-zero (w, x, y, z)", index=i
+        )
     return q
 
 
@@ -108,12 +128,15 @@ def quat_multiply(q1, q2) -> np.ndarray:
     q2 = np.asarray(q2, dtype=np.float64)
     w1, x1, y1, z1 = np.moveaxis(q1, -1, 0)
     w2, x2, y2, z2 = np.moveaxis(q2, -1, 0)
-    return np.stack([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ], axis=-1)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        axis=-1,
+    )
 
 
 def quat_to_rotmat(q) -> np.ndarray:
@@ -149,17 +172,21 @@ def rotmat_to_quat(R) -> np.ndarray:
     q = np.empty((m.shape[0], 4))
     # case w largest
     s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
-    qw = np.stack([0.25 * s, (m[:, 2, 1] - m[:, 1, 2]) / s, (m[:, 0, 2] - m[:, 2, 0]) / s,
-                   (m[:, 1, 0] - m[:, 0, 1]) / s], axis=1)
+    qw = np.stack(
+        [0.25 * s, (m[:, 2, 1] - m[:, 1, 2]) / s, (m[:, 0, 2] - m[:, 2, 0]) / s, (m[:, 1, 0] - m[:, 0, 1]) / s], axis=1
+    )
     s = np.sqrt(np.maximum(1.0 + m[:, 0, 0] - m[:, 1, 1] - m[:, 2, 2], 1e-300)) * 2.0
-    qx = np.stack([(m[:, 2, 1] - m[:, 1, 2]) / s, 0.25 * s, (m[:, 0, 1] + m[:, 1, 0]) / s,
-                   (m[:, 0, 2] + m[:, 2, 0]) / s], axis=1)
+    qx = np.stack(
+        [(m[:, 2, 1] - m[:, 1, 2]) / s, 0.25 * s, (m[:, 0, 1] + m[:, 1, 0]) / s, (m[:, 0, 2] + m[:, 2, 0]) / s], axis=1
+    )
     s = np.sqrt(np.maximum(1.0 + m[:, 1, 1] - m[:, 0, 0] - m[:, 2, 2], 1e-300)) * 2.0
-    qy = np.stack([(m[:, 0, 2] - m[:, 2, 0]) / s, (m[:, 0, 1] + m[:, 1, 0]) / s, 0.25 * s,
-                   (m[:, 1, 2] + m[:, 2, 1]) / s], axis=1)
+    qy = np.stack(
+        [(m[:, 0, 2] - m[:, 2, 0]) / s, (m[:, 0, 1] + m[:, 1, 0]) / s, 0.25 * s, (m[:, 1, 2] + m[:, 2, 1]) / s], axis=1
+    )
     s = np.sqrt(np.maximum(1.0 + m[:, 2, 2] - m[:, 0, 0] - m[:, 1, 1], 1e-300)) * 2.0
-    qz = np.stack([(m[:, 1, 0] - m[:, 0, 1]) / s, (m[:, 0, 2] + m[:, 2, 0]) / s,
-                   (m[:, 1, 2] + m[:, 2, 1]) / s, 0.25 * s], axis=1)
+    qz = np.stack(
+        [(m[:, 1, 0] - m[:, 0, 1]) / s, (m[:, 0, 2] + m[:, 2, 0]) / s, (m[:, 1, 2] + m[:, 2, 1]) / s, 0.25 * s], axis=1
+    )
     for case, val in enumerate((qw, qx, qy, qz)):
         sel = k == case
         q[sel] = val[sel]
@@ -191,6 +218,7 @@ def quat_slerp(q0, q1, t) -> np.ndarray:
 
 # --------------------------------------------------------------------------- poses
 
+
 def pose_validate(T, *, where: str | None = None) -> np.ndarray:
     """Check poses ``(..., 4, 4)``: finite, last row ``[0, 0, 0, 1]``; returns float64."""
     T = np.asarray(T, dtype=np.float64)
@@ -205,8 +233,7 @@ def pose_validate(T, *, where: str | None = None) -> np.ndarray:
     bad = ~np.all(np.abs(flat[:, 3] - [0.0, 0.0, 0.0, 1.0]) < 1e-9, axis=1)
     if bad.any():
         i = int(np.argmax(bad))
-        raise GeometryError(f"{label}: last row {flat[i, 3].tolist()} (row {i}); expected "
-                            "[0, 0, 0, 1]", index=i)
+        raise GeometryError(f"{label}: last row {flat[i, 3].tolist()} (row {i}); expected [0, 0, 0, 1]", index=i)
     return T
 
 
@@ -297,6 +324,7 @@ def rotmat_to_euler(R) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # --------------------------------------------------------------------------- camera
 
+
 @dataclass(frozen=True)
 class PinholeCamera:
     """A pinhole depth camera (no distortion).
@@ -336,12 +364,12 @@ class PinholeCamera:
             object.__setattr__(self, name, int(v))
 
     @classmethod
-    def rgbd_scenes_v2(cls) -> "PinholeCamera":
+    def rgbd_scenes_v2(cls) -> PinholeCamera:
         """The Kinect of RGB-D Scenes v2: f = 570.3 px, c = (320, 240), 640x480, 1000 units/m."""
         return cls(570.3, 570.3, 320.0, 240.0, 640, 480, 1000.0)
 
     @classmethod
-    def tum(cls) -> "PinholeCamera":
+    def tum(cls) -> PinholeCamera:
         """TUM RGB-D's default intrinsics: f = 525 px, c = (319.5, 239.5), 640x480, 5000 units/m."""
         return cls(525.0, 525.0, 319.5, 239.5, 640, 480, 5000.0)
 
@@ -355,7 +383,7 @@ class PinholeCamera:
         """The 3x3 intrinsic matrix."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
-    def scaled(self, factor: float) -> "PinholeCamera":
+    def scaled(self, factor: float) -> PinholeCamera:
         """The same camera for an image resized by ``factor`` (0.5 = half width and height).
 
         Pixel centres stay on the same rays: ``c' = (c + 0.5) * factor - 0.5``.
@@ -365,8 +393,15 @@ class PinholeCamera:
         w = max(1, int(round(self.width * factor)))
         h = max(1, int(round(self.height * factor)))
         sx, sy = w / self.width, h / self.height
-        return replace(self, fx=self.fx * sx, fy=self.fy * sy, cx=(self.cx + 0.5) * sx - 0.5,
-                       cy=(self.cy + 0.5) * sy - 0.5, width=w, height=h)
+        return replace(
+            self,
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=(self.cx + 0.5) * sx - 0.5,
+            cy=(self.cy + 0.5) * sy - 0.5,
+            width=w,
+            height=h,
+        )
 
     def ray_directions(self) -> np.ndarray:
         """Camera-frame ray of every pixel, ``(H, W, 3)`` float64, scaled so that z = 1."""
@@ -381,8 +416,10 @@ class PinholeCamera:
 
 # --------------------------------------------------------------------------- eq. 5
 
-def select_pixels(depth_m, *, mode: str = "all", stride: int = 1, n: int | None = None,
-                  rng: np.random.Generator | int | None = None) -> tuple[np.ndarray, np.ndarray]:
+
+def select_pixels(
+    depth_m, *, mode: str = "all", stride: int = 1, n: int | None = None, rng: np.random.Generator | int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Choose the depth pixels to project: non-zero, finite pixels only, then a subset.
 
     Parameters
@@ -436,8 +473,9 @@ def select_pixels(depth_m, *, mode: str = "all", stride: int = 1, n: int | None 
             idx = np.sort(rng.choice(m, size=n, replace=False))
     else:
         if m == 0:
-            raise GeometryError(f"select_pixels: no valid pixel in a {depth.shape} depth image; "
-                                f"cannot return {n} pixels")
+            raise GeometryError(
+                f"select_pixels: no valid pixel in a {depth.shape} depth image; cannot return {n} pixels"
+            )
         idx = np.floor((np.arange(n) + 0.5) * (m / n)).astype(np.int64)
     return v[idx].astype(np.int64), u[idx].astype(np.int64)
 
@@ -495,10 +533,18 @@ def _transform_points_kernel(T, p, out):  # pragma: no cover - compiled
     K = T.shape[0]
     N = p.shape[0]
     for k in nb.prange(K):
-        r00 = np.float32(T[k, 0, 0]); r01 = np.float32(T[k, 0, 1]); r02 = np.float32(T[k, 0, 2])
-        r10 = np.float32(T[k, 1, 0]); r11 = np.float32(T[k, 1, 1]); r12 = np.float32(T[k, 1, 2])
-        r20 = np.float32(T[k, 2, 0]); r21 = np.float32(T[k, 2, 1]); r22 = np.float32(T[k, 2, 2])
-        t0 = np.float32(T[k, 0, 3]); t1 = np.float32(T[k, 1, 3]); t2 = np.float32(T[k, 2, 3])
+        r00 = np.float32(T[k, 0, 0])
+        r01 = np.float32(T[k, 0, 1])
+        r02 = np.float32(T[k, 0, 2])
+        r10 = np.float32(T[k, 1, 0])
+        r11 = np.float32(T[k, 1, 1])
+        r12 = np.float32(T[k, 1, 2])
+        r20 = np.float32(T[k, 2, 0])
+        r21 = np.float32(T[k, 2, 1])
+        r22 = np.float32(T[k, 2, 2])
+        t0 = np.float32(T[k, 0, 3])
+        t1 = np.float32(T[k, 1, 3])
+        t2 = np.float32(T[k, 2, 3])
         for i in range(N):
             x = p[i, 0]
             y = p[i, 1]
@@ -541,14 +587,16 @@ def transform_points(T_wc, points_cam, out: np.ndarray | None = None) -> np.ndar
     if out is None:
         out = np.empty(shape, dtype=np.float32)
     elif out.shape != shape or out.dtype != np.float32 or not out.flags.c_contiguous:
-        raise GeometryError(f"transform_points: out must be a C-contiguous float32 {shape} array, "
-                            f"got {out.dtype} {out.shape}")
+        raise GeometryError(
+            f"transform_points: out must be a C-contiguous float32 {shape} array, got {out.dtype} {out.shape}"
+        )
     _transform_points_kernel(np.ascontiguousarray(T), p, out)
     return out[0] if single else out
 
 
-def depth_to_world(depth_m, camera: PinholeCamera, T_wc, *, mode: str = "all", stride: int = 1,
-                   n: int | None = None, rng=None) -> np.ndarray:
+def depth_to_world(
+    depth_m, camera: PinholeCamera, T_wc, *, mode: str = "all", stride: int = 1, n: int | None = None, rng=None
+) -> np.ndarray:
     """Eq. 5 end to end: select pixels, back-project (5a) and transform (5b) for ``K`` poses.
 
     Returns float32 ``(K, N, 3)`` (or ``(N, 3)`` for one ``(4, 4)`` pose).

@@ -21,9 +21,11 @@ def shared_data_dir() -> Path:
     for c in candidates:
         if c.is_dir():
             return c
-    raise InputError("shared data folder not found; looked in "
-                     + ", ".join(str(c) for c in candidates)
-                     + " (set CIMLOC_SHARED_DATA to point at it)")
+    raise InputError(
+        "shared data folder not found; looked in "
+        + ", ".join(str(c) for c in candidates)
+        + " (set CIMLOC_SHARED_DATA to point at it)"
+    )
 
 
 def outputs_dir() -> Path:

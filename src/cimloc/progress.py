@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import os
-from typing import Iterable, TypeVar
+from collections.abc import Iterable
+from typing import TypeVar
 
 from tqdm.auto import tqdm
 
 T = TypeVar("T")
 
 
-def progress(iterable: Iterable[T] | None = None, *, desc: str = "", total: int | None = None,
-             disable: bool | None = None, **kw) -> "tqdm[T]":
+def progress(
+    iterable: Iterable[T] | None = None, *, desc: str = "", total: int | None = None, disable: bool | None = None, **kw
+) -> tqdm[T]:
     """Wrap ``iterable`` in a progress bar; disabled when ``CIMLOC_NO_PROGRESS`` is set."""
     if disable is None:
         disable = bool(os.environ.get("CIMLOC_NO_PROGRESS"))

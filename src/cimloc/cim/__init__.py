@@ -11,22 +11,50 @@
 - :mod:`~cimloc.cim.energy` -- latency, power, energy, the digital baseline of Fig. 13.
 """
 
-from cimloc.cim.errors import CimError
-from cimloc.cim.config import CimConfig, list_presets, load_preset
+from cimloc.cim.array import Evaluation, ProgrammedArray, load_card, program_array
+from cimloc.cim.banking import bank_members, truncation_bound
 from cimloc.cim.columns import ColumnAllocation, allocate_columns
+from cimloc.cim.config import CimConfig, list_presets, load_preset
 from cimloc.cim.converters import dac_locate, dac_voltage, log_adc_code, log_adc_level, tia_voltage
+from cimloc.cim.energy import ArrayActivity, EnergyReport, array_activity, estimate_energy, frame_time_s
+from cimloc.cim.errors import CimError
+from cimloc.cim.mapping import DacMapping, dac_mapping, device_scale_V_per_m, device_widths_m
 from cimloc.cim.programming import ProgramResult, ispp_program, quantize_shifts
 from cimloc.cim.variability import perturb_columns, sample_vth_offsets
-from cimloc.cim.mapping import DacMapping, dac_mapping, device_scale_V_per_m, device_widths_m
-from cimloc.cim.banking import bank_members, truncation_bound
-from cimloc.cim.array import Evaluation, ProgrammedArray, load_card, program_array
-from cimloc.cim.energy import ArrayActivity, EnergyReport, array_activity, estimate_energy, frame_time_s
 from cimloc.cim.workload import Workload, localization_workload
 
-__all__ = ["CimError", "CimConfig", "list_presets", "load_preset", "ColumnAllocation",
-           "allocate_columns", "dac_locate", "dac_voltage", "log_adc_code", "log_adc_level",
-           "tia_voltage", "ProgramResult", "ispp_program", "quantize_shifts",
-           "perturb_columns", "sample_vth_offsets", "DacMapping", "dac_mapping",
-           "device_scale_V_per_m", "device_widths_m", "bank_members", "truncation_bound",
-           "Evaluation", "ProgrammedArray", "load_card", "program_array", "ArrayActivity", "EnergyReport",
-           "array_activity", "estimate_energy", "frame_time_s", "Workload", "localization_workload"]
+__all__ = [
+    "CimError",
+    "CimConfig",
+    "list_presets",
+    "load_preset",
+    "ColumnAllocation",
+    "allocate_columns",
+    "dac_locate",
+    "dac_voltage",
+    "log_adc_code",
+    "log_adc_level",
+    "tia_voltage",
+    "ProgramResult",
+    "ispp_program",
+    "quantize_shifts",
+    "perturb_columns",
+    "sample_vth_offsets",
+    "DacMapping",
+    "dac_mapping",
+    "device_scale_V_per_m",
+    "device_widths_m",
+    "bank_members",
+    "truncation_bound",
+    "Evaluation",
+    "ProgrammedArray",
+    "load_card",
+    "program_array",
+    "ArrayActivity",
+    "EnergyReport",
+    "array_activity",
+    "estimate_energy",
+    "frame_time_s",
+    "Workload",
+    "localization_workload",
+]

@@ -76,8 +76,9 @@ class MapView:
 
 def map_view(hmgm) -> MapView:
     """Read ``means_, weights_, sigma_, alpha_, log_norm_, bounds_`` (and the width mode) of a map."""
-    missing = [a for a in ("means_", "weights_", "sigma_", "alpha_", "log_norm_", "bounds_")
-               if getattr(hmgm, a, None) is None]
+    missing = [
+        a for a in ("means_", "weights_", "sigma_", "alpha_", "log_norm_", "bounds_") if getattr(hmgm, a, None) is None
+    ]
     if missing:
         raise CimError(f"the map lacks {missing}; program a fitted HMGM", field=missing[0])
     mu = np.asarray(hmgm.means_, dtype=np.float64)
@@ -93,13 +94,18 @@ def map_view(hmgm) -> MapView:
         if v.shape not in ((), (3,), (M, 3)) or not np.all(np.isfinite(v)):
             raise CimError(f"{name} must be a scalar, (3,) or ({M}, 3), got shape {v.shape}", field=name)
     if np.any(sig <= 0) or np.any(alp < 0):
-        raise CimError(f"widths must be sigma_ > 0 and alpha_ >= 0, got {sig.tolist()}, {alp.tolist()}",
-                       field="sigma_")
+        raise CimError(f"widths must be sigma_ > 0 and alpha_ >= 0, got {sig.tolist()}, {alp.tolist()}", field="sigma_")
     ln = np.broadcast_to(np.asarray(hmgm.log_norm_, dtype=np.float64), (M,)).copy()
     mode = getattr(hmgm, "width_mode_", None) or getattr(hmgm, "width_mode", None)
-    return MapView(means=mu, weights=w, sigma=np.broadcast_to(sig, (M, 3)).copy(),
-                   alpha=np.broadcast_to(alp, (M, 3)).copy(), log_norm=ln,
-                   bounds=np.asarray(hmgm.bounds_, dtype=np.float64), width_mode=mode)
+    return MapView(
+        means=mu,
+        weights=w,
+        sigma=np.broadcast_to(sig, (M, 3)).copy(),
+        alpha=np.broadcast_to(alp, (M, 3)).copy(),
+        log_norm=ln,
+        bounds=np.asarray(hmgm.bounds_, dtype=np.float64),
+        width_mode=mode,
+    )
 
 
 def _points(points) -> np.ndarray:
@@ -116,8 +122,7 @@ def _points(points) -> np.ndarray:
 def _check_finite(nonfinite: np.ndarray) -> None:
     # the kernels quantize non-finite coordinates safely and count them per particle
     if nonfinite.any():
-        raise CimError(f"points contain {int(nonfinite.sum())} points with non-finite coordinates",
-                       field="points")
+        raise CimError(f"points contain {int(nonfinite.sum())} points with non-finite coordinates", field="points")
 
 
 #: Lookups (points) from which the table path runs on all threads of an idle machine, and
@@ -161,8 +166,13 @@ class Evaluation:
 
     def summary(self) -> dict:
         n = None if self.codes is None else int(self.codes.size)
-        return {"path": self.path, "pixels": n, "dac_clipped": int(self.dac_clipped.sum()),
-                "adc_low_rail": int(self.adc_low.sum()), "adc_high_rail": int(self.adc_high.sum())}
+        return {
+            "path": self.path,
+            "pixels": n,
+            "dac_clipped": int(self.dac_clipped.sum()),
+            "adc_low_rail": int(self.adc_low.sum()),
+            "adc_high_rail": int(self.adc_high.sum()),
+        }
 
 
 @dataclass
@@ -242,13 +252,20 @@ class ProgrammedArray:
     def nats_offset(self) -> float:
         """Offset ``b``: per-pixel log-likelihood of code 0 (nats)."""
         adc = self.config.adc
-        return float(log_adc_level(0, adc.v_range_V, adc.code_efficiency, adc.bits)
-                     - math.log(self.tia_gain_ohm) + self.ln_density_offset)
+        return float(
+            log_adc_level(0, adc.v_range_V, adc.code_efficiency, adc.bits)
+            - math.log(self.tia_gain_ohm)
+            + self.ln_density_offset
+        )
 
     def _kernel_args(self):
         m = self.mapping
-        return (m.lo_m.astype(np.float64), (1.0 / m.tile_m).astype(np.float64), m.tiles.astype(np.int64),
-                (1 << m.bits) - 1)
+        return (
+            m.lo_m.astype(np.float64),
+            (1.0 / m.tile_m).astype(np.float64),
+            m.tiles.astype(np.int64),
+            (1 << m.bits) - 1,
+        )
 
     @property
     def i_ref_A(self) -> float:
@@ -261,8 +278,7 @@ class ProgrammedArray:
 
     def _adc_args(self):
         adc = self.config.adc
-        return (float(self.tia_gain_ohm), float(adc.v_range_V), 1.0 / math.log(adc.code_efficiency),
-                int(adc.levels))
+        return (float(self.tia_gain_ohm), float(adc.v_range_V), 1.0 / math.log(adc.code_efficiency), int(adc.levels))
 
     # ---- lookup tables
     @property
@@ -272,27 +288,32 @@ class ProgrammedArray:
     @property
     def table_bytes_per_bank(self) -> int:
         L = 1 << self.mapping.bits
-        return L ** 3 * np.dtype(self.table_dtype).itemsize
+        return L**3 * np.dtype(self.table_dtype).itemsize
 
     def _ensure_table_store(self):
         if self._tables is not None:
             return
         if self.mapping.bits > 8:
-            raise CimError(f"the lookup table covers DACs of up to 8 bits, this array has "
-                           f"{self.mapping.bits}; use path='direct'", field="dac.bits")
-        cap = int(self.config.lut.max_MiB * 2 ** 20)
+            raise CimError(
+                f"the lookup table covers DACs of up to 8 bits, this array has {self.mapping.bits}; use path='direct'",
+                field="dac.bits",
+            )
+        cap = int(self.config.lut.max_MiB * 2**20)
         slots = min(self.n_banks, cap // self.table_bytes_per_bank)
         if slots < 1:
-            raise CimError(f"one table needs {self.table_bytes_per_bank / 2**20:.1f} MiB, over the cap of "
-                           f"{self.config.lut.max_MiB} MiB", field="lut.max_MiB")
+            raise CimError(
+                f"one table needs {self.table_bytes_per_bank / 2**20:.1f} MiB, over the cap of "
+                f"{self.config.lut.max_MiB} MiB",
+                field="lut.max_MiB",
+            )
         L = 1 << self.mapping.bits
-        self._tables = np.empty((slots, L ** 3), dtype=self.table_dtype)
+        self._tables = np.empty((slots, L**3), dtype=self.table_dtype)
         self._slot_of_bank = np.full(self.n_banks, -1, dtype=np.int64)
 
     @property
     def _base_of_bank(self) -> np.ndarray:
         L = 1 << self.mapping.bits
-        return np.where(self._slot_of_bank >= 0, self._slot_of_bank * L ** 3, -1).astype(np.int64)
+        return np.where(self._slot_of_bank >= 0, self._slot_of_bank * L**3, -1).astype(np.int64)
 
     def build_tables(self, banks=None) -> int:
         """Build the lookup tables of ``banks`` (all banks by default); returns how many were built.
@@ -312,15 +333,18 @@ class ProgrammedArray:
                 continue
             used = int((self._slot_of_bank >= 0).sum())
             if used >= self._tables.shape[0]:
-                raise CimError(f"the points touch more banks than {self._tables.shape[0]} tables of "
-                               f"{self.table_bytes_per_bank / 2**20:.1f} MiB fit in the cap of "
-                               f"{self.config.lut.max_MiB} MiB; raise lut.max_MiB, use fewer DAC bits or "
-                               f"path='direct'", field="lut.max_MiB")
+                raise CimError(
+                    f"the points touch more banks than {self._tables.shape[0]} tables of "
+                    f"{self.table_bytes_per_bank / 2**20:.1f} MiB fit in the cap of "
+                    f"{self.config.lut.max_MiB} MiB; raise lut.max_MiB, use fewer DAC bits or "
+                    f"path='direct'",
+                    field="lut.max_MiB",
+                )
             s0, s1 = self.bank_start[b], self.bank_start[b + 1]
-            fac = kernels.axis_factor_table(self.mapping.v_lo_V, self.mapping.lsb_V, L, self.mu_V[s0:s1], self.sigma_V[s0:s1],
-                                            self.alpha_V[s0:s1])
-            kernels.build_table_kernel(fac, self._i0_rel[s0:s1], self.i_ref_A, *self._adc_args(),
-                                       self._tables[used])
+            fac = kernels.axis_factor_table(
+                self.mapping.v_lo_V, self.mapping.lsb_V, L, self.mu_V[s0:s1], self.sigma_V[s0:s1], self.alpha_V[s0:s1]
+            )
+            kernels.build_table_kernel(fac, self._i0_rel[s0:s1], self.i_ref_A, *self._adc_args(), self._tables[used])
             self._slot_of_bank[b] = used
             built += 1
         return built
@@ -328,8 +352,10 @@ class ProgrammedArray:
     def table_codes(self, bank: int = 0) -> np.ndarray:
         """The built lookup table of ``bank`` in code order: ``(L, L, L)``, ``[c0, c1, c2]`` -> ADC code."""
         if self._tables is None or not 0 <= bank < self.n_banks or self._slot_of_bank[bank] < 0:
-            raise CimError(f"the table of bank {bank} is not built (banks: {self.n_banks}); call "
-                           f"build_tables([{bank}]) first", field="bank")
+            raise CimError(
+                f"the table of bank {bank} is not built (banks: {self.n_banks}); call build_tables([{bank}]) first",
+                field="bank",
+            )
         L = 1 << self.mapping.bits
         c = np.arange(L)
         j = kernels.morton_index(c[:, None, None], c[None, :, None], c[None, None, :])
@@ -363,14 +389,36 @@ class ProgrammedArray:
         if path == "direct":
             codes = np.empty((K, N), dtype=np.uint16)
             cur = np.empty((K, N), dtype=np.float64)
-            kernels.direct_kernel(p, lo, inv_tile, ntiles, max_code, self.mapping.v_lo_V, self.mapping.lsb_V,
-                                  self.mu_V, self.sigma_V, self.alpha_V, self._i0_rel, self.i_ref_A,
-                                  self.bank_start,
-                                  *self._adc_args(), codes, cur, clipped, nonfinite)
+            kernels.direct_kernel(
+                p,
+                lo,
+                inv_tile,
+                ntiles,
+                max_code,
+                self.mapping.v_lo_V,
+                self.mapping.lsb_V,
+                self.mu_V,
+                self.sigma_V,
+                self.alpha_V,
+                self._i0_rel,
+                self.i_ref_A,
+                self.bank_start,
+                *self._adc_args(),
+                codes,
+                cur,
+                clipped,
+                nonfinite,
+            )
             _check_finite(nonfinite)
-            return Evaluation(code_sum=codes.sum(axis=1, dtype=np.int64), codes=codes, currents_A=cur,
-                              dac_clipped=clipped, adc_low=(codes == 0).sum(axis=1),
-                              adc_high=(codes == top).sum(axis=1), path="direct")
+            return Evaluation(
+                code_sum=codes.sum(axis=1, dtype=np.int64),
+                codes=codes,
+                currents_A=cur,
+                dac_clipped=clipped,
+                adc_low=(codes == 0).sum(axis=1),
+                adc_high=(codes == top).sum(axis=1),
+                path="direct",
+            )
         if path != "lut":
             raise CimError(f"path must be 'auto', 'direct' or 'lut', got {path!r}", field="path")
         self._ensure_table_store()
@@ -386,13 +434,34 @@ class ProgrammedArray:
         low = np.empty(K, dtype=np.int64)
         high = np.empty(K, dtype=np.int64)
         with threads_for(K * N, PARALLEL_LOOKUPS, BUSY_PARALLEL_LOOKUPS):
-            kernels.lookup_kernel(p, lo, inv_tile, ntiles, max_code, self._tables.reshape(-1),
-                                  self._base_of_bank, top, bool(return_codes),
-                                  max(1, min(K, 4 * numba.get_num_threads())), codes, code_sum, clipped,
-                                  low, high, nonfinite)
+            kernels.lookup_kernel(
+                p,
+                lo,
+                inv_tile,
+                ntiles,
+                max_code,
+                self._tables.reshape(-1),
+                self._base_of_bank,
+                top,
+                bool(return_codes),
+                max(1, min(K, 4 * numba.get_num_threads())),
+                codes,
+                code_sum,
+                clipped,
+                low,
+                high,
+                nonfinite,
+            )
         _check_finite(nonfinite)
-        return Evaluation(code_sum=code_sum, codes=codes if return_codes else None, currents_A=None,
-                          dac_clipped=clipped, adc_low=low, adc_high=high, path="lut")
+        return Evaluation(
+            code_sum=code_sum,
+            codes=codes if return_codes else None,
+            currents_A=None,
+            dac_clipped=clipped,
+            adc_low=low,
+            adc_high=high,
+            path="lut",
+        )
 
     def log_likelihood(self, points, path: str = "auto") -> np.ndarray:
         """Per-particle log-likelihood (K,) in nats: ``a * sum of codes + N * b`` (eq. 12 on the chip).
@@ -419,22 +488,36 @@ class ProgrammedArray:
         """Bank index selected by each point, (K, N)."""
         p = _points(points).astype(np.float64)
         m = self.mapping
-        t = np.stack([dac_locate(p[..., a], m.lo_m[a], m.tile_m[a], int(m.tiles[a]), m.bits)[0]
-                      for a in range(3)], axis=-1)
+        t = np.stack(
+            [dac_locate(p[..., a], m.lo_m[a], m.tile_m[a], int(m.tiles[a]), m.bits)[0] for a in range(3)], axis=-1
+        )
         return m.bank_index(t)
 
     def summary(self) -> dict:
         """JSON-ready description of the programmed array."""
-        return {"width_mode": self.width_mode, "banks": self.n_banks,
-                "physical_columns": self.n_columns, "columns_per_bank_max": int(self.bank_columns.max()),
-                "dac_scale_V_per_m": self.mapping.scale_V_per_m.tolist(),
-                "tile_m": self.mapping.tile_m.tolist(), "tia_gain_ohm": self.tia_gain_ohm,
-                "nats_per_code": self.nats_per_code, **self.info}
+        return {
+            "width_mode": self.width_mode,
+            "banks": self.n_banks,
+            "physical_columns": self.n_columns,
+            "columns_per_bank_max": int(self.bank_columns.max()),
+            "dac_scale_V_per_m": self.mapping.scale_V_per_m.tolist(),
+            "tile_m": self.mapping.tile_m.tolist(),
+            "tia_gain_ohm": self.tia_gain_ohm,
+            "nats_per_code": self.nats_per_code,
+            **self.info,
+        }
 
 
 # ----------------------------------------------------------------------------- programming
-def program_array(hmgm, card=None, config: CimConfig | str | None = None, *, seed=0,
-                  width_mode: str | None = None, variability: bool = True) -> ProgrammedArray:
+def program_array(
+    hmgm,
+    card=None,
+    config: CimConfig | str | None = None,
+    *,
+    seed=0,
+    width_mode: str | None = None,
+    variability: bool = True,
+) -> ProgrammedArray:
     """Program a fitted HMGM onto the array (see the module docstring for the steps).
 
     Parameters
@@ -469,14 +552,16 @@ def program_array(hmgm, card=None, config: CimConfig | str | None = None, *, see
     mapping = dac_mapping(mv.bounds, config)
     sig_V_comp, alp_V_comp = array_widths_V(mv.sigma, mv.alpha, card, mapping, mode, M)
     if config.dac.v_hi_V > float(card.vdd_V) + 1e-12 or config.dac.v_lo_V < -1e-12:
-        raise CimError(f"DAC range [{config.dac.v_lo_V}, {config.dac.v_hi_V}] V leaves the supply "
-                       f"[0, {card.vdd_V}] V of the device card", field="dac.v_hi_V")
+        raise CimError(
+            f"DAC range [{config.dac.v_lo_V}, {config.dac.v_hi_V}] V leaves the supply "
+            f"[0, {card.vdd_V}] V of the device card",
+            field="dac.v_hi_V",
+        )
 
     # weights -> columns (weights over normalizers so the current follows the density)
     eff = mv.weights * np.exp(-(mv.log_norm - mv.log_norm.min()))
     alloc = allocate_columns(eff, config.columns, config.min_columns_per_component)
-    ln_A = float(np.log(np.sum(mv.weights * np.exp(-(mv.log_norm - mv.log_norm.min()))))
-                 - mv.log_norm.min())
+    ln_A = float(np.log(np.sum(mv.weights * np.exp(-(mv.log_norm - mv.log_norm.min())))) - mv.log_norm.min())
 
     # banks
     if config.banking.enabled:
@@ -502,20 +587,25 @@ def program_array(hmgm, card=None, config: CimConfig | str | None = None, *, see
     D_q, shift_clipped = quantize_shifts(D, config.programming)
     if shift_clipped.any():
         worst = float(np.abs(D).max())
-        raise CimError(f"{int(shift_clipped.sum())} peak positions need a V_TH shift beyond the programmable "
-                       f"+-{config.programming.dvth_max_V} V (largest |D| = {worst:.3f} V, peaks up to "
-                       f"{float(np.abs(peak_V).max()):.3f} V); raise programming.dvth_max_V to at least "
-                       f"{worst:.3f} or reduce banking.overlap_m", field="programming.dvth_max_V")
+        raise CimError(
+            f"{int(shift_clipped.sum())} peak positions need a V_TH shift beyond the programmable "
+            f"+-{config.programming.dvth_max_V} V (largest |D| = {worst:.3f} V, peaks up to "
+            f"{float(np.abs(peak_V).max()):.3f} V); raise programming.dvth_max_V to at least "
+            f"{worst:.3f} or reduce banking.overlap_m",
+            field="programming.dvth_max_V",
+        )
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     ss_prog, ss_var = ss.spawn(2)
     targets = pair_targets(D_q)
     prog = ispp_program(targets, config.programming, np.random.default_rng(ss_prog))
     if not prog.all_converged:
-        raise CimError(f"{int((~prog.converged).sum())} of {prog.converged.size} transistors did not "
-                       f"verify within {config.programming.verify_tol_V} V after "
-                       f"{config.programming.max_pulses} pulses (largest error "
-                       f"{prog.max_abs_error_V:.4g} V); raise programming.max_pulses or the step",
-                       field="programming.max_pulses")
+        raise CimError(
+            f"{int((~prog.converged).sum())} of {prog.converged.size} transistors did not "
+            f"verify within {config.programming.verify_tol_V} V after "
+            f"{config.programming.max_pulses} pulses (largest error "
+            f"{prog.max_abs_error_V:.4g} V); raise programming.max_pulses or the step",
+            field="programming.max_pulses",
+        )
     if variability:
         dvar = sample_vth_offsets(C, config.variability.sigma_vth_V, np.random.default_rng(ss_var))
     else:
@@ -528,19 +618,40 @@ def program_array(hmgm, card=None, config: CimConfig | str | None = None, *, see
     T = alloc.budget
     ln_offset = -math.log(float(card.i0_A) * T) + ln_A
 
-    bounds = truncation_bound(alloc.realized_weights, members, mv.sigma, mv.alpha,
-                              config.banking.overlap_m) if config.banking.enabled else np.zeros(1)
-    info = {"allocation": alloc.summary(), "programming": prog.summary(),
-"physically_consistent": mode == "device",
-            "map_width_mode": mv.width_mode, "sigma_vth_V": config.variability.sigma_vth_V if variability else 0.0,
-            "truncation_bound_max": float(bounds.max()),
-            "i0_A": float(card.i0_A), "column_budget": T}
-    arr = ProgrammedArray(config=config, card=card, mapping=mapping, width_mode=mode, allocation=alloc,
-                          members=members, bank_start=bank_start, component_of_column=comp,
-                          mu_V=np.ascontiguousarray(mu_V), sigma_V=np.ascontiguousarray(sig_V_comp[comp]),
-                          alpha_V=np.ascontiguousarray(alp_V_comp[comp]), i0_A=np.ascontiguousarray(i0_A),
-                          program=prog, dvth_variability_V=dvar, tia_gain_ohm=1.0,
-                          ln_density_offset=ln_offset, info=info)
+    bounds = (
+        truncation_bound(alloc.realized_weights, members, mv.sigma, mv.alpha, config.banking.overlap_m)
+        if config.banking.enabled
+        else np.zeros(1)
+    )
+    info = {
+        "allocation": alloc.summary(),
+        "programming": prog.summary(),
+        "physically_consistent": mode == "device",
+        "map_width_mode": mv.width_mode,
+        "sigma_vth_V": config.variability.sigma_vth_V if variability else 0.0,
+        "truncation_bound_max": float(bounds.max()),
+        "i0_A": float(card.i0_A),
+        "column_budget": T,
+    }
+    arr = ProgrammedArray(
+        config=config,
+        card=card,
+        mapping=mapping,
+        width_mode=mode,
+        allocation=alloc,
+        members=members,
+        bank_start=bank_start,
+        component_of_column=comp,
+        mu_V=np.ascontiguousarray(mu_V),
+        sigma_V=np.ascontiguousarray(sig_V_comp[comp]),
+        alpha_V=np.ascontiguousarray(alp_V_comp[comp]),
+        i0_A=np.ascontiguousarray(i0_A),
+        program=prog,
+        dvth_variability_V=dvar,
+        tia_gain_ohm=1.0,
+        ln_density_offset=ln_offset,
+        info=info,
+    )
     # TIA: a given feedback resistance, or full scale at `headroom` times the largest summed
     # current found at the component means (where the mixture peaks)
     if config.tia.gain_ohm is not None:

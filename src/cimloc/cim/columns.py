@@ -63,10 +63,14 @@ class ColumnAllocation:
 
     def summary(self) -> dict:
         """Counts and weight errors as a JSON-ready dict."""
-        return {"budget": self.budget, "components": int(self.counts.size),
-                "components_with_columns": int(np.sum(self.counts > 0)),
-                "dropped": self.n_dropped, "max_abs_weight_error": self.max_abs_error,
-                "l1_weight_error": self.l1_error}
+        return {
+            "budget": self.budget,
+            "components": int(self.counts.size),
+            "components_with_columns": int(np.sum(self.counts > 0)),
+            "dropped": self.n_dropped,
+            "max_abs_weight_error": self.max_abs_error,
+            "l1_weight_error": self.l1_error,
+        }
 
 
 def _largest_remainder(quota: np.ndarray, total: int) -> np.ndarray:
@@ -100,22 +104,26 @@ def allocate_columns(weights, budget: int, min_per_component: int = 0) -> Column
     if w.ndim != 1 or w.size == 0:
         raise CimError(f"expected a non-empty 1-D weight vector, got shape {w.shape}", field="weights")
     if not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-        raise CimError("weights must be finite, non-negative and not all zero, got "
-                       f"min {np.nanmin(w) if w.size else None}, sum {np.nansum(w)}", field="weights")
+        raise CimError(
+            "weights must be finite, non-negative and not all zero, got "
+            f"min {np.nanmin(w) if w.size else None}, sum {np.nansum(w)}",
+            field="weights",
+        )
     budget = int(budget)
     if budget < 1:
         raise CimError(f"column budget must be >= 1, got {budget}", field="columns")
     w = w / w.sum()
     if min_per_component not in (0, 1):
-        raise CimError(f"min_per_component must be 0 or 1, got {min_per_component}",
-                       field="min_columns_per_component")
+        raise CimError(f"min_per_component must be 0 or 1, got {min_per_component}", field="min_columns_per_component")
     if min_per_component == 0:
         counts = _largest_remainder(w * budget, budget)
     else:
         pos = w > 0
         n_pos = int(pos.sum())
         if budget < n_pos:
-            raise CimError(f"a minimum of one column for each of {n_pos} components needs a budget "
-                           f">= {n_pos}, got {budget}", field="columns")
+            raise CimError(
+                f"a minimum of one column for each of {n_pos} components needs a budget >= {n_pos}, got {budget}",
+                field="columns",
+            )
         counts = _largest_remainder(w * (budget - n_pos), budget - n_pos) + pos.astype(np.int64)
     return ColumnAllocation(counts=counts, budget=budget, target_weights=w)

@@ -31,9 +31,20 @@ from cimloc.fileio import read_json, write_json
 
 WIDTH_MODES = ("device", "metres")
 
-__all__ = ["DACConfig", "ADCConfig", "TIAConfig", "ProgrammingConfig", "VariabilityConfig",
-           "BankingConfig", "LUTConfig", "DigitalBaselineConfig", "CimConfig", "WIDTH_MODES",
-           "load_preset", "list_presets"]
+__all__ = [
+    "DACConfig",
+    "ADCConfig",
+    "TIAConfig",
+    "ProgrammingConfig",
+    "VariabilityConfig",
+    "BankingConfig",
+    "LUTConfig",
+    "DigitalBaselineConfig",
+    "CimConfig",
+    "WIDTH_MODES",
+    "load_preset",
+    "list_presets",
+]
 
 
 def _err(section: str, name: str, msg: str) -> CimError:
@@ -144,7 +155,7 @@ class ADCConfig:
     """
 
     bits: int = 8
-    code_efficiency: float = 2.0 ** 20
+    code_efficiency: float = 2.0**20
     v_range_V: float = 1.0
     latency_ns: float = 46.0
     energy_fom_J_per_step: float = 3.5e-15
@@ -253,15 +264,18 @@ class ProgrammingConfig:
         _num(s, "step_V", self.step_V, 0.0, lo_open=True)
         _num(s, "fine_step_V", self.fine_step_V, 0.0, lo_open=True)
         if self.fine_step_V > self.step_V:
-            raise _err(s, "fine_step_V", f"expected fine_step_V <= step_V = {self.step_V} V, "
-                       f"got {self.fine_step_V} V")
+            raise _err(s, "fine_step_V", f"expected fine_step_V <= step_V = {self.step_V} V, got {self.fine_step_V} V")
         _num(s, "verify_tol_V", self.verify_tol_V, 0.0, lo_open=True)
         if self.fine_step_V > 2.0 * self.verify_tol_V:
-            raise _err(s, "verify_tol_V", f"expected verify_tol_V >= fine_step_V / 2 = "
-                       f"{self.fine_step_V / 2} V (else a pulse can jump over the verify window), "
-                       f"got {self.verify_tol_V} V")
+            raise _err(
+                s,
+                "verify_tol_V",
+                f"expected verify_tol_V >= fine_step_V / 2 = "
+                f"{self.fine_step_V / 2} V (else a pulse can jump over the verify window), "
+                f"got {self.verify_tol_V} V",
+            )
         _num(s, "pulse_sigma", self.pulse_sigma, 0.0, 1.0)
-        _int(s, "max_pulses", self.max_pulses, 1, 10 ** 7)
+        _int(s, "max_pulses", self.max_pulses, 1, 10**7)
         _num(s, "inhibit_disturb_V", self.inhibit_disturb_V)
 
     @property
@@ -378,10 +392,8 @@ class DigitalBaselineConfig:
         Where the per-operation energies come from.
     """
 
-    op_energy_pJ: dict = field(default_factory=lambda: {"add8": 0.03, "mult8": 0.2,
-                                                        "sram_read64": 10.0})
-    ops_per_tuple: dict = field(default_factory=lambda: {"add8": 7, "mult8": 6,
-                                                         "sram_read64": 2})
+    op_energy_pJ: dict = field(default_factory=lambda: {"add8": 0.03, "mult8": 0.2, "sram_read64": 10.0})
+    ops_per_tuple: dict = field(default_factory=lambda: {"add8": 7, "mult8": 6, "sram_read64": 2})
     memory_ops: tuple = ("sram_read64",)
     source: str = ""
 
@@ -391,8 +403,9 @@ class DigitalBaselineConfig:
             _num(s, f"op_energy_pJ.{k}", v, 0.0)
         for k, v in self.ops_per_tuple.items():
             if k not in self.op_energy_pJ:
-                raise _err(s, f"ops_per_tuple.{k}", f"no energy for operation {k!r}; known: "
-                           f"{sorted(self.op_energy_pJ)}")
+                raise _err(
+                    s, f"ops_per_tuple.{k}", f"no energy for operation {k!r}; known: {sorted(self.op_energy_pJ)}"
+                )
             _num(s, f"ops_per_tuple.{k}", v, 0.0)
         object.__setattr__(self, "memory_ops", tuple(self.memory_ops))
         for k in self.memory_ops:
@@ -401,14 +414,24 @@ class DigitalBaselineConfig:
 
     def energy_per_tuple_J(self, include_memory: bool = True) -> float:
         """Energy of one (pixel, particle, component) tuple (J)."""
-        pj = sum(n * self.op_energy_pJ[k] for k, n in self.ops_per_tuple.items()
-                 if include_memory or k not in self.memory_ops)
+        pj = sum(
+            n * self.op_energy_pJ[k]
+            for k, n in self.ops_per_tuple.items()
+            if include_memory or k not in self.memory_ops
+        )
         return pj * 1e-12
 
 
-_SECTIONS = {"dac": DACConfig, "adc": ADCConfig, "tia": TIAConfig, "programming": ProgrammingConfig,
-             "variability": VariabilityConfig, "banking": BankingConfig, "lut": LUTConfig,
-             "digital": DigitalBaselineConfig}
+_SECTIONS = {
+    "dac": DACConfig,
+    "adc": ADCConfig,
+    "tia": TIAConfig,
+    "programming": ProgrammingConfig,
+    "variability": VariabilityConfig,
+    "banking": BankingConfig,
+    "lut": LUTConfig,
+    "digital": DigitalBaselineConfig,
+}
 
 
 @dataclass(frozen=True)
@@ -466,7 +489,7 @@ class CimConfig:
 
     def __post_init__(self):
         _int("", "technology_nm", self.technology_nm, 1, 10000)
-        _int("", "columns", self.columns, 1, 10 ** 7)
+        _int("", "columns", self.columns, 1, 10**7)
         _int("", "min_columns_per_component", self.min_columns_per_component, 0, 1)
         if self.width_mode not in WIDTH_MODES:
             raise _err("", "width_mode", f"expected one of {WIDTH_MODES}, got {self.width_mode!r}")
@@ -489,7 +512,7 @@ class CimConfig:
         return d
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], *, path: str | os.PathLike | None = None) -> "CimConfig":
+    def from_dict(cls, data: dict[str, Any], *, path: str | os.PathLike | None = None) -> CimConfig:
         """Build a config from a dict, rejecting unknown fields and bad values (naming them)."""
         if not isinstance(data, dict):
             raise CimError(f"expected a JSON object, got {type(data).__name__}", path=path)
@@ -524,11 +547,11 @@ class CimConfig:
         return write_json(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "CimConfig":
+    def load(cls, path: str | os.PathLike) -> CimConfig:
         """Read a preset JSON file; errors name the file and the field."""
         return cls.from_dict(read_json(path), path=path)
 
-    def with_overrides(self, overrides: dict[str, Any]) -> "CimConfig":
+    def with_overrides(self, overrides: dict[str, Any]) -> CimConfig:
         """A copy with fields replaced; keys are ``"columns"`` or dotted ``"dac.bits"``."""
         d = self.to_dict()
         for key, value in overrides.items():

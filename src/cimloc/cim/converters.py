@@ -24,8 +24,17 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["dac_locate", "dac_voltage", "log_adc_code", "log_adc_level", "tia_voltage",
-           "dac_locate_nb", "dac_code_nb", "dac_voltage_nb", "log_adc_code_nb"]
+__all__ = [
+    "dac_locate",
+    "dac_voltage",
+    "log_adc_code",
+    "log_adc_level",
+    "tia_voltage",
+    "dac_locate_nb",
+    "dac_code_nb",
+    "dac_voltage_nb",
+    "log_adc_code_nb",
+]
 
 
 @njit(cache=True, inline="always", error_model="numpy")

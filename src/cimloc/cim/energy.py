@@ -32,14 +32,28 @@ import numpy as np
 from cimloc.cim.config import CimConfig
 from cimloc.cim.errors import CimError
 
-__all__ = ["ArrayActivity", "EnergyReport", "array_activity", "array_settling", "pixel_latency_ns", "frame_time_s",
-           "estimate_energy", "PAPER_REFERENCE"]
+__all__ = [
+    "ArrayActivity",
+    "EnergyReport",
+    "array_activity",
+    "array_settling",
+    "pixel_latency_ns",
+    "frame_time_s",
+    "estimate_energy",
+    "PAPER_REFERENCE",
+]
 
 #: What the paper reports (numbers recovered from its abstract and the journal version).
-PAPER_REFERENCE = {"power_uW": 17.0, "frame_ms": 1.33, "particles": 100, "pixels": 185,
-                   "pixel_ns": 72.0, "columns": 100,
-                   "shares": {"log_adc": 0.74, "dac": 0.19, "array": 0.07},
-                   "ratio_vs_digital": 25.0}
+PAPER_REFERENCE = {
+    "power_uW": 17.0,
+    "frame_ms": 1.33,
+    "particles": 100,
+    "pixels": 185,
+    "pixel_ns": 72.0,
+    "columns": 100,
+    "shares": {"log_adc": 0.74, "dac": 0.19, "array": 0.07},
+    "ratio_vs_digital": 25.0,
+}
 
 
 @dataclass(frozen=True)
@@ -74,10 +88,14 @@ def array_activity(array, points) -> ArrayActivity:
     ev = array.evaluate(points, path="direct")
     banks = array.banks_of(points)
     switches = float(np.mean(banks[:, 1:] != banks[:, :-1])) if banks.shape[1] > 1 else 0.0
-    return ArrayActivity(mean_current_A=float(ev.currents_A.mean()), evaluations=int(ev.currents_A.size),
-                         bank_switch_fraction=switches if array.n_banks > 1 else 0.0,
-                         physical_columns=array.n_columns, n_banks=array.n_banks,
-                         n_components=int(array.allocation.counts.size))
+    return ArrayActivity(
+        mean_current_A=float(ev.currents_A.mean()),
+        evaluations=int(ev.currents_A.size),
+        bank_switch_fraction=switches if array.n_banks > 1 else 0.0,
+        physical_columns=array.n_columns,
+        n_banks=array.n_banks,
+        n_components=int(array.allocation.counts.size),
+    )
 
 
 def array_settling(config: CimConfig, card) -> dict:
@@ -98,8 +116,12 @@ def array_settling(config: CimConfig, card) -> dict:
     """
     from cimloc.errors import InputError
 
-    out = {"load_F": float(config.array_load_F), "card": f"{card.pdk} {card.corner}",
-           "card_load_F": float(card.c_load_F), "card_settle_ns": float(card.settle_ns)}
+    out = {
+        "load_F": float(config.array_load_F),
+        "card": f"{card.pdk} {card.corner}",
+        "card_load_F": float(card.c_load_F),
+        "card_settle_ns": float(card.settle_ns),
+    }
     if config.array_settle_ns is not None:
         return {"settle_ns": float(config.array_settle_ns), "source": "override", **out}
     try:
@@ -185,17 +207,29 @@ class EnergyReport:
         return self.digital_arith_energy_J / self.total_energy_J
 
     def to_dict(self) -> dict:
-        return {"particles": self.particles, "pixels": self.pixels, "latency_ns": self.latency_ns,
-                "frame_time_ms": self.frame_time_s * 1e3, "energy_nJ": {k: v * 1e9 for k, v in self.energy_J.items()},
-                "power_uW": {k: v * 1e6 for k, v in self.power_W.items()},
-                "total_energy_nJ": self.total_energy_J * 1e9, "total_power_uW": self.total_power_W * 1e6,
-                "shares": self.shares,
-                "digital": {"tuples": self.digital_tuples, "energy_nJ": self.digital_energy_J * 1e9,
-                            "arith_energy_nJ": self.digital_arith_energy_J * 1e9,
-                            "power_uW": self.digital_energy_J / self.frame_time_s * 1e6,
-                            "ratio": self.ratio_vs_digital, "ratio_arith": self.ratio_vs_digital_arith},
-                "activity": asdict(self.activity), "settling": self.settling, "paper": PAPER_REFERENCE,
-                "sources": self.sources}
+        return {
+            "particles": self.particles,
+            "pixels": self.pixels,
+            "latency_ns": self.latency_ns,
+            "frame_time_ms": self.frame_time_s * 1e3,
+            "energy_nJ": {k: v * 1e9 for k, v in self.energy_J.items()},
+            "power_uW": {k: v * 1e6 for k, v in self.power_W.items()},
+            "total_energy_nJ": self.total_energy_J * 1e9,
+            "total_power_uW": self.total_power_W * 1e6,
+            "shares": self.shares,
+            "digital": {
+                "tuples": self.digital_tuples,
+                "energy_nJ": self.digital_energy_J * 1e9,
+                "arith_energy_nJ": self.digital_arith_energy_J * 1e9,
+                "power_uW": self.digital_energy_J / self.frame_time_s * 1e6,
+                "ratio": self.ratio_vs_digital,
+                "ratio_arith": self.ratio_vs_digital_arith,
+            },
+            "activity": asdict(self.activity),
+            "settling": self.settling,
+            "paper": PAPER_REFERENCE,
+            "sources": self.sources,
+        }
 
     def _settling_text(self) -> str:
         st = self.settling
@@ -204,33 +238,61 @@ class EnergyReport:
         load = f"{st['load_F'] * 1e15:g} fF"
         if st["source"] == "override":
             return f"{st['settle_ns']:.2f} ns (array_settle_ns override; array load {load} unused)"
-        return (f"{st['settle_ns']:.2f} ns at {load} (device card {st['card']}, ngspice settling sweep; "
-                f"{st['card_settle_ns']:.2f} ns at the card's {st['card_load_F'] * 1e15:g} fF)")
+        return (
+            f"{st['settle_ns']:.2f} ns at {load} (device card {st['card']}, ngspice settling sweep; "
+            f"{st['card_settle_ns']:.2f} ns at the card's {st['card_load_F'] * 1e15:g} fF)"
+        )
 
     def table(self) -> str:
         """A plain-text table: latency, power, energy, breakdown, baseline, ratio, beside the paper."""
         P = PAPER_REFERENCE
         lat = self.latency_ns
-        rows = [("per-pixel latency", f"{lat['total']:.1f} ns (DAC {lat['dac']:.1f} + array {lat['array_settle']:.1f}"
-                 f" + log-ADC {lat['log_adc']:.1f})", f"{P['pixel_ns']:.0f} ns (15 + 11 + 46)"),
-                ("array settling", self._settling_text(), "~11 ns (Fig. 12a, no load stated)"),
-                ("frame time", f"{self.frame_time_s * 1e3:.3f} ms ({self.particles} particles x {self.pixels} pixels)",
-                 f"{P['frame_ms']} ms (100 x ~185)"),
-                ("total power", f"{self.total_power_W * 1e6:.2f} uW", f"~{P['power_uW']:.0f} uW"),
-                ("energy per frame", f"{self.total_energy_J * 1e9:.2f} nJ",
-                 f"{P['power_uW'] * P['frame_ms']:.1f} nJ")]
+        rows = [
+            (
+                "per-pixel latency",
+                f"{lat['total']:.1f} ns (DAC {lat['dac']:.1f} + array {lat['array_settle']:.1f}"
+                f" + log-ADC {lat['log_adc']:.1f})",
+                f"{P['pixel_ns']:.0f} ns (15 + 11 + 46)",
+            ),
+            ("array settling", self._settling_text(), "~11 ns (Fig. 12a, no load stated)"),
+            (
+                "frame time",
+                f"{self.frame_time_s * 1e3:.3f} ms ({self.particles} particles x {self.pixels} pixels)",
+                f"{P['frame_ms']} ms (100 x ~185)",
+            ),
+            ("total power", f"{self.total_power_W * 1e6:.2f} uW", f"~{P['power_uW']:.0f} uW"),
+            ("energy per frame", f"{self.total_energy_J * 1e9:.2f} nJ", f"{P['power_uW'] * P['frame_ms']:.1f} nJ"),
+        ]
         paper_share = {"log_adc": P["shares"]["log_adc"], "dac": P["shares"]["dac"], "array": P["shares"]["array"]}
         for k, v in self.energy_J.items():
             ps = paper_share.get(k)
-            rows.append((f"  {k}", f"{self.power_W[k] * 1e6:.3f} uW, {v * 1e9:.3f} nJ, {self.shares[k] * 100:.1f}%",
-                         "-" if ps is None else f"{ps * 100:.0f}%"))
-        rows += [("array mean current", f"{self.activity.mean_current_A * 1e6:.4f} uA over "
-                  f"{self.activity.evaluations} evaluations, {self.activity.physical_columns} columns", "-"),
-                 ("digital GMM (Fig. 13)", f"{self.digital_energy_J * 1e9:.1f} nJ/frame, "
-                  f"{self.digital_energy_J / self.frame_time_s * 1e6:.1f} uW ({self.digital_tuples} tuples)", "-"),
-                 ("  arithmetic only", f"{self.digital_arith_energy_J * 1e9:.1f} nJ/frame", "-"),
-                 ("ratio digital / CIM", f"{self.ratio_vs_digital:.1f}x (arithmetic only "
-                  f"{self.ratio_vs_digital_arith:.1f}x)", f"~{P['ratio_vs_digital']:.0f}x")]
+            rows.append(
+                (
+                    f"  {k}",
+                    f"{self.power_W[k] * 1e6:.3f} uW, {v * 1e9:.3f} nJ, {self.shares[k] * 100:.1f}%",
+                    "-" if ps is None else f"{ps * 100:.0f}%",
+                )
+            )
+        rows += [
+            (
+                "array mean current",
+                f"{self.activity.mean_current_A * 1e6:.4f} uA over "
+                f"{self.activity.evaluations} evaluations, {self.activity.physical_columns} columns",
+                "-",
+            ),
+            (
+                "digital GMM (Fig. 13)",
+                f"{self.digital_energy_J * 1e9:.1f} nJ/frame, "
+                f"{self.digital_energy_J / self.frame_time_s * 1e6:.1f} uW ({self.digital_tuples} tuples)",
+                "-",
+            ),
+            ("  arithmetic only", f"{self.digital_arith_energy_J * 1e9:.1f} nJ/frame", "-"),
+            (
+                "ratio digital / CIM",
+                f"{self.ratio_vs_digital:.1f}x (arithmetic only {self.ratio_vs_digital_arith:.1f}x)",
+                f"~{P['ratio_vs_digital']:.0f}x",
+            ),
+        ]
         w0 = max(len(r[0]) for r in rows)
         w1 = max(len(r[1]) for r in rows)
         head = f"{'quantity':<{w0}}  {'cimloc':<{w1}}  paper"
@@ -238,8 +300,9 @@ class EnergyReport:
         return "\n".join(lines)
 
 
-def estimate_energy(config: CimConfig, card, activity: ArrayActivity, particles: int, pixels: int,
-                    n_components: int | None = None) -> EnergyReport:
+def estimate_energy(
+    config: CimConfig, card, activity: ArrayActivity, particles: int, pixels: int, n_components: int | None = None
+) -> EnergyReport:
     """Latency, energy and power of one frame of ``particles x pixels`` evaluations.
 
     Parameters
@@ -262,19 +325,40 @@ def estimate_energy(config: CimConfig, card, activity: ArrayActivity, particles:
         raise CimError(f"particles and pixels must be >= 1, got {particles} and {pixels}", field="particles")
     n_eval = particles * pixels
     t_frame = frame_time_s(config, card, particles, pixels)
-    e = {"log_adc": n_eval * config.adc.energy_per_conversion_J,
-         "dac": n_eval * config.dac.count * config.dac.energy_per_conversion_J,
-         "array": float(card.vdd_V) * activity.mean_current_A * t_frame}
+    e = {
+        "log_adc": n_eval * config.adc.energy_per_conversion_J,
+        "dac": n_eval * config.dac.count * config.dac.energy_per_conversion_J,
+        "array": float(card.vdd_V) * activity.mean_current_A * t_frame,
+    }
     if config.banking.enabled:
-        e["banking"] = n_eval * (config.banking.decode_energy_J + activity.bank_switch_fraction
-                                 * config.banking.switch_capacitance_F * float(card.vdd_V) ** 2)
+        e["banking"] = n_eval * (
+            config.banking.decode_energy_J
+            + activity.bank_switch_fraction * config.banking.switch_capacitance_F * float(card.vdd_V) ** 2
+        )
     m = activity.n_components if n_components is None else int(n_components)
     tuples = n_eval * m
     d = config.digital
-    keys = ("columns", "dac.latency_ns", "adc.latency_ns", "array_load_F", "array_settle_ns",
-            "dac.energy_fom_J_per_step",
-            "adc.energy_fom_J_per_step", "banking", "digital")
-    return EnergyReport(particles=int(particles), pixels=int(pixels), latency_ns=pixel_latency_ns(config, card),
-                        frame_time_s=t_frame, energy_J=e, digital_energy_J=tuples * d.energy_per_tuple_J(True),
-                        digital_arith_energy_J=tuples * d.energy_per_tuple_J(False), digital_tuples=tuples,
-                        activity=activity, settling=array_settling(config, card), sources={k: config.source_of(k) for k in keys} | {"digital_source": d.source})
+    keys = (
+        "columns",
+        "dac.latency_ns",
+        "adc.latency_ns",
+        "array_load_F",
+        "array_settle_ns",
+        "dac.energy_fom_J_per_step",
+        "adc.energy_fom_J_per_step",
+        "banking",
+        "digital",
+    )
+    return EnergyReport(
+        particles=int(particles),
+        pixels=int(pixels),
+        latency_ns=pixel_latency_ns(config, card),
+        frame_time_s=t_frame,
+        energy_J=e,
+        digital_energy_J=tuples * d.energy_per_tuple_J(True),
+        digital_arith_energy_J=tuples * d.energy_per_tuple_J(False),
+        digital_tuples=tuples,
+        activity=activity,
+        settling=array_settling(config, card),
+        sources={k: config.source_of(k) for k in keys} | {"digital_source": d.source},
+    )

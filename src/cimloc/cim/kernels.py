@@ -30,9 +30,19 @@ from numba import njit, prange
 from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb
 from cimloc.maps.hmg import gaussian_like_exponent_nb
 
-__all__ = ["axis_factor_nb", "column_current_nb", "nonfinite3_nb", "axis_factor_table", "direct_kernel",
-           "build_table_kernel", "lookup_kernel", "touched_banks_kernel", "morton_spread", "morton_index",
-           "morton_spread_nb"]
+__all__ = [
+    "axis_factor_nb",
+    "column_current_nb",
+    "nonfinite3_nb",
+    "axis_factor_table",
+    "direct_kernel",
+    "build_table_kernel",
+    "lookup_kernel",
+    "touched_banks_kernel",
+    "morton_spread",
+    "morton_index",
+    "morton_spread_nb",
+]
 
 
 def morton_spread(code):
@@ -92,14 +102,34 @@ def axis_factor_table(v_lo, lsb, L, mu, sig, alp):
     for c in range(C):
         for a in range(3):
             for q in range(L):
-                out[c, a, q] = np.float32(axis_factor_nb(dac_voltage_nb(q, v_lo, lsb), mu[c, a], sig[c, a],
-                                                         alp[c, a]))
+                out[c, a, q] = np.float32(axis_factor_nb(dac_voltage_nb(q, v_lo, lsb), mu[c, a], sig[c, a], alp[c, a]))
     return out
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def direct_kernel(points, lo, inv_tile, ntiles, max_code, v_lo, lsb, mu, sig, alp, i0_rel, i_ref, bank_start,
-                  gain, v_range, inv_ln_c, adc_levels, codes, currents, dac_clipped, nonfinite):
+def direct_kernel(
+    points,
+    lo,
+    inv_tile,
+    ntiles,
+    max_code,
+    v_lo,
+    lsb,
+    mu,
+    sig,
+    alp,
+    i0_rel,
+    i_ref,
+    bank_start,
+    gain,
+    v_range,
+    inv_ln_c,
+    adc_levels,
+    codes,
+    currents,
+    dac_clipped,
+    nonfinite,
+):
     """Column-by-column evaluation of every point: DAC -> columns (eq. 10-11) -> sum -> TIA -> log-ADC.
 
     ``i0_rel`` (float32) is each column's ``I0 / i_ref``.  Writes ``codes (K, N)``,
@@ -167,8 +197,7 @@ def build_table_kernel(fac, i0_rel, i_ref, gain, v_range, inv_ln_c, adc_levels, 
                     acc[q] += column_current_nb(i0c, np.float32(0.0), fxy, fz[q])
             base = sx | (morton_spread_nb(np.int64(j)) << 1)
             for q in range(L):
-                out[base | sz[q]] = log_adc_code_nb(np.float64(acc[q]) * i_ref * gain, v_range, inv_ln_c,
-                                                    adc_levels)
+                out[base | sz[q]] = log_adc_code_nb(np.float64(acc[q]) * i_ref * gain, v_range, inv_ln_c, adc_levels)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -192,8 +221,24 @@ def touched_banks_kernel(points, lo, inv_tile, ntiles, max_code, n_banks):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code,
-                  want_codes, n_chunks, codes, code_sum, dac_clipped, low_rail, high_rail, nonfinite):
+def lookup_kernel(
+    points,
+    lo,
+    inv_tile,
+    ntiles,
+    max_code,
+    flat,
+    base_of_bank,
+    top_code,
+    want_codes,
+    n_chunks,
+    codes,
+    code_sum,
+    dac_clipped,
+    low_rail,
+    high_rail,
+    nonfinite,
+):
     """Lookup-table path: DAC-quantize, index the bank's table, sum codes per particle.
 
     ``flat`` is every built table end to end (each in Morton order), ``base_of_bank[b]``
@@ -229,8 +274,7 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
                     c0, k0 = dac_code_nb(x, lo[0], inv_tile[0], max_code)
                     c1, k1 = dac_code_nb(y, lo[1], inv_tile[1], max_code)
                     c2, k2 = dac_code_nb(z, lo[2], inv_tile[2], max_code)
-                    idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1)
-                                   | morton_spread_nb(c2))
+                    idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
                     nclip += k0 | k1 | k2
                     nbad += nonfinite3_nb(x, y, z)
             else:
@@ -242,7 +286,8 @@ def lookup_kernel(points, lo, inv_tile, ntiles, max_code, flat, base_of_bank, to
                     t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
                     t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
                     idx[n] = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
-                        (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
+                        (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2)
+                    )
                     nclip += k0 | k1 | k2
                     nbad += nonfinite3_nb(x, y, z)
             if want_codes:

@@ -93,8 +93,9 @@ def _check_bounds(bounds) -> np.ndarray:
         raise CimError(f"map bounds must be a finite (2, 3) array, got shape {b.shape}", field="bounds_")
     ext = b[1] - b[0]
     if np.any(ext <= 0):
-        raise CimError(f"map bounding box must have positive extent on every axis, got extents "
-                       f"{ext.tolist()} m", field="bounds_")
+        raise CimError(
+            f"map bounding box must have positive extent on every axis, got extents {ext.tolist()} m", field="bounds_"
+        )
     return b
 
 
@@ -106,9 +107,14 @@ def dac_mapping(bounds, config: CimConfig) -> DacMapping:
     """
     b = _check_bounds(bounds)
     tiles = np.array(config.banking.tiles if config.banking.enabled else (1, 1, 1), dtype=np.int64)
-    return DacMapping(lo_m=b[0].copy(), tile_m=(b[1] - b[0]) / tiles, tiles=tiles,
-                      v_lo_V=float(config.dac.v_lo_V), v_hi_V=float(config.dac.v_hi_V),
-                      bits=int(config.dac.bits))
+    return DacMapping(
+        lo_m=b[0].copy(),
+        tile_m=(b[1] - b[0]) / tiles,
+        tiles=tiles,
+        v_lo_V=float(config.dac.v_lo_V),
+        v_hi_V=float(config.dac.v_hi_V),
+        bits=int(config.dac.bits),
+    )
 
 
 def device_scale_V_per_m(bounds, config: CimConfig) -> np.ndarray:
@@ -125,8 +131,9 @@ def device_widths_m(card, bounds, config: CimConfig):
     return widths_from_device(card.sigma_V, card.alpha_V, device_scale_V_per_m(bounds, config))
 
 
-def array_widths_V(map_sigma_m, map_alpha_m, card, mapping: DacMapping, width_mode: str,
-                   n_components: int, rtol: float = 1e-6):
+def array_widths_V(
+    map_sigma_m, map_alpha_m, card, mapping: DacMapping, width_mode: str, n_components: int, rtol: float = 1e-6
+):
     """Per-component widths in volts, shape (M, 3) each, checked against the width mode.
 
     Parameters
@@ -160,8 +167,9 @@ def array_widths_V(map_sigma_m, map_alpha_m, card, mapping: DacMapping, width_mo
     if width_mode != "device":
         raise CimError(f"width mode must be 'device' or 'metres', got {width_mode!r}", field="width_mode")
     want_s, want_a = widths_from_device(card.sigma_V, card.alpha_V, s)
-    ok = (np.allclose(sig, want_s[None, :], rtol=rtol, atol=0.0)
-          and np.allclose(alp, want_a[None, :], rtol=rtol, atol=0.0))
+    ok = np.allclose(sig, want_s[None, :], rtol=rtol, atol=0.0) and np.allclose(
+        alp, want_a[None, :], rtol=rtol, atol=0.0
+    )
     if not ok:
         got_s = np.unique(np.round(sig, 9), axis=0).tolist()[:3]
         got_a = np.unique(np.round(alp, 9), axis=0).tolist()[:3]
@@ -173,6 +181,9 @@ def array_widths_V(map_sigma_m, map_alpha_m, card, mapping: DacMapping, width_mo
             f"{np.round(mapping.tile_m, 6).tolist()} m); refit the map with "
             f"HMGM.from_device_card(card, scale_V_per_m={np.round(s, 9).tolist()}) "
             f"(cimloc fit --device-card CARD), bank it (banking.tiles) for narrower components, "
-            f"or program it in the paper's mode (width_mode='metres')", field="width_mode")
-    return np.broadcast_to(np.asarray(card.sigma_V, dtype=np.float64), (n_components, 3)).copy(), \
-        np.broadcast_to(np.asarray(card.alpha_V, dtype=np.float64), (n_components, 3)).copy()
+            f"or program it in the paper's mode (width_mode='metres')",
+            field="width_mode",
+        )
+    return np.broadcast_to(np.asarray(card.sigma_V, dtype=np.float64), (n_components, 3)).copy(), np.broadcast_to(
+        np.asarray(card.alpha_V, dtype=np.float64), (n_components, 3)
+    ).copy()

@@ -103,10 +103,15 @@ class ProgramResult:
 
     def summary(self) -> dict:
         """Pulse counts and errors as a JSON-ready dict."""
-        return {"transistors": int(self.pulses.size), "total_pulses": int(self.pulses.sum()),
-                "mean_pulses_per_transistor": float(self.pulses.mean()) if self.pulses.size else 0.0,
-                "row_pulses": self.row_pulses.tolist(), "unconverged": int((~self.converged).sum()),
-                "max_abs_error_V": self.max_abs_error_V, "verify_tol_V": self.verify_tol_V}
+        return {
+            "transistors": int(self.pulses.size),
+            "total_pulses": int(self.pulses.sum()),
+            "mean_pulses_per_transistor": float(self.pulses.mean()) if self.pulses.size else 0.0,
+            "row_pulses": self.row_pulses.tolist(),
+            "unconverged": int((~self.converged).sum()),
+            "max_abs_error_V": self.max_abs_error_V,
+            "verify_tol_V": self.verify_tol_V,
+        }
 
 
 def ispp_program(target_V, config: ProgrammingConfig, rng: np.random.Generator) -> ProgramResult:
@@ -157,5 +162,6 @@ def ispp_program(target_V, config: ProgrammingConfig, rng: np.random.Generator) 
         if config.inhibit_disturb_V != 0.0:
             v += np.where(~need & active_rows[None, :], config.inhibit_disturb_V, 0.0)
     converged = np.abs(target - v) <= tol
-    return ProgramResult(target_V=target, vth_shift_V=v, pulses=pulses, row_pulses=row_pulses,
-                         converged=converged, verify_tol_V=tol)
+    return ProgramResult(
+        target_V=target, vth_shift_V=v, pulses=pulses, row_pulses=row_pulses, converged=converged, verify_tol_V=tol
+    )

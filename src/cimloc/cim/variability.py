@@ -27,8 +27,7 @@ def sample_vth_offsets(n_columns: int, sigma_vth_V: float, rng: np.random.Genera
     per unit of sigma whatever ``sigma_vth_V`` is (sweeps are paired).
     """
     if not (np.isfinite(sigma_vth_V) and sigma_vth_V >= 0):
-        raise CimError(f"sigma(V_TH) must be finite and >= 0, got {sigma_vth_V}",
-                       field="variability.sigma_vth_V")
+        raise CimError(f"sigma(V_TH) must be finite and >= 0, got {sigma_vth_V}", field="variability.sigma_vth_V")
     return rng.standard_normal((int(n_columns), 6)) * float(sigma_vth_V)
 
 
@@ -57,8 +56,10 @@ def perturb_columns(mu_V, ln_i0, dvth_V, dmu_dvth, dlnI0_dvth):
     J = np.asarray(dmu_dvth, dtype=np.float64)
     k = np.asarray(dlnI0_dvth, dtype=np.float64)
     if J.shape != (3, 6) or k.shape != (6,):
-        raise CimError(f"card sensitivities must be dmu_dvth (3, 6) and dlnI0_dvth (6,), got "
-                       f"{J.shape} and {k.shape}", field="dmu_dvth")
+        raise CimError(
+            f"card sensitivities must be dmu_dvth (3, 6) and dlnI0_dvth (6,), got {J.shape} and {k.shape}",
+            field="dmu_dvth",
+        )
     mu = np.asarray(mu_V, dtype=np.float64) + dvth @ J.T
     ln = np.broadcast_to(np.asarray(ln_i0, dtype=np.float64), (dvth.shape[0],)) + dvth @ k
     return mu, ln

@@ -47,8 +47,9 @@ class Workload:
     hmgm: object
 
 
-def perturbed_poses(T_wc, n: int, rng: np.random.Generator, sigma_t_m: float = 0.05,
-                    sigma_rot_rad: float = np.deg2rad(2.0)) -> np.ndarray:
+def perturbed_poses(
+    T_wc, n: int, rng: np.random.Generator, sigma_t_m: float = 0.05, sigma_rot_rad: float = np.deg2rad(2.0)
+) -> np.ndarray:
     """``n`` poses around ``T_wc``: Gaussian translation (m) and rotation-vector (rad) noise, (n, 4, 4)."""
     from scipy.spatial.transform import Rotation
 
@@ -59,8 +60,18 @@ def perturbed_poses(T_wc, n: int, rng: np.random.Generator, sigma_t_m: float = 0
     return T
 
 
-def fit_map_for(points, config: CimConfig, card, n_components: int, width_mode: str, seed: int,
-                sigma_m: float = 0.05, alpha_m: float = 0.1, max_iter: int = 8, max_points: int = 3000):
+def fit_map_for(
+    points,
+    config: CimConfig,
+    card,
+    n_components: int,
+    width_mode: str,
+    seed: int,
+    sigma_m: float = 0.05,
+    alpha_m: float = 0.1,
+    max_iter: int = 8,
+    max_points: int = 3000,
+):
     """Fit an HMGM to ``points`` with the widths the width mode asks for.
 
     ``"device"``: ``HMGM.from_device_card(card, s)`` with the DAC scale ``s`` the array will
@@ -77,8 +88,9 @@ def fit_map_for(points, config: CimConfig, card, n_components: int, width_mode: 
         pts = pts[np.unique(np.concatenate([keep, rest]))]
     if width_mode == "device":
         bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
-        model = HMGM.from_device_card(card, device_scale_V_per_m(bounds, config), n_components=n_components,
-                                      max_iter=max_iter, random_state=seed)
+        model = HMGM.from_device_card(
+            card, device_scale_V_per_m(bounds, config), n_components=n_components, max_iter=max_iter, random_state=seed
+        )
     elif width_mode == "metres":
         model = HMGM(n_components, sigma=sigma_m, alpha=alpha_m, max_iter=max_iter, random_state=seed)
     else:
@@ -86,9 +98,18 @@ def fit_map_for(points, config: CimConfig, card, n_components: int, width_mode: 
     return model.fit(pts)
 
 
-def localization_workload(config: CimConfig, *, particles: int = 100, pixels: int = 185,
-                          n_components: int | None = None, width_mode: str | None = None, seed: int = 0,
-                          card=None, hmgm=None, frame: int = 30) -> Workload:
+def localization_workload(
+    config: CimConfig,
+    *,
+    particles: int = 100,
+    pixels: int = 185,
+    n_components: int | None = None,
+    width_mode: str | None = None,
+    seed: int = 0,
+    card=None,
+    hmgm=None,
+    frame: int = 30,
+) -> Workload:
     """One particle-filter update's worth of chip inputs on cimloc's procedural scene.
 
     Parameters
@@ -131,5 +152,6 @@ def localization_workload(config: CimConfig, *, particles: int = 100, pixels: in
     pts_cam = backproject(depth, scene.camera, v, u)
     poses = perturbed_poses(T_true, particles, rng)
     points = transform_points(poses, pts_cam)
-    return Workload(array=array, points=np.ascontiguousarray(points, dtype=np.float32), true_pose=T_true,
-                    poses=poses, hmgm=hmgm)
+    return Workload(
+        array=array, points=np.ascontiguousarray(points, dtype=np.float32), true_pose=T_true, poses=poses, hmgm=hmgm
+    )

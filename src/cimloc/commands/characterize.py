@@ -17,9 +17,11 @@ from cimloc.device.errors import DeviceInputError
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("characterize", help="simulate the 6T floating-gate inverter (ngspice) "
-                              "and write a device card",
-                              description=__doc__.split("\n\n")[0].strip("`"))
+    p = subparsers.add_parser(
+        "characterize",
+        help="simulate the 6T floating-gate inverter (ngspice) and write a device card",
+        description=__doc__.split("\n\n")[0].strip("`"),
+    )
     p.add_argument("--pdk", default="freepdk45", help="process design kit (default freepdk45)")
     p.add_argument("--corner", default="nom", help="process corner: nom, ff or ss (default nom)")
     p.add_argument("-o", "--output", required=True, type=Path, help="device card to write (JSON)")
@@ -28,11 +30,14 @@ def register(subparsers) -> None:
     p.add_argument("--w", type=float, default=None, help="transistor width in m (default 90e-9)")
     p.add_argument("--l", type=float, default=None, help="transistor length in m (default 50e-9)")
     p.add_argument("--c-load", type=float, default=None, help="output load in F (default 10e-15)")
-    p.add_argument("--mc-trials", type=int, default=30,
-                   help="Monte Carlo trials per sigma(V_TH) (default 30, 0 skips the Monte Carlo)")
+    p.add_argument(
+        "--mc-trials",
+        type=int,
+        default=30,
+        help="Monte Carlo trials per sigma(V_TH) (default 30, 0 skips the Monte Carlo)",
+    )
     p.add_argument("--seed", type=int, default=20240611, help="seed of the Monte Carlo offsets")
-    p.add_argument("--no-load-sweep", action="store_true",
-                   help="skip the settling-time sweep over loads of 1-30 fF")
+    p.add_argument("--no-load-sweep", action="store_true", help="skip the settling-time sweep over loads of 1-30 fF")
     p.set_defaults(func=run)
 
 
@@ -44,12 +49,14 @@ def run(args: argparse.Namespace) -> int:
         raise DeviceInputError(f"must be 0 or at least 2, got {args.mc_trials}", field="--mc-trials")
     if args.output.exists() and args.output.is_dir():
         raise DeviceInputError("is a folder; expected a JSON file name", path=args.output, field="-o")
-    over = {k: v for k, v in (("vdd_V", args.vdd), ("w_m", args.w), ("l_m", args.l),
-                              ("c_load_F", args.c_load)) if v is not None}
+    over = {
+        k: v
+        for k, v in (("vdd_V", args.vdd), ("w_m", args.w), ("l_m", args.l), ("c_load_F", args.c_load))
+        if v is not None
+    }
     spec = InverterSpec(**{**_fields(DEFAULT_SPEC), **over, "pdk": args.pdk, "corner": args.corner})
     kw = {} if not args.no_load_sweep else {"settle_loads_F": ()}
-    card = characterize(spec, mc_trials=args.mc_trials, seed=args.seed,
-                        command=_command_line(args), **kw)
+    card = characterize(spec, mc_trials=args.mc_trials, seed=args.seed, command=_command_line(args), **kw)
     if args.plots is not None:
         from cimloc.device.plots import draw_figures
         from cimloc.fileio import atomic_dir
@@ -58,19 +65,26 @@ def run(args: argparse.Namespace) -> int:
             draw_figures(card, tmp)
     card.save(args.output)
     f = card.fits["eq10_1d_X"]
-    print(f"{args.output}: {card.pdk} {card.corner}, VDD {card.vdd_V:g} V: V_X peak "
-          f"{card.fits['peaks_1d']['X']['mu_V']:.3f} V at {card.fits['peaks_1d']['X']['i_peak_A'] * 1e6:.2f} uA; "
-          f"eq. 10 sigma {f['sigma_V'] * 1e3:.1f} mV alpha {f['alpha_V']:.3f} V ({f['rms_log10']:.3f} dec); "
-          f"eq. 11 I0 {card.i0_A * 1e6:.2f} uA sigma {card.sigma_V * 1e3:.1f} mV alpha {card.alpha_V:.3f} V "
-          f"({card.fit_rms_log10:.3f} dec); dmu/dD {card.dmu_dD:.3f}; settle {card.settle_ns:.2f} ns")
+    print(
+        f"{args.output}: {card.pdk} {card.corner}, VDD {card.vdd_V:g} V: V_X peak "
+        f"{card.fits['peaks_1d']['X']['mu_V']:.3f} V at {card.fits['peaks_1d']['X']['i_peak_A'] * 1e6:.2f} uA; "
+        f"eq. 10 sigma {f['sigma_V'] * 1e3:.1f} mV alpha {f['alpha_V']:.3f} V ({f['rms_log10']:.3f} dec); "
+        f"eq. 11 I0 {card.i0_A * 1e6:.2f} uA sigma {card.sigma_V * 1e3:.1f} mV alpha {card.alpha_V:.3f} V "
+        f"({card.fit_rms_log10:.3f} dec); dmu/dD {card.dmu_dD:.3f}; settle {card.settle_ns:.2f} ns"
+    )
     return 0
 
 
 def _command_line(args: argparse.Namespace) -> str:
     """The command as typed, rebuilt from the parsed arguments (also right when called from Python)."""
     parts = ["cimloc", "characterize", "--pdk", args.pdk, "--corner", args.corner, "-o", str(args.output)]
-    for flag, value in (("--plots", args.plots), ("--vdd", args.vdd), ("--w", args.w), ("--l", args.l),
-                        ("--c-load", args.c_load)):
+    for flag, value in (
+        ("--plots", args.plots),
+        ("--vdd", args.vdd),
+        ("--w", args.w),
+        ("--l", args.l),
+        ("--c-load", args.c_load),
+    ):
         if value is not None:
             parts += [flag, str(value)]
     parts += ["--mc-trials", str(args.mc_trials), "--seed", str(args.seed)]

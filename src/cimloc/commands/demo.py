@@ -18,13 +18,20 @@ sideways along a blank wall, where the paper's random walk alone loses track.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
-from cimloc.datasets import MemorySequence, kinect_noise, procedural_scene, render_mesh_depth, write_mesh_ply, write_ply, \
-    write_tum_sequence
+from cimloc.datasets import (
+    MemorySequence,
+    kinect_noise,
+    procedural_scene,
+    render_mesh_depth,
+    write_mesh_ply,
+    write_ply,
+    write_tum_sequence,
+)
 from cimloc.datasets.errors import DatasetError
 from cimloc.fileio import write_json
 from cimloc.geometry import PinholeCamera
@@ -41,28 +48,38 @@ def stage_scene(ctx: dict) -> list:
     L, W, H = scene.room_size
     sp = scene.speeds()
     labels = [o.label for o in scene.objects]
-    return [("room (m)", f"{L:.2f} x {W:.2f} x {H:.2f}"),
-            ("objects", f"{len(labels)}: " + ", ".join(sorted(set(labels)))),
-            ("mesh", f"{scene.mesh.vertices.shape[0]} vertices, {scene.mesh.triangles.shape[0]} triangles"),
-            ("map cloud", f"{len(scene.cloud)} points with normals"),
-            ("flight", f"{len(scene.timestamps)} frames, {scene.timestamps[-1]:.1f} s, {sp.min():.2f}-{sp.max():.2f} m/s")]
+    return [
+        ("room (m)", f"{L:.2f} x {W:.2f} x {H:.2f}"),
+        ("objects", f"{len(labels)}: " + ", ".join(sorted(set(labels)))),
+        ("mesh", f"{scene.mesh.vertices.shape[0]} vertices, {scene.mesh.triangles.shape[0]} triangles"),
+        ("map cloud", f"{len(scene.cloud)} points with normals"),
+        ("flight", f"{len(scene.timestamps)} frames, {scene.timestamps[-1]:.1f} s, {sp.min():.2f}-{sp.max():.2f} m/s"),
+    ]
 
 
 def stage_render(ctx: dict) -> list:
     """Ray-cast the depth frames along the flight."""
     scene = ctx["scene"]
-    T = scene.poses[:ctx["frames"]]
-    depths = np.concatenate([render_mesh_depth(scene.mesh, scene.camera, T[s:s + 16])
-                             for s in progress(range(0, T.shape[0], 16), desc="rendering")])
+    T = scene.poses[: ctx["frames"]]
+    depths = np.concatenate(
+        [
+            render_mesh_depth(scene.mesh, scene.camera, T[s : s + 16])
+            for s in progress(range(0, T.shape[0], 16), desc="rendering")
+        ]
+    )
     depths = np.stack([kinect_noise(d, np.random.default_rng([ctx["seed"], i])) for i, d in enumerate(depths)])
-    ctx["sequence"] = MemorySequence(scene.camera, scene.timestamps[:T.shape[0]], T, depths)
+    ctx["sequence"] = MemorySequence(scene.camera, scene.timestamps[: T.shape[0]], T, depths)
     valid = depths > 0
     if not valid.any():
         raise DatasetError("no rendered pixel hit a surface", field="render")
-    return [("frames rendered", f"{depths.shape[0]} at {scene.camera.width}x{scene.camera.height}"),
-            ("valid pixels", f"{valid.mean():.1%}"),
-            ("depth range (m)", f"{depths[valid].min():.2f} - {depths[valid].max():.2f} "
-                                f"(median {np.median(depths[valid]):.2f})")]
+    return [
+        ("frames rendered", f"{depths.shape[0]} at {scene.camera.width}x{scene.camera.height}"),
+        ("valid pixels", f"{valid.mean():.1%}"),
+        (
+            "depth range (m)",
+            f"{depths[valid].min():.2f} - {depths[valid].max():.2f} (median {np.median(depths[valid]):.2f})",
+        ),
+    ]
 
 
 def stage_write(ctx: dict) -> list:
@@ -100,23 +117,39 @@ def stage_map(ctx: dict) -> list:
 
     pts = ctx["scene"].cloud.points
     rows = []
-    for key, kind, mode, m in (("hmgm", "hmgm", "paper", ctx["hmgm_components"]),
-                               ("hmgm_banked", "hmgm", "banked", ctx["hmgm_components"]),
-                               ("gmm", "gmm", None, ctx["gmm_components"])):
+    for key, kind, mode, m in (
+        ("hmgm", "hmgm", "paper", ctx["hmgm_components"]),
+        ("hmgm_banked", "hmgm", "banked", ctx["hmgm_components"]),
+        ("gmm", "gmm", None, ctx["gmm_components"]),
+    ):
         t0 = time.perf_counter()
-        model = fit_map(pts, kind, n_components=m, cim_mode=mode or "paper", max_iter=30, seed=ctx["seed"],
-                        desc=f"fitting the {key}")
+        model = fit_map(
+            pts,
+            kind,
+            n_components=m,
+            cim_mode=mode or "paper",
+            max_iter=30,
+            seed=ctx["seed"],
+            desc=f"fitting the {key}",
+        )
         ctx[key] = model
         model.save(ctx["out"] / f"map_{key}.npz")
         if kind == "hmgm":
-            how = "chosen in metres: the paper's mode" if mode == "paper" else \
-                "device card over one tile's DAC scale: the banked mode"
-            extra = (f", sigma {np.mean(model.sigma_) * 100:.1f} cm, alpha {np.mean(model.alpha_) * 100:.1f} cm "
-                     f"({how})")
+            how = (
+                "chosen in metres: the paper's mode"
+                if mode == "paper"
+                else "device card over one tile's DAC scale: the banked mode"
+            )
+            extra = f", sigma {np.mean(model.sigma_) * 100:.1f} cm, alpha {np.mean(model.alpha_) * 100:.1f} cm ({how})"
         else:
             extra = ", full covariance"
-        rows.append((f"{key} map", f"{m} components{extra}, model score {model.trace_[-1]:.2f}, "
-                                   f"{model.n_iter_} EM iterations, {time.perf_counter() - t0:.1f} s"))
+        rows.append(
+            (
+                f"{key} map",
+                f"{m} components{extra}, model score {model.trace_[-1]:.2f}, "
+                f"{model.n_iter_} EM iterations, {time.perf_counter() - t0:.1f} s",
+            )
+        )
     return rows
 
 
@@ -126,8 +159,13 @@ def stage_card(ctx: dict) -> list:
 
     card = load_card(load_preset("fgcim45").device_card)
     ctx["card"] = card
-    return [("device card", f"FreePDK45 nom: VDD {card.vdd_V:.2f} V, I0 {card.i0_A * 1e6:.2f} uA, sigma "
-                            f"{card.sigma_V * 1e3:.1f} mV, alpha {card.alpha_V:.3f} V, settle {card.settle_ns:.1f} ns")]
+    return [
+        (
+            "device card",
+            f"FreePDK45 nom: VDD {card.vdd_V:.2f} V, I0 {card.i0_A * 1e6:.2f} uA, sigma "
+            f"{card.sigma_V * 1e3:.1f} mV, alpha {card.alpha_V:.3f} V, settle {card.settle_ns:.1f} ns",
+        )
+    ]
 
 
 def stage_array(ctx: dict) -> list:
@@ -140,9 +178,14 @@ def stage_array(ctx: dict) -> list:
         ctx[key] = be
         a = be.array
         built = a.build_tables()
-        rows.append((f"array ({be.cim_mode})", f"fgcim45, {a.n_columns} columns in {a.n_banks} bank(s), "
-                                               f"{a.config.dac.bits}-bit DACs, {a.config.adc.bits}-bit log-ADC, "
-                                               f"sigma(V_TH) {DEMO_VTH_SIGMA_MV:.0f} mV, {built} lookup table(s)"))
+        rows.append(
+            (
+                f"array ({be.cim_mode})",
+                f"fgcim45, {a.n_columns} columns in {a.n_banks} bank(s), "
+                f"{a.config.dac.bits}-bit DACs, {a.config.adc.bits}-bit log-ADC, "
+                f"sigma(V_TH) {DEMO_VTH_SIGMA_MV:.0f} mV, {built} lookup table(s)",
+            )
+        )
     return rows
 
 
@@ -160,8 +203,12 @@ def stage_localize(ctx: dict) -> list:
 
     seq = ctx["sequence"]
     hmgm = ctx["hmgm"]
-    backends = {"gmm": build_backend("gmm", ctx["gmm"]), "hmgm": build_backend("hmgm", hmgm),
-                "cim-paper": ctx["cim-paper"], "cim-banked": ctx["cim-banked"]}
+    backends = {
+        "gmm": build_backend("gmm", ctx["gmm"]),
+        "hmgm": build_backend("hmgm", hmgm),
+        "cim-paper": ctx["cim-paper"],
+        "cim-banked": ctx["cim-banked"],
+    }
     free = FreeSpace(hmgm.bounds_, hmgm.means_)
     gravity = (0.0, 0.0, -1.0)
     results, rows = {}, []
@@ -172,23 +219,42 @@ def stage_localize(ctx: dict) -> list:
         for name, be in backends.items():
             if mode == "global" and name == "cim-paper":
                 continue  # 20 mV of V_TH spread is ~12 cm at the whole room's DAC scale: it cannot relocalize
-            run = localize_sequence(seq, be, settings=RunSettings(mode=mode, n_particles=K, odometry=True,
-                                                                  gravity_world=gravity),
-                                    config=cfg, seed=ctx["seed"], free_space=free, frames=frames,
-                                    desc=f"{name} {mode}")
-            extra = {"cim_mode": getattr(be, "cim_mode", None),
-                     "vth_sigma_mV": DEMO_VTH_SIGMA_MV if name.startswith("cim") else None}
-            m = write_run(run, ctx["out"] / "localize" / f"{name}-{mode}", metrics_extra=extra,
-                          title=f"demo scene {ctx['seed']}: {name}, {mode}", cloud=ctx["scene"].cloud.points)
+            run = localize_sequence(
+                seq,
+                be,
+                settings=RunSettings(mode=mode, n_particles=K, odometry=True, gravity_world=gravity),
+                config=cfg,
+                seed=ctx["seed"],
+                free_space=free,
+                frames=frames,
+                desc=f"{name} {mode}",
+            )
+            extra = {
+                "cim_mode": getattr(be, "cim_mode", None),
+                "vth_sigma_mV": DEMO_VTH_SIGMA_MV if name.startswith("cim") else None,
+            }
+            m = write_run(
+                run,
+                ctx["out"] / "localize" / f"{name}-{mode}",
+                metrics_extra=extra,
+                title=f"demo scene {ctx['seed']}: {name}, {mode}",
+                cloud=ctx["scene"].cloud.points,
+            )
             results[f"{name}-{mode}"] = m
             conv = m["converged_frame"]
             chip = m.get("chip")
-            chip_txt = "" if chip is None else (f", chip {chip['frame_time_ms_mean']:.2f} ms/frame "
-                                                f"{chip['power_uW']:.1f} uW")
-            rows.append((f"{name} {mode}", f"ATE {m['ate_rmse_m']:.3f} m, max {m['max_position_error_m']:.3f} m, "
-                                           f"rot {m['mean_rotation_error_deg']:.1f} deg, converged @ "
-                                           f"{'never' if conv is None else conv}, {m['ms_per_frame']:.0f} ms/frame"
-                                           f"{chip_txt}"))
+            chip_txt = (
+                "" if chip is None else (f", chip {chip['frame_time_ms_mean']:.2f} ms/frame {chip['power_uW']:.1f} uW")
+            )
+            rows.append(
+                (
+                    f"{name} {mode}",
+                    f"ATE {m['ate_rmse_m']:.3f} m, max {m['max_position_error_m']:.3f} m, "
+                    f"rot {m['mean_rotation_error_deg']:.1f} deg, converged @ "
+                    f"{'never' if conv is None else conv}, {m['ms_per_frame']:.0f} ms/frame"
+                    f"{chip_txt}",
+                )
+            )
     ctx["results"] = results
     write_json(ctx["out"] / "metrics.json", results)
     return rows
@@ -203,27 +269,43 @@ def stage_report(ctx) -> list[tuple[str, str]]:
     return [("report", f"{path} (add sweep folders with `cimloc report {ctx['out']} outputs/sweeps -o ...`)")]
 
 
-STAGES: list[tuple[str, Stage]] = [("scene", stage_scene), ("render", stage_render), ("write", stage_write),
-                                   ("map", stage_map), ("card", stage_card), ("array", stage_array),
-                                   ("localize", stage_localize), ("report", stage_report)]
+STAGES: list[tuple[str, Stage]] = [
+    ("scene", stage_scene),
+    ("render", stage_render),
+    ("write", stage_write),
+    ("map", stage_map),
+    ("card", stage_card),
+    ("array", stage_array),
+    ("localize", stage_localize),
+    ("report", stage_report),
+]
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="run the demonstration on the procedural scene",
-                              description="Build the procedural scene, render its depth along the flight, write "
-                                          "a TUM-layout sequence and the scene's cloud, and print a summary.")
+    p = subparsers.add_parser(
+        "demo",
+        help="run the demonstration on the procedural scene",
+        description="Build the procedural scene, render its depth along the flight, write "
+        "a TUM-layout sequence and the scene's cloud, and print a summary.",
+    )
     p.add_argument("-o", "--output", type=Path, default=Path("outputs/demo"), help="output folder")
     p.add_argument("--seed", type=int, default=0, help="scene seed")
-    p.add_argument("--frames", type=int, default=120,
-                   help="frames to render and track locally (30 per second of flight)")
+    p.add_argument(
+        "--frames", type=int, default=120, help="frames to render and track locally (30 per second of flight)"
+    )
     p.add_argument("--global-frames", type=int, default=60, help="frames of the global runs")
-    p.add_argument("--global-particles", type=int, default=DEMO_GLOBAL_PARTICLES,
-                   help="particles at the start of the global runs")
+    p.add_argument(
+        "--global-particles", type=int, default=DEMO_GLOBAL_PARTICLES, help="particles at the start of the global runs"
+    )
     p.add_argument("--hmgm-components", type=int, default=DEMO_HMGM_COMPONENTS, help="components of the HMGMs")
     p.add_argument("--gmm-components", type=int, default=DEMO_GMM_COMPONENTS, help="components of the GMM")
-    p.add_argument("--scale", type=float, default=0.25,
-                   help="image scale of the 640x480 Kinect (default 0.25: 160x120, 19,200 pixels, plenty for the "
-                        "256 a particle filter draws per frame)")
+    p.add_argument(
+        "--scale",
+        type=float,
+        default=0.25,
+        help="image scale of the 640x480 Kinect (default 0.25: 160x120, 19,200 pixels, plenty for the "
+        "256 a particle filter draws per frame)",
+    )
     p.set_defaults(func=run)
 
 
@@ -236,11 +318,19 @@ def run(args) -> int:
         raise DatasetError(f"{args.scale}; expected a positive image scale", field="--scale")
     for name in ("global_particles", "hmgm_components", "gmm_components"):
         if getattr(args, name) < 1:
-            raise DatasetError(f"{getattr(args, name)}; expected a positive number",
-                               field="--" + name.replace("_", "-"))
-    ctx = {"seed": args.seed, "frames": args.frames, "global_frames": args.global_frames, "scale": args.scale,
-           "out": args.output, "global_particles": args.global_particles, "hmgm_components": args.hmgm_components,
-           "gmm_components": args.gmm_components}
+            raise DatasetError(
+                f"{getattr(args, name)}; expected a positive number", field="--" + name.replace("_", "-")
+            )
+    ctx = {
+        "seed": args.seed,
+        "frames": args.frames,
+        "global_frames": args.global_frames,
+        "scale": args.scale,
+        "out": args.output,
+        "global_particles": args.global_particles,
+        "hmgm_components": args.hmgm_components,
+        "gmm_components": args.gmm_components,
+    }
     rows, timings = [], {}
     t_all = time.perf_counter()
     for name, stage in STAGES:

@@ -14,17 +14,25 @@ import sys
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("energy", help="latency, power and energy per frame of the FG-CIM (Fig. 12b, 13)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "energy",
+        help="latency, power and energy per frame of the FG-CIM (Fig. 12b, 13)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--preset", default="fgcim45", help="hardware preset name or preset JSON file (default fgcim45)")
     p.add_argument("--particles", type=int, default=100, help="pose hypotheses K per frame (default 100)")
     p.add_argument("--pixels", type=int, default=185, help="non-zero depth pixels N per frame (default 185)")
     p.add_argument("--columns", type=int, default=None, help="column budget (default: the preset's)")
-    p.add_argument("--components", type=int, default=None,
-                   help="components of the fitted map (default: the column budget)")
-    p.add_argument("--width-mode", choices=("device", "metres"), default=None,
-                   help="physically consistent widths from the card, or the paper's widths in metres "
-                        "(default: the preset's)")
+    p.add_argument(
+        "--components", type=int, default=None, help="components of the fitted map (default: the column budget)"
+    )
+    p.add_argument(
+        "--width-mode",
+        choices=("device", "metres"),
+        default=None,
+        help="physically consistent widths from the card, or the paper's widths in metres (default: the preset's)",
+    )
     p.add_argument("--map", default=None, help="a fitted HMGM .npz of the procedural scene to use instead of fitting")
     p.add_argument("--seed", type=int, default=0, help="scene, fit, pixels, particles and programming seed")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of a table")
@@ -50,9 +58,16 @@ def run(args) -> int:
         from cimloc.maps.hmgm import HMGM
 
         hmgm = HMGM.load(args.map)
-    wl = localization_workload(config, particles=args.particles, pixels=args.pixels,
-                               n_components=args.components, width_mode=args.width_mode, seed=args.seed,
-                               card=card, hmgm=hmgm)
+    wl = localization_workload(
+        config,
+        particles=args.particles,
+        pixels=args.pixels,
+        n_components=args.components,
+        width_mode=args.width_mode,
+        seed=args.seed,
+        card=card,
+        hmgm=hmgm,
+    )
     report = estimate_energy(config, card, array_activity(wl.array, wl.points), args.particles, args.pixels)
     if args.json:
         out = report.to_dict()
@@ -62,9 +77,11 @@ def run(args) -> int:
         sys.stdout.write("\n")
     else:
         s = wl.array.summary()
-        print(f"preset {config.name}: {config.columns} columns, {s['allocation']['components']} map components "
-              f"({s['allocation']['components_with_columns']} with columns), width mode {s['width_mode']}, "
-              f"DAC {config.dac.bits} b, log-ADC {config.adc.bits} b")
+        print(
+            f"preset {config.name}: {config.columns} columns, {s['allocation']['components']} map components "
+            f"({s['allocation']['components_with_columns']} with columns), width mode {s['width_mode']}, "
+            f"DAC {config.dac.bits} b, log-ADC {config.adc.bits} b"
+        )
         print(report.table())
     return 0
 

@@ -24,17 +24,30 @@ from cimloc.maps import GMM, HMGM, MapError
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("fit", help="learn an HMGM or GMM map by EM",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "fit",
+        help="learn an HMGM or GMM map by EM",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("input", help="point cloud (.ply/.pcd) or depth-sequence folder")
     p.add_argument("--model", choices=("hmgm", "gmm"), default="hmgm")
     p.add_argument("--components", "-m", type=int, default=256, help="number of components M")
     p.add_argument("--sigma", type=float, default=None, help="HMGM sigma of eq. 10 (m), paper's mode")
     p.add_argument("--alpha", type=float, default=None, help="HMGM alpha of eq. 10 (m), paper's mode")
-    p.add_argument("--device-card", default=None,
-                   help="HMGM widths from a device card: a card JSON or a shipped corner (nom/ff/ss)")
-    p.add_argument("--dac-range", type=float, nargs=2, metavar=("V_LO", "V_HI"), default=None,
-                   help="DAC output range (V) for --device-card (default 0..VDD of the card)")
+    p.add_argument(
+        "--device-card",
+        default=None,
+        help="HMGM widths from a device card: a card JSON or a shipped corner (nom/ff/ss)",
+    )
+    p.add_argument(
+        "--dac-range",
+        type=float,
+        nargs=2,
+        metavar=("V_LO", "V_HI"),
+        default=None,
+        help="DAC output range (V) for --device-card (default 0..VDD of the card)",
+    )
     p.add_argument("--covariance", choices=("full", "diag"), default="full", help="GMM covariance type")
     p.add_argument("--max-iter", type=int, default=100)
     p.add_argument("--tol", type=float, default=1e-5, help="relative change of the model score")
@@ -106,7 +119,9 @@ def run(args) -> int:
     if args.trace:
         write_text(args.trace, trace_csv(model))
     state = "converged" if model.converged_ else "not converged"
-    print(f"fit {args.model}: {model.n_components} components on {points.shape[0]} points, "
-          f"model score {model.trace_[-1] if model.trace_.size else model.initial_score_:.4f} "
-          f"after {model.n_iter_} iterations ({state}) in {elapsed:.1f} s -> {args.output}")
+    print(
+        f"fit {args.model}: {model.n_components} components on {points.shape[0]} points, "
+        f"model score {model.trace_[-1] if model.trace_.size else model.initial_score_:.4f} "
+        f"after {model.n_iter_} iterations ({state}) in {elapsed:.1f} s -> {args.output}"
+    )
     return 0

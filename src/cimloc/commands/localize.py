@@ -12,13 +12,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-
 from cimloc.errors import InputError
 
 #: Gravity in the world frame of each dataset layout (RGB-D Scenes v2: the first camera's
 #: frame, y down; TUM and the procedural scene: z up).
-GRAVITY = {"rgbd-scenes": (0.0, 1.0, 0.0), "tum": (0.0, 0.0, -1.0), "open3d": (0.0, 0.0, -1.0),
-           "synthetic": (0.0, 0.0, -1.0)}
+GRAVITY = {
+    "rgbd-scenes": (0.0, 1.0, 0.0),
+    "tum": (0.0, 0.0, -1.0),
+    "open3d": (0.0, 0.0, -1.0),
+    "synthetic": (0.0, 0.0, -1.0),
+}
 
 
 def register(subparsers) -> None:
@@ -27,8 +30,9 @@ def register(subparsers) -> None:
     from cimloc.localize.resampling import RESAMPLERS
 
     d = FilterConfig()
-    p = subparsers.add_parser("localize", help="localize a depth sequence in a map with the particle filter",
-                              description=__doc__)
+    p = subparsers.add_parser(
+        "localize", help="localize a depth sequence in a map with the particle filter", description=__doc__
+    )
     p.add_argument("--dataset", required=True, help="dataset folder, or 'synthetic' for the procedural scene")
     p.add_argument("--format", choices=["rgbd-scenes", "tum", "open3d"], default=None, help="dataset layout")
     p.add_argument("--scene", type=int, default=None, help="scene number (rgbd-scenes) or procedural scene seed")
@@ -36,21 +40,35 @@ def register(subparsers) -> None:
     p.add_argument("--backend", choices=list(BACKENDS), default="hmgm", help="likelihood backend")
     p.add_argument("--preset", default="fgcim45", help="CIM hardware preset")
     p.add_argument("--vth-sigma-mv", type=float, default=0.0, help="CIM device-to-device sigma(V_TH), mV")
-    p.add_argument("--cim-mode", choices=list(CIM_MODES), default="paper",
-                   help="map widths when fitting on the fly (synthetic): paper's mode or banked")
-    p.add_argument("--components", type=int, default=DEFAULT_COMPONENTS,
-                   help="components of a map fitted on the fly (synthetic without --map)")
+    p.add_argument(
+        "--cim-mode",
+        choices=list(CIM_MODES),
+        default="paper",
+        help="map widths when fitting on the fly (synthetic): paper's mode or banked",
+    )
+    p.add_argument(
+        "--components",
+        type=int,
+        default=DEFAULT_COMPONENTS,
+        help="components of a map fitted on the fly (synthetic without --map)",
+    )
     p.add_argument("--mode", choices=["local", "global"], default="local", help="local or global localization")
-    p.add_argument("--particles", type=int, default=None,
-                   help="particles at the start (default 100 local, 20000 global)")
+    p.add_argument(
+        "--particles", type=int, default=None, help="particles at the start (default 100 local, 20000 global)"
+    )
     p.add_argument("--pixels", type=int, default=d.n_pixels, help="depth pixels per frame")
     p.add_argument("--frames", type=int, default=None, help="only the first FRAMES frames")
     p.add_argument("--weighting", choices=["bayesian", "eq15"], default=d.weighting, help="weight update")
     p.add_argument("--resampler", choices=sorted(RESAMPLERS), default=d.resampler)
     p.add_argument("--kld", action="store_true", help="KLD-adaptive particle count (default in global mode)")
     p.add_argument("--recovery", action="store_true", help="random particle injection when lost")
-    p.add_argument("--robust", type=float, default=None, metavar="FRACTION",
-                   help="outlier-robust likelihood: mixture with a uniform of this weight")
+    p.add_argument(
+        "--robust",
+        type=float,
+        default=None,
+        metavar="FRACTION",
+        help="outlier-robust likelihood: mixture with a uniform of this weight",
+    )
     p.add_argument("--odometry", action="store_true", help="noisy odometry motion model (simulated u_t)")
     p.add_argument("--scale", type=float, default=0.25, help="image scale of the synthetic camera")
     p.add_argument("--seed", type=int, default=0, help="filter seed")
@@ -124,10 +142,10 @@ def run(args) -> int:
     seq, fmt, cloud = open_input(args)
     if model is None:
         kind = "gmm" if args.backend == "gmm" else "hmgm"
-        model = fit_map(cloud, kind, n_components=args.components, cim_mode=args.cim_mode, seed=0,
-                        desc="fitting the map")
-    backend = build_backend(args.backend, model, preset=args.preset, vth_sigma_mV=args.vth_sigma_mv,
-                            seed=args.seed)
+        model = fit_map(
+            cloud, kind, n_components=args.components, cim_mode=args.cim_mode, seed=0, desc="fitting the map"
+        )
+    backend = build_backend(args.backend, model, preset=args.preset, vth_sigma_mV=args.vth_sigma_mv, seed=args.seed)
     free = FreeSpace(model.bounds_, model.means_)
     if args.robust is not None:
         backend = RobustLikelihood(backend, args.robust, free.volume_m3)
@@ -139,8 +157,16 @@ def run(args) -> int:
     else:
         config = FilterConfig(n_pixels=args.pixels, kld=args.kld, **common)
     settings = RunSettings(mode=args.mode, n_particles=K, gravity_world=GRAVITY[fmt], odometry=args.odometry)
-    run_ = localize_sequence(seq, backend, settings=settings, config=config, seed=args.seed,
-                             free_space=free, frames=args.frames, desc=f"localize ({args.backend})")
+    run_ = localize_sequence(
+        seq,
+        backend,
+        settings=settings,
+        config=config,
+        seed=args.seed,
+        free_space=free,
+        frames=args.frames,
+        desc=f"localize ({args.backend})",
+    )
     extra = {"dataset": str(args.dataset), "format": fmt, "map": None if args.map is None else str(args.map)}
     if getattr(backend, "cim_mode", None):
         extra["cim_mode"] = backend.cim_mode
@@ -148,9 +174,11 @@ def run(args) -> int:
     m = write_run(run_, args.output, metrics_extra=extra)
     conv = m.get("converged_frame")
     ate = m.get("ate_rmse_m")
-    print(f"localize: {args.backend}, {args.mode}, {len(run_.timestamps)} frames, ATE "
-          f"{'n/a' if ate is None else f'{ate:.3f} m'}, converged at frame {conv}, "
-          f"{m['ms_per_frame']:.1f} ms/frame, {time.perf_counter() - t0:.1f} s -> {args.output}")
+    print(
+        f"localize: {args.backend}, {args.mode}, {len(run_.timestamps)} frames, ATE "
+        f"{'n/a' if ate is None else f'{ate:.3f} m'}, converged at frame {conv}, "
+        f"{m['ms_per_frame']:.1f} ms/frame, {time.perf_counter() - t0:.1f} s -> {args.output}"
+    )
     return 0
 
 

@@ -14,20 +14,37 @@ from cimloc.errors import InputError
 
 
 def register(subparsers) -> None:
-    from cimloc.localize.pipeline import BANK_TILE_M, CIM_MODES, DEFAULT_COMPONENTS, MODELS, PAPER_ALPHA_M, \
-        PAPER_SIGMA_M
+    from cimloc.localize.pipeline import (
+        BANK_TILE_M,
+        CIM_MODES,
+        DEFAULT_COMPONENTS,
+        MODELS,
+        PAPER_ALPHA_M,
+        PAPER_SIGMA_M,
+    )
 
-    p = subparsers.add_parser("map", help="fuse a depth sequence with its poses and fit the localization map",
-                              description="Fuse the depth frames of a sequence with their ground-truth poses "
-                                          "into a voxel-downsampled cloud and fit the map (HMGM or GMM).")
+    p = subparsers.add_parser(
+        "map",
+        help="fuse a depth sequence with its poses and fit the localization map",
+        description="Fuse the depth frames of a sequence with their ground-truth poses "
+        "into a voxel-downsampled cloud and fit the map (HMGM or GMM).",
+    )
     p.add_argument("--dataset", required=True, type=Path, help="dataset folder")
-    p.add_argument("--format", choices=["rgbd-scenes", "tum", "open3d"], default=None,
-                   help="dataset layout (default: recognised from its files)")
+    p.add_argument(
+        "--format",
+        choices=["rgbd-scenes", "tum", "open3d"],
+        default=None,
+        help="dataset layout (default: recognised from its files)",
+    )
     p.add_argument("--scene", type=int, default=None, help="scene number (rgbd-scenes)")
     p.add_argument("-o", "--output", required=True, type=Path, help="map file to write (.npz)")
     p.add_argument("--model", choices=list(MODELS), default="hmgm", help="map model (default hmgm)")
-    p.add_argument("--cim-mode", choices=list(CIM_MODES), default="paper",
-                   help="HMGM widths: 'paper' (chosen in metres) or 'banked' (device card over one tile)")
+    p.add_argument(
+        "--cim-mode",
+        choices=list(CIM_MODES),
+        default="paper",
+        help="HMGM widths: 'paper' (chosen in metres) or 'banked' (device card over one tile)",
+    )
     p.add_argument("--components", type=int, default=DEFAULT_COMPONENTS, help="mixture components")
     p.add_argument("--sigma-m", type=float, default=PAPER_SIGMA_M, help="paper's mode sigma of eq. 10 (m)")
     p.add_argument("--alpha-m", type=float, default=PAPER_ALPHA_M, help="paper's mode alpha of eq. 10 (m)")
@@ -56,13 +73,28 @@ def run(args) -> int:
     seq = open_sequence(args.dataset, args.format, **kw)
     cloud = fuse_frames(seq, voxel_m=args.voxel_m, stride=args.stride, max_frames=args.max_frames)
     if len(cloud) < args.components:
-        raise InputError(f"the fused cloud has {len(cloud)} points, fewer than the {args.components} components "
-                         "asked for; use a smaller --voxel-m or fewer --components", field="--components")
-    model = fit_map(cloud.points, args.model, n_components=args.components, cim_mode=args.cim_mode,
-                    sigma_m=args.sigma_m, alpha_m=args.alpha_m, preset=args.preset, tile_m=args.tile_m,
-                    max_iter=args.max_iter, seed=args.seed, desc="fitting the map")
+        raise InputError(
+            f"the fused cloud has {len(cloud)} points, fewer than the {args.components} components "
+            "asked for; use a smaller --voxel-m or fewer --components",
+            field="--components",
+        )
+    model = fit_map(
+        cloud.points,
+        args.model,
+        n_components=args.components,
+        cim_mode=args.cim_mode,
+        sigma_m=args.sigma_m,
+        alpha_m=args.alpha_m,
+        preset=args.preset,
+        tile_m=args.tile_m,
+        max_iter=args.max_iter,
+        seed=args.seed,
+        desc="fitting the map",
+    )
     model.save(args.output)
     mode = f", {args.cim_mode} mode" if args.model == "hmgm" else ""
-    print(f"map: {args.model}{mode}, {model.n_components} components from {len(cloud)} points of {len(seq)} "
-          f"frames, model score {model.trace_[-1]:.3f}, {time.perf_counter() - t0:.1f} s -> {args.output}")
+    print(
+        f"map: {args.model}{mode}, {model.n_components} components from {len(cloud)} points of {len(seq)} "
+        f"frames, model score {model.trace_[-1]:.3f}, {time.perf_counter() - t0:.1f} s -> {args.output}"
+    )
     return 0

@@ -14,9 +14,19 @@ from pathlib import Path
 
 import numpy as np
 
-from cimloc.datasets import (DatasetError, RenderedSequence, SurfelSplatter, frame_timestamps, kinect_noise,
-                             procedural_scene, read_open3d_trajectory_log, read_point_cloud, read_rgbd_scenes_poses,
-                             read_tum_trajectory, write_tum_sequence)
+from cimloc.datasets import (
+    DatasetError,
+    RenderedSequence,
+    SurfelSplatter,
+    frame_timestamps,
+    kinect_noise,
+    procedural_scene,
+    read_open3d_trajectory_log,
+    read_point_cloud,
+    read_rgbd_scenes_poses,
+    read_tum_trajectory,
+    write_tum_sequence,
+)
 from cimloc.geometry import PinholeCamera
 
 CAMERAS = {"rgbd-scenes": PinholeCamera.rgbd_scenes_v2, "tum": PinholeCamera.tum}
@@ -58,15 +68,24 @@ def _noise(kind: str):
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("render", help="render depth frames along a trajectory (TUM layout)",
-                              description="Render depth frames of a scene along a trajectory and write a TUM-layout "
-                                          "sequence (depth/*.png, depth.txt, groundtruth.txt, intrinsics.json).")
-    p.add_argument("--scene", default="synthetic",
-                   help="'synthetic' (the procedural room, ray cast) or a point cloud with normals (.ply/.pcd, "
-                        "surfel splatting)")
-    p.add_argument("--trajectory", type=Path, default=None,
-                   help="poses: RGB-D Scenes v2 .pose, Open3D .log or TUM .txt (default: the synthetic flight, or "
-                        "the NN.pose beside an NN*.ply)")
+    p = subparsers.add_parser(
+        "render",
+        help="render depth frames along a trajectory (TUM layout)",
+        description="Render depth frames of a scene along a trajectory and write a TUM-layout "
+        "sequence (depth/*.png, depth.txt, groundtruth.txt, intrinsics.json).",
+    )
+    p.add_argument(
+        "--scene",
+        default="synthetic",
+        help="'synthetic' (the procedural room, ray cast) or a point cloud with normals (.ply/.pcd, surfel splatting)",
+    )
+    p.add_argument(
+        "--trajectory",
+        type=Path,
+        default=None,
+        help="poses: RGB-D Scenes v2 .pose, Open3D .log or TUM .txt (default: the synthetic flight, or "
+        "the NN.pose beside an NN*.ply)",
+    )
     p.add_argument("--frames", default=None, help="frames to render: START:STOP[:STEP] or a count (default all)")
     p.add_argument("--noise", choices=["none", "kinect"], default="none", help="sensor noise model")
     p.add_argument("--seed", type=int, default=0, help="seed of the synthetic scene and of the noise")
@@ -88,8 +107,9 @@ def build_sequence(args) -> RenderedSequence:
         sl = parse_frames(args.frames, T.shape[0])
         from cimloc.datasets import MeshRaycaster
 
-        return RenderedSequence(camera, ts[sl], T[sl], MeshRaycaster(scene.mesh, camera).render,
-                                noise=_noise(args.noise), seed=args.seed)
+        return RenderedSequence(
+            camera, ts[sl], T[sl], MeshRaycaster(scene.mesh, camera).render, noise=_noise(args.noise), seed=args.seed
+        )
     cloud_path = Path(args.scene)
     cloud = read_point_cloud(cloud_path)
     if args.trajectory is None:
@@ -102,8 +122,9 @@ def build_sequence(args) -> RenderedSequence:
     if cloud.normals is None:
         raise DatasetError("the cloud has no normals (nx ny nz); surfel rendering needs them", path=cloud_path)
     sl = parse_frames(args.frames, T.shape[0])
-    return RenderedSequence(camera, ts[sl], T[sl], SurfelSplatter(cloud, camera).render, noise=_noise(args.noise),
-                            seed=args.seed)
+    return RenderedSequence(
+        camera, ts[sl], T[sl], SurfelSplatter(cloud, camera).render, noise=_noise(args.noise), seed=args.seed
+    )
 
 
 def run(args) -> int:
@@ -111,6 +132,8 @@ def run(args) -> int:
     seq = build_sequence(args)
     write_tum_sequence(args.output, seq, desc="rendering")
     dt = time.perf_counter() - t0
-    print(f"wrote {len(seq)} depth frames ({seq.camera.width}x{seq.camera.height}, noise {args.noise}) to "
-          f"{args.output} in {dt:.1f} s ({len(seq) / dt:.1f} frames/s)")
+    print(
+        f"wrote {len(seq)} depth frames ({seq.camera.width}x{seq.camera.height}, noise {args.noise}) to "
+        f"{args.output} in {dt:.1f} s ({len(seq) / dt:.1f} frames/s)"
+    )
     return 0

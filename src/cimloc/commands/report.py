@@ -13,11 +13,20 @@ from pathlib import Path
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("report", help="write the HTML report (figures + paper-vs-ours table)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = subparsers.add_parser(
+        "report",
+        help="write the HTML report (figures + paper-vs-ours table)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("inputs", nargs="+", type=Path, metavar="DIR", help="sweep folders and/or run folders")
-    p.add_argument("-o", "--out", type=Path, default=Path("outputs/report.html"),
-                   help="the HTML file to write (default: %(default)s)")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=Path("outputs/report.html"),
+        help="the HTML file to write (default: %(default)s)",
+    )
     p.add_argument("--title", default="cimloc: reproduction report")
     p.set_defaults(func=run)
 
@@ -27,6 +36,5 @@ def run(args) -> int:
 
     rep = build_report(args.inputs, args.out, title=args.title)
     missing = ", ".join(rep.missing) or "none"
-    print(f"report: {rep.n_figures} figures, {len(rep.claims)} claims -> {rep.path} "
-          f"(sections missing data: {missing})")
+    print(f"report: {rep.n_figures} figures, {len(rep.claims)} claims -> {rep.path} (sections missing data: {missing})")
     return 0

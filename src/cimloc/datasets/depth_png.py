@@ -50,8 +50,11 @@ def read_depth_png(path: str | os.PathLike, depth_scale: float) -> np.ndarray:
         raise DatasetError("file not found; expected a 16-bit depth PNG", path=path)
     bits, ctype = png_bit_depth(path)
     if bits != 16 or ctype != 0:
-        raise DatasetError(f"{bits}-bit {_COLOR_TYPES.get(ctype, ctype)} PNG; expected a 16-bit grayscale depth PNG",
-                           path=path, field="bit depth")
+        raise DatasetError(
+            f"{bits}-bit {_COLOR_TYPES.get(ctype, ctype)} PNG; expected a 16-bit grayscale depth PNG",
+            path=path,
+            field="bit depth",
+        )
     with Image.open(path) as im:
         raw = np.asarray(im).astype(np.uint16, copy=False)
     return (raw.astype(np.float32) / np.float32(depth_scale)).astype(np.float32)

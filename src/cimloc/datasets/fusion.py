@@ -11,8 +11,9 @@ from cimloc.geometry import backproject, select_pixels, transform_points
 from cimloc.progress import progress
 
 
-def fuse_frames(sequence: Sequence, *, voxel_m: float = 0.02, stride: int = 4, frame_step: int = 1,
-                max_frames: int | None = None) -> PointCloud:
+def fuse_frames(
+    sequence: Sequence, *, voxel_m: float = 0.02, stride: int = 4, frame_step: int = 1, max_frames: int | None = None
+) -> PointCloud:
     """Fuse depth frames into one world-frame cloud using their ground-truth poses.
 
     Each used frame contributes its valid pixels on a ``stride`` grid, back-projected

@@ -30,8 +30,9 @@ def read_open3d_intrinsics(path: str | os.PathLike, depth_scale: float = 1000.0)
             raise DatasetError("missing; expected Open3D PinholeCameraIntrinsic JSON", path=path, field=key)
     m = np.asarray(obj["intrinsic_matrix"], dtype=np.float64) if isinstance(obj["intrinsic_matrix"], list) else None
     if m is None or m.size != 9:
-        raise DatasetError(f"{obj['intrinsic_matrix']!r}; expected 9 numbers (3x3, column-major)", path=path,
-                           field="intrinsic_matrix")
+        raise DatasetError(
+            f"{obj['intrinsic_matrix']!r}; expected 9 numbers (3x3, column-major)", path=path, field="intrinsic_matrix"
+        )
     K = m.reshape(3, 3).T
     try:
         return PinholeCamera(K[0, 0], K[1, 1], K[0, 2], K[1, 2], obj["width"], obj["height"], depth_scale)
@@ -41,5 +42,6 @@ def read_open3d_intrinsics(path: str | os.PathLike, depth_scale: float = 1000.0)
 
 def write_open3d_intrinsics(path: str | os.PathLike, camera: PinholeCamera) -> Path:
     """Write ``camera`` as Open3D ``PinholeCameraIntrinsic`` JSON, atomically."""
-    return write_json(path, {"width": camera.width, "height": camera.height,
-                             "intrinsic_matrix": camera.K.T.reshape(-1).tolist()})
+    return write_json(
+        path, {"width": camera.width, "height": camera.height, "intrinsic_matrix": camera.K.T.reshape(-1).tolist()}
+    )

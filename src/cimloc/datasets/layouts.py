@@ -21,8 +21,13 @@ from cimloc.datasets.errors import DatasetError
 from cimloc.datasets.intrinsics import read_open3d_intrinsics, write_open3d_intrinsics
 from cimloc.datasets.pointcloud import PointCloud, read_point_cloud
 from cimloc.datasets.sequence import FileSequence, Sequence
-from cimloc.datasets.trajectories import (associate_timestamps, read_open3d_trajectory_log,
-                                          read_rgbd_scenes_poses, read_tum_trajectory, write_tum_trajectory)
+from cimloc.datasets.trajectories import (
+    associate_timestamps,
+    read_open3d_trajectory_log,
+    read_rgbd_scenes_poses,
+    read_tum_trajectory,
+    write_tum_trajectory,
+)
 from cimloc.fileio import atomic_dir, write_text
 from cimloc.geometry import PinholeCamera
 from cimloc.progress import progress
@@ -38,8 +43,9 @@ def frame_timestamps(n: int, fps: float = KINECT_FPS, t0: float = 0.0) -> np.nda
     return t0 + np.arange(n, dtype=np.float64) / fps
 
 
-def read_scene_pair(ply_path: str | os.PathLike, pose_path: str | os.PathLike | None = None
-                    ) -> tuple[PointCloud, np.ndarray]:
+def read_scene_pair(
+    ply_path: str | os.PathLike, pose_path: str | os.PathLike | None = None
+) -> tuple[PointCloud, np.ndarray]:
     """Read an RGB-D Scenes v2 cloud and its trajectory (``03_ascii.ply`` + ``03.pose``).
 
     Without ``pose_path``, the ``.pose`` beside the cloud with the same leading scene
@@ -49,8 +55,9 @@ def read_scene_pair(ply_path: str | os.PathLike, pose_path: str | os.PathLike | 
     if pose_path is None:
         m = re.match(r"(\d+)", ply_path.stem)
         if not m:
-            raise DatasetError("cannot infer the .pose file: the cloud's name does not start with a scene number",
-                               path=ply_path)
+            raise DatasetError(
+                "cannot infer the .pose file: the cloud's name does not start with a scene number", path=ply_path
+            )
         pose_path = ply_path.with_name(f"{m.group(1)}.pose")
     return read_point_cloud(ply_path), read_rgbd_scenes_poses(pose_path)
 
@@ -61,8 +68,9 @@ def _depth_images(folder: Path, pattern: str, expected: str, n_poses: int, pose_
         raise DatasetError(f"folder not found; expected {expected}", path=folder)
     depth = sorted(folder.glob(pattern))
     if len(depth) != n_poses:
-        raise DatasetError(f"{len(depth)} depth images but {n_poses} poses in {pose_file}; expected one "
-                           "pose per frame", path=folder)
+        raise DatasetError(
+            f"{len(depth)} depth images but {n_poses} poses in {pose_file}; expected one pose per frame", path=folder
+        )
     return depth
 
 
@@ -109,8 +117,9 @@ def open_tum(root: str | os.PathLike, camera: PinholeCamera | None = None, max_d
     root = Path(root)
     t_depth, names = _read_depth_list(root / "depth.txt")
     t_gt, poses = read_tum_trajectory(root / "groundtruth.txt")
-    iq, ir = associate_timestamps(t_depth, t_gt, max_diff_s=max_diff_s, query_name=str(root / "depth.txt"),
-                                  ref_name=str(root / "groundtruth.txt"))
+    iq, ir = associate_timestamps(
+        t_depth, t_gt, max_diff_s=max_diff_s, query_name=str(root / "depth.txt"), ref_name=str(root / "groundtruth.txt")
+    )
     if camera is None:
         cam_file = root / INTRINSICS_FILE
         camera = read_open3d_intrinsics(cam_file, 5000.0) if cam_file.is_file() else PinholeCamera.tum()
@@ -125,8 +134,9 @@ def _find_intrinsics(root: Path) -> Path | None:
     return found[0] if found else None
 
 
-def open_open3d(root: str | os.PathLike, camera: PinholeCamera | None = None, depth_scale: float = 1000.0,
-                fps: float = KINECT_FPS) -> FileSequence:
+def open_open3d(
+    root: str | os.PathLike, camera: PinholeCamera | None = None, depth_scale: float = 1000.0, fps: float = KINECT_FPS
+) -> FileSequence:
     """Open an Open3D/Redwood folder: ``depth/*.png``, ``trajectory.log``, intrinsics JSON."""
     root = Path(root)
     poses = read_open3d_trajectory_log(root / "trajectory.log")
@@ -157,8 +167,10 @@ def open_sequence(path: str | os.PathLike, format: str | None = None, **kw) -> F
         elif (path / "pc").is_dir() and (path / "imgs").is_dir():
             format = "rgbd-scenes"
         else:
-            raise DatasetError("cannot tell the layout: no depth.txt (TUM), trajectory.log (Open3D) or pc/ + imgs/ "
-                               "(RGB-D Scenes v2)", path=path)
+            raise DatasetError(
+                "cannot tell the layout: no depth.txt (TUM), trajectory.log (Open3D) or pc/ + imgs/ (RGB-D Scenes v2)",
+                path=path,
+            )
     if format == "tum":
         return open_tum(path, **kw)
     if format == "open3d":
@@ -170,8 +182,9 @@ def open_sequence(path: str | os.PathLike, format: str | None = None, **kw) -> F
     raise DatasetError(f"unknown format {format!r}; expected one of {list(_FORMATS)}", field="format")
 
 
-def write_tum_sequence(root: str | os.PathLike, sequence: Sequence, *, depth_scale: float = 5000.0,
-                       desc: str = "writing frames") -> Path:
+def write_tum_sequence(
+    root: str | os.PathLike, sequence: Sequence, *, depth_scale: float = 5000.0, desc: str = "writing frames"
+) -> Path:
     """Write ``sequence`` as a TUM RGB-D folder, built aside and moved into place at the end.
 
     Writes ``depth/<timestamp>.png`` (16-bit, ``depth_scale`` units per metre, 5000 by TUM's
@@ -190,6 +203,7 @@ def write_tum_sequence(root: str | os.PathLike, sequence: Sequence, *, depth_sca
         write_text(tmp / "depth.txt", "\n".join(lines) + "\n")
         write_tum_trajectory(tmp / "groundtruth.txt", sequence.timestamps, sequence.poses)
         cam = sequence.camera
-        write_open3d_intrinsics(tmp / INTRINSICS_FILE, PinholeCamera(cam.fx, cam.fy, cam.cx, cam.cy, cam.width,
-                                                                     cam.height, depth_scale))
+        write_open3d_intrinsics(
+            tmp / INTRINSICS_FILE, PinholeCamera(cam.fx, cam.fy, cam.cx, cam.cy, cam.width, cam.height, depth_scale)
+        )
     return root

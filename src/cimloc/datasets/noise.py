@@ -17,8 +17,15 @@ def kinect_axial_sigma(depth_m) -> np.ndarray:
     return 0.0012 + 0.0019 * (z - 0.4) ** 2
 
 
-def kinect_noise(depth_m, rng: np.random.Generator | int, *, depth_unit_m: float = 0.001,
-                 dropout: float = 0.01, min_range_m: float = 0.5, max_range_m: float = 8.0) -> np.ndarray:
+def kinect_noise(
+    depth_m,
+    rng: np.random.Generator | int,
+    *,
+    depth_unit_m: float = 0.001,
+    dropout: float = 0.01,
+    min_range_m: float = 0.5,
+    max_range_m: float = 8.0,
+) -> np.ndarray:
     """Corrupt an ideal depth image like a Kinect: Gaussian axial noise, quantization, dropouts, range.
 
     Parameters
@@ -42,8 +49,11 @@ def kinect_noise(depth_m, rng: np.random.Generator | int, *, depth_unit_m: float
     if not 0.0 <= dropout <= 1.0:
         raise DatasetError(f"dropout = {dropout!r}; expected a probability in [0, 1]", field="dropout")
     if not (depth_unit_m > 0 and 0 <= min_range_m < max_range_m):
-        raise DatasetError(f"depth unit {depth_unit_m!r} m, range [{min_range_m!r}, {max_range_m!r}] m; expected a "
-                           "positive unit and min < max", field="depth_unit_m")
+        raise DatasetError(
+            f"depth unit {depth_unit_m!r} m, range [{min_range_m!r}, {max_range_m!r}] m; expected a "
+            "positive unit and min < max",
+            field="depth_unit_m",
+        )
     rng = np.random.default_rng(rng)
     z = np.asarray(depth_m, dtype=np.float64)
     valid = np.isfinite(z) & (z > 0)

@@ -15,8 +15,18 @@ import numpy as np
 from cimloc.datasets.errors import DatasetError
 from cimloc.datasets.pointcloud import PointCloud
 
-_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4", ("I", 8): "i8",
-          ("U", 1): "u1", ("U", 2): "u2", ("U", 4): "u4", ("U", 8): "u8"}
+_TYPES = {
+    ("F", 4): "f4",
+    ("F", 8): "f8",
+    ("I", 1): "i1",
+    ("I", 2): "i2",
+    ("I", 4): "i4",
+    ("I", 8): "i8",
+    ("U", 1): "u1",
+    ("U", 2): "u2",
+    ("U", 4): "u4",
+    ("U", 8): "u8",
+}
 _KEYS = ("VERSION", "FIELDS", "SIZE", "TYPE", "COUNT", "WIDTH", "HEIGHT", "VIEWPOINT", "POINTS", "DATA")
 
 
@@ -40,8 +50,9 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
             continue
         tok = text.split()
         if tok[0] not in _KEYS:
-            raise DatasetError(f"unknown header keyword {tok[0]!r}; expected one of {list(_KEYS)}", path=path,
-                               line=lineno)
+            raise DatasetError(
+                f"unknown header keyword {tok[0]!r}; expected one of {list(_KEYS)}", path=path, line=lineno
+            )
         header[tok[0]] = tok[1:]
     fields = header.get("FIELDS")
     if not fields:
@@ -51,8 +62,11 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
     types = header.get("TYPE", ["F"] * nf)
     counts = [int(c) for c in header.get("COUNT", ["1"] * nf)]
     if not (len(sizes) == len(types) == len(counts) == nf):
-        raise DatasetError(f"FIELDS/SIZE/TYPE/COUNT have {nf}/{len(sizes)}/{len(types)}/{len(counts)} entries; "
-                           "expected equal counts", path=path, field="SIZE")
+        raise DatasetError(
+            f"FIELDS/SIZE/TYPE/COUNT have {nf}/{len(sizes)}/{len(types)}/{len(counts)} entries; expected equal counts",
+            path=path,
+            field="SIZE",
+        )
     try:
         n = int(header["POINTS"][0]) if "POINTS" in header else int(header["WIDTH"][0]) * int(header["HEIGHT"][0])
     except (KeyError, ValueError, IndexError):
@@ -71,12 +85,15 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
         lines = raw[pos:].decode("ascii", errors="replace").splitlines()
         lines = [ln for ln in lines if ln.strip()]
         if len(lines) < n:
-            raise DatasetError(f"{len(lines)} data lines; expected POINTS = {n}", path=path, line=lineno + len(lines) + 1)
+            raise DatasetError(
+                f"{len(lines)} data lines; expected POINTS = {n}", path=path, line=lineno + len(lines) + 1
+            )
         rows = [ln.split() for ln in lines[:n]]
         for i, r in enumerate(rows):
             if len(r) != width:
-                raise DatasetError(f"{len(r)} values; expected {width} ({' '.join(fields)})", path=path,
-                                   line=lineno + 1 + i)
+                raise DatasetError(
+                    f"{len(r)} values; expected {width} ({' '.join(fields)})", path=path, line=lineno + 1 + i
+                )
         try:
             table = np.array(rows, dtype=np.float64).reshape(n, width)
         except ValueError:
@@ -86,8 +103,9 @@ def read_pcd(path: str | os.PathLike) -> PointCloud:
     elif mode == "binary":
         dt = np.dtype([(f, "<" + t, (c,)) if c > 1 else (f, "<" + t) for f, t, c in cols])
         if len(raw) - pos < n * dt.itemsize:
-            raise DatasetError(f"binary data holds {len(raw) - pos} bytes; expected {n * dt.itemsize}", path=path,
-                               field="DATA")
+            raise DatasetError(
+                f"binary data holds {len(raw) - pos} bytes; expected {n * dt.itemsize}", path=path, field="DATA"
+            )
         rec = np.frombuffer(raw, dtype=dt, count=n, offset=pos)
         get = {f: rec[f].astype(np.float64).reshape(n, -1)[:, 0] for f, _, _ in cols}
     else:

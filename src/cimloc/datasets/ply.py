@@ -18,10 +18,22 @@ from cimloc.datasets.pointcloud import PointCloud, TriangleMesh
 from cimloc.fileio import atomic_path
 
 _PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
 }
 _FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
 
@@ -59,8 +71,12 @@ def _parse_header(path: Path, raw: bytes) -> tuple[str, list[_Element], int, int
             continue
         if tok[0] == "format":
             if len(tok) != 3 or tok[1] not in _FORMATS:
-                raise DatasetError(f"format line {text!r}; expected 'format ascii|binary_little_endian|"
-                                   "binary_big_endian 1.0'", path=path, line=i, field="format")
+                raise DatasetError(
+                    f"format line {text!r}; expected 'format ascii|binary_little_endian|binary_big_endian 1.0'",
+                    path=path,
+                    line=i,
+                    field="format",
+                )
             fmt = tok[1]
         elif tok[0] == "element":
             if len(tok) != 3 or not tok[2].isdigit():
@@ -71,14 +87,21 @@ def _parse_header(path: Path, raw: bytes) -> tuple[str, list[_Element], int, int
                 raise DatasetError("property before any element", path=path, line=i)
             if len(tok) == 5 and tok[1] == "list":
                 if tok[2] not in _PLY_TYPES or tok[3] not in _PLY_TYPES:
-                    raise DatasetError(f"list property types {tok[2]!r} {tok[3]!r}; expected PLY types "
-                                       f"{sorted(set(_PLY_TYPES))}", path=path, line=i)
+                    raise DatasetError(
+                        f"list property types {tok[2]!r} {tok[3]!r}; expected PLY types {sorted(set(_PLY_TYPES))}",
+                        path=path,
+                        line=i,
+                    )
                 elements[-1].props.append((tok[4], _PLY_TYPES[tok[3]], _PLY_TYPES[tok[2]]))
             elif len(tok) == 3 and tok[1] in _PLY_TYPES:
                 elements[-1].props.append((tok[2], _PLY_TYPES[tok[1]], None))
             else:
-                raise DatasetError(f"property line {text!r}; expected 'property TYPE NAME' or "
-                                   "'property list COUNT_TYPE ITEM_TYPE NAME'", path=path, line=i)
+                raise DatasetError(
+                    f"property line {text!r}; expected 'property TYPE NAME' or "
+                    "'property list COUNT_TYPE ITEM_TYPE NAME'",
+                    path=path,
+                    line=i,
+                )
         else:
             raise DatasetError(f"unknown header keyword {tok[0]!r}", path=path, line=i)
     if fmt is None:
@@ -90,8 +113,9 @@ def _vertex_arrays(path: Path, elem: _Element, table: np.ndarray, first_line: in
     names = [p[0] for p in elem.props]
     missing = [c for c in "xyz" if c not in names]
     if missing:
-        raise DatasetError(f"vertex element lacks properties {missing}; has {names}", path=path,
-                           line=elem.line, field="vertex")
+        raise DatasetError(
+            f"vertex element lacks properties {missing}; has {names}", path=path, line=elem.line, field="vertex"
+        )
     cols = {n: k for k, n in enumerate(names)}
     pts = np.stack([table[:, cols[c]] for c in "xyz"], axis=1).astype(np.float64)
     nrm = None
@@ -102,8 +126,7 @@ def _vertex_arrays(path: Path, elem: _Element, table: np.ndarray, first_line: in
     if bad.any():
         i = int(np.argmax(bad))
         where = {"line": first_line + i} if first_line is not None else {"field": f"vertex {i}"}
-        raise DatasetError(f"non-finite vertex values {check[i].tolist()}; expected finite numbers",
-                           path=path, **where)
+        raise DatasetError(f"non-finite vertex values {check[i].tolist()}; expected finite numbers", path=path, **where)
     return PointCloud(pts, nrm)
 
 
@@ -117,21 +140,26 @@ def _read_ascii(path: Path, raw: bytes, elements: list[_Element], body: int, hea
         if elem.name != "vertex":
             pos += elem.count
             continue
-        chunk = lines[pos:pos + elem.count]
+        chunk = lines[pos : pos + elem.count]
         first = header_lines + pos + 1
         if len(chunk) < elem.count:
-            raise DatasetError(f"file ends after {len(chunk)} of {elem.count} vertex lines", path=path,
-                               line=first + len(chunk))
+            raise DatasetError(
+                f"file ends after {len(chunk)} of {elem.count} vertex lines", path=path, line=first + len(chunk)
+            )
         if elem.has_list:
-            raise DatasetError("list properties in the vertex element are not supported", path=path,
-                               line=elem.line, field="vertex")
+            raise DatasetError(
+                "list properties in the vertex element are not supported", path=path, line=elem.line, field="vertex"
+            )
         rows = [ln.split() for ln in chunk]
         lens = np.fromiter(map(len, rows), dtype=np.int64, count=len(rows))
         bad = np.nonzero(lens != len(elem.props))[0]
         if bad.size:
             i = int(bad[0])
-            raise DatasetError(f"{lens[i]} values; expected {len(elem.props)} "
-                               f"({' '.join(p[0] for p in elem.props)})", path=path, line=first + i)
+            raise DatasetError(
+                f"{lens[i]} values; expected {len(elem.props)} ({' '.join(p[0] for p in elem.props)})",
+                path=path,
+                line=first + i,
+            )
         try:
             table = np.array(rows, dtype=np.float64)
         except ValueError:
@@ -139,8 +167,9 @@ def _read_ascii(path: Path, raw: bytes, elements: list[_Element], body: int, hea
                 try:
                     [float(x) for x in r]
                 except ValueError:
-                    raise DatasetError(f"non-numeric value in {chunk[i].strip()!r}; expected numbers",
-                                       path=path, line=first + i) from None
+                    raise DatasetError(
+                        f"non-numeric value in {chunk[i].strip()!r}; expected numbers", path=path, line=first + i
+                    ) from None
             raise
         return _vertex_arrays(path, elem, table.reshape(-1, len(elem.props)), first)
     raise DatasetError("no 'vertex' element in the PLY header", path=path, field="vertex")
@@ -151,21 +180,32 @@ def _read_binary(path: Path, raw: bytes, elements: list[_Element], body: int, or
     for elem in elements:
         if elem.name != "vertex":
             if elem.count and elem.has_list:
-                raise DatasetError(f"binary element {elem.name!r} with list properties comes before the "
-                                   "vertex element; not supported", path=path, line=elem.line)
+                raise DatasetError(
+                    f"binary element {elem.name!r} with list properties comes before the vertex element; not supported",
+                    path=path,
+                    line=elem.line,
+                )
             offset += elem.count * sum(np.dtype(p[1]).itemsize for p in elem.props)
             continue
         if elem.has_list:
-            raise DatasetError("list properties in the vertex element are not supported", path=path,
-                               line=elem.line, field="vertex")
+            raise DatasetError(
+                "list properties in the vertex element are not supported", path=path, line=elem.line, field="vertex"
+            )
         dt = np.dtype([(p[0], order + p[1]) for p in elem.props])
         need = elem.count * dt.itemsize
         if len(raw) - offset < need:
-            raise DatasetError(f"binary body holds {max(len(raw) - offset, 0)} bytes; expected {need} for "
-                               f"{elem.count} vertices of {dt.itemsize} bytes", path=path, field="vertex")
+            raise DatasetError(
+                f"binary body holds {max(len(raw) - offset, 0)} bytes; expected {need} for "
+                f"{elem.count} vertices of {dt.itemsize} bytes",
+                path=path,
+                field="vertex",
+            )
         rec = np.frombuffer(raw, dtype=dt, count=elem.count, offset=offset)
-        table = np.stack([rec[p[0]].astype(np.float64) for p in elem.props], axis=1) if elem.count else \
-            np.zeros((0, len(elem.props)))
+        table = (
+            np.stack([rec[p[0]].astype(np.float64) for p in elem.props], axis=1)
+            if elem.count
+            else np.zeros((0, len(elem.props)))
+        )
         return _vertex_arrays(path, elem, table, None)
     raise DatasetError("no 'vertex' element in the PLY header", path=path, field="vertex")
 
@@ -201,8 +241,12 @@ def read_ply(path: str | os.PathLike) -> PointCloud:
 
 def _write_ply(path: Path, vertex: dict[str, np.ndarray], faces: np.ndarray | None, ascii: bool) -> Path:
     n = next(iter(vertex.values())).shape[0]
-    head = ["ply", f"format {'ascii' if ascii else 'binary_little_endian'} 1.0", "comment written by cimloc",
-            f"element vertex {n}"]
+    head = [
+        "ply",
+        f"format {'ascii' if ascii else 'binary_little_endian'} 1.0",
+        "comment written by cimloc",
+        f"element vertex {n}",
+    ]
     head += [f"property double {k}" for k in vertex]
     if faces is not None:
         head += [f"element face {faces.shape[0]}", "property list uchar int vertex_indices"]

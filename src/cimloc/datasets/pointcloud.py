@@ -60,8 +60,9 @@ class TriangleMesh:
         if t.ndim != 2 or t.shape[1] != 3:
             raise DatasetError(f"expected (T, 3) triangles, got shape {t.shape}", field="triangles")
         if t.size and (t.min() < 0 or t.max() >= v.shape[0]):
-            raise DatasetError(f"triangle indices span [{t.min()}, {t.max()}]; expected [0, {v.shape[0] - 1}]",
-                               field="triangles")
+            raise DatasetError(
+                f"triangle indices span [{t.min()}, {t.max()}]; expected [0, {v.shape[0] - 1}]", field="triangles"
+            )
         object.__setattr__(self, "vertices", v)
         object.__setattr__(self, "triangles", t)
 

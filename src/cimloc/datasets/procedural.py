@@ -24,7 +24,7 @@ from cimloc.geometry import PinholeCamera, euler_to_rotmat
 
 #: Camera axes (x right, y down, z forward) in the body frame (x forward, y left, z up).
 R_BODY_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-_PATH_CLEARANCE_M = 0.3     # distance of the flight path from walls and furniture
+_PATH_CLEARANCE_M = 0.3  # distance of the flight path from walls and furniture
 _WAYPOINT_CLEARANCE_M = 0.45
 
 
@@ -85,22 +85,40 @@ class ProceduralScene:
 
         sl = frames if frames is not None else slice(None)
         caster = MeshRaycaster(self.mesh, self.camera)
-        return RenderedSequence(self.camera, self.timestamps[sl], self.poses[sl], caster.render, noise=noise,
-                                seed=seed, chunk=chunk)
+        return RenderedSequence(
+            self.camera, self.timestamps[sl], self.poses[sl], caster.render, noise=noise, seed=seed, chunk=chunk
+        )
 
 
 # --------------------------------------------------------------------------- meshes
 
-_BOX_FACES = {"+z": [[4, 5, 6], [4, 6, 7]], "-y": [[0, 1, 5], [0, 5, 4]], "+x": [[1, 2, 6], [1, 6, 5]],
-              "+y": [[2, 3, 7], [2, 7, 6]], "-x": [[3, 0, 4], [3, 4, 7]], "-z": [[0, 2, 1], [0, 3, 2]]}
+_BOX_FACES = {
+    "+z": [[4, 5, 6], [4, 6, 7]],
+    "-y": [[0, 1, 5], [0, 5, 4]],
+    "+x": [[1, 2, 6], [1, 6, 5]],
+    "+y": [[2, 3, 7], [2, 7, 6]],
+    "-x": [[3, 0, 4], [3, 4, 7]],
+    "-z": [[0, 2, 1], [0, 3, 2]],
+}
 
 
 def _box_mesh(lo, hi, inward: bool, faces=tuple(_BOX_FACES)) -> tuple[np.ndarray, np.ndarray]:
     """Box ``lo``-``hi`` with the named faces (outward normals, or inward for the room)."""
     x0, y0, z0 = lo
     x1, y1, z1 = hi
-    v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
-                  [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], dtype=np.float64)
+    v = np.array(
+        [
+            [x0, y0, z0],
+            [x1, y0, z0],
+            [x1, y1, z0],
+            [x0, y1, z0],
+            [x0, y0, z1],
+            [x1, y0, z1],
+            [x1, y1, z1],
+            [x0, y1, z1],
+        ],
+        dtype=np.float64,
+    )
     t = np.array([tri for name in faces for tri in _BOX_FACES[name]], dtype=np.int64)
     return v, (t[:, ::-1] if inward else t)
 
@@ -178,6 +196,7 @@ def _sample_visible(mesh: TriangleMesh, objects, n_points: int, rng: np.random.G
 
 # --------------------------------------------------------------------------- layout
 
+
 def _place(rng, size, objects, kind, label, dims, against_wall: bool, tries: int = 200):
     L, W = size[0], size[1]
     for _ in range(tries):
@@ -202,10 +221,10 @@ def _place(rng, size, objects, kind, label, dims, against_wall: bool, tries: int
         else:
             cx, cy = rng.uniform(hx + 0.3, L - hx - 0.3), rng.uniform(hy + 0.3, W - hy - 0.3)
         cand = SceneObject(kind, label, (float(cx), float(cy), 0.0), (float(d[0]), float(d[1]), float(d[2])))
-        corners = np.array([[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy],
-                            [cx, cy]])
-        if all(o.clearance(corners).min() > 0.15 and cand.clearance(np.array([o.center[:2]])).min() > 0.15
-               for o in objects):
+        corners = np.array([[cx - hx, cy - hy], [cx + hx, cy - hy], [cx + hx, cy + hy], [cx - hx, cy + hy], [cx, cy]])
+        if all(
+            o.clearance(corners).min() > 0.15 and cand.clearance(np.array([o.center[:2]])).min() > 0.15 for o in objects
+        ):
             return cand
     return None
 
@@ -213,15 +232,20 @@ def _place(rng, size, objects, kind, label, dims, against_wall: bool, tries: int
 def _layout(rng: np.random.Generator, size: np.ndarray) -> tuple[SceneObject, ...]:
     L, W, H = size
     objects: list[SceneObject] = []
-    table = SceneObject("box", "table",
-                        (float(L / 2 + rng.uniform(-0.3, 0.3)), float(W / 2 + rng.uniform(-0.25, 0.25)), 0.0),
-                        (float(rng.uniform(1.0, 1.4)), float(rng.uniform(0.6, 0.85)), float(rng.uniform(0.72, 0.78))))
+    table = SceneObject(
+        "box",
+        "table",
+        (float(L / 2 + rng.uniform(-0.3, 0.3)), float(W / 2 + rng.uniform(-0.25, 0.25)), 0.0),
+        (float(rng.uniform(1.0, 1.4)), float(rng.uniform(0.6, 0.85)), float(rng.uniform(0.72, 0.78))),
+    )
     objects.append(table)
-    specs = [("box", "cabinet", lambda: (rng.uniform(0.8, 1.4), rng.uniform(0.35, 0.5), rng.uniform(0.8, 1.2)), True),
-             ("box", "shelf", lambda: (rng.uniform(0.6, 1.0), rng.uniform(0.3, 0.4), rng.uniform(1.6, 2.0)), True),
-             ("box", "crate", lambda: (rng.uniform(0.35, 0.55),) * 2 + (rng.uniform(0.3, 0.55),), True),
-             ("cylinder", "bin", lambda: (2 * rng.uniform(0.15, 0.22),) * 2 + (rng.uniform(0.45, 0.9),), True),
-             ("cylinder", "pillar", lambda: (2 * rng.uniform(0.12, 0.18),) * 2 + (H,), True)]
+    specs = [
+        ("box", "cabinet", lambda: (rng.uniform(0.8, 1.4), rng.uniform(0.35, 0.5), rng.uniform(0.8, 1.2)), True),
+        ("box", "shelf", lambda: (rng.uniform(0.6, 1.0), rng.uniform(0.3, 0.4), rng.uniform(1.6, 2.0)), True),
+        ("box", "crate", lambda: (rng.uniform(0.35, 0.55),) * 2 + (rng.uniform(0.3, 0.55),), True),
+        ("cylinder", "bin", lambda: (2 * rng.uniform(0.15, 0.22),) * 2 + (rng.uniform(0.45, 0.9),), True),
+        ("cylinder", "pillar", lambda: (2 * rng.uniform(0.12, 0.18),) * 2 + (H,), True),
+    ]
     extra = [specs[int(k)] for k in rng.choice([0, 2, 3], size=int(rng.integers(1, 3)), replace=False)]
     for kind, label, dims, wall in specs + extra:
         ob = _place(rng, size, objects, kind, label, dims(), wall)
@@ -238,6 +262,7 @@ def _clearance(xy: np.ndarray, size: np.ndarray, objects) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- flight
+
 
 def _loop_spline(rng, size, objects, n_way: int = 7, tries: int = 300) -> CubicSpline | None:
     g = np.stack(np.meshgrid(np.arange(0.1, size[0], 0.1), np.arange(0.1, size[1], 0.1), indexing="ij"), -1)
@@ -269,8 +294,11 @@ def _loop_spline(rng, size, objects, n_way: int = 7, tries: int = 300) -> CubicS
         knots = np.concatenate([[0.0], np.cumsum(chord)])
         spl = CubicSpline(knots, pts, bc_type="periodic")
         dense = spl(np.linspace(0.0, knots[-1], 2000))
-        if _clearance(dense[:, :2], size, objects).min() >= _PATH_CLEARANCE_M and \
-                dense[:, 2].min() > 0.5 and dense[:, 2].max() < size[2] - 0.4:
+        if (
+            _clearance(dense[:, :2], size, objects).min() >= _PATH_CLEARANCE_M
+            and dense[:, 2].min() > 0.5
+            and dense[:, 2].max() < size[2] - 0.4
+        ):
             return spl
     return None
 
@@ -299,8 +327,9 @@ def _flight(rng, spline: CubicSpline, size: np.ndarray, n_frames: int, fps: floa
     return t, T
 
 
-def procedural_scene(seed: int = 0, *, n_frames: int = 900, fps: float = 30.0, n_points: int = 20000,
-                     camera: PinholeCamera | None = None) -> ProceduralScene:
+def procedural_scene(
+    seed: int = 0, *, n_frames: int = 900, fps: float = 30.0, n_points: int = 20000, camera: PinholeCamera | None = None
+) -> ProceduralScene:
     """Generate the default scene from ``seed``: room, furniture, map cloud and flight.
 
     Parameters
@@ -341,5 +370,6 @@ def procedural_scene(seed: int = 0, *, n_frames: int = 900, fps: float = 30.0, n
     t, T = _flight(np.random.default_rng(ss_motion), spline, size, int(n_frames), float(fps))
     mesh = _scene_mesh(size, objects)
     cloud = _sample_visible(mesh, objects, int(n_points), np.random.default_rng(ss_cloud))
-    return ProceduralScene(int(seed), np.stack([np.zeros(3), size]), objects, mesh, cloud, t, T,
-                           camera or PinholeCamera.rgbd_scenes_v2())
+    return ProceduralScene(
+        int(seed), np.stack([np.zeros(3), size]), objects, mesh, cloud, t, T, camera or PinholeCamera.rgbd_scenes_v2()
+    )

@@ -16,7 +16,7 @@ All renderers return float32 ``(F, H, W)`` depth in metres (camera z), 0 = no su
 from __future__ import annotations
 
 import warnings
-from typing import Callable
+from collections.abc import Callable
 
 import numba as nb
 import numpy as np
@@ -37,6 +37,7 @@ def _poses(T_wc) -> np.ndarray:
 
 # --------------------------------------------------------------------------- meshes
 
+
 class MeshRaycaster:
     """Ray caster of one triangle mesh (Open3D ``RaycastingScene``, built once, reused per frame)."""
 
@@ -49,8 +50,9 @@ class MeshRaycaster:
 
         self.camera = camera
         self._scene = o3d.t.geometry.RaycastingScene()
-        self._scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-                                  o3d.core.Tensor(mesh.triangles.astype(np.uint32)))
+        self._scene.add_triangles(
+            o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.triangles.astype(np.uint32))
+        )
         self._dirs_cam = camera.ray_directions().reshape(-1, 3).astype(np.float32)  # z = 1: t_hit is camera z
         self._o3d = o3d
 
@@ -82,6 +84,7 @@ def render_mesh_depth(mesh: TriangleMesh, camera: PinholeCamera, T_wc) -> np.nda
 
 
 # --------------------------------------------------------------------------- surfels
+
 
 def surfel_radii(cloud: PointCloud, k: int = 4, scale: float = 0.7) -> np.ndarray:
     """Per-point surfel radius: ``scale`` x the distance to the ``k``-th nearest neighbour, metres.
@@ -242,13 +245,21 @@ class SurfelSplatter:
         Frames projected at once (bounds the temporary memory to ``chunk x N x 7`` floats).
     """
 
-    def __init__(self, cloud: PointCloud, camera: PinholeCamera, radius_m=None, near_m: float = 0.1,
-                 min_cos: float = 0.1, chunk: int = 8):
+    def __init__(
+        self,
+        cloud: PointCloud,
+        camera: PinholeCamera,
+        radius_m=None,
+        near_m: float = 0.1,
+        min_cos: float = 0.1,
+        chunk: int = 8,
+    ):
         self.camera = camera
         self.points = np.ascontiguousarray(cloud.points, dtype=np.float32)
         self.has_normals = cloud.normals is not None
-        self.normals = (np.ascontiguousarray(cloud.normals, dtype=np.float32) if self.has_normals
-                        else np.zeros((1, 3), np.float32))
+        self.normals = (
+            np.ascontiguousarray(cloud.normals, dtype=np.float32) if self.has_normals else np.zeros((1, 3), np.float32)
+        )
         if radius_m is None:
             self.radii = surfel_radii(cloud)
         else:
@@ -272,10 +283,38 @@ class SurfelSplatter:
         for s in range(0, F, m):
             e = min(s + m, F)
             k = e - s
-            _project_surfels(self.points, self.normals, self.has_normals, self.radii, T_cw[s:e], c.fx, c.fy, c.cx,
-                             c.cy, c.width, c.height, self.near_m, pc[:k], nc[:k], box[:k])
-            _splat_surfels(pc[:k], nc[:k], self.radii, box[:k], c.fx, c.fy, c.cx, c.cy, c.width, c.height,
-                           _N_BANDS, self.min_cos, out[s:e])
+            _project_surfels(
+                self.points,
+                self.normals,
+                self.has_normals,
+                self.radii,
+                T_cw[s:e],
+                c.fx,
+                c.fy,
+                c.cx,
+                c.cy,
+                c.width,
+                c.height,
+                self.near_m,
+                pc[:k],
+                nc[:k],
+                box[:k],
+            )
+            _splat_surfels(
+                pc[:k],
+                nc[:k],
+                self.radii,
+                box[:k],
+                c.fx,
+                c.fy,
+                c.cx,
+                c.cy,
+                c.width,
+                c.height,
+                _N_BANDS,
+                self.min_cos,
+                out[s:e],
+            )
         return out
 
 
@@ -289,6 +328,7 @@ def render_cloud_depth(cloud: PointCloud, camera: PinholeCamera, T_wc, radius_m=
 
 
 # --------------------------------------------------------------------------- sequences
+
 
 class RenderedSequence(Sequence):
     """A sequence whose depth frames are rendered on access, in chunks, optionally with sensor noise.
@@ -309,8 +349,16 @@ class RenderedSequence(Sequence):
         Frames rendered per call of ``render`` (the last chunk is cached).
     """
 
-    def __init__(self, camera: PinholeCamera, timestamps, poses, render: Callable[[np.ndarray], np.ndarray],
-                 noise: Callable | None = None, seed: int = 0, chunk: int = 16):
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        timestamps,
+        poses,
+        render: Callable[[np.ndarray], np.ndarray],
+        noise: Callable | None = None,
+        seed: int = 0,
+        chunk: int = 16,
+    ):
         super().__init__(camera, timestamps, poses)
         self._render = render
         self._noise = noise
@@ -322,7 +370,7 @@ class RenderedSequence(Sequence):
     def _load_depth(self, i: int) -> np.ndarray:
         start = (i // self.chunk) * self.chunk
         if start != self._cache_start:
-            self._cache = self._render(self.poses[start:start + self.chunk])
+            self._cache = self._render(self.poses[start : start + self.chunk])
             self._cache_start = start
         d = self._cache[i - start]
         if self._noise is not None:

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import abc
+from collections.abc import Iterator
+from collections.abc import Sequence as _Seq
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence as _Seq
 
 import numpy as np
 
@@ -44,8 +45,10 @@ class Sequence(abc.ABC):
         self.timestamps = np.asarray(timestamps, dtype=np.float64).reshape(-1)
         self.poses = pose_validate(poses, where="poses").reshape(-1, 4, 4)
         if self.timestamps.shape[0] != self.poses.shape[0]:
-            raise DatasetError(f"{self.timestamps.shape[0]} timestamps for {self.poses.shape[0]} poses; "
-                               "expected one pose per frame", field="poses")
+            raise DatasetError(
+                f"{self.timestamps.shape[0]} timestamps for {self.poses.shape[0]} poses; expected one pose per frame",
+                field="poses",
+            )
 
     @property
     def depth_scale(self) -> float:
@@ -81,14 +84,18 @@ class FileSequence(Sequence):
         super().__init__(camera, timestamps, poses)
         self.depth_paths = [Path(p) for p in depth_paths]
         if len(self.depth_paths) != len(self):
-            raise DatasetError(f"{len(self.depth_paths)} depth images for {len(self)} poses; expected equal counts",
-                               field="depth")
+            raise DatasetError(
+                f"{len(self.depth_paths)} depth images for {len(self)} poses; expected equal counts", field="depth"
+            )
 
     def _load_depth(self, i: int) -> np.ndarray:
         d = read_depth_png(self.depth_paths[i], self.camera.depth_scale)
         if d.shape != self.camera.shape:
-            raise DatasetError(f"depth image of {d.shape[1]}x{d.shape[0]} px; expected the camera's "
-                               f"{self.camera.width}x{self.camera.height}", path=self.depth_paths[i])
+            raise DatasetError(
+                f"depth image of {d.shape[1]}x{d.shape[0]} px; expected the camera's "
+                f"{self.camera.width}x{self.camera.height}",
+                path=self.depth_paths[i],
+            )
         return d
 
 
@@ -99,8 +106,9 @@ class MemorySequence(Sequence):
         super().__init__(camera, timestamps, poses)
         d = np.asarray(depths_m, dtype=np.float32)
         if d.ndim != 3 or d.shape[0] != len(self) or d.shape[1:] != camera.shape:
-            raise DatasetError(f"depths of shape {d.shape}; expected ({len(self)}, {camera.height}, {camera.width})",
-                               field="depths_m")
+            raise DatasetError(
+                f"depths of shape {d.shape}; expected ({len(self)}, {camera.height}, {camera.width})", field="depths_m"
+            )
         self.depths_m = d
 
     def _load_depth(self, i: int) -> np.ndarray:

@@ -59,8 +59,12 @@ def _poses_from_rows(path: Path, q_wxyz: np.ndarray, t: np.ndarray, lines: np.nd
         quat_validate(q_wxyz)
     except GeometryError as exc:
         i = exc.index or 0
-        raise DatasetError(f"zero-norm quaternion {q_wxyz[i].tolist()} (w, x, y, z); expected a rotation",
-                           path=path, line=int(lines[i]), field="quaternion") from None
+        raise DatasetError(
+            f"zero-norm quaternion {q_wxyz[i].tolist()} (w, x, y, z); expected a rotation",
+            path=path,
+            line=int(lines[i]),
+            field="quaternion",
+        ) from None
     return pose_from_quat_trans(q_wxyz, t)
 
 
@@ -103,8 +107,9 @@ def write_tum_trajectory(path: str | os.PathLike, timestamps, T_wc) -> Path:
     ts = np.asarray(timestamps, dtype=np.float64).reshape(-1)
     T = pose_validate(T_wc, where="T_wc").reshape(-1, 4, 4)
     if ts.shape[0] != T.shape[0]:
-        raise DatasetError(f"{ts.shape[0]} timestamps for {T.shape[0]} poses; expected equal counts",
-                           field="timestamps")
+        raise DatasetError(
+            f"{ts.shape[0]} timestamps for {T.shape[0]} poses; expected equal counts", field="timestamps"
+        )
     q, t = pose_to_quat_trans(T)
     tab = np.concatenate([ts[:, None], t, q[:, 1:4], q[:, :1]], axis=1)
     return _write_rows(Path(path), tab, header="# timestamp tx ty tz qx qy qz qw")
@@ -134,8 +139,11 @@ def read_open3d_trajectory_log(path: str | os.PathLike) -> np.ndarray:
     if not lines:
         raise DatasetError("no data lines; expected blocks of 'id id frame' + 4 matrix rows", path=path)
     if len(lines) % 5:
-        raise DatasetError(f"{len(lines)} non-empty lines; expected a multiple of 5 (metadata line + 4x4 "
-                           "matrix per frame)", path=path, line=lines[-1][0])
+        raise DatasetError(
+            f"{len(lines)} non-empty lines; expected a multiple of 5 (metadata line + 4x4 matrix per frame)",
+            path=path,
+            line=lines[-1][0],
+        )
     poses = np.empty((len(lines) // 5, 4, 4))
     for f in range(poses.shape[0]):
         meta_line, meta = lines[5 * f]
@@ -152,8 +160,9 @@ def read_open3d_trajectory_log(path: str | os.PathLike) -> np.ndarray:
             if not np.isfinite(poses[f, r]).all():
                 raise DatasetError(f"non-finite value in {' '.join(tok)!r}", path=path, line=i)
         if not np.allclose(poses[f, 3], [0, 0, 0, 1], atol=1e-6):
-            raise DatasetError(f"last matrix row {poses[f, 3].tolist()}; expected [0, 0, 0, 1]", path=path,
-                               line=lines[5 * f + 4][0])
+            raise DatasetError(
+                f"last matrix row {poses[f, 3].tolist()}; expected [0, 0, 0, 1]", path=path, line=lines[5 * f + 4][0]
+            )
     return poses
 
 
@@ -169,8 +178,9 @@ def write_open3d_trajectory_log(path: str | os.PathLike, T_wc) -> Path:
     return path
 
 
-def associate_timestamps(t_query, t_ref, *, max_diff_s: float = 0.02, query_name: str = "query",
-                         ref_name: str = "reference") -> tuple[np.ndarray, np.ndarray]:
+def associate_timestamps(
+    t_query, t_ref, *, max_diff_s: float = 0.02, query_name: str = "query", ref_name: str = "reference"
+) -> tuple[np.ndarray, np.ndarray]:
     """Match each query timestamp to the nearest reference timestamp within ``max_diff_s``.
 
     One-to-one greedy matching by increasing time difference (as TUM's ``associate.py``).
@@ -214,8 +224,11 @@ def associate_timestamps(t_query, t_ref, *, max_diff_s: float = 0.02, query_name
     if not pairs:
         rq = f"[{tq.min():.6f}, {tq.max():.6f}]" if tq.size else "[]"
         rr = f"[{tr.min():.6f}, {tr.max():.6f}]" if tr.size else "[]"
-        raise DatasetError(f"found no matching timestamps between {query_name} {rq} and {ref_name} {rr} with "
-                           f"max. time diff {max_diff_s} s", field="timestamps")
+        raise DatasetError(
+            f"found no matching timestamps between {query_name} {rq} and {ref_name} {rr} with "
+            f"max. time diff {max_diff_s} s",
+            field="timestamps",
+        )
     pairs.sort()
     arr = np.array(pairs, dtype=np.int64)
     return arr[:, 0], arr[:, 1]

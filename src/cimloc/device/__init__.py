@@ -16,5 +16,14 @@ from cimloc.device.card import DeviceCard, load_default_card
 from cimloc.device.errors import DeviceInputError, ModelFileNotFound, NgspiceNotFound, SpiceError
 from cimloc.device.spice import INPUTS, TRANSISTORS, InverterSpec
 
-__all__ = ["DeviceCard", "load_default_card", "InverterSpec", "TRANSISTORS", "INPUTS", "SpiceError",
-           "NgspiceNotFound", "ModelFileNotFound", "DeviceInputError"]
+__all__ = [
+    "DeviceCard",
+    "load_default_card",
+    "InverterSpec",
+    "TRANSISTORS",
+    "INPUTS",
+    "SpiceError",
+    "NgspiceNotFound",
+    "ModelFileNotFound",
+    "DeviceInputError",
+]

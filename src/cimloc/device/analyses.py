@@ -11,18 +11,33 @@ FreePDK45 NOM, VDD = 1 V, W = 90 nm, L = 50 nm).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
 from cimloc.device.errors import DeviceInputError, SpiceError
 from cimloc.device.spice import INPUTS, TRANSISTORS, InverterSpec, SpiceDeck, spice_number
 
-__all__ = ["Sweep1D", "ProgrammingSweep", "Sweep2D", "Grid3D", "TransientStep", "VthSensitivity",
-           "MonteCarloVth", "dc_sweep_1d", "programming_sweep", "dc_sweep_2d", "dc_grid_3d",
-           "transient_step", "settling_time", "vth_sensitivities", "monte_carlo_vth", "peak_of",
-           "peaks_of_inputs"]
+__all__ = [
+    "Sweep1D",
+    "ProgrammingSweep",
+    "Sweep2D",
+    "Grid3D",
+    "TransientStep",
+    "VthSensitivity",
+    "MonteCarloVth",
+    "dc_sweep_1d",
+    "programming_sweep",
+    "dc_sweep_2d",
+    "dc_grid_3d",
+    "transient_step",
+    "settling_time",
+    "vth_sensitivities",
+    "monte_carlo_vth",
+    "peak_of",
+    "peaks_of_inputs",
+]
 
 
 def _spec(spec: InverterSpec | None) -> InverterSpec:
@@ -37,9 +52,17 @@ def _input_index(inp: str) -> int:
 
 
 def _meta(spec: InverterSpec, **extra) -> dict:
-    return {"pdk": spec.pdk, "corner": spec.corner, "vdd_V": spec.vdd_V, "w_m": spec.w_m,
-            "l_m": spec.l_m, "c_load_F": spec.c_load_F, "temp_C": spec.temp_C,
-            "delvto_V": list(spec.delvto), **extra}
+    return {
+        "pdk": spec.pdk,
+        "corner": spec.corner,
+        "vdd_V": spec.vdd_V,
+        "w_m": spec.w_m,
+        "l_m": spec.l_m,
+        "c_load_F": spec.c_load_F,
+        "temp_C": spec.temp_C,
+        "delvto_V": list(spec.delvto),
+        **extra,
+    }
 
 
 def peak_of(v_V: np.ndarray, i_A: np.ndarray) -> tuple[float, float]:
@@ -58,8 +81,9 @@ def peak_of(v_V: np.ndarray, i_A: np.ndarray) -> tuple[float, float]:
     lnI = np.log(np.maximum(np.asarray(i_A, dtype=float), 1e-300))
     k = int(np.argmax(lnI))
     if k == 0 or k == len(v) - 1:
-        raise SpiceError(f"current peaks at the sweep's edge (V = {v[k]:.4g} V, sweep "
-                         f"{v[0]:.4g}..{v[-1]:.4g} V); widen the sweep")
+        raise SpiceError(
+            f"current peaks at the sweep's edge (V = {v[k]:.4g} V, sweep {v[0]:.4g}..{v[-1]:.4g} V); widen the sweep"
+        )
     a, b, c = lnI[k - 1], lnI[k], lnI[k + 1]
     curv = a - 2 * b + c
     h = 0.5 * (v[k + 1] - v[k - 1])
@@ -106,8 +130,7 @@ class Sweep1D:
 
 def _grid(start_V: float, stop_V: float, step_V: float) -> np.ndarray:
     if not step_V > 0 or not stop_V > start_V:
-        raise DeviceInputError(f"need start < stop and step > 0, got {start_V}, {stop_V}, {step_V}",
-                               field="step_V")
+        raise DeviceInputError(f"need start < stop and step > 0, got {start_V}, {stop_V}, {step_V}", field="step_V")
     n = int(round((stop_V - start_V) / step_V)) + 1
     return start_V + step_V * np.arange(n)
 
@@ -118,9 +141,15 @@ def _table_1d(table: np.ndarray, expect: int, what: str) -> tuple[np.ndarray, np
     return table[:, 0], table[:, 1]
 
 
-def dc_sweep_1d(spec: InverterSpec | None = None, inp: str = "X", start_V: float = 0.0,
-                stop_V: float | None = None, step_V: float = 0.005,
-                fixed_V: Sequence[float] | None = None, timeout_s: float = 60.0) -> Sweep1D:
+def dc_sweep_1d(
+    spec: InverterSpec | None = None,
+    inp: str = "X",
+    start_V: float = 0.0,
+    stop_V: float | None = None,
+    step_V: float = 0.005,
+    fixed_V: Sequence[float] | None = None,
+    timeout_s: float = 60.0,
+) -> Sweep1D:
     """DC sweep of input ``inp`` with the other inputs fixed (Fig. 3b).
 
     Parameters
@@ -181,8 +210,13 @@ class ProgrammingSweep:
     meta: dict = field(default_factory=dict)
 
 
-def programming_sweep(spec: InverterSpec | None = None, d_V: Sequence[float] | None = None,
-                      inp: str = "X", step_V: float = 0.005, timeout_s: float = 120.0) -> ProgrammingSweep:
+def programming_sweep(
+    spec: InverterSpec | None = None,
+    d_V: Sequence[float] | None = None,
+    inp: str = "X",
+    step_V: float = 0.005,
+    timeout_s: float = 120.0,
+) -> ProgrammingSweep:
     """mu(D) for D in [-0.1, 0.1] V applied as V_TH,n + D, V_TH,p - D (Fig. 3c).
 
     Parameters
@@ -210,13 +244,13 @@ def programming_sweep(spec: InverterSpec | None = None, d_V: Sequence[float] | N
     name = deck.dc(INPUTS[a], 0.0, spec.vdd_V, step_V)
     table = deck.run(timeout_s)[name]
     if table.shape != (len(grid), len(d) + 1):
-        raise SpiceError(f"programming sweep: ngspice returned a {table.shape} table, expected "
-                         f"{(len(grid), len(d) + 1)}")
+        raise SpiceError(
+            f"programming sweep: ngspice returned a {table.shape} table, expected {(len(grid), len(d) + 1)}"
+        )
     v, curves = table[:, 0], table[:, 1:].T
     peaks = np.array([peak_of(v, c) for c in curves])
     slope = float(np.polyfit(d, peaks[:, 0], 1)[0]) if len(d) > 1 else float("nan")
-    return ProgrammingSweep(INPUTS[a], d, peaks[:, 0], peaks[:, 1], v, curves, slope,
-                            _meta(spec, step_V=step_V))
+    return ProgrammingSweep(INPUTS[a], d, peaks[:, 0], peaks[:, 1], v, curves, slope, _meta(spec, step_V=step_V))
 
 
 @dataclass(frozen=True)
@@ -245,8 +279,9 @@ class Sweep2D:
         return np.stack([vx.ravel(), vy.ravel(), np.full(vx.size, self.vz_V)], axis=1)
 
 
-def dc_sweep_2d(spec: InverterSpec | None = None, step_V: float = 0.02, vz_V: float | None = None,
-                timeout_s: float = 120.0) -> Sweep2D:
+def dc_sweep_2d(
+    spec: InverterSpec | None = None, step_V: float = 0.02, vz_V: float | None = None, timeout_s: float = 120.0
+) -> Sweep2D:
     """Nested DC sweep of V_X (inner) and V_Y (outer) over [0, VDD] (Fig. 3d-e).
 
     Parameters
@@ -313,8 +348,7 @@ def dc_grid_3d(spec: InverterSpec | None = None, step_V: float = 0.05, timeout_s
     return Grid3D(grid, cube, _meta(spec, step_V=step_V))
 
 
-def settling_time(t_s: np.ndarray, i_A: np.ndarray, i_final_A: float, t_start_s: float,
-                  tol: float = 0.01) -> float:
+def settling_time(t_s: np.ndarray, i_A: np.ndarray, i_final_A: float, t_start_s: float, tol: float = 0.01) -> float:
     """Time after ``t_start_s`` from which ``|I - I_final| <= tol |I_final|`` for good (s).
 
     The last crossing of the tolerance band is interpolated linearly between samples.
@@ -331,9 +365,11 @@ def settling_time(t_s: np.ndarray, i_A: np.ndarray, i_final_A: float, t_start_s:
         return 0.0
     k = int(outside[-1])
     if k == len(t) - 1:
-        raise SpiceError(f"current has not settled to within {tol:.1%} by the end of the transient "
-                         f"(t = {t[-1] * 1e9:.3g} ns, error {err[-1] + tol * abs(i_final_A):.3g} A); "
-                         "simulate longer")
+        raise SpiceError(
+            f"current has not settled to within {tol:.1%} by the end of the transient "
+            f"(t = {t[-1] * 1e9:.3g} ns, error {err[-1] + tol * abs(i_final_A):.3g} A); "
+            "simulate longer"
+        )
     frac = err[k] / (err[k] - err[k + 1])
     t_cross = t[k] + frac * (t[k + 1] - t[k])
     return float(max(t_cross - t_start_s, 0.0))
@@ -373,9 +409,17 @@ class TransientStep:
         return self.settle_s * 1e9
 
 
-def transient_step(spec: InverterSpec | None = None, v_from_V: float = 0.0, v_to_V: float | None = None,
-                   t_step_s: float = 1e-9, rise_s: float = 100e-12, t_stop_s: float = 60e-9,
-                   t_print_s: float = 20e-12, tol: float = 0.01, timeout_s: float = 120.0) -> TransientStep:
+def transient_step(
+    spec: InverterSpec | None = None,
+    v_from_V: float = 0.0,
+    v_to_V: float | None = None,
+    t_step_s: float = 1e-9,
+    rise_s: float = 100e-12,
+    t_stop_s: float = 60e-9,
+    t_print_s: float = 20e-12,
+    tol: float = 0.01,
+    timeout_s: float = 120.0,
+) -> TransientStep:
     """Step V_X = V_Y = V_Z from ``v_from_V`` to ``v_to_V`` and measure the current's settling (Fig. 12a).
 
     The load is the spec's ``c_load_F`` on the output node.  The settling target is the DC
@@ -397,8 +441,11 @@ def transient_step(spec: InverterSpec | None = None, v_from_V: float = 0.0, v_to
     """
     spec = _spec(spec)
     v_to = spec.vdd_V / 2 if v_to_V is None else float(v_to_V)
-    pulse = (f"dc {spice_number(v_to)} pulse({spice_number(v_from_V)} {spice_number(v_to)} {spice_number(t_step_s)} {spice_number(rise_s)} "
-             f"{spice_number(rise_s)} {spice_number(10 * t_stop_s)} {spice_number(20 * t_stop_s)})")
+    pulse = (
+        f"dc {spice_number(v_to)} pulse({spice_number(v_from_V)} {spice_number(v_to)} "
+        f"{spice_number(t_step_s)} {spice_number(rise_s)} {spice_number(rise_s)} "
+        f"{spice_number(10 * t_stop_s)} {spice_number(20 * t_stop_s)})"
+    )
     deck = SpiceDeck(spec, sources={a: pulse for a in INPUTS})
     op = deck.op()
     tr = deck.tran(t_print_s, t_stop_s, tmax_s=max(t_print_s, rise_s / 2))
@@ -406,12 +453,18 @@ def transient_step(spec: InverterSpec | None = None, v_from_V: float = 0.0, v_to
     i_final = float(tables[op][0, 1])
     t, i, vout = tables[tr][:, 0], tables[tr][:, 1], tables[tr][:, 2]
     settle = settling_time(t, i, i_final, t_step_s, tol)
-    return TransientStep(t, i, vout, i_final, settle, t_step_s, float(v_from_V), v_to, rise_s, tol,
-                         _meta(spec, t_stop_s=t_stop_s))
+    return TransientStep(
+        t, i, vout, i_final, settle, t_step_s, float(v_from_V), v_to, rise_s, tol, _meta(spec, t_stop_s=t_stop_s)
+    )
 
 
-def peaks_of_inputs(spec: InverterSpec | None = None, delvtos=None, window_V: float = 0.3,
-                    step_V: float = 0.005, timeout_s: float = 300.0) -> tuple[np.ndarray, np.ndarray]:
+def peaks_of_inputs(
+    spec: InverterSpec | None = None,
+    delvtos=None,
+    window_V: float = 0.3,
+    step_V: float = 0.005,
+    timeout_s: float = 300.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Peak position and current of each input's sweep for many threshold-shift vectors.
 
     One inverter copy per row of ``delvtos`` (k, 6) goes into one netlist; input a is swept
@@ -479,8 +532,9 @@ class VthSensitivity:
     meta: dict = field(default_factory=dict)
 
 
-def vth_sensitivities(spec: InverterSpec | None = None, h_V: float = 0.01, step_V: float = 0.005,
-                      timeout_s: float = 300.0) -> VthSensitivity:
+def vth_sensitivities(
+    spec: InverterSpec | None = None, h_V: float = 0.01, step_V: float = 0.005, timeout_s: float = 300.0
+) -> VthSensitivity:
     """Central differences of the peaks with respect to each ``delvto`` (+-``h_V``), one ngspice run."""
     spec = _spec(spec)
     base = np.asarray(spec.delvto)
@@ -490,8 +544,7 @@ def vth_sensitivities(spec: InverterSpec | None = None, h_V: float = 0.01, step_
             d = base.copy()
             d[t] += s * h_V
             rows.append(d)
-    mu, ip = peaks_of_inputs(spec, np.array(rows), window_V=0.1 + 2 * h_V, step_V=step_V,
-                             timeout_s=timeout_s)
+    mu, ip = peaks_of_inputs(spec, np.array(rows), window_V=0.1 + 2 * h_V, step_V=step_V, timeout_s=timeout_s)
     lnI = np.log(ip).mean(axis=1)
     dmu = np.empty((3, 6))
     dln = np.empty(6)
@@ -540,9 +593,15 @@ class MonteCarloVth:
         return np.log(self.i_peak_A).std(axis=0, ddof=1)
 
 
-def monte_carlo_vth(sigma_vth_V: float, n_trials: int, seed: int | None = None,
-                    spec: InverterSpec | None = None, rng: np.random.Generator | None = None,
-                    step_V: float = 0.005, timeout_s: float = 600.0) -> MonteCarloVth:
+def monte_carlo_vth(
+    sigma_vth_V: float,
+    n_trials: int,
+    seed: int | None = None,
+    spec: InverterSpec | None = None,
+    rng: np.random.Generator | None = None,
+    step_V: float = 0.005,
+    timeout_s: float = 600.0,
+) -> MonteCarloVth:
     """Monte Carlo of random per-transistor threshold offsets ~ N(0, sigma_vth_V^2).
 
     Parameters
@@ -569,5 +628,6 @@ def monte_carlo_vth(sigma_vth_V: float, n_trials: int, seed: int | None = None,
     rows = np.vstack([np.asarray(spec.delvto)[None], np.asarray(spec.delvto) + offsets])
     window = min(spec.vdd_V / 2 - step_V, 0.1 + 5 * sigma)
     mu, ip = peaks_of_inputs(spec, rows, window_V=window, step_V=step_V, timeout_s=timeout_s)
-    return MonteCarloVth(sigma, offsets, mu[1:], ip[1:], mu[0], ip[0],
-                         seed if rng is None else None, _meta(spec, n_trials=int(n_trials)))
+    return MonteCarloVth(
+        sigma, offsets, mu[1:], ip[1:], mu[0], ip[0], seed if rng is None else None, _meta(spec, n_trials=int(n_trials))
+    )

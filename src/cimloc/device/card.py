@@ -150,9 +150,12 @@ class DeviceCard:
             return float(t_ns[hit[0]])
         if not loads[0] < c < loads[-1]:
             known = ", ".join(f"{x * 1e15:g}" for x in loads)
-            raise DeviceInputError(f"load {c * 1e15:g} fF is outside the range this {self.corner} card was "
-                                   f"simulated at ({known} fF, curves.settle_vs_load); re-characterize "
-                                   f"with that load in the sweep", field="c_load_F")
+            raise DeviceInputError(
+                f"load {c * 1e15:g} fF is outside the range this {self.corner} card was "
+                f"simulated at ({known} fF, curves.settle_vs_load); re-characterize "
+                f"with that load in the sweep",
+                field="c_load_F",
+            )
         return float(np.exp(np.interp(math.log(c), np.log(loads), np.log(t_ns))))
 
     # ------------------------------------------------------------------ IO
@@ -169,7 +172,7 @@ class DeviceCard:
         return out
 
     @classmethod
-    def from_dict(cls, d: dict, path: str | os.PathLike | None = None) -> "DeviceCard":
+    def from_dict(cls, d: dict, path: str | os.PathLike | None = None) -> DeviceCard:
         """Build a card from :meth:`to_dict` output, validating every field.
 
         Raises
@@ -183,25 +186,37 @@ class DeviceCard:
             raise FormatError(f"holds a {d.get('kind')!r}, expected a {KIND!r}", path=path, field="kind")
         fv = d.get("format_version")
         if not isinstance(fv, int) or not 1 <= fv <= FORMAT_VERSION:
-            raise FormatError(f"format version {fv!r} is not supported (this cimloc reads 1..{FORMAT_VERSION})",
-                              path=path, field="format_version")
+            raise FormatError(
+                f"format version {fv!r} is not supported (this cimloc reads 1..{FORMAT_VERSION})",
+                path=path,
+                field="format_version",
+            )
         v = _Validator(d, path)
         kw = dict(
-            pdk=v.string("pdk"), corner=v.string("corner"),
-            vdd_V=v.number("vdd_V", lo=0.0), w_m=v.number("w_m", lo=0.0), l_m=v.number("l_m", lo=0.0),
-            c_load_F=v.number("c_load_F", lo=0.0, strict=False), temp_C=v.number("temp_C", lo=-273.15),
-            i0_A=v.number("i0_A", lo=0.0), mu0_V=v.number("mu0_V"),
+            pdk=v.string("pdk"),
+            corner=v.string("corner"),
+            vdd_V=v.number("vdd_V", lo=0.0),
+            w_m=v.number("w_m", lo=0.0),
+            l_m=v.number("l_m", lo=0.0),
+            c_load_F=v.number("c_load_F", lo=0.0, strict=False),
+            temp_C=v.number("temp_C", lo=-273.15),
+            i0_A=v.number("i0_A", lo=0.0),
+            mu0_V=v.number("mu0_V"),
             mu0_xyz_V=v.array("mu0_xyz_V", (3,)),
-            sigma_V=v.number("sigma_V", lo=0.0), alpha_V=v.number("alpha_V", lo=0.0, strict=False),
-            dmu_dD=v.number("dmu_dD", lo=0.0), dmu_dvth=v.array("dmu_dvth", (3, 6)),
-            dlnI0_dvth=v.array("dlnI0_dvth", (6,)), settle_ns=v.number("settle_ns", lo=0.0, strict=False),
+            sigma_V=v.number("sigma_V", lo=0.0),
+            alpha_V=v.number("alpha_V", lo=0.0, strict=False),
+            dmu_dD=v.number("dmu_dD", lo=0.0),
+            dmu_dvth=v.array("dmu_dvth", (3, 6)),
+            dlnI0_dvth=v.array("dlnI0_dvth", (6,)),
+            settle_ns=v.number("settle_ns", lo=0.0, strict=False),
             fit_rms_log10=v.number("fit_rms_log10", lo=0.0, strict=False),
-            fits=v.mapping("fits"), curves=v.mapping("curves"), meta=v.mapping("meta"),
+            fits=v.mapping("fits"),
+            curves=v.mapping("curves"),
+            meta=v.mapping("meta"),
         )
         tr = d.get("transistors", list(TRANSISTORS))
         if list(tr) != list(TRANSISTORS):
-            raise FormatError(f"transistor order {tr!r}, expected {list(TRANSISTORS)}", path=path,
-                              field="transistors")
+            raise FormatError(f"transistor order {tr!r}, expected {list(TRANSISTORS)}", path=path, field="transistors")
         for name, val in v.curves_problems(kw["curves"]):
             raise FormatError(val, path=path, field=f"curves.{name}")
         return cls(**kw)
@@ -211,7 +226,7 @@ class DeviceCard:
         return write_json(path, self.to_dict())
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "DeviceCard":
+    def load(cls, path: str | os.PathLike) -> DeviceCard:
         """Read and validate a card written by :meth:`save`."""
         return cls.from_dict(read_json(path), path=path)
 
@@ -238,8 +253,9 @@ class _Validator:
         if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
             raise FormatError(f"expected a finite number, got {x!r}", path=self.path, field=name)
         if lo is not None and (x <= lo if strict else x < lo):
-            raise FormatError(f"expected a number {'>' if strict else '>='} {lo:g}, got {x!r}",
-                              path=self.path, field=name)
+            raise FormatError(
+                f"expected a number {'>' if strict else '>='} {lo:g}, got {x!r}", path=self.path, field=name
+            )
         return float(x)
 
     def array(self, name, shape) -> np.ndarray:
@@ -247,11 +263,13 @@ class _Validator:
         try:
             a = np.asarray(x, dtype=float)
         except (TypeError, ValueError):
-            raise FormatError(f"expected numbers of shape {shape}, got {str(x)[:60]!r}", path=self.path,
-                              field=name) from None
+            raise FormatError(
+                f"expected numbers of shape {shape}, got {str(x)[:60]!r}", path=self.path, field=name
+            ) from None
         if a.shape != shape or not np.all(np.isfinite(a)):
-            raise FormatError(f"expected finite numbers of shape {shape}, got shape {a.shape}",
-                              path=self.path, field=name)
+            raise FormatError(
+                f"expected finite numbers of shape {shape}, got shape {a.shape}", path=self.path, field=name
+            )
         return a
 
     def mapping(self, name) -> dict:
@@ -294,6 +312,7 @@ def load_default_card(corner: str = "nom", pdk: str = "freepdk45") -> DeviceCard
     path = default_card_path(corner, pdk)
     if not path.is_file():
         shipped = sorted(p.stem for p in path.parent.glob("*.json")) if path.parent.is_dir() else []
-        raise DeviceInputError(f"no shipped device card {path.name!r}; shipped: {', '.join(shipped) or 'none'}",
-                               field="corner")
+        raise DeviceInputError(
+            f"no shipped device card {path.name!r}; shipped: {', '.join(shipped) or 'none'}", field="corner"
+        )
     return DeviceCard.load(path)

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from cimloc.device import analyses as an
 from cimloc.device.card import DeviceCard
-from cimloc.device.fit import (compact_rms_log10, fit_compact, fit_gaussian_like, fit_hmg,
-                               rms_log10_error, tail_slopes)
+from cimloc.device.fit import compact_rms_log10, fit_compact, fit_gaussian_like, fit_hmg, rms_log10_error, tail_slopes
 from cimloc.device.model import peak_voltage
 from cimloc.device.pdk import model_library_path
 from cimloc.device.spice import INPUTS, InverterSpec, ngspice_version
@@ -48,11 +47,18 @@ def _round(a, digits: int = 7):
     return np.asarray(out).tolist()
 
 
-def characterize(spec: InverterSpec = DEFAULT_SPEC, *, mc_trials: int = 30,
-                 mc_sigmas_V: Sequence[float] = MC_SIGMAS_V, seed: int = 20240611,
-                 grid3d_step_V: float = 0.1, grid2d_step_V: float = 0.025,
-                 settle_loads_F: Sequence[float] = SETTLE_LOADS_F, command: str | None = None,
-                 show_progress: bool = True) -> DeviceCard:
+def characterize(
+    spec: InverterSpec = DEFAULT_SPEC,
+    *,
+    mc_trials: int = 30,
+    mc_sigmas_V: Sequence[float] = MC_SIGMAS_V,
+    seed: int = 20240611,
+    grid3d_step_V: float = 0.1,
+    grid2d_step_V: float = 0.025,
+    settle_loads_F: Sequence[float] = SETTLE_LOADS_F,
+    command: str | None = None,
+    show_progress: bool = True,
+) -> DeviceCard:
     """Run every analysis on ``spec`` and fit the results into a :class:`DeviceCard`.
 
     Parameters
@@ -79,10 +85,10 @@ def characterize(spec: InverterSpec = DEFAULT_SPEC, *, mc_trials: int = 30,
     -------
     DeviceCard
     """
-    steps = ["1-D sweeps", "programming", "2-D sweep", "3-D grid", "transient", "sensitivities",
-             "Monte Carlo", "fits"]
-    bar = progress(total=len(steps), desc=f"characterize {spec.pdk} {spec.corner}",
-                   disable=None if show_progress else True)
+    steps = ["1-D sweeps", "programming", "2-D sweep", "3-D grid", "transient", "sensitivities", "Monte Carlo", "fits"]
+    bar = progress(
+        total=len(steps), desc=f"characterize {spec.pdk} {spec.corner}", disable=None if show_progress else True
+    )
 
     def step(name):
         bar.set_postfix_str(name)
@@ -102,8 +108,7 @@ def characterize(spec: InverterSpec = DEFAULT_SPEC, *, mc_trials: int = 30,
     step(steps[4])
     tr = an.transient_step(spec)
     loads = sorted(set(float(c) for c in settle_loads_F) | {spec.c_load_F})
-    settle = [tr.settle_ns if c == spec.c_load_F else
-              an.transient_step(_with_load(spec, c)).settle_ns for c in loads]
+    settle = [tr.settle_ns if c == spec.c_load_F else an.transient_step(_with_load(spec, c)).settle_ns for c in loads]
     bar.update()
     step(steps[5])
     sens = an.vth_sensitivities(spec)
@@ -127,21 +132,31 @@ def characterize(spec: InverterSpec = DEFAULT_SPEC, *, mc_trials: int = 30,
     fits["eq11_3d"] = h3.to_dict()
     fits["eq11_2d"] = h2.to_dict()
     fits["eq11_3d_on_2d_rms_log10"] = rms_log10_error(h3.log_current(s2.points()), s2.i_A.ravel())
-    fits["eq11_3d_on_1d_X_rms_log10"] = rms_log10_error(
-        h3.log_current(_line_points(sweeps[0])), sweeps[0].i_A)
-    fits["compact"] = {**compact.to_dict(), "rms_log10": compact_rms_log10(sweeps[0].v_V, sweeps[0].i_A, compact),
-                       "peak_V": float(peak_voltage(compact.vdd_V, compact.vth_n_V, compact.vth_p_V)),
-                       "dmu_dD": 1.0}
+    fits["eq11_3d_on_1d_X_rms_log10"] = rms_log10_error(h3.log_current(_line_points(sweeps[0])), sweeps[0].i_A)
+    fits["compact"] = {
+        **compact.to_dict(),
+        "rms_log10": compact_rms_log10(sweeps[0].v_V, sweeps[0].i_A, compact),
+        "peak_V": float(peak_voltage(compact.vdd_V, compact.vth_n_V, compact.vth_p_V)),
+        "dmu_dD": 1.0,
+    }
     fits["tails_X"] = tails.to_dict()
     fits["peaks_1d"] = {a: {"mu_V": s.peak[0], "i_peak_A": s.peak[1]} for a, s in zip(INPUTS, sweeps)}
 
     curves = {
-        "dc_1d": {"v_V": _round(sweeps[0].v_V), **{f"i_{a}_A": _round(s.i_A) for a, s in zip(INPUTS, sweeps)},
-                  "fixed_V": spec.vdd_V / 2},
-        "programming": {"input": "X", "d_V": _round(prog.d_V), "mu_V": _round(prog.mu_V),
-                        "i_peak_A": _round(prog.i_peak_A), "v_V": _round(prog.v_V),
-                        "curve_d_V": _round(prog.d_V[::len(prog.d_V) // 4 or 1]),
-                        "curves_A": _round(prog.i_A[::len(prog.d_V) // 4 or 1])},
+        "dc_1d": {
+            "v_V": _round(sweeps[0].v_V),
+            **{f"i_{a}_A": _round(s.i_A) for a, s in zip(INPUTS, sweeps)},
+            "fixed_V": spec.vdd_V / 2,
+        },
+        "programming": {
+            "input": "X",
+            "d_V": _round(prog.d_V),
+            "mu_V": _round(prog.mu_V),
+            "i_peak_A": _round(prog.i_peak_A),
+            "v_V": _round(prog.v_V),
+            "curve_d_V": _round(prog.d_V[:: len(prog.d_V) // 4 or 1]),
+            "curves_A": _round(prog.i_A[:: len(prog.d_V) // 4 or 1]),
+        },
         "dc_2d": {"vx_V": _round(s2.vx_V), "vy_V": _round(s2.vy_V), "vz_V": s2.vz_V, "i_A": _round(s2.i_A)},
         "grid_3d": {"v_V": _round(g3.v_V), "i_A": _round(g3.i_A)},
         "transient": _transient_curve(tr),
@@ -150,23 +165,43 @@ def characterize(spec: InverterSpec = DEFAULT_SPEC, *, mc_trials: int = 30,
     }
     meta = {
         "ngspice": ngspice_version(),
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "date": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "command": command or " ".join(sys.argv),
         "model_file": str(model_library_path(spec.pdk, spec.model_file).name),
         "models": ["NMOS_VTG", "PMOS_VTG"],
         "current": "supply current from VDD into the stack (A)",
-        "settle": {"step_V": [tr.v_from_V, tr.v_to_V], "rise_s": tr.rise_s, "tol": tr.tol,
-                   "reference": "DC operating point at the final inputs"},
+        "settle": {
+            "step_V": [tr.v_from_V, tr.v_to_V],
+            "rise_s": tr.rise_s,
+            "tol": tr.tol,
+            "reference": "DC operating point at the final inputs",
+        },
         "fit_region": "samples with I >= 1e-3 of the peak; errors are RMS of log10 I",
         "sensitivity_step_V": sens.h_V,
         "seed": seed,
     }
     return DeviceCard(
-        pdk=spec.pdk, corner=spec.corner, vdd_V=spec.vdd_V, w_m=spec.w_m, l_m=spec.l_m,
-        c_load_F=spec.c_load_F, temp_C=spec.temp_C, i0_A=h3.i0_A, mu0_V=float(np.mean(h3.mu_V)),
-        mu0_xyz_V=np.asarray(h3.mu_V, dtype=float), sigma_V=h3.sigma_V, alpha_V=h3.alpha_V,
-        dmu_dD=prog.dmu_dD, dmu_dvth=sens.dmu_dvth, dlnI0_dvth=sens.dlnI0_dvth,
-        settle_ns=tr.settle_ns, fit_rms_log10=h3.rms_log10, fits=fits, curves=curves, meta=meta)
+        pdk=spec.pdk,
+        corner=spec.corner,
+        vdd_V=spec.vdd_V,
+        w_m=spec.w_m,
+        l_m=spec.l_m,
+        c_load_F=spec.c_load_F,
+        temp_C=spec.temp_C,
+        i0_A=h3.i0_A,
+        mu0_V=float(np.mean(h3.mu_V)),
+        mu0_xyz_V=np.asarray(h3.mu_V, dtype=float),
+        sigma_V=h3.sigma_V,
+        alpha_V=h3.alpha_V,
+        dmu_dD=prog.dmu_dD,
+        dmu_dvth=sens.dmu_dvth,
+        dlnI0_dvth=sens.dlnI0_dvth,
+        settle_ns=tr.settle_ns,
+        fit_rms_log10=h3.rms_log10,
+        fits=fits,
+        curves=curves,
+        meta=meta,
+    )
 
 
 def _with_load(spec: InverterSpec, c_F: float) -> InverterSpec:
@@ -183,19 +218,27 @@ def _line_points(s: an.Sweep1D) -> np.ndarray:
 
 def _transient_curve(tr: an.TransientStep, dt_s: float = 0.1e-9) -> dict:
     t = np.arange(0.0, tr.t_s[-1] + 0.5 * dt_s, dt_s)
-    return {"t_ns": _round(t * 1e9), "i_A": _round(np.interp(t, tr.t_s, tr.i_A)),
-            "vout_V": _round(np.interp(t, tr.t_s, tr.vout_V)), "i_final_A": tr.i_final_A,
-            "t_step_ns": tr.t_step_s * 1e9, "settle_ns": tr.settle_ns}
+    return {
+        "t_ns": _round(t * 1e9),
+        "i_A": _round(np.interp(t, tr.t_s, tr.i_A)),
+        "vout_V": _round(np.interp(t, tr.t_s, tr.vout_V)),
+        "i_final_A": tr.i_final_A,
+        "t_step_ns": tr.t_step_s * 1e9,
+        "settle_ns": tr.settle_ns,
+    }
 
 
 def _mc_summary(rows: list[an.MonteCarloVth], sens: an.VthSensitivity) -> dict:
     if not rows:
         return {}
     sig = np.array([r.sigma_vth_V for r in rows])
-    lin_mu = np.sqrt((sens.dmu_dvth ** 2).sum(axis=1))
-    lin_ln = float(np.sqrt((sens.dlnI0_dvth ** 2).sum()))
-    return {"sigma_vth_V": sig.tolist(), "n_trials": int(len(rows[0].mu_V)),
-            "std_mu_V": _round([r.std_mu_V for r in rows]),
-            "std_ln_ipeak": _round([r.std_ln_ipeak for r in rows]),
-            "std_mu_linear_V": _round(sig[:, None] * lin_mu[None, :]),
-            "std_ln_ipeak_linear": _round(sig * lin_ln)}
+    lin_mu = np.sqrt((sens.dmu_dvth**2).sum(axis=1))
+    lin_ln = float(np.sqrt((sens.dlnI0_dvth**2).sum()))
+    return {
+        "sigma_vth_V": sig.tolist(),
+        "n_trials": int(len(rows[0].mu_V)),
+        "std_mu_V": _round([r.std_mu_V for r in rows]),
+        "std_ln_ipeak": _round([r.std_ln_ipeak for r in rows]),
+        "std_mu_linear_V": _round(sig[:, None] * lin_mu[None, :]),
+        "std_ln_ipeak_linear": _round(sig * lin_ln),
+    }

@@ -21,8 +21,18 @@ from cimloc.maps.hmg import log_gaussian_like, log_hmg
 
 LN10 = float(np.log(10.0))
 
-__all__ = ["GaussianLikeFit", "HmgFit", "TailSlopes", "fitted_region", "rms_log10_error",
-           "fit_gaussian_like", "fit_hmg", "tail_slopes", "fit_compact", "compact_rms_log10"]
+__all__ = [
+    "GaussianLikeFit",
+    "HmgFit",
+    "TailSlopes",
+    "fitted_region",
+    "rms_log10_error",
+    "fit_gaussian_like",
+    "fit_hmg",
+    "tail_slopes",
+    "fit_compact",
+    "compact_rms_log10",
+]
 
 
 def fitted_region(i_A, rel_floor: float = 1e-3) -> np.ndarray:
@@ -99,12 +109,10 @@ def fit_gaussian_like(v_V, i_A, rel_floor: float = 1e-3) -> GaussianLikeFit:
     v = np.asarray(v_V, dtype=float)
     i = np.asarray(i_A, dtype=float)
     if v.shape != i.shape or v.ndim != 1:
-        raise DeviceInputError(f"v_V and i_A must be 1-D of equal length, got {v.shape}, {i.shape}",
-                               field="v_V")
+        raise DeviceInputError(f"v_V and i_A must be 1-D of equal length, got {v.shape}, {i.shape}", field="v_V")
     m = fitted_region(i, rel_floor)
     if m.sum() < 5:
-        raise DeviceInputError(f"only {int(m.sum())} samples above {rel_floor:g} of the peak; need 5",
-                               field="i_A")
+        raise DeviceInputError(f"only {int(m.sum())} samples above {rel_floor:g} of the peak; need 5", field="i_A")
     vm, lnI = v[m], np.log(i[m])
     k = int(np.argmax(lnI))
     half_width = 0.5 * (vm[-1] - vm[0])
@@ -114,9 +122,16 @@ def fit_gaussian_like(v_V, i_A, rel_floor: float = 1e-3) -> GaussianLikeFit:
 
     p0 = [lnI[k], np.log(half_width / 20), np.log(half_width), vm[k]]
     sol = least_squares(resid, p0, method="lm", x_scale=[1.0, 1.0, 1.0, 0.01])
-    rms = float(np.sqrt(np.mean(sol.fun ** 2)))
-    return GaussianLikeFit(float(np.exp(sol.x[0])), float(sol.x[3]), float(np.exp(sol.x[1])),
-                           float(np.exp(sol.x[2])), rms, int(m.sum()), (float(vm[0]), float(vm[-1])))
+    rms = float(np.sqrt(np.mean(sol.fun**2)))
+    return GaussianLikeFit(
+        float(np.exp(sol.x[0])),
+        float(sol.x[3]),
+        float(np.exp(sol.x[1])),
+        float(np.exp(sol.x[2])),
+        rms,
+        int(m.sum()),
+        (float(vm[0]), float(vm[-1])),
+    )
 
 
 @dataclass(frozen=True)
@@ -150,11 +165,17 @@ class HmgFit:
 
     def to_dict(self) -> dict:
         """JSON-ready dictionary."""
-        return {"i0_A": self.i0_A, "mu_V": [float(x) for x in self.mu_V], "sigma_V": self.sigma_V,
-                "alpha_V": self.alpha_V, "rms_log10": self.rms_log10, "n_points": self.n_points}
+        return {
+            "i0_A": self.i0_A,
+            "mu_V": [float(x) for x in self.mu_V],
+            "sigma_V": self.sigma_V,
+            "alpha_V": self.alpha_V,
+            "rms_log10": self.rms_log10,
+            "n_points": self.n_points,
+        }
 
 
-def fit_hmg(v_V, i_A, rel_floor: float = 1e-3, p0: "GaussianLikeFit | HmgFit | None" = None) -> HmgFit:
+def fit_hmg(v_V, i_A, rel_floor: float = 1e-3, p0: GaussianLikeFit | HmgFit | None = None) -> HmgFit:
     """Fit eq. 11, ``I0 / sum_a exp(g(V_a - mu_a))`` with shared ``sigma, alpha``, to (V_X, V_Y, V_Z) data.
 
     Parameters
@@ -172,12 +193,10 @@ def fit_hmg(v_V, i_A, rel_floor: float = 1e-3, p0: "GaussianLikeFit | HmgFit | N
     v = np.asarray(v_V, dtype=float)
     i = np.asarray(i_A, dtype=float).ravel()
     if v.ndim != 2 or v.shape[1] != 3 or len(v) != len(i):
-        raise DeviceInputError(f"expected v_V (n, 3) and i_A (n,), got {v.shape} and {i.shape}",
-                               field="v_V")
+        raise DeviceInputError(f"expected v_V (n, 3) and i_A (n,), got {v.shape} and {i.shape}", field="v_V")
     m = fitted_region(i, rel_floor)
     if m.sum() < 10:
-        raise DeviceInputError(f"only {int(m.sum())} samples above {rel_floor:g} of the peak; need 10",
-                               field="i_A")
+        raise DeviceInputError(f"only {int(m.sum())} samples above {rel_floor:g} of the peak; need 10", field="i_A")
     vm, lnI = v[m], np.log(i[m])
 
     def resid(p):
@@ -192,9 +211,15 @@ def fit_hmg(v_V, i_A, rel_floor: float = 1e-3, p0: "GaussianLikeFit | HmgFit | N
     else:
         start = [lnI[k] + np.log(3.0), np.log(span / 40), np.log(span / 2), *vm[k]]
     sol = least_squares(resid, start, method="lm", x_scale=[1.0, 1.0, 1.0, 0.01, 0.01, 0.01])
-    rms = float(np.sqrt(np.mean(sol.fun ** 2)))
-    return HmgFit(float(np.exp(sol.x[0])), np.asarray(sol.x[3:6], dtype=float), float(np.exp(sol.x[1])),
-                  float(np.exp(sol.x[2])), rms, int(m.sum()))
+    rms = float(np.sqrt(np.mean(sol.fun**2)))
+    return HmgFit(
+        float(np.exp(sol.x[0])),
+        np.asarray(sol.x[3:6], dtype=float),
+        float(np.exp(sol.x[1])),
+        float(np.exp(sol.x[2])),
+        rms,
+        int(m.sum()),
+    )
 
 
 @dataclass(frozen=True)
@@ -246,12 +271,14 @@ def tail_slopes(v_V, i_A, lo_rel: float = 1e-3, hi_rel: float = 1e-2, temp_C: fl
     for side in (np.arange(0, k), np.arange(k + 1, len(v))):
         idx = side[band[side]]
         if len(idx) < 4:
-            raise DeviceInputError(f"fewer than 4 samples between {lo_rel:g} and {hi_rel:g} of the peak "
-                                   "on one side; sweep wider or finer", field="i_A")
+            raise DeviceInputError(
+                f"fewer than 4 samples between {lo_rel:g} and {hi_rel:g} of the peak on one side; sweep wider or finer",
+                field="i_A",
+            )
         x, y = v[idx], np.log(i[idx])
         slope = float(np.polyfit(x, y, 1)[0])
         h = len(x) // 2
-        s_a = float(np.polyfit(x[:h + 1], y[:h + 1], 1)[0])
+        s_a = float(np.polyfit(x[: h + 1], y[: h + 1], 1)[0])
         s_b = float(np.polyfit(x[h:], y[h:], 1)[0])
         out.append((slope, 1.0 / (abs(slope) * vt), 1e3 * LN10 / abs(slope), abs(s_a - s_b) / abs(slope)))
     (sl, nl, dl, ql), (sr, nr, dr, qr) = out

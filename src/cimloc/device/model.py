@@ -24,9 +24,19 @@ from cimloc.maps.hmg import log_hmg, log_hmg3_nb
 BOLTZMANN_J_PER_K = 1.380649e-23
 ELEMENTARY_CHARGE_C = 1.602176634e-19
 
-__all__ = ["thermal_voltage", "drive_voltages", "saturation_currents", "vout_saturation",
-           "near_peak_current", "subthreshold_current", "peak_voltage", "CompactParams",
-           "compact_current", "hmg_log_current", "hmg_log_current_nb"]
+__all__ = [
+    "thermal_voltage",
+    "drive_voltages",
+    "saturation_currents",
+    "vout_saturation",
+    "near_peak_current",
+    "subthreshold_current",
+    "peak_voltage",
+    "CompactParams",
+    "compact_current",
+    "hmg_log_current",
+    "hmg_log_current_nb",
+]
 
 
 def thermal_voltage(temp_C: float = 27.0) -> float:
@@ -43,8 +53,9 @@ def drive_voltages(v_in_V, vdd_V, vth_n_V, vth_p_V):
     return v - vth_n_V, vdd_V - v - vth_p_V
 
 
-def saturation_currents(v_dr_n_V, v_dr_p_V, v_out_V, vdd_V, beta_n_A_per_V, beta_p_A_per_V,
-                        lambda_n_per_V=0.0, lambda_p_per_V=0.0):
+def saturation_currents(
+    v_dr_n_V, v_dr_p_V, v_out_V, vdd_V, beta_n_A_per_V, beta_p_A_per_V, lambda_n_per_V=0.0, lambda_p_per_V=0.0
+):
     """NMOS and PMOS saturation currents near the peak (eq. 6a, 6b), in A.
 
     ``I_N,SAT = beta_n V_dr,n (1 + lambda_n V_OUT)`` and
@@ -56,8 +67,7 @@ def saturation_currents(v_dr_n_V, v_dr_p_V, v_out_V, vdd_V, beta_n_A_per_V, beta
     return i_n, i_p
 
 
-def vout_saturation(v_dr_n_V, v_dr_p_V, vdd_V, beta_n_A_per_V, beta_p_A_per_V, lambda_n_per_V,
-                    lambda_p_per_V):
+def vout_saturation(v_dr_n_V, v_dr_p_V, vdd_V, beta_n_A_per_V, beta_p_A_per_V, lambda_n_per_V, lambda_p_per_V):
     """Output voltage where the two saturation currents of eq. 6 are equal (eq. 7), in V.
 
     ``V_OUT = (beta_p V_dr,p (1 + lambda_p VDD) - beta_n V_dr,n) /
@@ -121,10 +131,11 @@ class CompactParams:
         """Plain-float dictionary (for JSON)."""
         return {k: float(v) for k, v in asdict(self).items()}
 
-    def programmed(self, d_V: float) -> "CompactParams":
+    def programmed(self, d_V: float) -> CompactParams:
         """The model after programming by D: ``V_TH,n + D``, ``V_TH,p - D``."""
-        return CompactParams(self.vdd_V, self.vth_n_V + d_V, self.vth_p_V - d_V, self.beta_A_per_V,
-                             self.n_ideality, self.temp_C)
+        return CompactParams(
+            self.vdd_V, self.vth_n_V + d_V, self.vth_p_V - d_V, self.beta_A_per_V, self.n_ideality, self.temp_C
+        )
 
 
 def compact_current(v_in_V, p: CompactParams):
@@ -144,8 +155,7 @@ def compact_current(v_in_V, p: CompactParams):
     """
     vt = thermal_voltage(p.temp_C) * p.n_ideality
     vn, vp = drive_voltages(v_in_V, p.vdd_V, p.vth_n_V, p.vth_p_V)
-    return near_peak_current(vt * np.logaddexp(0.0, vn / vt), vt * np.logaddexp(0.0, vp / vt),
-                             p.beta_A_per_V)
+    return near_peak_current(vt * np.logaddexp(0.0, vn / vt), vt * np.logaddexp(0.0, vp / vt), p.beta_A_per_V)
 
 
 def hmg_log_current(v_V, mu_V, i0_A: float, sigma_V: float, alpha_V: float):
@@ -161,8 +171,7 @@ def hmg_log_current(v_V, mu_V, i0_A: float, sigma_V: float, alpha_V: float):
         The card's ``I0`` (A) and widths (V).
     """
     if not (i0_A > 0 and sigma_V > 0 and alpha_V >= 0):
-        raise DeviceInputError(f"need I0 > 0, sigma > 0, alpha >= 0; got {i0_A}, {sigma_V}, {alpha_V}",
-                               field="i0_A")
+        raise DeviceInputError(f"need I0 > 0, sigma > 0, alpha >= 0; got {i0_A}, {sigma_V}, {alpha_V}", field="i0_A")
     return np.log(i0_A) + log_hmg(v_V, mu_V, sigma_V, alpha_V)
 
 
@@ -172,7 +181,15 @@ def hmg_log_current_nb(v_V, mu_V, ln_i0, sigma_V, alpha_V):
     n = v_V.shape[0]
     out = np.empty(n)
     for k in prange(n):
-        out[k] = ln_i0 + log_hmg3_nb(v_V[k, 0] - mu_V[k, 0], v_V[k, 1] - mu_V[k, 1],
-                                     v_V[k, 2] - mu_V[k, 2], sigma_V, sigma_V, sigma_V,
-                                     alpha_V, alpha_V, alpha_V)
+        out[k] = ln_i0 + log_hmg3_nb(
+            v_V[k, 0] - mu_V[k, 0],
+            v_V[k, 1] - mu_V[k, 1],
+            v_V[k, 2] - mu_V[k, 2],
+            sigma_V,
+            sigma_V,
+            sigma_V,
+            alpha_V,
+            alpha_V,
+            alpha_V,
+        )
     return out

@@ -71,8 +71,9 @@ def corner_section(pdk: str, corner: str) -> str:
     try:
         return info.corners[str(corner).lower()]
     except KeyError:
-        raise DeviceInputError(f"unknown corner {corner!r} for {info.name}; expected one of "
-                       f"{', '.join(info.corners)}", field="corner") from None
+        raise DeviceInputError(
+            f"unknown corner {corner!r} for {info.name}; expected one of {', '.join(info.corners)}", field="corner"
+        ) from None
 
 
 def model_library_path(pdk: str = "freepdk45", override: str | os.PathLike | None = None) -> Path:
@@ -97,8 +98,7 @@ def model_library_path(pdk: str = "freepdk45", override: str | os.PathLike | Non
     if override:
         path = Path(override)
         if not path.is_file():
-            raise ModelFileNotFound(f"SPICE model library {str(path)!r} (given for {info.name}) "
-                                    "does not exist")
+            raise ModelFileNotFound(f"SPICE model library {str(path)!r} (given for {info.name}) does not exist")
         return path.resolve()
     candidates: list[Path] = []
     try:
@@ -120,6 +120,8 @@ def model_library_path(pdk: str = "freepdk45", override: str | os.PathLike | Non
         if c.is_file():
             return c.resolve()
     looked = ", ".join(str(c) for c in candidates) or "nowhere (package not installed)"
-    raise ModelFileNotFound(f"SPICE model library {info.library_file!r} of {info.name} not found "
-                            f"(looked in {looked}); install it with "
-                            f"'pip install {info.distribution}' or set CIMLOC_PDK_MODEL")
+    raise ModelFileNotFound(
+        f"SPICE model library {info.library_file!r} of {info.name} not found "
+        f"(looked in {looked}); install it with "
+        f"'pip install {info.distribution}' or set CIMLOC_PDK_MODEL"
+    )

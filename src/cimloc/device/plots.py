@@ -18,8 +18,13 @@ from cimloc.maps.hmg import log_gaussian_like
 __all__ = ["draw_figures", "FIGURES"]
 
 #: File names of the figures, in the order they are drawn.
-FIGURES = ("fig3b_sweep_1d.png", "fig3c_programming.png", "fig3d_contour.png", "fig3e_surface.png",
-           "fig12a_transient.png")
+FIGURES = (
+    "fig3b_sweep_1d.png",
+    "fig3c_programming.png",
+    "fig3d_contour.png",
+    "fig3e_surface.png",
+    "fig12a_transient.png",
+)
 
 
 def _plt():
@@ -50,8 +55,12 @@ def _fig3b(card: DeviceCard, plt):
         ax2.semilogy(v, i, color=col, label=f"$V_{a}$ (ngspice)")
         ax2.semilogy(v, model, "--", color=col, lw=1, label=f"eq. 10 fit ({f['rms_log10']:.3f} dec)")
     ax1.set(xlabel="gate voltage (V)", ylabel="$I_{INV}$ (normalized)", title="(b) linear")
-    ax2.set(xlabel="gate voltage (V)", ylabel="$I_{INV}$ (A)", title="(b) log domain",
-            ylim=(np.asarray(c["i_X_A"]).max() * 1e-5, np.asarray(c["i_X_A"]).max() * 3))
+    ax2.set(
+        xlabel="gate voltage (V)",
+        ylabel="$I_{INV}$ (A)",
+        title="(b) log domain",
+        ylim=(np.asarray(c["i_X_A"]).max() * 1e-5, np.asarray(c["i_X_A"]).max() * 3),
+    )
     ax1.legend(fontsize=8)
     ax2.legend(fontsize=7)
     fig.suptitle(f"{card.pdk} {card.corner}, VDD = {card.vdd_V:g} V, others at {c['fixed_V']:g} V")
@@ -70,8 +79,7 @@ def _fig3c(card: DeviceCard, plt):
     ax1.legend(fontsize=8)
     d = np.asarray(c["d_V"])
     ax2.plot(d, c["mu_V"], "o-", label="ngspice")
-    ax2.plot(d, card.fits["peaks_1d"]["X"]["mu_V"] + card.dmu_dD * d, "k--", lw=1,
-             label=f"slope {card.dmu_dD:.3f} V/V")
+    ax2.plot(d, card.fits["peaks_1d"]["X"]["mu_V"] + card.dmu_dD * d, "k--", lw=1, label=f"slope {card.dmu_dD:.3f} V/V")
     ax2.set(xlabel="$\\Delta V_{TH}$ = D (V)", ylabel="peak position $\\mu$ (V)", title="(c) $\\mu$(D)")
     ax2.legend(fontsize=8)
     fig.tight_layout()
@@ -94,8 +102,11 @@ def _fig3d(card: DeviceCard, plt):
     cs = ax.contour(gx, gy, i, levels=levels, colors="C0")
     ax.contour(gx, gy, model, levels=levels, colors="C3", linestyles="--")
     ax.clabel(cs, fmt=lambda x: f"{x / i.max():.2f}", fontsize=7)
-    ax.set(xlabel="$V_X$ (V)", ylabel="$V_Y$ (V)",
-           title=f"(d) ngspice (solid) vs HMG eq. 11 (dashed), $V_Z$ = {card.curves['dc_2d']['vz_V']:g} V")
+    ax.set(
+        xlabel="$V_X$ (V)",
+        ylabel="$V_Y$ (V)",
+        title=f"(d) ngspice (solid) vs HMG eq. 11 (dashed), $V_Z$ = {card.curves['dc_2d']['vz_V']:g} V",
+    )
     ax.title.set_fontsize(9)
     fig.tight_layout()
     return fig
@@ -118,11 +129,20 @@ def _fig12a(card: DeviceCard, plt):
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.semilogy(t, np.maximum(i, 1e-12), label="$I_{LL}$ (one column)")
     ax.axhline(c["i_final_A"], color="k", lw=0.8, ls=":")
-    ax.axvspan(c["t_step_ns"], c["t_step_ns"] + c["settle_ns"], color="C1", alpha=0.2,
-               label=f"settling to 1 %: {c['settle_ns']:.2f} ns")
-    ax.set(xlabel="time (ns)", ylabel="current (A)", ylim=(1e-10, 3 * np.max(i)),
-           title=f"(12a) step 0 V -> {card.meta['settle']['step_V'][1]:g} V on V_X = V_Y = V_Z, "
-                 f"C_load = {card.c_load_F * 1e15:g} fF")
+    ax.axvspan(
+        c["t_step_ns"],
+        c["t_step_ns"] + c["settle_ns"],
+        color="C1",
+        alpha=0.2,
+        label=f"settling to 1 %: {c['settle_ns']:.2f} ns",
+    )
+    ax.set(
+        xlabel="time (ns)",
+        ylabel="current (A)",
+        ylim=(1e-10, 3 * np.max(i)),
+        title=f"(12a) step 0 V -> {card.meta['settle']['step_V'][1]:g} V on V_X = V_Y = V_Z, "
+        f"C_load = {card.c_load_F * 1e15:g} fF",
+    )
     ax.title.set_fontsize(9)
     ax.legend(fontsize=8)
     fig.tight_layout()

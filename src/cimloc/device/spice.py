@@ -24,24 +24,35 @@ import re
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
-from cimloc.device.errors import (DeviceInputError, ModelFileNotFound, NgspiceNotFound,
-                                  SpiceError)
+from cimloc.device.errors import DeviceInputError, ModelFileNotFound, NgspiceNotFound, SpiceError
 from cimloc.device.pdk import corner_section, model_library_path, pdk_info
 
-__all__ = ["SpiceError", "NgspiceNotFound", "ModelFileNotFound", "TRANSISTORS", "INPUTS",
-           "InverterSpec", "SpiceDeck", "inverter_netlist", "run_ngspice", "ngspice_version",
-           "ngspice_executable", "spice_number"]
+__all__ = [
+    "SpiceError",
+    "NgspiceNotFound",
+    "ModelFileNotFound",
+    "TRANSISTORS",
+    "INPUTS",
+    "InverterSpec",
+    "SpiceDeck",
+    "inverter_netlist",
+    "run_ngspice",
+    "ngspice_version",
+    "ngspice_executable",
+    "spice_number",
+]
 
 #: Transistor order of every per-transistor array (``delvto``, sensitivities).
 TRANSISTORS: tuple[str, ...] = ("MN_X", "MN_Y", "MN_Z", "MP_X", "MP_Y", "MP_Z")
 #: The three inputs, in the order of every per-input array.
 INPUTS: tuple[str, ...] = ("X", "Y", "Z")
+
 
 @dataclass(frozen=True)
 class InverterSpec:
@@ -82,8 +93,11 @@ class InverterSpec:
     def __post_init__(self):
         d = np.asarray(self.delvto, dtype=float)
         if d.shape != (6,) or not np.all(np.isfinite(d)):
-            raise DeviceInputError(f"expected 6 finite threshold shifts (V) ordered {list(TRANSISTORS)}, "
-                                   f"got {np.asarray(self.delvto).tolist()!r}", field="delvto")
+            raise DeviceInputError(
+                f"expected 6 finite threshold shifts (V) ordered {list(TRANSISTORS)}, "
+                f"got {np.asarray(self.delvto).tolist()!r}",
+                field="delvto",
+            )
         object.__setattr__(self, "delvto", tuple(float(x) for x in d))
         for name in ("vdd_V", "w_m", "l_m"):
             v = float(getattr(self, name))
@@ -98,7 +112,7 @@ class InverterSpec:
         object.__setattr__(self, "pdk", str(self.pdk).lower())
         corner_section(self.pdk, self.corner)  # validates both
 
-    def with_delvto(self, delvto) -> "InverterSpec":
+    def with_delvto(self, delvto) -> InverterSpec:
         """A copy with other threshold shifts."""
         return _replace(self, delvto=tuple(np.asarray(delvto, dtype=float)))
 
@@ -109,8 +123,7 @@ class InverterSpec:
         """
         d = np.asarray(d_V, dtype=float)
         if d.shape != (3,):
-            raise DeviceInputError(f"expected 3 programming shifts (X, Y, Z), got shape {d.shape}",
-                                   field="d_V")
+            raise DeviceInputError(f"expected 3 programming shifts (X, Y, Z), got shape {d.shape}", field="d_V")
         return np.asarray(self.delvto) + np.concatenate([d, d])
 
 
@@ -125,8 +138,13 @@ def spice_number(x: float) -> str:
     return f"{float(x):.10g}"
 
 
-def inverter_netlist(spec: InverterSpec, control: Sequence[str], sources: dict[str, str] | None = None,
-                     delvtos=None, title: str = "cimloc three-input floating-gate inverter") -> str:
+def inverter_netlist(
+    spec: InverterSpec,
+    control: Sequence[str],
+    sources: dict[str, str] | None = None,
+    delvtos=None,
+    title: str = "cimloc three-input floating-gate inverter",
+) -> str:
     """The netlist of the Fig. 3a inverter (one or more copies) with a ``.control`` block.
 
     Copies share the three input sources and differ only in their threshold shifts; copy
@@ -160,8 +178,12 @@ def inverter_netlist(spec: InverterSpec, control: Sequence[str], sources: dict[s
     src = {a: f"dc {half}" for a in INPUTS}
     src.update(sources or {})
     w, l = spice_number(spec.w_m), spice_number(spec.l_m)
-    lines = [f"* {title}", f'.lib "{lib}" {section}', f".temp {spice_number(spec.temp_C)}",
-             *(f"V{a} {a.lower()} 0 {src[a]}" for a in INPUTS)]
+    lines = [
+        f"* {title}",
+        f'.lib "{lib}" {section}',
+        f".temp {spice_number(spec.temp_C)}",
+        *(f"V{a} {a.lower()} 0 {src[a]}" for a in INPUTS),
+    ]
     for k, d in enumerate(copies):
         dv = {t: spice_number(x) for t, x in zip(TRANSISTORS, d)}
         lines += [
@@ -178,8 +200,16 @@ def inverter_netlist(spec: InverterSpec, control: Sequence[str], sources: dict[s
         if spec.c_load_F > 0:
             lines.append(f"CL_{k} out_{k} 0 {spice_number(spec.c_load_F)}")
     # Gear integration: trapezoidal integration rings on the stiff output node.
-    lines += [".options method=gear", ".control", "set wr_singlescale", "set wr_vecnames",
-              *control, "quit", ".endc", ".end"]
+    lines += [
+        ".options method=gear",
+        ".control",
+        "set wr_singlescale",
+        "set wr_vecnames",
+        *control,
+        "quit",
+        ".endc",
+        ".end",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -188,8 +218,9 @@ def _copies(spec: InverterSpec, delvtos) -> np.ndarray:
         return np.asarray(spec.delvto, dtype=float)[None]
     d = np.atleast_2d(np.asarray(delvtos, dtype=float))
     if d.ndim != 2 or d.shape[1] != 6 or len(d) == 0 or not np.all(np.isfinite(d)):
-        raise DeviceInputError(f"expected a (k, 6) array of finite threshold shifts (V), got shape "
-                               f"{np.shape(delvtos)}", field="delvtos")
+        raise DeviceInputError(
+            f"expected a (k, 6) array of finite threshold shifts (V), got shape {np.shape(delvtos)}", field="delvtos"
+        )
     return d
 
 
@@ -241,7 +272,7 @@ class SpiceDeck:
         files = []
         for j in range(0, len(vectors), _VECTORS_PER_FILE):
             f = f"{name}_{j // _VECTORS_PER_FILE:03d}"
-            self.commands.append(f"wrdata {f}.txt {' '.join(vectors[j:j + _VECTORS_PER_FILE])}")
+            self.commands.append(f"wrdata {f}.txt {' '.join(vectors[j : j + _VECTORS_PER_FILE])}")
             files.append(f)
         self.outputs[name] = (files, n_current)
         return name
@@ -259,18 +290,27 @@ class SpiceDeck:
             raise DeviceInputError(f"expected 3 input voltages, got shape {v.shape}", field="v_V")
         self.commands += [f"alter v{a.lower()} dc={spice_number(x)}" for a, x in zip(INPUTS, v)]
 
-    def dc(self, inp: str, start_V: float, stop_V: float, step_V: float,
-           inp2: str | None = None, start2_V: float = 0.0, stop2_V: float = 0.0,
-           step2_V: float = 1.0) -> str:
+    def dc(
+        self,
+        inp: str,
+        start_V: float,
+        stop_V: float,
+        step_V: float,
+        inp2: str | None = None,
+        start2_V: float = 0.0,
+        stop2_V: float = 0.0,
+        step2_V: float = 1.0,
+    ) -> str:
         """DC sweep of input ``inp`` (outer sweep ``inp2`` optional); table ``[v, I_0 .. I_k-1]``.
 
         With two sweeps the rows run over ``inp`` fastest.
         """
-        cmd = f"dc v{_check_input(inp).lower()} {spice_number(start_V)} {spice_number(stop_V)} " \
-              f"{spice_number(step_V)}"
+        cmd = f"dc v{_check_input(inp).lower()} {spice_number(start_V)} {spice_number(stop_V)} {spice_number(step_V)}"
         if inp2 is not None:
-            cmd += f" v{_check_input(inp2).lower()} {spice_number(start2_V)} {spice_number(stop2_V)} " \
-                   f"{spice_number(step2_V)}"
+            cmd += (
+                f" v{_check_input(inp2).lower()} {spice_number(start2_V)} {spice_number(stop2_V)} "
+                f"{spice_number(step2_V)}"
+            )
         self.commands.append(cmd)
         return self._write("dc", self._currents(), self.n_copies)
 
@@ -303,7 +343,7 @@ class SpiceDeck:
                 raise SpiceError(f"ngspice tables of {name!r} have different lengths {sorted(rows)}")
             table = np.hstack([parts[0][:, :1]] + [p[:, 1:] for p in parts])
             # ngspice's branch current flows into the source's + node: negate for VDD's output.
-            table[:, 1:1 + n_current] *= -1.0
+            table[:, 1 : 1 + n_current] *= -1.0
             tables[name] = table
         return tables
 
@@ -326,17 +366,23 @@ def ngspice_executable(executable: str | os.PathLike | None = None) -> str:
     exe = os.fspath(executable) if executable is not None else os.environ.get("CIMLOC_NGSPICE", "ngspice")
     found = shutil.which(exe)
     if found is None:
-        raise NgspiceNotFound(f"ngspice executable {exe!r} not found; install it (Debian/Ubuntu: "
-                              "'apt-get install ngspice', or 'make sysdeps') or set CIMLOC_NGSPICE")
+        raise NgspiceNotFound(
+            f"ngspice executable {exe!r} not found; install it (Debian/Ubuntu: "
+            "'apt-get install ngspice', or 'make sysdeps') or set CIMLOC_NGSPICE"
+        )
     return found
 
 
-_ERROR_LINE = re.compile(r"^\s*(error\b.*|.*\berror:.*|.*simulation interrupted.*|.*timestep too small.*"
-                         r"|.*singular matrix.*|.*no such (device|vector).*)$", re.IGNORECASE)
+_ERROR_LINE = re.compile(
+    r"^\s*(error\b.*|.*\berror:.*|.*simulation interrupted.*|.*timestep too small.*"
+    r"|.*singular matrix.*|.*no such (device|vector).*)$",
+    re.IGNORECASE,
+)
 
 
-def run_ngspice(netlist: str, timeout_s: float = 120.0, outputs: Sequence[str] = (),
-                executable: str | os.PathLike | None = None) -> dict[str, np.ndarray]:
+def run_ngspice(
+    netlist: str, timeout_s: float = 120.0, outputs: Sequence[str] = (), executable: str | os.PathLike | None = None
+) -> dict[str, np.ndarray]:
     """Run ``netlist`` with ``ngspice -b`` in a temporary folder and read its ``wrdata`` tables.
 
     Parameters
@@ -368,8 +414,14 @@ def run_ngspice(netlist: str, timeout_s: float = 120.0, outputs: Sequence[str] =
         tmp_path = Path(tmp)
         (tmp_path / "circuit.cir").write_text(netlist)
         try:
-            proc = subprocess.run([exe, "-b", "circuit.cir"], cwd=tmp_path, capture_output=True,
-                                  text=True, timeout=timeout_s, env=_ngspice_env())
+            proc = subprocess.run(
+                [exe, "-b", "circuit.cir"],
+                cwd=tmp_path,
+                capture_output=True,
+                text=True,
+                timeout=timeout_s,
+                env=_ngspice_env(),
+            )
         except subprocess.TimeoutExpired:
             raise SpiceError(f"ngspice did not finish within {timeout_s:g} s") from None
         except OSError as exc:
@@ -391,7 +443,7 @@ def _error_lines(log: str) -> list[str]:
     keep: list[str] = []
     for k, ln in enumerate(lines):
         if _ERROR_LINE.match(ln) or ln.lower().startswith("warning, can't find model"):
-            for x in lines[k:k + 3]:
+            for x in lines[k : k + 3]:
                 if x and x not in keep:
                     keep.append(x)
     return keep
@@ -407,8 +459,7 @@ def _ngspice_env() -> dict:
 
 def _read_wrdata(path: Path, log: str) -> np.ndarray:
     if not path.is_file():
-        raise SpiceError(f"ngspice wrote no table {path.name!r}; its output ended with: "
-                         f"{log.strip()[-400:]}")
+        raise SpiceError(f"ngspice wrote no table {path.name!r}; its output ended with: {log.strip()[-400:]}")
     try:
         data = np.loadtxt(path, skiprows=1, ndmin=2)
     except ValueError as exc:

@@ -19,17 +19,52 @@ from cimloc.localize.initialization import FreeSpace, global_particles, local_pa
 from cimloc.localize.metrics import ate_rmse, convergence_frame, trajectory_metrics
 from cimloc.localize.motion import NoisyOdometry, RandomWalk
 from cimloc.localize.particles import ParticleSet
-from cimloc.localize.resampling import (RESAMPLERS, effective_sample_size, get_resampler,
-                                        kld_particle_count, kld_resample, multinomial, residual,
-                                        stratified, systematic)
+from cimloc.localize.resampling import (
+    RESAMPLERS,
+    effective_sample_size,
+    get_resampler,
+    kld_particle_count,
+    kld_resample,
+    multinomial,
+    residual,
+    stratified,
+    systematic,
+)
 from cimloc.localize.run import LocalizationRun, RunSettings, localize_sequence, write_run
 from cimloc.localize.weighting import bayesian_weights, inverse_model_score_weights
 
-__all__ = ["RESAMPLERS", "effective_sample_size", "get_resampler", "kld_particle_count",
-           "kld_resample", "multinomial", "residual", "stratified", "systematic",
-           "bayesian_weights", "inverse_model_score_weights",
-           "CimLikelihood", "LikelihoodBackend", "MapLikelihood", "RobustLikelihood", "PoseEstimate",
-           "estimate_pose", "FilterConfig", "ParticleFilter", "FreeSpace", "global_particles",
-           "local_particles", "simulate_imu_gravity", "ate_rmse", "convergence_frame", "trajectory_metrics",
-           "NoisyOdometry", "RandomWalk", "ParticleSet", "LocalizationRun", "RunSettings",
-           "localize_sequence", "write_run"]
+__all__ = [
+    "RESAMPLERS",
+    "effective_sample_size",
+    "get_resampler",
+    "kld_particle_count",
+    "kld_resample",
+    "multinomial",
+    "residual",
+    "stratified",
+    "systematic",
+    "bayesian_weights",
+    "inverse_model_score_weights",
+    "CimLikelihood",
+    "LikelihoodBackend",
+    "MapLikelihood",
+    "RobustLikelihood",
+    "PoseEstimate",
+    "estimate_pose",
+    "FilterConfig",
+    "ParticleFilter",
+    "FreeSpace",
+    "global_particles",
+    "local_particles",
+    "simulate_imu_gravity",
+    "ate_rmse",
+    "convergence_frame",
+    "trajectory_metrics",
+    "NoisyOdometry",
+    "RandomWalk",
+    "ParticleSet",
+    "LocalizationRun",
+    "RunSettings",
+    "localize_sequence",
+    "write_run",
+]

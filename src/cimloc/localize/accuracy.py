@@ -29,8 +29,6 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from cimloc.localize.filter import FilterConfig
 from cimloc.localize.initialization import FreeSpace
 from cimloc.localize.pipeline import build_backend, fit_map
@@ -40,15 +38,22 @@ from cimloc.localize.run import RunSettings, localize_sequence
 SCENE03_GRAVITY = (0.0, 1.0, 0.0)
 
 
-def scene03_sequence(data_dir: str | Path | None = None, *, scale: float = 0.25, frames: int | None = None,
-                     noise_seed: int = 0):
+def scene03_sequence(
+    data_dir: str | Path | None = None, *, scale: float = 0.25, frames: int | None = None, noise_seed: int = 0
+):
     """Scene 03 rendered along its trajectory with Kinect noise, and its cloud.
 
     Returns ``(sequence, cloud)``; the camera is the RGB-D Scenes v2 Kinect scaled by
     ``scale`` (0.25: 160x120).
     """
-    from cimloc.datasets import (RenderedSequence, SurfelSplatter, frame_timestamps, kinect_noise,
-                                 read_point_cloud, read_rgbd_scenes_poses)
+    from cimloc.datasets import (
+        RenderedSequence,
+        SurfelSplatter,
+        frame_timestamps,
+        kinect_noise,
+        read_point_cloud,
+        read_rgbd_scenes_poses,
+    )
     from cimloc.geometry import PinholeCamera
     from cimloc.paths import shared_data_dir
 
@@ -63,10 +68,22 @@ def scene03_sequence(data_dir: str | Path | None = None, *, scale: float = 0.25,
     return seq, cloud
 
 
-def scene03_run(model, backend: str, *, mode: str = "local", seed: int = 0, n_particles: int | None = None,
-                n_pixels: int = 256, frames: int | None = None, sequence=None, vth_sigma_mV: float = 0.0,
-                weighting: str = "bayesian", out_dir: str | Path | None = None,
-                columns_per_component: int | None = None, **config_changes) -> dict:
+def scene03_run(
+    model,
+    backend: str,
+    *,
+    mode: str = "local",
+    seed: int = 0,
+    n_particles: int | None = None,
+    n_pixels: int = 256,
+    frames: int | None = None,
+    sequence=None,
+    vth_sigma_mV: float = 0.0,
+    weighting: str = "bayesian",
+    out_dir: str | Path | None = None,
+    columns_per_component: int | None = None,
+    **config_changes,
+) -> dict:
     """One localization run on scene 03; returns the metrics (and writes the run's files to ``out_dir``).
 
     ``model`` is the fitted map (an HMGM for ``hmgm``/``cim``, a GMM for ``gmm``); ``cim``
@@ -82,14 +99,30 @@ def scene03_run(model, backend: str, *, mode: str = "local", seed: int = 0, n_pa
         columns = int(columns_per_component) * int(model.n_components)
     be = build_backend(backend, model, vth_sigma_mV=vth_sigma_mV, seed=seed, columns=columns)
     K = n_particles or (100 if mode == "local" else 20000)
-    cfg = FilterConfig(n_pixels=n_pixels, weighting=weighting) if mode == "local" else FilterConfig.for_global(K, n_pixels)
+    cfg = (
+        FilterConfig(n_pixels=n_pixels, weighting=weighting)
+        if mode == "local"
+        else FilterConfig.for_global(K, n_pixels)
+    )
     if config_changes:
         cfg = replace(cfg, **config_changes)
     free = FreeSpace(model.bounds_, model.means_)
-    run = localize_sequence(seq, be, settings=RunSettings(mode=mode, n_particles=K, gravity_world=SCENE03_GRAVITY),
-                            config=cfg, seed=seed, free_space=free, frames=frames, desc=f"scene 03 {backend} {mode}")
-    extra = {"scene": "rgbd-scenes-v2/03", "cim_mode": getattr(be, "cim_mode", None), "vth_sigma_mV": vth_sigma_mV,
-             "cim_columns": getattr(getattr(be, "array", None), "n_columns", None)}
+    run = localize_sequence(
+        seq,
+        be,
+        settings=RunSettings(mode=mode, n_particles=K, gravity_world=SCENE03_GRAVITY),
+        config=cfg,
+        seed=seed,
+        free_space=free,
+        frames=frames,
+        desc=f"scene 03 {backend} {mode}",
+    )
+    extra = {
+        "scene": "rgbd-scenes-v2/03",
+        "cim_mode": getattr(be, "cim_mode", None),
+        "vth_sigma_mV": vth_sigma_mV,
+        "cim_columns": getattr(getattr(be, "array", None), "n_columns", None),
+    }
     if out_dir is not None:
         return write_run(run, out_dir, metrics_extra=extra, title=f"scene 03, {backend}, {mode}")
     m = run.metrics()
@@ -97,15 +130,21 @@ def scene03_run(model, backend: str, *, mode: str = "local", seed: int = 0, n_pa
     return m
 
 
-def scene03_map(model: str = "hmgm", cim_mode: str = "paper", n_components: int = 512, seed: int = 0,
-                data_dir: str | Path | None = None):
+def scene03_map(
+    model: str = "hmgm",
+    cim_mode: str = "paper",
+    n_components: int = 512,
+    seed: int = 0,
+    data_dir: str | Path | None = None,
+):
     """The map of scene 03 fitted on its cloud (the mapping phase of the study)."""
     from cimloc.datasets import read_point_cloud
     from cimloc.paths import shared_data_dir
 
     d = Path(data_dir) if data_dir is not None else shared_data_dir() / "rgbd-scenes-v2"
-    return fit_map(read_point_cloud(d / "03_ascii.ply").points, model, n_components=n_components,
-                   cim_mode=cim_mode, seed=seed)
+    return fit_map(
+        read_point_cloud(d / "03_ascii.ply").points, model, n_components=n_components, cim_mode=cim_mode, seed=seed
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,8 +167,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--particles", type=int, default=None)
     ap.add_argument("--components", type=int, default=512)
     ap.add_argument("--runs", default="gmm,hmgm,cim-paper,cim-banked")
-    ap.add_argument("--columns-per-component", type=int, default=None,
-                    help="cim runs: columns per map component (default: the pipeline's budget)")
+    ap.add_argument(
+        "--columns-per-component",
+        type=int,
+        default=None,
+        help="cim runs: columns per map component (default: the pipeline's budget)",
+    )
     a = ap.parse_args(argv)
     summary_path = a.out / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
@@ -146,12 +189,30 @@ def main(argv: list[str] | None = None) -> int:
         for name in a.runs.split(","):
             backend, _, cim_mode = name.partition("-")
             model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "paper")
-            m = scene03_run(model, backend, mode="local", sequence=seq, frames=a.frames, n_particles=a.particles,
-                            vth_sigma_mV=20.0 if backend == "cim" else 0.0, out_dir=a.out / f"local-{name}",
-                            columns_per_component=a.columns_per_component)
-            summary[f"local-{name}"] = {k: m.get(k) for k in ("ate_rmse_m", "mean_position_error_m",
-                                                             "max_position_error_m", "mean_rotation_error_deg",
-                                                             "ms_per_frame", "chip", "cim_mode", "cim_columns")}
+            m = scene03_run(
+                model,
+                backend,
+                mode="local",
+                sequence=seq,
+                frames=a.frames,
+                n_particles=a.particles,
+                vth_sigma_mV=20.0 if backend == "cim" else 0.0,
+                out_dir=a.out / f"local-{name}",
+                columns_per_component=a.columns_per_component,
+            )
+            summary[f"local-{name}"] = {
+                k: m.get(k)
+                for k in (
+                    "ate_rmse_m",
+                    "mean_position_error_m",
+                    "max_position_error_m",
+                    "mean_rotation_error_deg",
+                    "ms_per_frame",
+                    "chip",
+                    "cim_mode",
+                    "cim_columns",
+                )
+            }
             write_json(summary_path, summary)
             print(name, summary[f"local-{name}"], flush=True)
     else:
@@ -161,12 +222,29 @@ def main(argv: list[str] | None = None) -> int:
             backend, _, cim_mode = name.partition("-")
             model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "paper")
             for seed in range(a.seeds):
-                m = scene03_run(model, backend, mode="global", sequence=seq, frames=frames, seed=seed,
-                                n_particles=a.particles, vth_sigma_mV=20.0 if backend == "cim" else 0.0,
-                                columns_per_component=a.columns_per_component)
-                summary[f"global-{name}-{seed}"] = {k: m.get(k) for k in (
-                    "converged_frame", "ate_rmse_converged_m", "particles_first", "particles_last",
-                    "ms_per_frame", "chip", "cim_mode")}
+                m = scene03_run(
+                    model,
+                    backend,
+                    mode="global",
+                    sequence=seq,
+                    frames=frames,
+                    seed=seed,
+                    n_particles=a.particles,
+                    vth_sigma_mV=20.0 if backend == "cim" else 0.0,
+                    columns_per_component=a.columns_per_component,
+                )
+                summary[f"global-{name}-{seed}"] = {
+                    k: m.get(k)
+                    for k in (
+                        "converged_frame",
+                        "ate_rmse_converged_m",
+                        "particles_first",
+                        "particles_last",
+                        "ms_per_frame",
+                        "chip",
+                        "cim_mode",
+                    )
+                }
                 write_json(summary_path, summary)
                 print(name, seed, summary[f"global-{name}-{seed}"], flush=True)
     return 0

@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-
 from numba import njit, prange
 
 from cimloc.errors import InputError
@@ -192,8 +191,7 @@ class CimLikelihood:
         from cimloc.cim.energy import estimate_energy
 
         if self._activity is None:
-            raise BackendError("no frame has been evaluated yet; the array's activity is unknown",
-                               field="chip_report")
+            raise BackendError("no frame has been evaluated yet; the array's activity is unknown", field="chip_report")
         key = (int(n_particles), int(n_pixels))
         if key not in self._reports:
             self._reports[key] = estimate_energy(self.array.config, self.array.card, self._activity, *key)
@@ -202,13 +200,17 @@ class CimLikelihood:
     def chip_report(self, n_particles: int, n_pixels: int) -> dict:
         """Frame time (s), power (W) and energy (J) of the emulated chip for one frame."""
         r = self.energy_report(n_particles, n_pixels)
-        return {"frame_time_s": float(r.frame_time_s), "power_W": float(r.total_power_W),
-                "energy_J": float(r.total_energy_J), "particles": int(n_particles), "pixels": int(n_pixels),
-                "cim_mode": self.cim_mode}
+        return {
+            "frame_time_s": float(r.frame_time_s),
+            "power_W": float(r.total_power_W),
+            "energy_J": float(r.total_energy_J),
+            "particles": int(n_particles),
+            "pixels": int(n_pixels),
+            "cim_mode": self.cim_mode,
+        }
 
 
-def robust_pixel_log_likelihood(ll_pixels: np.ndarray, outlier_fraction: float,
-                                volume_m3: float) -> np.ndarray:
+def robust_pixel_log_likelihood(ll_pixels: np.ndarray, outlier_fraction: float, volume_m3: float) -> np.ndarray:
     """Per-pixel log of ``(1 - eps) p(x) + eps / V``: the map mixed with a uniform density.
 
     A pixel on a person walking through the room is explained by the uniform part instead
@@ -232,11 +234,13 @@ class RobustLikelihood:
 
     def __init__(self, base: Any, outlier_fraction: float = 0.1, volume_m3: float = 100.0):
         if not hasattr(base, "log_likelihood_pixels"):
-            raise BackendError(f"backend {getattr(base, 'name', base)!r} has no per-pixel likelihood; the "
-                               "outlier-robust mixture needs one", field="robust")
+            raise BackendError(
+                f"backend {getattr(base, 'name', base)!r} has no per-pixel likelihood; the "
+                "outlier-robust mixture needs one",
+                field="robust",
+            )
         if not 0.0 < outlier_fraction < 1.0:
-            raise BackendError(f"outlier_fraction = {outlier_fraction!r}; expected in (0, 1)",
-                               field="outlier_fraction")
+            raise BackendError(f"outlier_fraction = {outlier_fraction!r}; expected in (0, 1)", field="outlier_fraction")
         if not (np.isfinite(volume_m3) and volume_m3 > 0):
             raise BackendError(f"volume_m3 = {volume_m3!r}; expected > 0", field="volume_m3")
         self.base = base
@@ -246,8 +250,9 @@ class RobustLikelihood:
         self.volume_m3 = float(volume_m3)
 
     def log_likelihood_pixels(self, points_world: np.ndarray) -> np.ndarray:
-        return robust_pixel_log_likelihood(self.base.log_likelihood_pixels(points_world),
-                                           self.outlier_fraction, self.volume_m3)
+        return robust_pixel_log_likelihood(
+            self.base.log_likelihood_pixels(points_world), self.outlier_fraction, self.volume_m3
+        )
 
     def log_likelihood(self, points_world: np.ndarray) -> np.ndarray:
         return self.log_likelihood_pixels(points_world).sum(axis=1)

@@ -15,7 +15,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
 from numba import njit
 
 from cimloc.geometry import pose_from_quat_trans, quat_normalize
@@ -183,5 +182,13 @@ def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:
     best = int(np.argmax(particles.log_weights))
     T_best = pose_from_quat_trans(particles.quaternions[best], particles.positions[best])
     lo, hi = weighted_quantile(states, w, (0.025, 0.975))
-    return PoseEstimate(T_mean=T_mean, T_best=T_best, lower=lo, upper=hi, covariance=cov,
-                        ess=float(1.0 / np.sum(w * w)), n_particles=K, updated=updated)
+    return PoseEstimate(
+        T_mean=T_mean,
+        T_best=T_best,
+        lower=lo,
+        upper=hi,
+        covariance=cov,
+        ess=float(1.0 / np.sum(w * w)),
+        n_particles=K,
+        updated=updated,
+    )

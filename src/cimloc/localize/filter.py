@@ -22,8 +22,8 @@ the report of ``benchmarks/bench_localize.py``), accuracy stops improving betwee
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -127,24 +127,27 @@ class FilterConfig:
         if self.weighting not in WEIGHTINGS:
             raise FilterError(f"weighting = {self.weighting!r}; expected one of {WEIGHTINGS}", field="weighting")
         if not self.independent_pixels > 0:
-            raise FilterError(f"independent_pixels = {self.independent_pixels!r}; expected > 0",
-                              field="independent_pixels")
+            raise FilterError(
+                f"independent_pixels = {self.independent_pixels!r}; expected > 0", field="independent_pixels"
+            )
         get_resampler(self.resampler)
         if not 0 < self.ess_fraction <= 1:
             raise FilterError(f"ess_fraction = {self.ess_fraction!r}; expected in (0, 1]", field="ess_fraction")
         if self.pixel_budget is not None and self.pixel_budget < 1:
             raise FilterError(f"pixel_budget = {self.pixel_budget!r}; expected >= 1", field="pixel_budget")
         if self.min_ess_fraction is not None and not 0 < self.min_ess_fraction <= 1:
-            raise FilterError(f"min_ess_fraction = {self.min_ess_fraction!r}; expected in (0, 1] or None",
-                              field="min_ess_fraction")
+            raise FilterError(
+                f"min_ess_fraction = {self.min_ess_fraction!r}; expected in (0, 1] or None", field="min_ess_fraction"
+            )
         if not (np.isfinite(self.roughening) and self.roughening >= 0):
             raise FilterError(f"roughening = {self.roughening!r}; expected >= 0", field="roughening")
         if not 1 <= self.kld_n_min <= self.kld_n_max:
-            raise FilterError(f"need 1 <= kld_n_min <= kld_n_max, got {self.kld_n_min}, {self.kld_n_max}",
-                              field="kld_n_min")
+            raise FilterError(
+                f"need 1 <= kld_n_min <= kld_n_max, got {self.kld_n_min}, {self.kld_n_max}", field="kld_n_min"
+            )
 
     @classmethod
-    def for_global(cls, n_particles: int, n_pixels: int = 256, **changes) -> "FilterConfig":
+    def for_global(cls, n_particles: int, n_pixels: int = 256, **changes) -> FilterConfig:
         """Settings of global localization from ``n_particles`` spread over the map.
 
         KLD-adaptive count (at most the initial one, at least 100), a pixel budget of
@@ -153,9 +156,16 @@ class FilterConfig:
         ``n_pixels`` as the set shrinks), adaptive tempering to an ESS of 10 % and
         roughening ``k = 0.2``.
         """
-        kw = dict(n_pixels=n_pixels, kld=True, kld_n_max=int(n_particles), kld_n_min=min(100, int(n_particles)),
-                  pixel_budget=max(16, n_pixels // 8) * int(n_particles), min_pixels=16,
-                  min_ess_fraction=0.1, roughening=0.2)
+        kw = dict(
+            n_pixels=n_pixels,
+            kld=True,
+            kld_n_max=int(n_particles),
+            kld_n_min=min(100, int(n_particles)),
+            pixel_budget=max(16, n_pixels // 8) * int(n_particles),
+            min_pixels=16,
+            min_ess_fraction=0.1,
+            roughening=0.2,
+        )
         kw.update(changes)
         return cls(**kw)
 
@@ -163,8 +173,9 @@ class FilterConfig:
         """Pixels to draw this frame for ``n_particles`` particles (see ``pixel_budget``)."""
         if self.pixel_budget is None:
             return int(self.n_pixels)
-        return int(np.clip(self.pixel_budget // max(n_particles, 1), min(self.min_pixels, self.n_pixels),
-                           self.n_pixels))
+        return int(
+            np.clip(self.pixel_budget // max(n_particles, 1), min(self.min_pixels, self.n_pixels), self.n_pixels)
+        )
 
     def temperature(self, n_pixels: int) -> float:
         """Bayesian temperature for ``n_pixels`` pixels: ``max(1, n_pixels / independent_pixels)``."""
@@ -186,8 +197,9 @@ def draw_pixels(depth_m: np.ndarray, n_pixels: int, rng: np.random.Generator) ->
     return np.divmod(idx, depth_m.shape[1])
 
 
-def frame_points(depth_m: np.ndarray | None, camera: PinholeCamera, n_pixels: int,
-                 rng: np.random.Generator) -> np.ndarray | None:
+def frame_points(
+    depth_m: np.ndarray | None, camera: PinholeCamera, n_pixels: int, rng: np.random.Generator
+) -> np.ndarray | None:
     """Eq. 5 up to the camera frame: ``n_pixels`` random non-zero depth pixels as ``(N, 3)`` float32.
 
     Pixels are drawn by :func:`draw_pixels` and back-projected by
@@ -198,8 +210,7 @@ def frame_points(depth_m: np.ndarray | None, camera: PinholeCamera, n_pixels: in
         return None
     depth = np.asarray(depth_m)
     if depth.shape != camera.shape:
-        raise FilterError(f"depth frame has shape {depth.shape}, the camera expects {camera.shape}",
-                          field="depth_m")
+        raise FilterError(f"depth frame has shape {depth.shape}, the camera expects {camera.shape}", field="depth_m")
     v, u = draw_pixels(depth, n_pixels, rng)
     if v.size == 0:
         return None
@@ -237,10 +248,16 @@ class ParticleFilter:
         Draws fresh particles for recovery (usually the global initializer).
     """
 
-    def __init__(self, backend: LikelihoodBackend, camera: PinholeCamera, *,
-                 motion: MotionModel | None = None, config: FilterConfig | None = None,
-                 rng: np.random.Generator | int | None = 0,
-                 injector: Callable[[int, np.random.Generator], ParticleSet] | None = None):
+    def __init__(
+        self,
+        backend: LikelihoodBackend,
+        camera: PinholeCamera,
+        *,
+        motion: MotionModel | None = None,
+        config: FilterConfig | None = None,
+        rng: np.random.Generator | int | None = 0,
+        injector: Callable[[int, np.random.Generator], ParticleSet] | None = None,
+    ):
         if not hasattr(backend, "log_likelihood"):
             raise FilterError(f"backend {backend!r} has no log_likelihood()", field="backend")
         self.backend = backend
@@ -250,10 +267,10 @@ class ParticleFilter:
         self.rng = np.random.default_rng(rng)
         self.injector = injector
         if self.config.recovery and injector is None:
-            raise FilterError("recovery needs an injector (a function drawing global particles)",
-                              field="recovery")
-        self.monitor = InjectionMonitor(self.config.alpha_slow, self.config.alpha_fast) \
-            if self.config.recovery else None
+            raise FilterError("recovery needs an injector (a function drawing global particles)", field="recovery")
+        self.monitor = (
+            InjectionMonitor(self.config.alpha_slow, self.config.alpha_fast) if self.config.recovery else None
+        )
         self.particles: ParticleSet | None = None
         self.t = 0
         self.info = StepInfo()
@@ -300,8 +317,16 @@ class ParticleFilter:
             return False
         if cfg.kld:
             bins = np.array([cfg.kld_bin_m] * 3 + [cfg.kld_bin_rad] * 3)
-            idx = kld_resample(w, p.states(), self.rng, bin_size=bins, epsilon=cfg.kld_epsilon,
-                               delta=cfg.kld_delta, n_min=cfg.kld_n_min, n_max=cfg.kld_n_max)
+            idx = kld_resample(
+                w,
+                p.states(),
+                self.rng,
+                bin_size=bins,
+                epsilon=cfg.kld_epsilon,
+                delta=cfg.kld_delta,
+                n_min=cfg.kld_n_min,
+                n_max=cfg.kld_n_max,
+            )
         else:
             idx = get_resampler(cfg.resampler)(w, self.rng)
         self.particles = roughen(p.take(idx), cfg.roughening, self.rng)

@@ -55,8 +55,9 @@ def align_vectors_quat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return quat_normalize(np.concatenate([w, xyz], axis=-1))
 
 
-def simulate_imu_gravity(T_wc: np.ndarray, gravity_world: np.ndarray, sigma_rad: float,
-                         rng: np.random.Generator) -> np.ndarray:
+def simulate_imu_gravity(
+    T_wc: np.ndarray, gravity_world: np.ndarray, sigma_rad: float, rng: np.random.Generator
+) -> np.ndarray:
     """What a drone's accelerometer reports at rest: gravity in the camera frame, tilted by noise.
 
     Parameters
@@ -78,8 +79,9 @@ def simulate_imu_gravity(T_wc: np.ndarray, gravity_world: np.ndarray, sigma_rad:
     return quat_to_rotmat(tilt) @ g_c
 
 
-def gravity_aligned_quaternions(n: int, gravity_camera: np.ndarray, gravity_world: np.ndarray,
-                                tilt_sigma_rad: float, rng: np.random.Generator) -> np.ndarray:
+def gravity_aligned_quaternions(
+    n: int, gravity_camera: np.ndarray, gravity_world: np.ndarray, tilt_sigma_rad: float, rng: np.random.Generator
+) -> np.ndarray:
     """Orientations whose roll and pitch agree with a measured gravity, yaw uniform.
 
     Each particle's camera-frame gravity is the measurement tilted by ``N(0, tilt_sigma^2)``
@@ -111,12 +113,13 @@ class FreeSpace:
         camera sees nothing closer than about 0.4 m anyway).
     """
 
-    def __init__(self, bounds: np.ndarray, surface_points: np.ndarray | None = None,
-                 clearance_m: float = 0.25):
+    def __init__(self, bounds: np.ndarray, surface_points: np.ndarray | None = None, clearance_m: float = 0.25):
         b = np.asarray(bounds, dtype=np.float64)
         if b.shape != (2, 3) or not np.isfinite(b).all() or np.any(b[1] <= b[0]):
-            raise InitializationError(f"bounds must be finite [[xmin, ymin, zmin], [xmax, ymax, zmax]] "
-                                      f"with max > min, got {b.tolist()}", field="bounds")
+            raise InitializationError(
+                f"bounds must be finite [[xmin, ymin, zmin], [xmax, ymax, zmax]] with max > min, got {b.tolist()}",
+                field="bounds",
+            )
         if not (np.isfinite(clearance_m) and clearance_m >= 0):
             raise InitializationError(f"clearance_m = {clearance_m!r}; expected >= 0", field="clearance_m")
         self.bounds = b
@@ -152,16 +155,24 @@ class FreeSpace:
             cand = rng.uniform(lo, hi, size=(max(2 * need, 64), 3))
             out = np.concatenate([out, cand[self.contains(cand)]])
         if out.shape[0] < n:
-            raise InitializationError(f"free space too small: {out.shape[0]} of {n} positions found in "
-                                      f"{max_rounds} rounds within bounds {self.bounds.tolist()} at "
-                                      f"clearance {self.clearance_m} m", field="clearance_m")
+            raise InitializationError(
+                f"free space too small: {out.shape[0]} of {n} positions found in "
+                f"{max_rounds} rounds within bounds {self.bounds.tolist()} at "
+                f"clearance {self.clearance_m} m",
+                field="clearance_m",
+            )
         return out[:n]
 
 
-def global_particles(n: int, rng: np.random.Generator, free_space: FreeSpace, *,
-                     gravity_camera: np.ndarray | None = None,
-                     gravity_world: np.ndarray = (0.0, 1.0, 0.0),
-                     tilt_sigma_rad: float = 0.02) -> ParticleSet:
+def global_particles(
+    n: int,
+    rng: np.random.Generator,
+    free_space: FreeSpace,
+    *,
+    gravity_camera: np.ndarray | None = None,
+    gravity_world: np.ndarray = (0.0, 1.0, 0.0),
+    tilt_sigma_rad: float = 0.02,
+) -> ParticleSet:
     """``n`` equally weighted particles uniform over ``free_space``.
 
     With ``gravity_camera`` (the IMU's gravity direction in the camera frame, e.g. from
@@ -177,13 +188,15 @@ def global_particles(n: int, rng: np.random.Generator, free_space: FreeSpace, *,
     if gravity_camera is None:
         q = uniform_quaternions(n, rng)
     else:
-        q = gravity_aligned_quaternions(n, gravity_camera, np.asarray(gravity_world, dtype=np.float64),
-                                        tilt_sigma_rad, rng)
+        q = gravity_aligned_quaternions(
+            n, gravity_camera, np.asarray(gravity_world, dtype=np.float64), tilt_sigma_rad, rng
+        )
     return ParticleSet.uniform(pos, q)
 
 
-def local_particles(n: int, rng: np.random.Generator, T_wc0: np.ndarray, *,
-                    sigma_pos_m: float = 0.03, sigma_rot_rad: float = 0.03) -> ParticleSet:
+def local_particles(
+    n: int, rng: np.random.Generator, T_wc0: np.ndarray, *, sigma_pos_m: float = 0.03, sigma_rot_rad: float = 0.03
+) -> ParticleSet:
     """``n`` particles around the known initial pose ``T_wc0``: ``N(0, sigma^2)`` per axis.
 
     The first particle is ``T_wc0`` itself.  Defaults: 3 cm and 0.03 rad (1.7 deg), the
@@ -204,5 +217,13 @@ def local_particles(n: int, rng: np.random.Generator, T_wc0: np.ndarray, *,
     return ParticleSet.uniform(t0[None, :] + dp, q)
 
 
-__all__ = ["InitializationError", "FreeSpace", "uniform_quaternions", "align_vectors_quat",
-           "simulate_imu_gravity", "gravity_aligned_quaternions", "global_particles", "local_particles"]
+__all__ = [
+    "InitializationError",
+    "FreeSpace",
+    "uniform_quaternions",
+    "align_vectors_quat",
+    "simulate_imu_gravity",
+    "gravity_aligned_quaternions",
+    "global_particles",
+    "local_particles",
+]

@@ -23,8 +23,10 @@ def _check_pair(T_est: np.ndarray, T_gt: np.ndarray) -> tuple[np.ndarray, np.nda
     a = np.asarray(T_est, dtype=np.float64)
     b = np.asarray(T_gt, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 3 or a.shape[1:] != (4, 4) or a.shape[0] == 0:
-        raise MetricsError(f"estimated and ground-truth trajectories must both be (F, 4, 4) with F >= 1, "
-                           f"got {a.shape} and {b.shape}", field="trajectory")
+        raise MetricsError(
+            f"estimated and ground-truth trajectories must both be (F, 4, 4) with F >= 1, got {a.shape} and {b.shape}",
+            field="trajectory",
+        )
     return a, b
 
 
@@ -58,8 +60,9 @@ def convergence_frame(errors_m: np.ndarray, threshold_m: float = CONVERGED_M) ->
     return first if first < e.size else None
 
 
-def trajectory_metrics(T_est: np.ndarray, T_gt: np.ndarray, *, threshold_m: float = CONVERGED_M,
-                       after_convergence: bool = True) -> dict:
+def trajectory_metrics(
+    T_est: np.ndarray, T_gt: np.ndarray, *, threshold_m: float = CONVERGED_M, after_convergence: bool = True
+) -> dict:
     """The accuracy part of ``metrics.json``.
 
     Keys: ``ate_rmse_m``, ``mean_position_error_m``, ``max_position_error_m``,
@@ -72,7 +75,7 @@ def trajectory_metrics(T_est: np.ndarray, T_gt: np.ndarray, *, threshold_m: floa
     conv = convergence_frame(pe, threshold_m)
     out = {
         "frames": int(pe.size),
-        "ate_rmse_m": float(np.sqrt(np.mean(pe ** 2))),
+        "ate_rmse_m": float(np.sqrt(np.mean(pe**2))),
         "mean_position_error_m": float(pe.mean()),
         "max_position_error_m": float(pe.max()),
         "mean_rotation_error_deg": float(re.mean()),
@@ -82,10 +85,13 @@ def trajectory_metrics(T_est: np.ndarray, T_gt: np.ndarray, *, threshold_m: floa
     }
     if after_convergence:
         if conv is None:
-            out.update(ate_rmse_converged_m=None, max_position_error_converged_m=None,
-                       mean_rotation_error_converged_deg=None)
+            out.update(
+                ate_rmse_converged_m=None, max_position_error_converged_m=None, mean_rotation_error_converged_deg=None
+            )
         else:
-            out.update(ate_rmse_converged_m=float(np.sqrt(np.mean(pe[conv:] ** 2))),
-                       max_position_error_converged_m=float(pe[conv:].max()),
-                       mean_rotation_error_converged_deg=float(re[conv:].mean()))
+            out.update(
+                ate_rmse_converged_m=float(np.sqrt(np.mean(pe[conv:] ** 2))),
+                max_position_error_converged_m=float(pe[conv:].max()),
+                mean_rotation_error_converged_deg=float(re[conv:].mean()),
+            )
     return out

@@ -30,8 +30,7 @@ class MotionError(InputError):
 class MotionModel(Protocol):
     """Samples ``x_t ~ P(x_t | u_t, x_{t-1})`` for every particle (eq. 4a)."""
 
-    def predict(self, particles: ParticleSet, rng: np.random.Generator,
-                u: np.ndarray | None = None) -> ParticleSet: ...
+    def predict(self, particles: ParticleSet, rng: np.random.Generator, u: np.ndarray | None = None) -> ParticleSet: ...
 
 
 def _check_positive(**values: float) -> None:
@@ -60,12 +59,12 @@ class RandomWalk:
     def __post_init__(self):
         _check_positive(sigma_pos_m=self.sigma_pos_m, sigma_rot_rad=self.sigma_rot_rad)
 
-    def predict(self, particles: ParticleSet, rng: np.random.Generator,
-                u: np.ndarray | None = None) -> ParticleSet:
+    def predict(self, particles: ParticleSet, rng: np.random.Generator, u: np.ndarray | None = None) -> ParticleSet:
         """Children of ``particles`` one frame later (``u`` is ignored: no control input)."""
         K = len(particles)
-        return particles.perturbed(rng.normal(0.0, self.sigma_pos_m, (K, 3)),
-                                   rng.normal(0.0, self.sigma_rot_rad, (K, 3)))
+        return particles.perturbed(
+            rng.normal(0.0, self.sigma_pos_m, (K, 3)), rng.normal(0.0, self.sigma_rot_rad, (K, 3))
+        )
 
 
 @dataclass(frozen=True)
@@ -91,15 +90,23 @@ class NoisyOdometry:
     floor_rot_rad: float = 0.002
 
     def __post_init__(self):
-        _check_positive(a_tt=self.a_tt, a_tr=self.a_tr, a_rr=self.a_rr, a_rt=self.a_rt,
-                        floor_pos_m=self.floor_pos_m, floor_rot_rad=self.floor_rot_rad)
+        _check_positive(
+            a_tt=self.a_tt,
+            a_tr=self.a_tr,
+            a_rr=self.a_rr,
+            a_rt=self.a_rt,
+            floor_pos_m=self.floor_pos_m,
+            floor_rot_rad=self.floor_rot_rad,
+        )
 
-    def predict(self, particles: ParticleSet, rng: np.random.Generator,
-                u: np.ndarray | None = None) -> ParticleSet:
+    def predict(self, particles: ParticleSet, rng: np.random.Generator, u: np.ndarray | None = None) -> ParticleSet:
         """Apply the odometry increment ``u`` (4, 4) with noise to every particle."""
         if u is None:
-            raise MotionError("noisy odometry needs a control input u (the 4x4 camera motion "
-                              "between frames); use RandomWalk without one", field="u")
+            raise MotionError(
+                "noisy odometry needs a control input u (the 4x4 camera motion "
+                "between frames); use RandomWalk without one",
+                field="u",
+            )
         u = np.asarray(u, dtype=np.float64)
         if u.shape != (4, 4) or not np.isfinite(u).all():
             raise MotionError(f"control input u must be a finite (4, 4) pose, got shape {u.shape}", field="u")
@@ -109,7 +116,7 @@ class NoisyOdometry:
         s_pos = self.floor_pos_m + self.a_tt * dt + self.a_tr * dth
         s_rot = self.floor_rot_rad + self.a_rr * dth + self.a_rt * dt
         K = len(particles)
-        t_noisy = t_u[None, :] + rng.normal(0.0, s_pos, (K, 3))          # camera frame of t-1
+        t_noisy = t_u[None, :] + rng.normal(0.0, s_pos, (K, 3))  # camera frame of t-1
         q_noisy = quat_multiply(q_u[None, :], quat_from_rotvec(rng.normal(0.0, s_rot, (K, 3))))
         R = quat_to_rotmat(particles.quaternions)
         positions = particles.positions + np.einsum("kij,kj->ki", R, t_noisy)

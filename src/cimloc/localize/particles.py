@@ -70,15 +70,21 @@ class ParticleSet:
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float64)
-        self.quaternions = quat_normalize(np.asarray(self.quaternions, dtype=np.float64),
-                                          where="particle quaternions")
+        self.quaternions = quat_normalize(np.asarray(self.quaternions, dtype=np.float64), where="particle quaternions")
         self.log_weights = np.asarray(self.log_weights, dtype=np.float64)
         K = self.positions.shape[0] if self.positions.ndim == 2 else -1
-        if (self.positions.shape != (K, 3) or self.quaternions.shape != (K, 4)
-                or self.log_weights.shape != (K,) or K < 1):
-            raise ParticleError(f"particle set needs positions (K, 3), quaternions (K, 4) and log_weights "
-                                f"(K,) with K >= 1; got {self.positions.shape}, {self.quaternions.shape}, "
-                                f"{self.log_weights.shape}", field="particles")
+        if (
+            self.positions.shape != (K, 3)
+            or self.quaternions.shape != (K, 4)
+            or self.log_weights.shape != (K,)
+            or K < 1
+        ):
+            raise ParticleError(
+                f"particle set needs positions (K, 3), quaternions (K, 4) and log_weights "
+                f"(K,) with K >= 1; got {self.positions.shape}, {self.quaternions.shape}, "
+                f"{self.log_weights.shape}",
+                field="particles",
+            )
         if not np.isfinite(self.positions).all():
             raise ParticleError("particle positions contain non-finite values", field="positions")
         if np.isnan(self.log_weights).any() or not np.isfinite(self.log_weights).any():
@@ -86,13 +92,13 @@ class ParticleSet:
         self.log_weights = self.log_weights - logsumexp(self.log_weights)
 
     @classmethod
-    def uniform(cls, positions: np.ndarray, quaternions: np.ndarray) -> "ParticleSet":
+    def uniform(cls, positions: np.ndarray, quaternions: np.ndarray) -> ParticleSet:
         """Particles with equal weights ``1/K``."""
         K = np.asarray(positions).shape[0]
         return cls(positions, quaternions, np.full(K, -np.log(max(K, 1))))
 
     @classmethod
-    def from_poses(cls, T_wc: np.ndarray, log_weights: np.ndarray | None = None) -> "ParticleSet":
+    def from_poses(cls, T_wc: np.ndarray, log_weights: np.ndarray | None = None) -> ParticleSet:
         """Particles from camera-to-world poses ``(K, 4, 4)`` (equal weights unless given)."""
         from cimloc.geometry import pose_to_quat_trans
 
@@ -126,19 +132,19 @@ class ParticleSet:
         """``(K, 6)`` states ``(x, y, z, roll, pitch, yaw)`` in metres and radians (for binning)."""
         return np.concatenate([self.positions, self.euler()], axis=1)
 
-    def take(self, idx: np.ndarray) -> "ParticleSet":
+    def take(self, idx: np.ndarray) -> ParticleSet:
         """The particles ``idx`` (repeats allowed) with equal weights: the result of resampling."""
         idx = np.asarray(idx, dtype=np.int64)
         return ParticleSet.uniform(self.positions[idx], self.quaternions[idx])
 
-    def concat(self, other: "ParticleSet", other_mass: float) -> "ParticleSet":
+    def concat(self, other: ParticleSet, other_mass: float) -> ParticleSet:
         """This set and ``other`` joined, ``other`` carrying total weight ``other_mass`` in (0, 1)."""
-        lw = np.concatenate([self.log_weights + np.log1p(-other_mass),
-                             other.log_weights + np.log(other_mass)])
-        return ParticleSet(np.concatenate([self.positions, other.positions]),
-                           np.concatenate([self.quaternions, other.quaternions]), lw)
+        lw = np.concatenate([self.log_weights + np.log1p(-other_mass), other.log_weights + np.log(other_mass)])
+        return ParticleSet(
+            np.concatenate([self.positions, other.positions]), np.concatenate([self.quaternions, other.quaternions]), lw
+        )
 
-    def perturbed(self, d_pos: np.ndarray, d_rotvec_body: np.ndarray) -> "ParticleSet":
+    def perturbed(self, d_pos: np.ndarray, d_rotvec_body: np.ndarray) -> ParticleSet:
         """Each particle moved by ``d_pos`` (K, 3) (world frame, m) and rotated by ``d_rotvec_body``
         (K, 3) (camera frame, rad): ``q <- q * exp(d_rotvec)``; weights kept."""
         q = quat_multiply(self.quaternions, quat_from_rotvec(d_rotvec_body))

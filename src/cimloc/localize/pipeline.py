@@ -69,9 +69,17 @@ def banked_tiles(bounds: np.ndarray, tile_m: float = BANK_TILE_M) -> tuple[int, 
     return tuple(int(max(1, np.ceil(e / tile_m))) for e in ext)
 
 
-def cim_config(cim_mode: str, bounds: np.ndarray | None = None, *, preset: str = "fgcim45",
-               vth_sigma_mV: float = 0.0, tile_m: float = BANK_TILE_M, dac_bits: int | None = None,
-               n_components: int | None = None, columns: int | None = None):
+def cim_config(
+    cim_mode: str,
+    bounds: np.ndarray | None = None,
+    *,
+    preset: str = "fgcim45",
+    vth_sigma_mV: float = 0.0,
+    tile_m: float = BANK_TILE_M,
+    dac_bits: int | None = None,
+    n_components: int | None = None,
+    columns: int | None = None,
+):
     """The :class:`cimloc.cim.CimConfig` of one CIM mode, from a preset.
 
     Parameters
@@ -116,14 +124,28 @@ def cim_config(cim_mode: str, bounds: np.ndarray | None = None, *, preset: str =
     tiles = banked_tiles(bounds, tile_m)
     bits = BANK_DAC_BITS if dac_bits is None else int(dac_bits)
     overlap = 0.1 * float(tile_m)  # a larger overlap needs V_TH shifts beyond the preset's +-0.6 V
-    return replace(cfg, width_mode="device", dac=replace(cfg.dac, bits=bits),
-                   banking=replace(cfg.banking, enabled=True, tiles=tiles, overlap_m=(overlap,) * 3))
+    return replace(
+        cfg,
+        width_mode="device",
+        dac=replace(cfg.dac, bits=bits),
+        banking=replace(cfg.banking, enabled=True, tiles=tiles, overlap_m=(overlap,) * 3),
+    )
 
 
-def fit_map(points: np.ndarray, model: str = "hmgm", *, n_components: int = DEFAULT_COMPONENTS,
-            cim_mode: str = "paper", sigma_m: float = PAPER_SIGMA_M, alpha_m: float = PAPER_ALPHA_M,
-            preset: str = "fgcim45", tile_m: float = BANK_TILE_M, max_iter: int = 50, seed: int = 0,
-            desc: str | None = None):
+def fit_map(
+    points: np.ndarray,
+    model: str = "hmgm",
+    *,
+    n_components: int = DEFAULT_COMPONENTS,
+    cim_mode: str = "paper",
+    sigma_m: float = PAPER_SIGMA_M,
+    alpha_m: float = PAPER_ALPHA_M,
+    preset: str = "fgcim45",
+    tile_m: float = BANK_TILE_M,
+    max_iter: int = 50,
+    seed: int = 0,
+    desc: str | None = None,
+):
     """Fit the map a localization run uses from world-frame ``points (P, 3)``.
 
     ``model="gmm"`` fits the conventional full-covariance GMM baseline.  ``model="hmgm"``
@@ -136,8 +158,9 @@ def fit_map(points: np.ndarray, model: str = "hmgm", *, n_components: int = DEFA
     pts = np.asarray(points, dtype=np.float64)
     n = int(min(n_components, max(1, pts.shape[0] // 4)))
     if model == "gmm":
-        gmm = maps.GMM(n_components=n, covariance_type="full", max_iter=max_iter, reg_covar=GMM_REG_COVAR_M2,
-                       random_state=seed)
+        gmm = maps.GMM(
+            n_components=n, covariance_type="full", max_iter=max_iter, reg_covar=GMM_REG_COVAR_M2, random_state=seed
+        )
         return gmm.fit(pts, desc=desc)
     _check(cim_mode, CIM_MODES, "cim_mode")
     if cim_mode == "paper":
@@ -180,8 +203,16 @@ def cim_mode_of(model: Any) -> str:
     return "banked" if getattr(model, "width_mode", "metres") == "device" else "paper"
 
 
-def build_backend(name: str, model: Any, *, preset: str = "fgcim45", vth_sigma_mV: float = 0.0,
-                  seed: int = 0, tile_m: float = BANK_TILE_M, columns: int | None = None):
+def build_backend(
+    name: str,
+    model: Any,
+    *,
+    preset: str = "fgcim45",
+    vth_sigma_mV: float = 0.0,
+    seed: int = 0,
+    tile_m: float = BANK_TILE_M,
+    columns: int | None = None,
+):
     """The likelihood backend ``name`` over a fitted map.
 
     ``gmm`` needs a GMM map, ``hmgm`` and ``cim`` an HMGM; ``cim`` programs the HMGM onto the
@@ -194,18 +225,27 @@ def build_backend(name: str, model: Any, *, preset: str = "fgcim45", vth_sigma_m
     kind = map_kind(model)
     if name == "gmm":
         if kind != "gmm":
-            raise PipelineError("the gmm backend needs a GMM map; fit one with `cimloc map --model gmm`",
-                                field="backend")
+            raise PipelineError(
+                "the gmm backend needs a GMM map; fit one with `cimloc map --model gmm`", field="backend"
+            )
         return MapLikelihood(model, "gmm")
     if kind != "hmgm":
-        raise PipelineError(f"the {name} backend needs an HMGM map; fit one with `cimloc map --model hmgm`",
-                            field="backend")
+        raise PipelineError(
+            f"the {name} backend needs an HMGM map; fit one with `cimloc map --model hmgm`", field="backend"
+        )
     if name == "hmgm":
         return MapLikelihood(model, "hmgm")
     from cimloc.cim import program_array
 
     mode = cim_mode_of(model)
-    cfg = cim_config(mode, model.bounds_, preset=preset, vth_sigma_mV=vth_sigma_mV, tile_m=tile_m,
-                     n_components=model.n_components, columns=columns)
+    cfg = cim_config(
+        mode,
+        model.bounds_,
+        preset=preset,
+        vth_sigma_mV=vth_sigma_mV,
+        tile_m=tile_m,
+        n_components=model.n_components,
+        columns=columns,
+    )
     array = program_array(model, config=cfg, seed=seed, variability=vth_sigma_mV > 0)
     return CimLikelihood(array, name="cim", cim_mode=mode)

@@ -19,8 +19,14 @@ def _pyplot():
     return plt
 
 
-def plot_trajectory(path: str | os.PathLike, T_est: np.ndarray, T_gt: np.ndarray | None, *,
-                    title: str = "", cloud: np.ndarray | None = None) -> None:
+def plot_trajectory(
+    path: str | os.PathLike,
+    T_est: np.ndarray,
+    T_gt: np.ndarray | None,
+    *,
+    title: str = "",
+    cloud: np.ndarray | None = None,
+) -> None:
     """Fig. 8b / 9: estimated vs ground-truth camera positions, top (x-z) and side (x-y) views."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
@@ -49,9 +55,18 @@ def plot_trajectory(path: str | os.PathLike, T_est: np.ndarray, T_gt: np.ndarray
     plt.close(fig)
 
 
-def plot_errors(path: str | os.PathLike, position_err_m: np.ndarray | None, rotation_err_deg: np.ndarray | None,
-                lower: np.ndarray, upper: np.ndarray, T_est: np.ndarray, T_gt: np.ndarray | None, *,
-                title: str = "", converged_frame: int | None = None) -> None:
+def plot_errors(
+    path: str | os.PathLike,
+    position_err_m: np.ndarray | None,
+    rotation_err_deg: np.ndarray | None,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    T_est: np.ndarray,
+    T_gt: np.ndarray | None,
+    *,
+    title: str = "",
+    converged_frame: int | None = None,
+) -> None:
     """Fig. 8c-d: per-axis particle bounds around the estimate and the ground truth, and the errors."""
     from cimloc.geometry import rotmat_to_euler
 
@@ -67,8 +82,9 @@ def plot_errors(path: str | os.PathLike, position_err_m: np.ndarray | None, rota
         ax = axes[i % 3, i // 3]
         scale = 1.0 if i < 3 else 180.0 / np.pi
         unit = "m" if i < 3 else "deg"
-        ax.fill_between(f, lower[:, i] * scale, upper[:, i] * scale, color="tab:blue", alpha=0.25,
-                        label="95% particle bounds")
+        ax.fill_between(
+            f, lower[:, i] * scale, upper[:, i] * scale, color="tab:blue", alpha=0.25, label="95% particle bounds"
+        )
         ax.plot(f, est[:, i] * scale, color="tab:blue", lw=1, label="estimate")
         if gt is not None:
             g = gt[:, i]

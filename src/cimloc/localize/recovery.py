@@ -47,8 +47,9 @@ class InjectionMonitor:
 
     def __post_init__(self):
         if not (0 < self.alpha_slow < self.alpha_fast <= 1):
-            raise RecoveryError(f"need 0 < alpha_slow < alpha_fast <= 1, got {self.alpha_slow}, "
-                                f"{self.alpha_fast}", field="alpha_slow")
+            raise RecoveryError(
+                f"need 0 < alpha_slow < alpha_fast <= 1, got {self.alpha_slow}, {self.alpha_fast}", field="alpha_slow"
+            )
         if not 0 <= self.max_fraction <= 1:
             raise RecoveryError(f"max_fraction = {self.max_fraction}; expected in [0, 1]", field="max_fraction")
 

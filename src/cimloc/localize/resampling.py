@@ -13,7 +13,7 @@ KLD-sampling", IJRR 22(12), 2003.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from scipy import stats
@@ -89,8 +89,9 @@ def get_resampler(name: str) -> Callable[..., np.ndarray]:
     try:
         return RESAMPLERS[name]
     except KeyError:
-        raise ResamplingError(f"unknown resampler {name!r}; expected one of {sorted(RESAMPLERS)}",
-                              field="resampler") from None
+        raise ResamplingError(
+            f"unknown resampler {name!r}; expected one of {sorted(RESAMPLERS)}", field="resampler"
+        ) from None
 
 
 def effective_sample_size(w: np.ndarray) -> float:
@@ -100,8 +101,9 @@ def effective_sample_size(w: np.ndarray) -> float:
     return float(1.0 / np.sum(w * w))
 
 
-def kld_particle_count(n_bins: int, epsilon: float = 0.05, delta: float = 0.01,
-                       n_min: int = 50, n_max: int = 5000) -> int:
+def kld_particle_count(
+    n_bins: int, epsilon: float = 0.05, delta: float = 0.01, n_min: int = 50, n_max: int = 5000
+) -> int:
     """Fox's KLD-sampling bound on the particle count for ``n_bins`` occupied histogram bins.
 
     With probability ``1 - delta`` the K-L divergence between the sample-based and the true
@@ -126,9 +128,17 @@ def occupied_bins(states: np.ndarray, bin_size: np.ndarray) -> int:
     return int(np.unique(keys, axis=0).shape[0])
 
 
-def kld_resample(w: np.ndarray, states: np.ndarray, rng: np.random.Generator, *,
-                 bin_size: np.ndarray, epsilon: float = 0.05, delta: float = 0.01,
-                 n_min: int = 50, n_max: int = 5000) -> np.ndarray:
+def kld_resample(
+    w: np.ndarray,
+    states: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    bin_size: np.ndarray,
+    epsilon: float = 0.05,
+    delta: float = 0.01,
+    n_min: int = 50,
+    n_max: int = 5000,
+) -> np.ndarray:
     """KLD-adaptive resampling that keeps the low-variance (systematic) scheme.
 
     ROS nav2_amcl draws KLD samples one at a time with a multinomial draw, which is why it
@@ -154,5 +164,5 @@ def kld_resample(w: np.ndarray, states: np.ndarray, rng: np.random.Generator, *,
         for key in map(tuple, np.floor(states[idx] / bin_size).astype(np.int64)):
             keys.add(key)
         needed = kld_particle_count(len(keys), epsilon, delta, n_min, n_max)
-    idx = np.concatenate(chosen)[:max(needed, int(n_min))]
+    idx = np.concatenate(chosen)[: max(needed, int(n_min))]
     return np.sort(idx)

@@ -73,30 +73,29 @@ class RunSettings:
         if self.mode not in MODES:
             raise RunError(f"mode = {self.mode!r}; expected one of {MODES}", field="mode")
         if int(self.n_particles) != self.n_particles or self.n_particles < 1:
-            raise RunError(f"n_particles = {self.n_particles!r}; expected a positive integer",
-                           field="particles")
+            raise RunError(f"n_particles = {self.n_particles!r}; expected a positive integer", field="particles")
 
 
 @dataclass
 class LocalizationRun:
     """Everything a run produced, frame by frame (F frames)."""
 
-    timestamps: np.ndarray          # (F,) s
-    T_est: np.ndarray               # (F, 4, 4) weighted mean pose
-    T_best: np.ndarray              # (F, 4, 4) best particle
-    T_gt: np.ndarray | None         # (F, 4, 4) ground truth
-    lower: np.ndarray               # (F, 6) bounds of x, y, z, roll, pitch, yaw
-    upper: np.ndarray               # (F, 6)
-    covariance: np.ndarray          # (F, 6, 6)
-    ess: np.ndarray                 # (F,)
-    n_particles: np.ndarray         # (F,) particles used in the frame
-    n_pixels: np.ndarray            # (F,) pixels used (0 = update skipped)
-    seconds: np.ndarray             # (F,) wall time of each filter step
+    timestamps: np.ndarray  # (F,) s
+    T_est: np.ndarray  # (F, 4, 4) weighted mean pose
+    T_best: np.ndarray  # (F, 4, 4) best particle
+    T_gt: np.ndarray | None  # (F, 4, 4) ground truth
+    lower: np.ndarray  # (F, 6) bounds of x, y, z, roll, pitch, yaw
+    upper: np.ndarray  # (F, 6)
+    covariance: np.ndarray  # (F, 6, 6)
+    ess: np.ndarray  # (F,)
+    n_particles: np.ndarray  # (F,) particles used in the frame
+    n_pixels: np.ndarray  # (F,) pixels used (0 = update skipped)
+    seconds: np.ndarray  # (F,) wall time of each filter step
     backend: str
     settings: dict
     config: dict
     seed: int
-    chip: dict | None = None        # the emulated chip's frame time, power, energy (cim)
+    chip: dict | None = None  # the emulated chip's frame time, power, energy (cim)
     extra: dict = field(default_factory=dict)
 
     def metrics(self) -> dict[str, Any]:
@@ -148,9 +147,17 @@ def chip_summary(backend: LikelihoodBackend, n_particles: np.ndarray, n_pixels: 
     }
 
 
-def localize_sequence(sequence, backend: LikelihoodBackend, *, settings: RunSettings | None = None,
-                      config: FilterConfig | None = None, seed: int = 0, free_space: FreeSpace | None = None,
-                      frames: int | None = None, desc: str = "localize") -> LocalizationRun:
+def localize_sequence(
+    sequence,
+    backend: LikelihoodBackend,
+    *,
+    settings: RunSettings | None = None,
+    config: FilterConfig | None = None,
+    seed: int = 0,
+    free_space: FreeSpace | None = None,
+    frames: int | None = None,
+    desc: str = "localize",
+) -> LocalizationRun:
     """Run the particle filter along ``sequence`` and collect the per-frame estimates.
 
     Parameters
@@ -184,19 +191,30 @@ def localize_sequence(sequence, backend: LikelihoodBackend, *, settings: RunSett
         if settings.imu_tilt_sigma_rad is not None:
             if gt0 is None:
                 raise RunError("the simulated IMU gravity prior needs the first ground-truth pose", field="imu")
-            gravity_c = simulate_imu_gravity(gt0, np.asarray(settings.gravity_world), settings.imu_tilt_sigma_rad,
-                                             rng_init)
+            gravity_c = simulate_imu_gravity(
+                gt0, np.asarray(settings.gravity_world), settings.imu_tilt_sigma_rad, rng_init
+            )
 
     def injector(n, rng):
-        return global_particles(n, rng, free_space, gravity_camera=gravity_c,
-                                gravity_world=np.asarray(settings.gravity_world),
-                                tilt_sigma_rad=settings.imu_tilt_sigma_rad or 0.0)
+        return global_particles(
+            n,
+            rng,
+            free_space,
+            gravity_camera=gravity_c,
+            gravity_world=np.asarray(settings.gravity_world),
+            tilt_sigma_rad=settings.imu_tilt_sigma_rad or 0.0,
+        )
 
     if settings.mode == "local":
         if gt0 is None:
             raise RunError("local mode needs the initial pose (the first frame's ground truth)", field="mode")
-        particles = local_particles(settings.n_particles, rng_init, gt0, sigma_pos_m=settings.init_sigma_pos_m,
-                                    sigma_rot_rad=settings.init_sigma_rot_rad)
+        particles = local_particles(
+            settings.n_particles,
+            rng_init,
+            gt0,
+            sigma_pos_m=settings.init_sigma_pos_m,
+            sigma_rot_rad=settings.init_sigma_rot_rad,
+        )
     else:
         particles = injector(settings.n_particles, rng_init)
     if settings.odometry:
@@ -205,8 +223,14 @@ def localize_sequence(sequence, backend: LikelihoodBackend, *, settings: RunSett
     else:
         motion = RandomWalk(settings.random_walk_sigma_pos_m, settings.random_walk_sigma_rot_rad)
         controls = None
-    pf = ParticleFilter(backend, sequence.camera, motion=motion, config=config, rng=np.random.default_rng([int(seed), 0]),
-                        injector=injector if config.recovery else None)
+    pf = ParticleFilter(
+        backend,
+        sequence.camera,
+        motion=motion,
+        config=config,
+        rng=np.random.default_rng([int(seed), 0]),
+        injector=injector if config.recovery else None,
+    )
     pf.initialize(particles)
     out = {k: [] for k in ("t", "T_est", "T_best", "lo", "hi", "cov", "ess", "K", "N", "sec")}
     have_gt = gt0 is not None
@@ -230,12 +254,23 @@ def localize_sequence(sequence, backend: LikelihoodBackend, *, settings: RunSett
     K = np.array(out["K"])
     N = np.array(out["N"])
     return LocalizationRun(
-        timestamps=np.array(out["t"], dtype=np.float64), T_est=np.array(out["T_est"]),
-        T_best=np.array(out["T_best"]), T_gt=np.array(T_gt) if have_gt else None,
-        lower=np.array(out["lo"]), upper=np.array(out["hi"]), covariance=np.array(out["cov"]),
-        ess=np.array(out["ess"]), n_particles=K, n_pixels=N, seconds=np.array(out["sec"]),
-        backend=backend.name, settings=_jsonable(asdict(settings)), config=_jsonable(asdict(config)),
-        seed=int(seed), chip=chip_summary(backend, K, N))
+        timestamps=np.array(out["t"], dtype=np.float64),
+        T_est=np.array(out["T_est"]),
+        T_best=np.array(out["T_best"]),
+        T_gt=np.array(T_gt) if have_gt else None,
+        lower=np.array(out["lo"]),
+        upper=np.array(out["hi"]),
+        covariance=np.array(out["cov"]),
+        ess=np.array(out["ess"]),
+        n_particles=K,
+        n_pixels=N,
+        seconds=np.array(out["sec"]),
+        backend=backend.name,
+        settings=_jsonable(asdict(settings)),
+        config=_jsonable(asdict(config)),
+        seed=int(seed),
+        chip=chip_summary(backend, K, N),
+    )
 
 
 def _simulated_odometry(sequence, F: int, model: NoisyOdometry, rng: np.random.Generator) -> np.ndarray:
@@ -283,8 +318,14 @@ def bounds_csv(run: LocalizationRun) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_run(run: LocalizationRun, out_dir: str | os.PathLike, *, title: str = "", cloud: np.ndarray | None = None,
-              metrics_extra: dict | None = None) -> dict:
+def write_run(
+    run: LocalizationRun,
+    out_dir: str | os.PathLike,
+    *,
+    title: str = "",
+    cloud: np.ndarray | None = None,
+    metrics_extra: dict | None = None,
+) -> dict:
     """Write a run's files into ``out_dir`` (built in a temporary sibling, moved into place at the end).
 
     Returns the metrics written to ``metrics.json``.
@@ -306,11 +347,28 @@ def write_run(run: LocalizationRun, out_dir: str | os.PathLike, *, title: str = 
         write_json(tmp / "metrics.json", metrics)
         write_text(tmp / "bounds.csv", bounds_csv(run))
         label = title or f"{run.backend}, {run.settings['mode']} localization"
-        plot_errors(tmp / "error.png", pe, re, run.lower, run.upper, run.T_est, run.T_gt, title=label,
-                    converged_frame=metrics.get("converged_frame"))
+        plot_errors(
+            tmp / "error.png",
+            pe,
+            re,
+            run.lower,
+            run.upper,
+            run.T_est,
+            run.T_gt,
+            title=label,
+            converged_frame=metrics.get("converged_frame"),
+        )
         plot_trajectory(tmp / "trajectory.png", run.T_est, run.T_gt, title=label, cloud=cloud)
     return metrics
 
 
-__all__ = ["MODES", "RunError", "RunSettings", "LocalizationRun", "localize_sequence", "write_run",
-           "bounds_csv", "chip_summary"]
+__all__ = [
+    "MODES",
+    "RunError",
+    "RunSettings",
+    "LocalizationRun",
+    "localize_sequence",
+    "write_run",
+    "bounds_csv",
+    "chip_summary",
+]

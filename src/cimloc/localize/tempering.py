@@ -27,8 +27,9 @@ def _ess_of_log(lw: np.ndarray) -> float:
     return float(np.exp(-logsumexp(2.0 * lw)))
 
 
-def adaptive_temperature(loglik: np.ndarray, log_prior: np.ndarray, t_min: float,
-                         min_ess_fraction: float, iters: int = 40) -> float:
+def adaptive_temperature(
+    loglik: np.ndarray, log_prior: np.ndarray, t_min: float, min_ess_fraction: float, iters: int = 40
+) -> float:
     """Smallest temperature ``T >= t_min`` with ``ESS(log_prior + loglik / T) >= min_ess_fraction * K``.
 
     The ESS cannot exceed the prior's; the target is capped at ``ESS(prior)``.  Bisection
@@ -71,5 +72,6 @@ def roughen(particles: ParticleSet, k: float, rng: np.random.Generator) -> Parti
     eul = particles.euler()
     d = np.angle(np.exp(1j * (eul - eul[0])))
     e_rot = np.ptp(d, axis=0)
-    return particles.perturbed(rng.normal(0.0, 1.0, (K, 3)) * (scale * e_pos),
-                               rng.normal(0.0, 1.0, (K, 3)) * (scale * float(np.mean(e_rot))))
+    return particles.perturbed(
+        rng.normal(0.0, 1.0, (K, 3)) * (scale * e_pos), rng.normal(0.0, 1.0, (K, 3)) * (scale * float(np.mean(e_rot)))
+    )

@@ -19,8 +19,7 @@ class WeightingError(InputError):
 def _clean(loglik: np.ndarray) -> np.ndarray:
     ll = np.asarray(loglik, dtype=np.float64)
     if ll.ndim != 1 or ll.size == 0:
-        raise WeightingError(f"log-likelihoods must be a non-empty (K,) array, got shape {ll.shape}",
-                             field="loglik")
+        raise WeightingError(f"log-likelihoods must be a non-empty (K,) array, got shape {ll.shape}", field="loglik")
     if np.any(np.isnan(ll)) or np.any(ll == np.inf):
         raise WeightingError("log-likelihoods contain NaN or +inf", field="loglik")
     return ll
@@ -46,16 +45,18 @@ def inverse_model_score_weights(loglik: np.ndarray, n_pixels: int, log_unit: flo
         return np.full(ll.size, 1.0 / ll.size)
     ms = -ll[finite] / n_pixels - log_unit
     if ms.min() <= 0:
-        raise WeightingError(f"eq. 15 needs positive model scores, the smallest is {ms.min():.4g}; "
-                             "measure the likelihood in a unit where it is below 1 per pixel "
-                             "(log_unit) or use the Bayesian weighting", field="loglik")
+        raise WeightingError(
+            f"eq. 15 needs positive model scores, the smallest is {ms.min():.4g}; "
+            "measure the likelihood in a unit where it is below 1 per pixel "
+            "(log_unit) or use the Bayesian weighting",
+            field="loglik",
+        )
     inv = np.zeros(ll.size)
     inv[finite] = 1.0 / ms
     return inv / inv.sum()
 
 
-def bayesian_weights(loglik: np.ndarray, temperature: float = 1.0,
-                     log_prior: np.ndarray | None = None) -> np.ndarray:
+def bayesian_weights(loglik: np.ndarray, temperature: float = 1.0, log_prior: np.ndarray | None = None) -> np.ndarray:
     """Bayesian weights: ``w_j ∝ prior_j * exp(loglik_j / T)``, normalized by log-sum-exp.
 
     ``temperature`` T >= 1 tempers a likelihood whose pixels are not independent (the usual

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from cimloc.fileio import load_npz, save_npz
 from cimloc.errors import FormatError
+from cimloc.fileio import load_npz, save_npz
 from cimloc.maps.culling import ComponentGrid, cull_threshold
 from cimloc.maps.errors import MapError
 from cimloc.maps.init import kmeans_pp_means
@@ -47,8 +47,7 @@ def check_points(points, *, field: str = "points", min_points: int = 1) -> np.nd
     bad = ~np.isfinite(X).all(axis=1)
     if bad.any():
         i = int(np.argmax(bad))
-        raise MapError(f"{int(bad.sum())} points are not finite (first: row {i} = {X[i].tolist()})",
-                       field=field)
+        raise MapError(f"{int(bad.sum())} points are not finite (first: row {i} = {X[i].tolist()})", field=field)
     return np.ascontiguousarray(X)
 
 
@@ -93,11 +92,17 @@ class MixtureModel:
     #: Culling-grid cell side as a fraction of the median component box (:func:`~cimloc.maps.culling.build_grid`).
     _cell_fraction = 1.0
 
-    def __init__(self, n_components: int, max_iter: int, tol: float, init: Any,
-                 random_state: int | np.random.Generator | None, cull_tol: float):
+    def __init__(
+        self,
+        n_components: int,
+        max_iter: int,
+        tol: float,
+        init: Any,
+        random_state: int | np.random.Generator | None,
+        cull_tol: float,
+    ):
         if not isinstance(n_components, (int, np.integer)) or n_components < 1:
-            raise MapError(f"n_components must be a positive integer, got {n_components!r}",
-                           field="n_components")
+            raise MapError(f"n_components must be a positive integer, got {n_components!r}", field="n_components")
         if not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
             raise MapError(f"max_iter must be a non-negative integer, got {max_iter!r}", field="max_iter")
         if not (np.isfinite(tol) and tol >= 0):
@@ -116,16 +121,16 @@ class MixtureModel:
     def _initial_means(self, X: np.ndarray, w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         if isinstance(self.init, str):
             if self.init != "k-means++":
-                raise MapError(f"init must be 'k-means++' or an (M, 3) array of means, got {self.init!r}",
-                               field="init")
+                raise MapError(f"init must be 'k-means++' or an (M, 3) array of means, got {self.init!r}", field="init")
             return kmeans_pp_means(X, self.n_components, rng, w)
         means = np.array(self.init, dtype=np.float64)
         if means.shape != (self.n_components, 3) or not np.all(np.isfinite(means)):
-            raise MapError(f"initial means must be a finite ({self.n_components}, 3) array, "
-                           f"got shape {means.shape}", field="init")
+            raise MapError(
+                f"initial means must be a finite ({self.n_components}, 3) array, got shape {means.shape}", field="init"
+            )
         return means
 
-    def fit(self, points, sample_weight=None, *, desc: str | None = None) -> "MixtureModel":
+    def fit(self, points, sample_weight=None, *, desc: str | None = None) -> MixtureModel:
         """Learn the mixture from ``points`` (P, 3) in metres by EM; returns ``self``.
 
         Parameters
@@ -143,8 +148,7 @@ class MixtureModel:
         """
         X = check_points(points, min_points=1)
         if X.shape[0] < self.n_components:
-            raise MapError(f"{X.shape[0]} points are fewer than the {self.n_components} components",
-                           field="points")
+            raise MapError(f"{X.shape[0]} points are fewer than the {self.n_components} components", field="points")
         w = check_weights(sample_weight, X.shape[0])
         rng = np.random.default_rng(self.random_state)
         t0 = time.perf_counter()
@@ -183,10 +187,10 @@ class MixtureModel:
 
     def _build_grid(self) -> ComponentGrid:
         from cimloc.maps.culling import build_grid
+
         return build_grid(self.means_, self._radii(self._tau), self._tau, self._cell_fraction)
 
-    def _reseed_means(self, bad: np.ndarray, X: np.ndarray, loglik: np.ndarray,
-                      rng: np.random.Generator) -> None:
+    def _reseed_means(self, bad: np.ndarray, X: np.ndarray, loglik: np.ndarray, rng: np.random.Generator) -> None:
         """Move the means of components ``bad`` onto distinct points drawn among the worst explained."""
         n_pool = min(X.shape[0], max(10 * bad.size, X.shape[0] // 100))
         pool = np.argpartition(loglik, n_pool - 1)[:n_pool]
@@ -198,8 +202,7 @@ class MixtureModel:
     # ---------------------------------------------------------------- scoring
     def _check_fitted(self):
         if not hasattr(self, "means_"):
-            raise MapError(f"this {type(self).__name__} is not fitted yet; call fit() or load()",
-                           field="means_")
+            raise MapError(f"this {type(self).__name__} is not fitted yet; call fit() or load()", field="means_")
 
     def _param_key(self):
         shape = [getattr(self, n) for n in ("precisions_cholesky_", "_sig", "_alp") if hasattr(self, n)]
@@ -249,8 +252,9 @@ class MixtureModel:
     def model_score(self, points, sample_weight=None) -> float:
         """Model score (eq. 13, see :func:`model_score`): mean log-density of ``points``."""
         X = check_points(points)
-        return model_score(self.score_samples(X), None if sample_weight is None
-                           else check_weights(sample_weight, X.shape[0]))
+        return model_score(
+            self.score_samples(X), None if sample_weight is None else check_weights(sample_weight, X.shape[0])
+        )
 
     def score(self, points, sample_weight=None) -> float:
         """Mean log-likelihood per point (scikit-learn's ``score``); equal to :meth:`model_score`."""
@@ -262,18 +266,23 @@ class MixtureModel:
         self._check_fitted()
         arrays, meta = self._arrays()
         arrays.update(bounds=self.bounds_, trace=getattr(self, "trace_", np.zeros(0)))
-        meta.update(n_components=self.n_components, max_iter=self.max_iter, tol=self.tol,
-                    cull_tol=self.cull_tol, converged=bool(getattr(self, "converged_", False)),
-                    n_iter=int(getattr(self, "n_iter_", 0)),
-                    random_state=self.random_state if isinstance(self.random_state, (int, type(None)))
-                    else None)
+        meta.update(
+            n_components=self.n_components,
+            max_iter=self.max_iter,
+            tol=self.tol,
+            cull_tol=self.cull_tol,
+            converged=bool(getattr(self, "converged_", False)),
+            n_iter=int(getattr(self, "n_iter_", 0)),
+            random_state=self.random_state if isinstance(self.random_state, (int, type(None))) else None,
+        )
         save_npz(path, arrays, kind=self._kind, version=self._version, meta=meta)
 
     @classmethod
-    def load(cls, path) -> "MixtureModel":
+    def load(cls, path) -> MixtureModel:
         """Read a model written by :meth:`save`; :class:`~cimloc.errors.FormatError` if corrupt or mismatched."""
-        data, meta = load_npz(path, kind=cls._kind, version=cls._version,
-                              required=("means", "weights", "bounds", "trace"))
+        data, meta = load_npz(
+            path, kind=cls._kind, version=cls._version, required=("means", "weights", "bounds", "trace")
+        )
         try:
             m = int(meta["n_components"])
             model = cls._from_arrays(data, meta)
@@ -283,12 +292,16 @@ class MixtureModel:
             if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
                 raise FormatError("array holds NaN or inf", path=path, field=name)
         if data["means"].shape != (m, 3) or data["weights"].shape != (m,) or data["bounds"].shape != (2, 3):
-            raise FormatError(f"array shapes {data['means'].shape}, {data['weights'].shape}, "
-                              f"{data['bounds'].shape} do not match {m} components",
-                              path=path, field="means")
+            raise FormatError(
+                f"array shapes {data['means'].shape}, {data['weights'].shape}, "
+                f"{data['bounds'].shape} do not match {m} components",
+                path=path,
+                field="means",
+            )
         if np.any(data["weights"] < 0) or abs(data["weights"].sum() - 1.0) > 1e-6:
-            raise FormatError(f"weights must be >= 0 and sum to 1 (sum {data['weights'].sum()})",
-                              path=path, field="weights")
+            raise FormatError(
+                f"weights must be >= 0 and sum to 1 (sum {data['weights'].sum()})", path=path, field="weights"
+            )
         model.means_ = np.ascontiguousarray(data["means"], dtype=np.float64)
         model.weights_ = np.ascontiguousarray(data["weights"], dtype=np.float64)
         model.bounds_ = data["bounds"].astype(np.float64)

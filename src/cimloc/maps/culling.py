@@ -74,8 +74,7 @@ class ComponentGrid:
     @property
     def arrays(self):
         """The tuple passed to the compiled kernels."""
-        return (self.origin, self.inv_cell, self.dims, self.start, self.items, self.all_items,
-                self.log_floor)
+        return (self.origin, self.inv_cell, self.dims, self.start, self.items, self.all_items, self.log_floor)
 
 
 def cull_threshold(cull_tol: float, bounds: np.ndarray) -> float:
@@ -118,12 +117,18 @@ def _fill(lo_idx, hi_idx, dims):
 
 
 def _off(m: int) -> ComponentGrid:
-    return ComponentGrid(np.zeros(3), np.zeros(3), np.zeros(3, np.int64), np.zeros(1, np.int64),
-                         np.zeros(0, np.int32), np.arange(m, dtype=np.int32), -np.inf)
+    return ComponentGrid(
+        np.zeros(3),
+        np.zeros(3),
+        np.zeros(3, np.int64),
+        np.zeros(1, np.int64),
+        np.zeros(0, np.int32),
+        np.arange(m, dtype=np.int32),
+        -np.inf,
+    )
 
 
-def build_grid(means: np.ndarray, radii: np.ndarray, tau: float,
-               cell_fraction: float = 1.0) -> ComponentGrid:
+def build_grid(means: np.ndarray, radii: np.ndarray, tau: float, cell_fraction: float = 1.0) -> ComponentGrid:
     """Grid over the union of the component boxes ``[mu_j - R_j, mu_j + R_j]``.
 
     Parameters
@@ -166,8 +171,15 @@ def build_grid(means: np.ndarray, radii: np.ndarray, tau: float,
     lo_idx = np.clip(np.floor((lo - g_lo) * inv_cell), 0, dims - 1).astype(np.int64)
     hi_idx = np.clip(np.floor((hi - g_lo) * inv_cell), 0, dims - 1).astype(np.int64)
     start, items = _fill(lo_idx, hi_idx, dims)
-    return ComponentGrid(g_lo.astype(np.float64), inv_cell, dims, start, items,
-                         np.arange(m, dtype=np.int32), float(np.log(m * tau / REL_BOUND)))
+    return ComponentGrid(
+        g_lo.astype(np.float64),
+        inv_cell,
+        dims,
+        start,
+        items,
+        np.arange(m, dtype=np.int32),
+        float(np.log(m * tau / REL_BOUND)),
+    )
 
 
 @njit(cache=True, inline="always")

@@ -31,17 +31,29 @@ def _fit_both(points, m, sigma, alpha, max_iter, tol, seed):
 
     means0 = kmeans_pp_means(points, m, np.random.default_rng(seed))
     out = {}
-    for name, model in (("hmgm", HMGM(m, sigma, alpha, max_iter=max_iter, tol=tol, init=means0, random_state=seed)),
-                        ("gmm", GMM(m, "full", max_iter=max_iter, tol=tol, init=means0, random_state=seed))):
+    for name, model in (
+        ("hmgm", HMGM(m, sigma, alpha, max_iter=max_iter, tol=tol, init=means0, random_state=seed)),
+        ("gmm", GMM(m, "full", max_iter=max_iter, tol=tol, init=means0, random_state=seed)),
+    ):
         t0 = time.perf_counter()
         model.fit(points, desc=f"{name} M={m}")
         out[name] = (model, time.perf_counter() - t0)
     return out
 
 
-def fig4(points, out_dir: str | os.PathLike, *, sigma=0.0125, alpha=0.05, trace_components: int = 256,
-         components=DEFAULT_COMPONENTS, max_iter: int = 100, tol: float = 1e-5, seed: int = 0,
-         plot: bool = True) -> dict:
+def fig4(
+    points,
+    out_dir: str | os.PathLike,
+    *,
+    sigma=0.0125,
+    alpha=0.05,
+    trace_components: int = 256,
+    components=DEFAULT_COMPONENTS,
+    max_iter: int = 100,
+    tol: float = 1e-5,
+    seed: int = 0,
+    plot: bool = True,
+) -> dict:
     """Compute (and plot) the Fig. 4b/4c data on ``points`` (P, 3), metres.
 
     Parameters
@@ -63,27 +75,50 @@ def fig4(points, out_dir: str | os.PathLike, *, sigma=0.0125, alpha=0.05, trace_
     th = np.concatenate([[traces["hmgm"][0].initial_score_], traces["hmgm"][0].trace_])
     tg = np.concatenate([[traces["gmm"][0].initial_score_], traces["gmm"][0].trace_])
     n = max(th.size, tg.size)
-    pad = lambda t: np.concatenate([t, np.full(n - t.size, t[-1])])  # converged runs stay at their score
+
+    def pad(t):  # converged runs stay at their score
+        return np.concatenate([t, np.full(n - t.size, t[-1])])
+
     th, tg = pad(th), pad(tg)
     rows_b = ["iteration,hmgm_model_score,gmm_model_score"] + [
-        f"{i},{a:.10g},{b:.10g}" for i, (a, b) in enumerate(zip(th, tg))]
-    rows_c, table = ["components,hmgm_model_score,gmm_model_score,hmgm_iterations,gmm_iterations,"
-                     "hmgm_fit_s,gmm_fit_s"], []
+        f"{i},{a:.10g},{b:.10g}" for i, (a, b) in enumerate(zip(th, tg))
+    ]
+    rows_c, table = (
+        ["components,hmgm_model_score,gmm_model_score,hmgm_iterations,gmm_iterations,hmgm_fit_s,gmm_fit_s"],
+        [],
+    )
     for m in progress(list(components), desc="Fig. 4c"):
         if m > X.shape[0]:
             continue
         res = traces if m == trace_components else _fit_both(X, m, sigma, alpha, max_iter, tol, seed)
         (h, hs), (g, gs) = res["hmgm"], res["gmm"]
-        rec = {"components": int(m), "hmgm": float(h.trace_[-1]), "gmm": float(g.trace_[-1]),
-               "hmgm_iterations": h.n_iter_, "gmm_iterations": g.n_iter_, "hmgm_fit_s": hs, "gmm_fit_s": gs}
+        rec = {
+            "components": int(m),
+            "hmgm": float(h.trace_[-1]),
+            "gmm": float(g.trace_[-1]),
+            "hmgm_iterations": h.n_iter_,
+            "gmm_iterations": g.n_iter_,
+            "hmgm_fit_s": hs,
+            "gmm_fit_s": gs,
+        }
         table.append(rec)
-        rows_c.append(",".join(f"{rec[k]:.10g}" if isinstance(rec[k], float) else str(rec[k])
-                               for k in ("components", "hmgm", "gmm", "hmgm_iterations", "gmm_iterations",
-                                         "hmgm_fit_s", "gmm_fit_s")))
-    result = {"n_points": int(X.shape[0]), "sigma_m": sigma, "alpha_m": alpha, "seed": seed,
-              "trace_components": trace_components, "max_iter": max_iter, "tol": tol,
-              "fig4b": {"iteration": list(range(n)), "hmgm": th.tolist(), "gmm": tg.tolist()},
-              "fig4c": table}
+        rows_c.append(
+            ",".join(
+                f"{rec[k]:.10g}" if isinstance(rec[k], float) else str(rec[k])
+                for k in ("components", "hmgm", "gmm", "hmgm_iterations", "gmm_iterations", "hmgm_fit_s", "gmm_fit_s")
+            )
+        )
+    result = {
+        "n_points": int(X.shape[0]),
+        "sigma_m": sigma,
+        "alpha_m": alpha,
+        "seed": seed,
+        "trace_components": trace_components,
+        "max_iter": max_iter,
+        "tol": tol,
+        "fig4b": {"iteration": list(range(n)), "hmgm": th.tolist(), "gmm": tg.tolist()},
+        "fig4c": table,
+    }
     with atomic_dir(out_dir) as tmp:
         write_text(tmp / "fig4b.csv", "\n".join(rows_b) + "\n")
         write_text(tmp / "fig4c.csv", "\n".join(rows_c) + "\n")
@@ -96,6 +131,7 @@ def fig4(points, out_dir: str | os.PathLike, *, sigma=0.0125, alpha=0.05, trace_
 def plot_fig4(result: dict, out_dir: str | os.PathLike) -> list[Path]:
     """Write ``fig4b.png`` (score vs EM iteration) and ``fig4c.png`` (score vs M) from :func:`fig4`'s dict."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -23,8 +23,9 @@ _LOG_2PI = np.log(2.0 * np.pi)
 _TINY = 1e-300
 
 
-def _covariances_from_stats(stats: np.ndarray, n_j: np.ndarray, reg_covar: float,
-                            covariance_type: str) -> tuple[np.ndarray, np.ndarray]:
+def _covariances_from_stats(
+    stats: np.ndarray, n_j: np.ndarray, reg_covar: float, covariance_type: str
+) -> tuple[np.ndarray, np.ndarray]:
     """Mean shift ``delta`` (M, 3) and covariances from moments about the old means."""
     nn = np.maximum(n_j, _TINY)[:, None]
     delta = stats[:, 1:4] / nn
@@ -39,8 +40,13 @@ def _covariances_from_stats(stats: np.ndarray, n_j: np.ndarray, reg_covar: float
     return delta, S + reg_covar * np.eye(3)
 
 
-def parameters_from_means(points: np.ndarray, means: np.ndarray, sample_weight: np.ndarray,
-                          reg_covar: float = 1e-6, covariance_type: str = "full"):
+def parameters_from_means(
+    points: np.ndarray,
+    means: np.ndarray,
+    sample_weight: np.ndarray,
+    reg_covar: float = 1e-6,
+    covariance_type: str = "full",
+):
     """Initial GMM parameters from initial means: hard assignment to the nearest mean.
 
     Weights are the (weighted) shares of the clusters, covariances their (weighted)
@@ -60,8 +66,17 @@ def parameters_from_means(points: np.ndarray, means: np.ndarray, sample_weight: 
     d = X - means[labels]
     stats = np.zeros((m, kernels.N_STATS))
     stats[:, 0] = n_j
-    cols = [d[:, 0], d[:, 1], d[:, 2], d[:, 0] ** 2, d[:, 1] ** 2, d[:, 2] ** 2,
-            d[:, 0] * d[:, 1], d[:, 0] * d[:, 2], d[:, 1] * d[:, 2]]
+    cols = [
+        d[:, 0],
+        d[:, 1],
+        d[:, 2],
+        d[:, 0] ** 2,
+        d[:, 1] ** 2,
+        d[:, 2] ** 2,
+        d[:, 0] * d[:, 1],
+        d[:, 0] * d[:, 2],
+        d[:, 1] * d[:, 2],
+    ]
     for k, col in enumerate(cols, start=1):
         stats[:, k] = np.bincount(labels, weights=w * col, minlength=m)
     delta, cov = _covariances_from_stats(stats, n_j, reg_covar, covariance_type)
@@ -73,7 +88,8 @@ def parameters_from_means(points: np.ndarray, means: np.ndarray, sample_weight: 
         else:
             c = np.cov(X.T, aweights=w) / m ** (2.0 / 3.0)
             fill = (np.diag(c) if covariance_type == "diag" else c) + reg_covar * (
-                1.0 if covariance_type == "diag" else np.eye(3))
+                1.0 if covariance_type == "diag" else np.eye(3)
+            )
         cov[small] = fill
     weights = np.maximum(n_j, 1e-3 * mean_w)
     return weights / weights.sum(), means.copy(), cov
@@ -101,13 +117,22 @@ class GMM(MixtureModel):
     _kind = "cimloc.maps.GMM"
     _version = 1
 
-    def __init__(self, n_components: int = 256, covariance_type: str = "full", max_iter: int = 100,
-                 tol: float = 1e-5, reg_covar: float = 1e-6, init: Any = "k-means++",
-                 random_state=None, cull_tol: float = 1e-15):
+    def __init__(
+        self,
+        n_components: int = 256,
+        covariance_type: str = "full",
+        max_iter: int = 100,
+        tol: float = 1e-5,
+        reg_covar: float = 1e-6,
+        init: Any = "k-means++",
+        random_state=None,
+        cull_tol: float = 1e-15,
+    ):
         super().__init__(n_components, max_iter, tol, init, random_state, cull_tol)
         if covariance_type not in ("full", "diag"):
-            raise MapError(f"covariance_type must be 'full' or 'diag', got {covariance_type!r}",
-                           field="covariance_type")
+            raise MapError(
+                f"covariance_type must be 'full' or 'diag', got {covariance_type!r}", field="covariance_type"
+            )
         if not (np.isfinite(reg_covar) and reg_covar >= 0):
             raise MapError(f"reg_covar must be >= 0, got {reg_covar!r}", field="reg_covar")
         self.covariance_type = covariance_type
@@ -125,8 +150,7 @@ class GMM(MixtureModel):
         try:
             L = np.linalg.cholesky(full)
         except np.linalg.LinAlgError:
-            raise MapError("a covariance is not positive definite; increase reg_covar",
-                           field="covariances_") from None
+            raise MapError("a covariance is not positive definite; increase reg_covar", field="covariances_") from None
         self.precisions_cholesky_ = np.ascontiguousarray(np.swapaxes(np.linalg.inv(L), 1, 2))
         self._update_logc()
 
@@ -149,8 +173,9 @@ class GMM(MixtureModel):
 
     # ------------------------------------------------------------------ EM
     def _em_pass(self, X, w, grid):
-        return kernels.gmm_em_pass(X, w, self.means_, self.precisions_cholesky_, self._logc,
-                                   *grid.arrays, kernels.n_chunks_for(X.shape[0]))
+        return kernels.gmm_em_pass(
+            X, w, self.means_, self.precisions_cholesky_, self._logc, *grid.arrays, kernels.n_chunks_for(X.shape[0])
+        )
 
     def _m_step(self, stats: np.ndarray, mean_w: float, X: np.ndarray, w: np.ndarray) -> np.ndarray:
         n_j = stats[:, 0]
@@ -171,25 +196,31 @@ class GMM(MixtureModel):
 
     # ------------------------------------------------------------- scoring
     def _score_kernel(self, X, grid):
-        return kernels.gmm_score_samples(X, self.means_, self.precisions_cholesky_, self._logc,
-                                         *grid.arrays)
+        return kernels.gmm_score_samples(X, self.means_, self.precisions_cholesky_, self._logc, *grid.arrays)
 
     def _llsum_kernel(self, P, grid):
-        return kernels.gmm_log_likelihood_sum(P, self.means_, self.precisions_cholesky_, self._logc,
-                                              *grid.arrays)
+        return kernels.gmm_log_likelihood_sum(P, self.means_, self.precisions_cholesky_, self._logc, *grid.arrays)
 
     # --------------------------------------------------------------- files
     def _arrays(self):
-        return ({"means": self.means_, "weights": self.weights_, "covariances": self.covariances_},
-                {"covariance_type": self.covariance_type, "reg_covar": self.reg_covar})
+        return (
+            {"means": self.means_, "weights": self.weights_, "covariances": self.covariances_},
+            {"covariance_type": self.covariance_type, "reg_covar": self.reg_covar},
+        )
 
     @classmethod
     def _from_arrays(cls, data, meta):
         if "covariances" not in data:
             raise KeyError("covariances")
-        model = cls(int(meta["n_components"]), meta["covariance_type"], max_iter=int(meta["max_iter"]),
-                    tol=float(meta["tol"]), reg_covar=float(meta["reg_covar"]),
-                    random_state=meta.get("random_state"), cull_tol=float(meta["cull_tol"]))
+        model = cls(
+            int(meta["n_components"]),
+            meta["covariance_type"],
+            max_iter=int(meta["max_iter"]),
+            tol=float(meta["tol"]),
+            reg_covar=float(meta["reg_covar"]),
+            random_state=meta.get("random_state"),
+            cull_tol=float(meta["cull_tol"]),
+        )
         m = model.n_components
         want = (m, 3, 3) if model.covariance_type == "full" else (m, 3)
         if data["covariances"].shape != want:

@@ -30,8 +30,13 @@ from cimloc.maps.errors import MapError
 _FMAX = float(np.finfo(np.float64).max)
 
 __all__ = [
-    "gaussian_like_exponent", "log_gaussian_like", "log_hmg",
-    "gaussian_like_exponent_nb", "gaussian_like_exponent_inv_nb", "log_hmg3_nb", "widths_from_device",
+    "gaussian_like_exponent",
+    "log_gaussian_like",
+    "log_hmg",
+    "gaussian_like_exponent_nb",
+    "gaussian_like_exponent_inv_nb",
+    "log_hmg3_nb",
+    "widths_from_device",
 ]
 
 
@@ -106,8 +111,7 @@ def log_hmg(x, mu, sigma, alpha):
     x = np.asarray(x, dtype=np.float64)
     mu = np.asarray(mu, dtype=np.float64)
     if x.shape[-1:] != (3,) or mu.shape[-1:] != (3,):
-        raise MapError(f"log_hmg expects (..., 3) arrays, got x {x.shape} and mu {mu.shape}",
-                         field="x")
+        raise MapError(f"log_hmg expects (..., 3) arrays, got x {x.shape} and mu {mu.shape}", field="x")
     g = gaussian_like_exponent(x - mu, sigma, alpha)
     gmax = g.max(axis=-1)
     return -(gmax + np.log(np.exp(g - gmax[..., None]).sum(axis=-1)))
@@ -191,8 +195,7 @@ def widths_from_device(sigma_V, alpha_V, scale_V_per_m):
     if s.shape == ():
         s = np.full(3, float(s))
     if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
-        raise MapError(f"expected 3 positive finite DAC scales (V/m), got {s.tolist()}",
-                         field="scale_V_per_m")
+        raise MapError(f"expected 3 positive finite DAC scales (V/m), got {s.tolist()}", field="scale_V_per_m")
     sigma_V = float(sigma_V)
     alpha_V = float(alpha_V)
     if not (np.isfinite(sigma_V) and sigma_V > 0):

@@ -48,7 +48,7 @@ from cimloc.maps.normalizer import hmg_inverse_exponent, log_hmg_normalizer
 __all__ = ["HMGM"]
 
 _TINY = 1e-300
-_BACKOFF = np.array([0.5, 0.25, 0.125])   # fractions of the Newton step tried when the full step fails
+_BACKOFF = np.array([0.5, 0.25, 0.125])  # fractions of the Newton step tried when the full step fails
 
 
 def _widths(value, name: str, m: int, positive: bool) -> np.ndarray:
@@ -56,12 +56,13 @@ def _widths(value, name: str, m: int, positive: bool) -> np.ndarray:
     if a.ndim == 0:
         a = np.full(3, float(a))
     if a.shape not in ((3,), (m, 3)):
-        raise MapError(f"{name} must be a scalar, a (3,) array or an ({m}, 3) array, got shape {a.shape}",
-                       field=name)
+        raise MapError(f"{name} must be a scalar, a (3,) array or an ({m}, 3) array, got shape {a.shape}", field=name)
     ok = np.isfinite(a) & ((a > 0) if positive else (a >= 0))
     if not ok.all():
-        raise MapError(f"{name} must be finite and {'> 0' if positive else '>= 0'} metres, got "
-                       f"{a[~ok].ravel()[:3].tolist()}", field=name)
+        raise MapError(
+            f"{name} must be finite and {'> 0' if positive else '>= 0'} metres, got {a[~ok].ravel()[:3].tolist()}",
+            field=name,
+        )
     return a
 
 
@@ -103,9 +104,17 @@ class HMGM(MixtureModel):
     # quarter box list about a third as many components per point as cells of a whole one.
     _cell_fraction = 0.25
 
-    def __init__(self, n_components: int = 256, sigma=0.01, alpha=0.05, max_iter: int = 100,
-                 tol: float = 1e-5, init: Any = "k-means++", random_state=None,
-                 cull_tol: float = 1e-22):
+    def __init__(
+        self,
+        n_components: int = 256,
+        sigma=0.01,
+        alpha=0.05,
+        max_iter: int = 100,
+        tol: float = 1e-5,
+        init: Any = "k-means++",
+        random_state=None,
+        cull_tol: float = 1e-22,
+    ):
         super().__init__(n_components, max_iter, tol, init, random_state, cull_tol)
         self.sigma = _widths(sigma, "sigma", self.n_components, True)
         self.alpha = _widths(alpha, "alpha", self.n_components, False)
@@ -116,7 +125,7 @@ class HMGM(MixtureModel):
         self._set_widths(self.sigma, self.alpha)
 
     @classmethod
-    def from_device_card(cls, card, scale_V_per_m, n_components: int = 256, **kwargs) -> "HMGM":
+    def from_device_card(cls, card, scale_V_per_m, n_components: int = 256, **kwargs) -> HMGM:
         """HMGM whose widths come from a device card and the DAC scale (``width_mode="device"``).
 
         Parameters
@@ -132,8 +141,11 @@ class HMGM(MixtureModel):
         sigma_m, alpha_m = widths_from_device(card.sigma_V, card.alpha_V, scale_V_per_m)
         model = cls(n_components, sigma_m, alpha_m, **kwargs)
         model.width_mode = "device"
-        model.device_ = {"sigma_V": float(card.sigma_V), "alpha_V": float(card.alpha_V),
-                         "scale_V_per_m": np.broadcast_to(np.asarray(scale_V_per_m, float), (3,)).tolist()}
+        model.device_ = {
+            "sigma_V": float(card.sigma_V),
+            "alpha_V": float(card.alpha_V),
+            "scale_V_per_m": np.broadcast_to(np.asarray(scale_V_per_m, float), (3,)).tolist(),
+        }
         return model
 
     # ------------------------------------------------------------- parameters
@@ -148,7 +160,7 @@ class HMGM(MixtureModel):
         self.alpha_ = alpha.copy()
         self._sig = np.ascontiguousarray(np.broadcast_to(sigma, (m, 3)), dtype=np.float64)
         self._alp = np.ascontiguousarray(np.broadcast_to(alpha, (m, 3)), dtype=np.float64)
-        self._inv_sig = 1.0 / self._sig            # 1/m, for the kernels' division-free bounds
+        self._inv_sig = 1.0 / self._sig  # 1/m, for the kernels' division-free bounds
         if sigma.ndim == 1 and alpha.ndim == 1:
             self.log_norm_ = np.full(m, log_hmg_normalizer(sigma, alpha))
         else:
@@ -162,7 +174,7 @@ class HMGM(MixtureModel):
     def _init_from_means(self, X, w, means) -> None:
         self.n_backoffs_ = 0
         self._proposal = None
-        self._pair_bufs = None      # two (pair_j, pair_wr) buffers the E-steps alternate between
+        self._pair_bufs = None  # two (pair_j, pair_wr) buffers the E-steps alternate between
         self.means_ = np.ascontiguousarray(means, dtype=np.float64)
         labels = kernels.nearest_labels(X, self.means_)
         counts = np.bincount(labels, weights=w, minlength=self.n_components)
@@ -188,20 +200,33 @@ class HMGM(MixtureModel):
         prop, self._proposal = self._proposal, None
         n, n_chunks = X.shape[0], kernels.n_chunks_for(X.shape[0])
         if getattr(self, "_pair_bufs", None) is None or self._pair_bufs[0][0].shape[0] != n:
-            self._pair_bufs = [(np.empty((n, kernels.N_PAIRS), np.int32), np.empty((n, kernels.N_PAIRS)))
-                               for _ in range(2)]
+            self._pair_bufs = [
+                (np.empty((n, kernels.N_PAIRS), np.int32), np.empty((n, kernels.N_PAIRS))) for _ in range(2)
+            ]
         none = (np.zeros((0, kernels.N_PAIRS), np.int32), np.zeros((0, kernels.N_PAIRS)))
         prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else none
         cur = self._pair_bufs[1] if prev[0] is self._pair_bufs[0][0] else self._pair_bufs[0]
-        out = kernels.hmgm_em_pass(X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc,
-                                   *grid.arrays, n_chunks, *prev, *cur)
+        out = kernels.hmgm_em_pass(
+            X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc, *grid.arrays, n_chunks, *prev, *cur
+        )
         if prop is not None:
             back = prop["good"] & (out[1][:, 11] < prop["q0"])
             if back.any():
                 self.n_backoffs_ += int(back.sum())
                 self.means_ = self._back_off(prop, back, X)
-                out = kernels.hmgm_em_pass(X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc,
-                                           *self._current_grid().arrays, n_chunks, *none, *cur)
+                out = kernels.hmgm_em_pass(
+                    X,
+                    w,
+                    self.means_,
+                    self._sig,
+                    self._alp,
+                    self._inv_sig,
+                    self._logc,
+                    *self._current_grid().arrays,
+                    n_chunks,
+                    *none,
+                    *cur,
+                )
         self._pair_j, self._pair_wr = cur
         return out
 
@@ -221,15 +246,21 @@ class HMGM(MixtureModel):
         A[:, 0, 1] = A[:, 1, 0] = -stats[:, 7]
         A[:, 0, 2] = A[:, 2, 0] = -stats[:, 8]
         A[:, 1, 2] = A[:, 2, 1] = -stats[:, 9]
-        core = 1.0 / (self._sig * (self._alp + self._sig))       # curvature scale of eq. 10, 1/m^2
+        core = 1.0 / (self._sig * (self._alp + self._sig))  # curvature scale of eq. 10, 1/m^2
         floor = 1e-6 * np.maximum(n_j, mean_w)[:, None] * core
         A[:, [0, 1, 2], [0, 1, 2]] += floor
         step = np.linalg.solve(A, grad[..., None])[..., 0]
         step = np.clip(step, -self._step_cap, self._step_cap)
         good = n_j >= 1e-3 * mean_w
         step[~good] = 0.0
-        self._proposal = {"means": self.means_.copy(), "step": step, "good": good, "q0": stats[:, 10].copy(),
-                          "pair_j": self._pair_j, "pair_wr": self._pair_wr}
+        self._proposal = {
+            "means": self.means_.copy(),
+            "step": step,
+            "good": good,
+            "q0": stats[:, 10].copy(),
+            "pair_j": self._pair_j,
+            "pair_wr": self._pair_wr,
+        }
         full = np.clip(self.means_ + step, self.bounds_[0], self.bounds_[1])
         self.means_ = np.ascontiguousarray(np.where(good[:, None], full, self.means_))
         self.weights_ = np.where(good, n_j, 0.0) / n_j[good].sum()
@@ -245,8 +276,16 @@ class HMGM(MixtureModel):
         """
         old, step = prop["means"], prop["step"]
         trials = np.clip(old[None] + _BACKOFF[:, None, None] * step[None], self.bounds_[0], self.bounds_[1])
-        q = kernels.hmgm_q_pairs(X, prop["pair_j"], prop["pair_wr"], self._sig, self._alp,
-                                 np.ascontiguousarray(trials), back, kernels.n_chunks_for(X.shape[0]))
+        q = kernels.hmgm_q_pairs(
+            X,
+            prop["pair_j"],
+            prop["pair_wr"],
+            self._sig,
+            self._alp,
+            np.ascontiguousarray(trials),
+            back,
+            kernels.n_chunks_for(X.shape[0]),
+        )
         best = np.argmax(np.concatenate([prop["q0"][:, None], q], axis=1), axis=1)
         means = self.means_.copy()
         idx = np.flatnonzero(back)
@@ -275,7 +314,7 @@ class HMGM(MixtureModel):
         rng = np.random.default_rng(rng)
         labels = rng.choice(self.n_components, size=int(n_samples), p=self.weights_)
         out = np.empty((int(n_samples), 3))
-        v = np.linspace(0.0, 1.0, 8193) ** 2 * 3.0 * 60.0          # exponents of the grid, up to e^-60
+        v = np.linspace(0.0, 1.0, 8193) ** 2 * 3.0 * 60.0  # exponents of the grid, up to e^-60
         for j in np.unique(labels):
             idx = np.flatnonzero(labels == j)
             sig, alp = self._sig[j], self._alp[j]
@@ -289,27 +328,31 @@ class HMGM(MixtureModel):
             got = np.empty((0, 3))
             while got.shape[0] < idx.size:
                 k = 2 * (idx.size - got.shape[0]) + 16
-                prop = np.stack([np.interp(rng.random(k), cdfs[a], grids[a]) * rng.choice([-1.0, 1.0], k)
-                                 for a in range(3)], axis=1)
+                prop = np.stack(
+                    [np.interp(rng.random(k), cdfs[a], grids[a]) * rng.choice([-1.0, 1.0], k) for a in range(3)], axis=1
+                )
                 g = gaussian_like_exponent(prop, sig, alp)
                 log_acc = log_hmg(prop, np.zeros(3), sig, alp) + g.sum(axis=1) / 3.0
                 got = np.concatenate([got, prop[np.log(rng.random(k)) < log_acc]])
-            out[idx] = got[:idx.size] + self.means_[j]
+            out[idx] = got[: idx.size] + self.means_[j]
         return out, labels
 
     # ------------------------------------------------------------- scoring
     def _score_kernel(self, X, grid):
-        return kernels.hmgm_score_samples(X, self.means_, self._alp, self._inv_sig, self._logc,
-                                          *grid.arrays)
+        return kernels.hmgm_score_samples(X, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays)
 
     def _llsum_kernel(self, P, grid):
-        return kernels.hmgm_log_likelihood_sum(P, self.means_, self._alp, self._inv_sig, self._logc,
-                                               *grid.arrays)
+        return kernels.hmgm_log_likelihood_sum(P, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays)
 
     # --------------------------------------------------------------- files
     def _arrays(self):
-        arrays = {"means": self.means_, "weights": self.weights_, "sigma": self.sigma_,
-                  "alpha": self.alpha_, "log_norm": self.log_norm_}
+        arrays = {
+            "means": self.means_,
+            "weights": self.weights_,
+            "sigma": self.sigma_,
+            "alpha": self.alpha_,
+            "log_norm": self.log_norm_,
+        }
         meta = {"width_mode": self.width_mode, "device": self.device_}
         return arrays, meta
 
@@ -318,9 +361,15 @@ class HMGM(MixtureModel):
         for name in ("sigma", "alpha", "log_norm"):
             if name not in data:
                 raise KeyError(name)
-        model = cls(int(meta["n_components"]), data["sigma"], data["alpha"], max_iter=int(meta["max_iter"]),
-                    tol=float(meta["tol"]), random_state=meta.get("random_state"),
-                    cull_tol=float(meta["cull_tol"]))
+        model = cls(
+            int(meta["n_components"]),
+            data["sigma"],
+            data["alpha"],
+            max_iter=int(meta["max_iter"]),
+            tol=float(meta["tol"]),
+            random_state=meta.get("random_state"),
+            cull_tol=float(meta["cull_tol"]),
+        )
         if meta.get("width_mode") not in ("metres", "device"):
             raise ValueError(f"width_mode {meta.get('width_mode')!r} is not 'metres' or 'device'")
         model.width_mode = meta["width_mode"]
@@ -329,7 +378,8 @@ class HMGM(MixtureModel):
 
     def _after_load(self, data, path) -> None:
         if data["log_norm"].shape != self.log_norm_.shape or not np.allclose(
-                data["log_norm"], self.log_norm_, rtol=0, atol=1e-9):
+            data["log_norm"], self.log_norm_, rtol=0, atol=1e-9
+        ):
             raise MapError("stored log_norm does not match the stored widths sigma, alpha")
         self.log_norm_ = data["log_norm"].astype(np.float64)
         self._update_logc()

@@ -34,15 +34,17 @@ def _min_update(X, c, d2):
             d2[i] = v
 
 
-def kmeans_pp_means(points: np.ndarray, n_components: int, rng: np.random.Generator,
-                    sample_weight: np.ndarray | None = None) -> np.ndarray:
+def kmeans_pp_means(
+    points: np.ndarray, n_components: int, rng: np.random.Generator, sample_weight: np.ndarray | None = None
+) -> np.ndarray:
     """Pick ``n_components`` initial means from ``points`` by k-means++ D^2 sampling.
 
     The first mean is drawn with probability proportional to the sample weight, every
     next one proportional to ``weight * (squared distance to the nearest chosen mean)``
     (Arthur & Vassilvitskii 2007), greedily: ``2 + log(M)`` candidates are drawn per step
-    and the one that lowers the weighted potential most is kept (as scikit-learn does).  When every remaining point coincides with a chosen
-    mean (fewer distinct points than components) the rest are drawn by weight alone.
+    and the one that lowers the weighted potential most is kept (as scikit-learn does).  When
+    every remaining point coincides with a chosen mean (fewer distinct points than components)
+    the rest are drawn by weight alone.
 
     Parameters
     ----------

@@ -42,7 +42,9 @@ N_PAIRS = 8
 PAIR_R_MIN = 1e-8
 SKIP = 36.04  # e^-36.04 = 2.2e-16: terms this far below the largest change no float sum
 N_STATS = 10  # [sum w r, 3 first-order terms, 6 second-order terms (xx, yy, zz, xy, xz, yz)]
-N_HMGM_STATS = 12  # N_STATS, then the M-step objective at the current means over this pass's and the previous pass's pairs
+N_HMGM_STATS = (
+    12  # N_STATS, then the M-step objective at the current means over this pass's and the previous pass's pairs
+)
 N_AUX = 7  # per evaluated HMGM term: axis softmax (3), 1 / (alpha + |d|) (3), responsibility
 LOG3 = float(np.log(3.0))
 _FMAX = float(np.finfo(np.float64).max)
@@ -125,8 +127,13 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
         a1 = abs(x1 - means[j, 1])
         a2 = abs(x2 - means[j, 2])
         far = min(max(a0 * inv_sig[j, 0], max(a1 * inv_sig[j, 1], a2 * inv_sig[j, 2])), _FMAX)
-        near = min(max((a0 - alp[j, 0]) * inv_sig[j, 0],
-                       max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2])), _FMAX)
+        near = min(
+            max(
+                (a0 - alp[j, 0]) * inv_sig[j, 0],
+                max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2]),
+            ),
+            _FMAX,
+        )
         buf[t - lo, 0] = logc[j] - near
         lb = (logc[j] - LOG3) - far
         if lb > big:
@@ -144,13 +151,13 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
         gm = max(g0, max(g1, g2))
         u = logc[j] - gm
         e = 0.0
-        if u > top - SKIP:          # else dropped below: no exponentials
+        if u > top - SKIP:  # else dropped below: no exponentials
             if u > top:
                 top = u
             e0 = _axis_exp(g0, gm)
             e1 = _axis_exp(g1, gm)
             e2 = _axis_exp(g2, gm)
-            e = e0 + e1 + e2        # eq. 11: log_hmg = -(max g + log e)
+            e = e0 + e1 + e2  # eq. 11: log_hmg = -(max g + log e)
             if save:
                 ie = 1.0 / e
                 aux[k, 0] = e0 * ie
@@ -159,7 +166,7 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
                 aux[k, 3] = i0
                 aux[k, 4] = i1
                 aux[k, 5] = i2
-        buf[k, 0] = u               # k <= t - lo: the bound there has been read
+        buf[k, 0] = u  # k <= t - lo: the bound there has been read
         buf[k, 1] = e
         keep[k] = j
         k += 1
@@ -220,22 +227,40 @@ def _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items):
 
 
 @njit(cache=True, inline="always")
-def _hmgm_point(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items,
-                all_items, log_floor, buf, keep, aux, save):
+def _hmgm_point(
+    x0,
+    x1,
+    x2,
+    means,
+    alp,
+    inv_sig,
+    logc,
+    origin,
+    inv_cell,
+    dims,
+    start,
+    items,
+    all_items,
+    log_floor,
+    buf,
+    keep,
+    aux,
+    save,
+):
     """``(log p(x), k)`` of one point (:func:`_hmgm_logs`): its cell's components, or all of
     them when the point is off the grid or its culled density is below ``exp(log_floor)``
     (where the culling bound would not be small relative to it)."""
     cand, lo, hi = _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items)
     lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save)
     if lp < log_floor and hi - lo < all_items.shape[0]:
-        lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0],
-                           buf, keep, aux, save)
+        lp, k = _hmgm_logs(
+            x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, save
+        )
     return lp, k
 
 
 @njit(cache=True, inline="always")
-def _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items,
-               log_floor, buf):
+def _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf):
     """As :func:`_hmgm_point` for Gaussian components."""
     cand, lo, hi = _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items)
     lp = _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf)
@@ -246,8 +271,7 @@ def _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start
 
 
 @njit(cache=True, parallel=True)
-def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items,
-                       log_floor):
+def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
     """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
 
     ``inv_sig`` is ``1 / sig`` (1/m), for the division-free bounds of :func:`_hmgm_logs`.
@@ -264,9 +288,26 @@ def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, sta
         for b in range(c, n_blocks, n_chunks):
             i0, i1 = _block_range(b, n)
             for i in range(i0, i1):
-                out[i] = _hmgm_point(X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, origin,
-                                     inv_cell, dims, start, items, all_items, log_floor, buf, keep, aux,
-                                     False)[0]
+                out[i] = _hmgm_point(
+                    X[i, 0],
+                    X[i, 1],
+                    X[i, 2],
+                    means,
+                    alp,
+                    inv_sig,
+                    logc,
+                    origin,
+                    inv_cell,
+                    dims,
+                    start,
+                    items,
+                    all_items,
+                    log_floor,
+                    buf,
+                    keep,
+                    aux,
+                    False,
+                )[0]
     return out
 
 
@@ -280,14 +321,27 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
     for c in prange(n_chunks):
         buf = np.empty(m)
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            out[i] = _gmm_point(X[i, 0], X[i, 1], X[i, 2], means, prec_chol, logc, origin, inv_cell, dims,
-                                start, items, all_items, log_floor, buf)[0]
+            out[i] = _gmm_point(
+                X[i, 0],
+                X[i, 1],
+                X[i, 2],
+                means,
+                prec_chol,
+                logc,
+                origin,
+                inv_cell,
+                dims,
+                start,
+                items,
+                all_items,
+                log_floor,
+                buf,
+            )[0]
     return out
 
 
 @njit(cache=True, parallel=True)
-def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items,
-                            all_items, log_floor):
+def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
     """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,)."""
     k_n = P.shape[0]
     out = np.empty(k_n)
@@ -298,15 +352,32 @@ def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims
         aux = np.empty((1, N_AUX))
         acc = 0.0
         for i in range(P.shape[1]):
-            acc += _hmgm_point(P[k, i, 0], P[k, i, 1], P[k, i, 2], means, alp, inv_sig, logc, origin,
-                               inv_cell, dims, start, items, all_items, log_floor, buf, keep, aux, False)[0]
+            acc += _hmgm_point(
+                P[k, i, 0],
+                P[k, i, 1],
+                P[k, i, 2],
+                means,
+                alp,
+                inv_sig,
+                logc,
+                origin,
+                inv_cell,
+                dims,
+                start,
+                items,
+                all_items,
+                log_floor,
+                buf,
+                keep,
+                aux,
+                False,
+            )[0]
         out[k] = acc
     return out
 
 
 @njit(cache=True, parallel=True)
-def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, start, items,
-                           all_items, log_floor):
+def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
     """eq. 12 with a GMM per particle: P (K, N, 3) -> (K,) summed log-densities."""
     k_n = P.shape[0]
     out = np.empty(k_n)
@@ -318,15 +389,35 @@ def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, st
             x0 = P[k, i, 0]
             x1 = P[k, i, 1]
             x2 = P[k, i, 2]
-            acc += _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items,
-                              all_items, log_floor, buf)[0]
+            acc += _gmm_point(
+                x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf
+            )[0]
         out[k] = acc
     return out
 
 
 @njit(cache=True, parallel=True)
-def hmgm_em_pass(X, sw, means, sig, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items,
-                 log_floor, n_chunks, prev_j, prev_wr, pair_j, pair_wr):
+def hmgm_em_pass(
+    X,
+    sw,
+    means,
+    sig,
+    alp,
+    inv_sig,
+    logc,
+    origin,
+    inv_cell,
+    dims,
+    start,
+    items,
+    all_items,
+    log_floor,
+    n_chunks,
+    prev_j,
+    prev_wr,
+    pair_j,
+    pair_wr,
+):
     """One E-step of HMGM EM with the statistics of one Newton step for every mean.
 
     For ``log f_j = -LSE_a g_a(x_a - mu_ja) - log Z_j`` (eq. 11 normalized) the gradient
@@ -368,8 +459,26 @@ def hmgm_em_pass(X, sw, means, sig, alp, inv_sig, logc, origin, inv_cell, dims, 
                 x0 = X[i, 0]
                 x1 = X[i, 1]
                 x2 = X[i, 2]
-                lp, k = _hmgm_point(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start,
-                                    items, all_items, log_floor, buf, keep, aux, True)
+                lp, k = _hmgm_point(
+                    x0,
+                    x1,
+                    x2,
+                    means,
+                    alp,
+                    inv_sig,
+                    logc,
+                    origin,
+                    inv_cell,
+                    dims,
+                    start,
+                    items,
+                    all_items,
+                    log_floor,
+                    buf,
+                    keep,
+                    aux,
+                    True,
+                )
                 loglik[i] = lp
                 w = sw[i]
                 slot = 0
@@ -384,7 +493,7 @@ def hmgm_em_pass(X, sw, means, sig, alp, inv_sig, logc, origin, inv_cell, dims, 
                             pair_j[i, slot] = t
                             pair_wr[i, slot] = wr
                             slot += 1
-                        else:           # full: replace the smallest kept pair if this one is larger
+                        else:  # full: replace the smallest kept pair if this one is larger
                             low = 0
                             for q in range(1, N_PAIRS):
                                 if pair_wr[i, q] < pair_wr[i, low]:
@@ -411,13 +520,13 @@ def hmgm_em_pass(X, sw, means, sig, alp, inv_sig, logc, origin, inv_cell, dims, 
                     a[j, 7] += wr * q0 * q1
                     a[j, 8] += wr * q0 * q2
                     a[j, 9] += wr * q1 * q2
-                for q in range(slot):   # slots held term positions t: turn them into components
+                for q in range(slot):  # slots held term positions t: turn them into components
                     t = pair_j[i, q]
                     j = keep[t]
                     pair_j[i, q] = j
                     a[j, 10] += pair_wr[i, q] * ((buf[t, 0] - logc[j]) - np.log(buf[t, 1]))
                 if slot < N_PAIRS:
-                    pair_j[i, slot] = -1    # terminator; the slots after it are never read
+                    pair_j[i, slot] = -1  # terminator; the slots after it are never read
                 if check:
                     for q in range(N_PAIRS):
                         j = prev_j[i, q]
@@ -432,15 +541,23 @@ def hmgm_em_pass(X, sw, means, sig, alp, inv_sig, logc, origin, inv_cell, dims, 
                                     lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
                                 break
                         if not found:
-                            lh = log_hmg3_nb(x0 - means[j, 0], x1 - means[j, 1], x2 - means[j, 2], sig[j, 0],
-                                             sig[j, 1], sig[j, 2], alp[j, 0], alp[j, 1], alp[j, 2])
+                            lh = log_hmg3_nb(
+                                x0 - means[j, 0],
+                                x1 - means[j, 1],
+                                x2 - means[j, 2],
+                                sig[j, 0],
+                                sig[j, 1],
+                                sig[j, 2],
+                                alp[j, 0],
+                                alp[j, 1],
+                                alp[j, 2],
+                            )
                         a[j, 11] += prev_wr[i, q] * lh
     return loglik, acc.sum(axis=0)
 
 
 @njit(cache=True, parallel=True)
-def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items,
-                log_floor, n_chunks):
+def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, n_chunks):
     """One E-step of GMM EM with the sufficient statistics of its closed-form M-step.
 
     Moments are taken about the current means (``d = x - mu_j``) for accuracy.
@@ -461,8 +578,9 @@ def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, it
             x0 = X[i, 0]
             x1 = X[i, 1]
             x2 = X[i, 2]
-            lp, cand, lo, hi = _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start,
-                                          items, all_items, log_floor, buf)
+            lp, cand, lo, hi = _gmm_point(
+                x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf
+            )
             loglik[i] = lp
             w = sw[i]
             for t in range(lo, hi):
@@ -537,7 +655,15 @@ def hmgm_q_pairs(X, pair_j, pair_wr, sig, alp, trial_means, active, n_chunks):
                     continue
                 wr = pair_wr[i, k]
                 for s in range(n_s):
-                    a[j, s] += wr * log_hmg3_nb(X[i, 0] - trial_means[s, j, 0], X[i, 1] - trial_means[s, j, 1],
-                                                X[i, 2] - trial_means[s, j, 2], sig[j, 0], sig[j, 1],
-                                                sig[j, 2], alp[j, 0], alp[j, 1], alp[j, 2])
+                    a[j, s] += wr * log_hmg3_nb(
+                        X[i, 0] - trial_means[s, j, 0],
+                        X[i, 1] - trial_means[s, j, 1],
+                        X[i, 2] - trial_means[s, j, 2],
+                        sig[j, 0],
+                        sig[j, 1],
+                        sig[j, 2],
+                        alp[j, 0],
+                        alp[j, 1],
+                        alp[j, 2],
+                    )
     return acc.sum(axis=0)

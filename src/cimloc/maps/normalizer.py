@@ -36,7 +36,7 @@ from cimloc.maps.errors import MapError
 
 __all__ = ["log_hmg_normalizer", "hmg_inverse_exponent"]
 
-_U = np.linspace(-60.0, 4.0, 1281)           # outer trapezoid nodes, step 0.05
+_U = np.linspace(-60.0, 4.0, 1281)  # outer trapezoid nodes, step 0.05
 _QN, _QW = np.polynomial.legendre.leggauss(48)
 _ZN, _ZW = np.polynomial.legendre.leggauss(160)
 
@@ -113,22 +113,20 @@ def log_hmg_normalizer(sigma, alpha):
     except ValueError:
         raise MapError(f"sigma {s.shape} and alpha {a.shape} do not broadcast", field="sigma") from None
     if s.shape[-1] != 3 or s.ndim > 2:
-        raise MapError(f"widths must be scalars, (3,) or (M, 3) arrays, got shape {s.shape}",
-                       field="sigma")
+        raise MapError(f"widths must be scalars, (3,) or (M, 3) arrays, got shape {s.shape}", field="sigma")
     if not (np.all(np.isfinite(s)) and np.all(s > 0)):
         raise MapError(f"sigma must be positive and finite, got {s.min()}..{s.max()}", field="sigma")
     if not (np.all(np.isfinite(a)) and np.all(a >= 0)):
         raise MapError(f"alpha must be non-negative and finite, got {a.min()}..{a.max()}", field="alpha")
     single = s.ndim == 1
     s2 = s.reshape(-1, 3)
-    ratio = (a.reshape(-1, 3) / s2)
+    ratio = a.reshape(-1, 3) / s2
     uniq, inv = np.unique(ratio.ravel(), return_inverse=True)
-    log_h = np.log(np.maximum(_h_unit(uniq), 1e-300))            # (R, U)
+    log_h = np.log(np.maximum(_h_unit(uniq), 1e-300))  # (R, U)
     log_prod = log_h[inv.reshape(-1, 3)].sum(axis=1) + _U[None, :]  # (M, U)
     peak = log_prod.max(axis=1, keepdims=True)
     integrand = np.exp(log_prod - peak)
     step = _U[1] - _U[0]
-    log_z_unit = peak[:, 0] + np.log(step * (integrand.sum(axis=1)
-                                             - 0.5 * (integrand[:, 0] + integrand[:, -1])))
+    log_z_unit = peak[:, 0] + np.log(step * (integrand.sum(axis=1) - 0.5 * (integrand[:, 0] + integrand[:, -1])))
     log_z = log_z_unit + np.log(s2).sum(axis=1)
     return float(log_z[0]) if single else log_z

@@ -12,5 +12,15 @@ from cimloc.studies.runner import SweepRun, execute_cell, run_sweep
 from cimloc.studies.spec import Cell, Sweep, make_cell
 from cimloc.studies.store import ResultStore, read_results
 
-__all__ = ["StudyError", "SweepIncomplete", "Sweep", "Cell", "make_cell", "ResultStore",
-           "read_results", "run_sweep", "execute_cell", "SweepRun"]
+__all__ = [
+    "StudyError",
+    "SweepIncomplete",
+    "Sweep",
+    "Cell",
+    "make_cell",
+    "ResultStore",
+    "read_results",
+    "run_sweep",
+    "execute_cell",
+    "SweepRun",
+]

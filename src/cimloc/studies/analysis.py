@@ -102,35 +102,55 @@ def precision_table(df: pd.DataFrame, metric: str = "ate_rmse_m") -> pd.DataFram
     return t.sort_values([*keys, "bits_value"]).reset_index(drop=True)
 
 
-def competitive_summary(df: pd.DataFrame, metric: str = "ate_rmse_m",
-                        tolerance: float = TOLERANCE) -> pd.DataFrame:
+def competitive_summary(df: pd.DataFrame, metric: str = "ate_rmse_m", tolerance: float = TOLERANCE) -> pd.DataFrame:
     """Competitive bit width per (param, scene, mode, cim_mode) and over all scenes (``scene="all"``)."""
     t = precision_table(df, metric)
     rows = []
     for (param, scene, mode, cim), g in t.groupby(["param", "scene", "mode", "cim_mode"], sort=False):
         fp = g.loc[np.isinf(g["bits_value"]), "mean"]
-        rows.append({"param": param, "scene": scene, "mode": mode, "cim_mode": cim,
-                     "fp_rmse_m": float(fp.mean()) if len(fp) else float("nan"),
-                     "competitive_bits": competitive_bits(g["bits"], g["mean"], tolerance)})
+        rows.append(
+            {
+                "param": param,
+                "scene": scene,
+                "mode": mode,
+                "cim_mode": cim,
+                "fp_rmse_m": float(fp.mean()) if len(fp) else float("nan"),
+                "competitive_bits": competitive_bits(g["bits"], g["mean"], tolerance),
+            }
+        )
     for (param, mode, cim), g in t.groupby(["param", "mode", "cim_mode"], sort=False):
         m = g.groupby("bits", sort=False)["mean"].mean()
         fp = [v for k, v in m.items() if math.isinf(bits_value(k))]
-        rows.append({"param": param, "scene": "all", "mode": mode, "cim_mode": cim,
-                     "fp_rmse_m": float(np.mean(fp)) if fp else float("nan"),
-                     "competitive_bits": competitive_bits(list(m.index), list(m.values), tolerance)})
+        rows.append(
+            {
+                "param": param,
+                "scene": "all",
+                "mode": mode,
+                "cim_mode": cim,
+                "fp_rmse_m": float(np.mean(fp)) if fp else float("nan"),
+                "competitive_bits": competitive_bits(list(m.index), list(m.values), tolerance),
+            }
+        )
     return pd.DataFrame(rows)
 
 
-def variability_summary(df: pd.DataFrame, metric: str = "ate_rmse_m",
-                        tolerance: float = TOLERANCE) -> pd.DataFrame:
+def variability_summary(df: pd.DataFrame, metric: str = "ate_rmse_m", tolerance: float = TOLERANCE) -> pd.DataFrame:
     """Median RMSE per sigma and the tolerable sigma, per (scene, mode, cim_mode) and over all scenes."""
     rows = []
     df = with_cim_mode(df)
-    keyed = list(df.groupby(["scene", "mode", "cim_mode"], sort=False)) + \
-        [(("all", mode, cim), g) for (mode, cim), g in df.groupby(["mode", "cim_mode"], sort=False)]
+    keyed = list(df.groupby(["scene", "mode", "cim_mode"], sort=False)) + [
+        (("all", mode, cim), g) for (mode, cim), g in df.groupby(["mode", "cim_mode"], sort=False)
+    ]
     for (scene, mode, cim), g in keyed:
         med = g.groupby("vth_sigma_mV")[metric].median()
-        rows.append({"scene": scene, "mode": mode, "cim_mode": cim, "trials": int(g.groupby("vth_sigma_mV").size().min()),
-                     "rmse_at_0_m": float(med.get(0, np.nan)) if 0 in med.index else float("nan"),
-                     "tolerable_sigma_mV": tolerable_sigma(med.index.values, med.values, tolerance)})
+        rows.append(
+            {
+                "scene": scene,
+                "mode": mode,
+                "cim_mode": cim,
+                "trials": int(g.groupby("vth_sigma_mV").size().min()),
+                "rmse_at_0_m": float(med.get(0, np.nan)) if 0 in med.index else float("nan"),
+                "tolerable_sigma_mV": tolerable_sigma(med.index.values, med.values, tolerance),
+            }
+        )
     return pd.DataFrame(rows)

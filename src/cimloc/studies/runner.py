@@ -12,10 +12,11 @@ rest: nothing is lost and nothing is duplicated, because a cell's file name is i
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from cimloc.progress import progress
 from cimloc.studies.errors import StudyError, SweepIncomplete
@@ -52,19 +53,24 @@ def _worker_env(threads: int) -> dict[str, str]:
     # One compute thread per worker process unless asked otherwise: the processes are the
     # parallelism, and numba/BLAS threads on top would oversubscribe the cores.
     t = str(threads)
-    return {"NUMBA_NUM_THREADS": t, "OMP_NUM_THREADS": t, "OPENBLAS_NUM_THREADS": t,
-            "MKL_NUM_THREADS": t, "CIMLOC_NO_PROGRESS": "1"}
+    return {
+        "NUMBA_NUM_THREADS": t,
+        "OMP_NUM_THREADS": t,
+        "OPENBLAS_NUM_THREADS": t,
+        "MKL_NUM_THREADS": t,
+        "CIMLOC_NO_PROGRESS": "1",
+    }
 
 
 def check_scheduler_address(scheduler: str) -> None:
     """Refuse an address that is not ``tcp://HOST:PORT`` (or another Dask protocol)."""
     if not str(scheduler).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
-        raise StudyError(f"{scheduler!r} is not a scheduler address (expected tcp://HOST:PORT)",
-                         field="--scheduler")
+        raise StudyError(f"{scheduler!r} is not a scheduler address (expected tcp://HOST:PORT)", field="--scheduler")
 
 
-def open_client(stack: ExitStack, *, scheduler: str | None = None, n_workers: int | None = None,
-                threads_per_worker: int = 1):
+def open_client(
+    stack: ExitStack, *, scheduler: str | None = None, n_workers: int | None = None, threads_per_worker: int = 1
+):
     """A Dask client: connected to ``scheduler`` or to a new in-process ``LocalCluster``."""
     from distributed import Client, LocalCluster
 
@@ -73,21 +79,33 @@ def open_client(stack: ExitStack, *, scheduler: str | None = None, n_workers: in
         try:
             return stack.enter_context(Client(scheduler, timeout="10s"))
         except (OSError, TimeoutError) as exc:
-            raise StudyError(f"cannot connect to the scheduler at {scheduler} ({exc})",
-                             field="--scheduler") from None
+            raise StudyError(f"cannot connect to the scheduler at {scheduler} ({exc})", field="--scheduler") from None
     n = int(n_workers or os.cpu_count() or 1)
     if n < 1:
         raise StudyError(f"{n} workers requested, need at least 1", field="--workers")
-    cluster = stack.enter_context(LocalCluster(
-        n_workers=n, threads_per_worker=threads_per_worker, processes=True,
-        dashboard_address=None, env=_worker_env(threads_per_worker)))
+    cluster = stack.enter_context(
+        LocalCluster(
+            n_workers=n,
+            threads_per_worker=threads_per_worker,
+            processes=True,
+            dashboard_address=None,
+            env=_worker_env(threads_per_worker),
+        )
+    )
     return stack.enter_context(Client(cluster))
 
 
-def run_sweep(sweep: Sweep, out_dir: str | os.PathLike, *, client=None, scheduler: str | None = None,
-              n_workers: int | None = None, retries: int = 1,
-              on_cell_done: Callable[[Cell, SweepRun], None] | None = None,
-              raise_on_failure: bool = True) -> SweepRun:
+def run_sweep(
+    sweep: Sweep,
+    out_dir: str | os.PathLike,
+    *,
+    client=None,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    retries: int = 1,
+    on_cell_done: Callable[[Cell, SweepRun], None] | None = None,
+    raise_on_failure: bool = True,
+) -> SweepRun:
     """Run the cells of ``sweep`` that are not yet in ``out_dir``.
 
     Parameters
@@ -126,8 +144,7 @@ def run_sweep(sweep: Sweep, out_dir: str | os.PathLike, *, client=None, schedule
         by_key = {}
         futures = []
         for c in todo:
-            fut = client.submit(execute_cell, c, key=f"cimloc-{kind.name}-{c.id}", pure=False,
-                                retries=retries)
+            fut = client.submit(execute_cell, c, key=f"cimloc-{kind.name}-{c.id}", pure=False, retries=retries)
             by_key[fut.key] = c
             futures.append(fut)
         bar = progress(total=len(todo), desc=f"sweep {kind.name}")
@@ -156,7 +173,10 @@ def run_sweep(sweep: Sweep, out_dir: str | os.PathLike, *, client=None, schedule
                     fut.cancel()
     if run.failed and raise_on_failure:
         first_id, first_msg = next(iter(run.failed.items()))
-        raise SweepIncomplete(f"{len(run.failed)} of {len(todo)} cells failed (first, cell {first_id}: "
-                              f"{first_msg}); {run.n_run} finished cells are saved and a re-run "
-                              "retries the rest", path=out_dir)
+        raise SweepIncomplete(
+            f"{len(run.failed)} of {len(todo)} cells failed (first, cell {first_id}: "
+            f"{first_msg}); {run.n_run} finished cells are saved and a re-run "
+            "retries the rest",
+            path=out_dir,
+        )
     return run

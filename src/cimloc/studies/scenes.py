@@ -74,8 +74,9 @@ def _noise(kind: str):
 
 
 @functools.lru_cache(maxsize=4)
-def load_scene(spec: str, frames: int, image_scale: float = 0.25, noise: str = "kinect",
-               noise_seed: int = 0) -> SceneData:
+def load_scene(
+    spec: str, frames: int, image_scale: float = 0.25, noise: str = "kinect", noise_seed: int = 0
+) -> SceneData:
     """Resolve a scene spec (see the module docstring) to its first ``frames`` frames."""
     from cimloc import datasets as ds
     from cimloc.geometry import PinholeCamera
@@ -86,8 +87,9 @@ def load_scene(spec: str, frames: int, image_scale: float = 0.25, noise: str = "
     sl = slice(0, frames)
     m = re.fullmatch(r"synthetic(?::(\d+))?", spec)
     if m:
-        scene = ds.procedural_scene(int(m.group(1) or 0), n_frames=max(frames, 2),
-                                    camera=PinholeCamera.rgbd_scenes_v2().scaled(image_scale))
+        scene = ds.procedural_scene(
+            int(m.group(1) or 0), n_frames=max(frames, 2), camera=PinholeCamera.rgbd_scenes_v2().scaled(image_scale)
+        )
         seq = scene.sequence(sl, noise=_noise(noise), seed=noise_seed)
         pts = np.asarray(scene.cloud.points, dtype=np.float64)
         gravity = tuple(float(g) for g in getattr(scene, "gravity_world", (0.0, 0.0, -1.0)))
@@ -108,12 +110,12 @@ def load_scene(spec: str, frames: int, image_scale: float = 0.25, noise: str = "
         cloud = ds.fuse_frames(seq, voxel_m=0.02)
         pts = np.asarray(cloud.points, dtype=np.float64)
         return SceneData(spec, _Prefix(seq, frames), pts, _bounds(pts), GRAVITY_RGBD_SCENES)
-    raise StudyError(f"scene {spec!r} is neither 'synthetic[:SEED]', 'sceneNN', a .ply file nor a "
-                     "dataset folder", field="scenes")
+    raise StudyError(
+        f"scene {spec!r} is neither 'synthetic[:SEED]', 'sceneNN', a .ply file nor a dataset folder", field="scenes"
+    )
 
 
-def _cloud_scene(name: str, ply: Path, frames: int, image_scale: float, noise: str,
-                 noise_seed: int) -> SceneData:
+def _cloud_scene(name: str, ply: Path, frames: int, image_scale: float, noise: str, noise_seed: int) -> SceneData:
     from cimloc import datasets as ds
     from cimloc.geometry import PinholeCamera
 
@@ -121,8 +123,9 @@ def _cloud_scene(name: str, ply: Path, frames: int, image_scale: float, noise: s
     F = min(frames, len(poses))
     cam = PinholeCamera.rgbd_scenes_v2().scaled(image_scale)
     splat = ds.SurfelSplatter(cloud, cam)
-    seq = ds.RenderedSequence(cam, ds.frame_timestamps(F), poses[:F], splat.render, noise=_noise(noise),
-                              seed=noise_seed)
+    seq = ds.RenderedSequence(
+        cam, ds.frame_timestamps(F), poses[:F], splat.render, noise=_noise(noise), seed=noise_seed
+    )
     pts = np.asarray(cloud.points, dtype=np.float64)
     return SceneData(name, seq, pts, _bounds(pts), GRAVITY_RGBD_SCENES)
 

@@ -38,8 +38,10 @@ def _check_scalar(name: str, value: Any) -> Scalar:
     elif isinstance(value, (np.floating,)):
         value = float(value)
     if not isinstance(value, (int, float, str, bool)):
-        raise StudyError(f"value {value!r} of type {type(value).__name__} is not a JSON scalar "
-                         "(expected int, float, str or bool)", field=name)
+        raise StudyError(
+            f"value {value!r} of type {type(value).__name__} is not a JSON scalar (expected int, float, str or bool)",
+            field=name,
+        )
     if isinstance(value, float) and not np.isfinite(value):
         raise StudyError(f"value {value!r} is not finite", field=name)
     return value
@@ -48,7 +50,7 @@ def _check_scalar(name: str, value: Any) -> Scalar:
 def _seed_from_key(base_seed: int, key: str) -> int:
     """A 63-bit seed from ``SeedSequence(base_seed, spawn_key=<words of sha256(key)>)``."""
     digest = hashlib.sha256(key.encode()).digest()
-    words = tuple(int.from_bytes(digest[i:i + 4], "little") for i in range(0, 16, 4))
+    words = tuple(int.from_bytes(digest[i : i + 4], "little") for i in range(0, 16, 4))
     ss = np.random.SeedSequence(int(base_seed), spawn_key=words)
     return int(ss.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
@@ -132,8 +134,7 @@ class Sweep:
         modes = tuple(str(m) for m in self.modes)
         bad = [m for m in modes if m not in MODES]
         if not modes or bad or len(set(modes)) != len(modes):
-            raise StudyError(f"modes {list(modes)}: expected distinct values from {list(MODES)}",
-                             field="modes")
+            raise StudyError(f"modes {list(modes)}: expected distinct values from {list(MODES)}", field="modes")
         object.__setattr__(self, "modes", modes)
         try:
             _canonical(self.settings)
@@ -143,19 +144,30 @@ class Sweep:
 
     def to_dict(self) -> dict[str, Any]:
         """The specification as plain JSON data (what the manifest stores)."""
-        return {"kind": self.kind, "grid": {k: list(v) for k, v in self.grid.items()},
-                "trials": self.trials, "scenes": list(self.scenes), "modes": list(self.modes),
-                "settings": dict(self.settings), "base_seed": self.base_seed}
+        return {
+            "kind": self.kind,
+            "grid": {k: list(v) for k, v in self.grid.items()},
+            "trials": self.trials,
+            "scenes": list(self.scenes),
+            "modes": list(self.modes),
+            "settings": dict(self.settings),
+            "base_seed": self.base_seed,
+        }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "Sweep":
+    def from_dict(cls, d: dict[str, Any]) -> Sweep:
         missing = [k for k in ("kind", "grid") if k not in d]
         if missing:
             raise StudyError(f"sweep specification lacks {missing}", field=missing[0])
-        return cls(kind=d["kind"], grid={k: tuple(v) for k, v in d["grid"].items()},
-                   trials=d.get("trials", 1), scenes=tuple(d.get("scenes", ("synthetic",))),
-                   modes=tuple(d.get("modes", ("local",))), settings=d.get("settings", {}),
-                   base_seed=d.get("base_seed", 0))
+        return cls(
+            kind=d["kind"],
+            grid={k: tuple(v) for k, v in d["grid"].items()},
+            trials=d.get("trials", 1),
+            scenes=tuple(d.get("scenes", ("synthetic",))),
+            modes=tuple(d.get("modes", ("local",))),
+            settings=d.get("settings", {}),
+            base_seed=d.get("base_seed", 0),
+        )
 
     def param_is_text(self, name: str) -> bool:
         """Whether grid parameter ``name`` holds any string (its result column is then text)."""
@@ -169,18 +181,26 @@ class Sweep:
             for values in itertools.product(*(self.grid[n] for n in names)):
                 params = dict(zip(names, values))
                 for trial in range(self.trials):
-                    out.append(make_cell(self.kind, params, scene, mode, trial, self.settings,
-                                         self.base_seed))
+                    out.append(make_cell(self.kind, params, scene, mode, trial, self.settings, self.base_seed))
         return out
 
 
-def make_cell(kind: str, params: dict[str, Scalar], scene: str, mode: str, trial: int,
-              settings: dict[str, Any], base_seed: int) -> Cell:
+def make_cell(
+    kind: str, params: dict[str, Scalar], scene: str, mode: str, trial: int, settings: dict[str, Any], base_seed: int
+) -> Cell:
     """Build one cell, computing its stable id and its two seeds."""
-    ident = {"kind": kind, "params": params, "scene": scene, "mode": mode, "trial": int(trial),
-             "settings": settings}
+    ident = {"kind": kind, "params": params, "scene": scene, "mode": mode, "trial": int(trial), "settings": settings}
     cell_id = hashlib.sha256(_canonical(ident).encode()).hexdigest()[:16]
     seed = _seed_from_key(base_seed, "cell:" + cell_id)
     trial_seed = _seed_from_key(base_seed, "trial:" + _canonical([kind, scene, mode, int(trial)]))
-    return Cell(kind=kind, params=dict(params), scene=scene, mode=mode, trial=int(trial),
-                settings=dict(settings), id=cell_id, seed=seed, trial_seed=trial_seed)
+    return Cell(
+        kind=kind,
+        params=dict(params),
+        scene=scene,
+        mode=mode,
+        trial=int(trial),
+        settings=dict(settings),
+        id=cell_id,
+        seed=seed,
+        trial_seed=trial_seed,
+    )

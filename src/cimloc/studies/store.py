@@ -42,12 +42,15 @@ CELL_COLUMNS = ("cell_id", "kind", "scene", "mode", "trial", "seed", "trial_seed
 def git_revision(repo: str | os.PathLike = REPO_ROOT) -> str:
     """``git rev-parse HEAD`` of the source tree (``+dirty`` if it has changes), or ``"unknown"``."""
     try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True,
-                             text=True, timeout=10)
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=10)
         if rev.returncode != 0:
             return "unknown"
-        dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "src"], cwd=repo,
-                               capture_output=True, timeout=10).returncode != 0
+        dirty = (
+            subprocess.run(
+                ["git", "diff", "--quiet", "HEAD", "--", "src"], cwd=repo, capture_output=True, timeout=10
+            ).returncode
+            != 0
+        )
         return rev.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
@@ -66,10 +69,18 @@ def cell_frame(sweep: Sweep, cell: Cell, rows: list[dict[str, Any]]) -> pd.DataF
     for r in rows:
         clash = reserved & set(r)
         if clash:
-            raise StudyError(f"cell function of kind {cell.kind!r} returned reserved columns "
-                             f"{sorted(clash)}", field="rows")
-        rec = {"cell_id": cell.id, "kind": cell.kind, "scene": cell.scene, "mode": cell.mode,
-               "trial": cell.trial, "seed": cell.seed, "trial_seed": cell.trial_seed}
+            raise StudyError(
+                f"cell function of kind {cell.kind!r} returned reserved columns {sorted(clash)}", field="rows"
+            )
+        rec = {
+            "cell_id": cell.id,
+            "kind": cell.kind,
+            "scene": cell.scene,
+            "mode": cell.mode,
+            "trial": cell.trial,
+            "seed": cell.seed,
+            "trial_seed": cell.trial_seed,
+        }
         for name, value in cell.params.items():
             rec[name] = str(value) if sweep.param_is_text(name) else value
         rec.update(r)
@@ -92,12 +103,19 @@ class ResultStore:
     def read_manifest(self) -> dict[str, Any]:
         m = read_json(self.manifest_path)
         if not isinstance(m, dict) or m.get("format") != MANIFEST_FORMAT:
-            raise StudyError(f"not a cimloc sweep manifest (format {m.get('format') if isinstance(m, dict) else None!r}, "
-                             f"expected {MANIFEST_FORMAT!r})", path=self.manifest_path, field="format")
+            raise StudyError(
+                f"not a cimloc sweep manifest (format {m.get('format') if isinstance(m, dict) else None!r}, "
+                f"expected {MANIFEST_FORMAT!r})",
+                path=self.manifest_path,
+                field="format",
+            )
         if not isinstance(m.get("format_version"), int) or m["format_version"] > MANIFEST_VERSION:
-            raise StudyError(f"manifest format version {m.get('format_version')!r} is not supported "
-                             f"(this cimloc reads 1..{MANIFEST_VERSION})", path=self.manifest_path,
-                             field="format_version")
+            raise StudyError(
+                f"manifest format version {m.get('format_version')!r} is not supported "
+                f"(this cimloc reads 1..{MANIFEST_VERSION})",
+                path=self.manifest_path,
+                field="format_version",
+            )
         for key in ("sweep", "cells"):
             if key not in m:
                 raise StudyError("missing", path=self.manifest_path, field=key)
@@ -116,7 +134,7 @@ class ResultStore:
         """
         cells = sweep.cells()
         spec = sweep.to_dict()
-        now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         if self.exists():
             m = self.read_manifest()
             old = m["sweep"]
@@ -125,30 +143,52 @@ class ResultStore:
                 m["sweep"], m["cells"] = spec, self._cell_records(cells)
                 diff = []
             if diff:
-                details = "; ".join(f"{k}: folder has {old.get(k)!r}, this run asks {spec.get(k)!r}"
-                                    for k in diff)
-                raise StudyError(f"holds another sweep ({details}); use another output folder",
-                                 path=self.manifest_path, field=diff[0])
+                details = "; ".join(f"{k}: folder has {old.get(k)!r}, this run asks {spec.get(k)!r}" for k in diff)
+                raise StudyError(
+                    f"holds another sweep ({details}); use another output folder",
+                    path=self.manifest_path,
+                    field=diff[0],
+                )
             m["runs"] = m.get("runs", []) + [self._run_record(now)]
         else:
-            m = {"format": MANIFEST_FORMAT, "format_version": MANIFEST_VERSION, "sweep": spec,
-                 "cimloc_version": cimloc.__version__, "git_revision": git_revision(),
-                 "created": now, "runs": [self._run_record(now)],
-                 "cells": self._cell_records(cells)}
+            m = {
+                "format": MANIFEST_FORMAT,
+                "format_version": MANIFEST_VERSION,
+                "sweep": spec,
+                "cimloc_version": cimloc.__version__,
+                "git_revision": git_revision(),
+                "created": now,
+                "runs": [self._run_record(now)],
+                "cells": self._cell_records(cells),
+            }
         self.cells_dir.mkdir(parents=True, exist_ok=True)
         write_json(self.manifest_path, m)
         return cells
 
     @staticmethod
     def _cell_records(cells: list[Cell]) -> list[dict[str, Any]]:
-        return [{"id": c.id, "params": c.params, "scene": c.scene, "mode": c.mode, "trial": c.trial,
-                 "seed": c.seed, "trial_seed": c.trial_seed} for c in cells]
+        return [
+            {
+                "id": c.id,
+                "params": c.params,
+                "scene": c.scene,
+                "mode": c.mode,
+                "trial": c.trial,
+                "seed": c.seed,
+                "trial_seed": c.trial_seed,
+            }
+            for c in cells
+        ]
 
     @staticmethod
     def _run_record(now: str) -> dict[str, Any]:
-        return {"started": now, "cimloc_version": cimloc.__version__,
-                "git_revision": git_revision(), "host": platform.node(),
-                "python": platform.python_version()}
+        return {
+            "started": now,
+            "cimloc_version": cimloc.__version__,
+            "git_revision": git_revision(),
+            "host": platform.node(),
+            "python": platform.python_version(),
+        }
 
     # -- cells ----------------------------------------------------------------------------
     def cell_path(self, cell_id: str) -> Path:
@@ -178,9 +218,12 @@ class ResultStore:
         done = self.finished_ids()
         missing = [i for i in order if i not in done]
         if require_complete and missing:
-            raise StudyError(f"{len(missing)} of {len(order)} cells are not finished "
-                             f"(first: {missing[0]}); re-run the sweep to complete it",
-                             path=self.path, field="cells")
+            raise StudyError(
+                f"{len(missing)} of {len(order)} cells are not finished "
+                f"(first: {missing[0]}); re-run the sweep to complete it",
+                path=self.path,
+                field="cells",
+            )
         frames = []
         for cid in order:
             if cid not in done:
@@ -191,8 +234,11 @@ class ResultStore:
             except (pa.ArrowException, OSError) as exc:
                 raise StudyError(f"unreadable cell file ({exc})", path=p) from None
             if "cell_id" not in df.columns or set(df["cell_id"]) != {cid}:
-                raise StudyError(f"holds rows of cells {sorted(set(df.get('cell_id', [])))}, "
-                                 f"expected only {cid}", path=p, field="cell_id")
+                raise StudyError(
+                    f"holds rows of cells {sorted(set(df.get('cell_id', [])))}, expected only {cid}",
+                    path=p,
+                    field="cell_id",
+                )
             frames.append(df)
         if not frames:
             return pd.DataFrame(columns=list(CELL_COLUMNS))

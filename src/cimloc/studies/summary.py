@@ -10,8 +10,11 @@ from cimloc.studies.store import CELL_COLUMNS
 def metric_columns(df: pd.DataFrame, grid_names: list[str]) -> list[str]:
     """Numeric result columns that are not cell identifiers or grid parameters."""
     skip = set(CELL_COLUMNS) | set(grid_names)
-    return [c for c in df.columns if c not in skip and pd.api.types.is_numeric_dtype(df[c])
-            and not pd.api.types.is_bool_dtype(df[c])]
+    return [
+        c
+        for c in df.columns
+        if c not in skip and pd.api.types.is_numeric_dtype(df[c]) and not pd.api.types.is_bool_dtype(df[c])
+    ]
 
 
 def summarize(df: pd.DataFrame, grid_names: list[str], extra_keys: tuple[str, ...] = ()) -> pd.DataFrame:

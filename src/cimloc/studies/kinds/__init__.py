@@ -9,8 +9,9 @@ settings)``.  Kind modules register themselves on import; :func:`get_kind` looks
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 from cimloc.studies.errors import StudyError
 from cimloc.studies.spec import Cell
@@ -44,6 +45,7 @@ def register_kind(kind: SweepKind) -> SweepKind:
 def _load_all() -> None:
     # Importing the modules registers their kinds.
     from cimloc.studies.kinds import kmeans_check  # noqa: F401
+
     try:
         from cimloc.studies.kinds import localization  # noqa: F401
     except ImportError as exc:  # a dependency layer missing from this install
@@ -68,8 +70,7 @@ def get_kind(name: str) -> SweepKind:
     return kinds[name]
 
 
-def parse_list(text: str, *, field: str, convert: Callable[[str], Any] = str,
-               allowed: tuple[str, ...] = ()) -> tuple:
+def parse_list(text: str, *, field: str, convert: Callable[[str], Any] = str, allowed: tuple[str, ...] = ()) -> tuple:
     """Parse a comma-separated CLI list (``"2,4,8,fp"``); words in ``allowed`` stay strings."""
     items = [t.strip() for t in str(text).split(",") if t.strip()]
     if not items:
@@ -83,8 +84,7 @@ def parse_list(text: str, *, field: str, convert: Callable[[str], Any] = str,
             out.append(convert(t))
         except ValueError:
             extra = f" or one of {list(allowed)}" if allowed else ""
-            raise StudyError(f"{t!r} in {text!r} is not a valid {convert.__name__}{extra}",
-                             field=field) from None
+            raise StudyError(f"{t!r} in {text!r} is not a valid {convert.__name__}{extra}", field=field) from None
     if len(set(out)) != len(out):
         raise StudyError(f"repeated values in {text!r}", field=field)
     return tuple(out)

@@ -63,6 +63,13 @@ def _build(args: argparse.Namespace):
     return {"k": ks}, {"true_k": args.true_k, "n_points": args.points}
 
 
-KIND = register_kind(SweepKind(
-    name="kmeans-check", summary="k-means on seeded blob data: a cheap check of the cluster and resume",
-    cell=kmeans_cell, add_arguments=_add_arguments, build=_build, default_scenes=("none",)))
+KIND = register_kind(
+    SweepKind(
+        name="kmeans-check",
+        summary="k-means on seeded blob data: a cheap check of the cluster and resume",
+        cell=kmeans_cell,
+        add_arguments=_add_arguments,
+        build=_build,
+        default_scenes=("none",),
+    )
+)

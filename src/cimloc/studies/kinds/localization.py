@@ -36,20 +36,20 @@ FP_BITS = 16
 PAPER_PIXELS, PAPER_PARTICLES = 185, 100
 
 DEFAULTS: dict[str, Any] = {
-    "frames": 90,            # frames per run (3 s at 30 frames/s)
-    "image_scale": 0.25,     # 160 x 120 depth images
+    "frames": 90,  # frames per run (3 s at 30 frames/s)
+    "image_scale": 0.25,  # 160 x 120 depth images
     "noise": "kinect",
-    "particles": 100,        # local mode (the paper's 100 pose hypotheses)
+    "particles": 100,  # local mode (the paper's 100 pose hypotheses)
     "global_particles": 2000,
-    "pixels": 185,           # depth pixels per frame (the paper's ~185 non-zero pixels)
+    "pixels": 185,  # depth pixels per frame (the paper's ~185 non-zero pixels)
     "components": 128,
     "columns": 256,
-    "sigma_m": 0.01,         # the paper's mode: widths chosen in metres
+    "sigma_m": 0.01,  # the paper's mode: widths chosen in metres
     "alpha_m": 0.05,
     "map_iter": 30,
     "map_seed": 0,
     "preset": "fgcim45",
-    "cim_mode": "paper",     # precision, variability: "paper" (widths in metres) or "banked"
+    "cim_mode": "paper",  # precision, variability: "paper" (widths in metres) or "banked"
 }
 
 #: The two named ways to put a map on the array (cimloc.localize.pipeline, README).
@@ -62,8 +62,18 @@ def setting(cell: Cell, name: str):
 
 # ------------------------------------------------------------------ building blocks
 @functools.lru_cache(maxsize=8)
-def fitted_map(scene: str, frames: int, image_scale: float, noise: str, noise_seed: int, model: str,
-               components: int, widths: tuple, map_iter: int, map_seed: int):
+def fitted_map(
+    scene: str,
+    frames: int,
+    image_scale: float,
+    noise: str,
+    noise_seed: int,
+    model: str,
+    components: int,
+    widths: tuple,
+    map_iter: int,
+    map_seed: int,
+):
     """The scene's map, fitted once per process: ``(model, fit seconds)``.
 
     ``widths`` is ``("metres", sigma_m, alpha_m)`` (the paper's mode) or ``("device",
@@ -79,8 +89,9 @@ def fitted_map(scene: str, frames: int, image_scale: float, noise: str, noise_se
         from cimloc.maps import GMM
 
         # the localize layer's 1 cm covariance floor, so a sweep's GMM is the GMM of cimloc localize
-        m = GMM(components, covariance_type="full", max_iter=map_iter, reg_covar=GMM_REG_COVAR_M2,
-                random_state=map_seed)
+        m = GMM(
+            components, covariance_type="full", max_iter=map_iter, reg_covar=GMM_REG_COVAR_M2, random_state=map_seed
+        )
     elif widths[0] == "metres":
         m = HMGM(components, sigma=widths[1], alpha=widths[2], max_iter=map_iter, random_state=map_seed)
     else:
@@ -89,14 +100,23 @@ def fitted_map(scene: str, frames: int, image_scale: float, noise: str, noise_se
         cfg = cim_config("fgcim45", tile_m=widths[1], bounds=sd.bounds, columns=components)
         card = load_card(cfg.device_card)
         scale = device_scale_V_per_m(sd.bounds, cfg)
-        m = HMGM.from_device_card(card, scale, n_components=components, max_iter=map_iter,
-                                       random_state=map_seed)
+        m = HMGM.from_device_card(card, scale, n_components=components, max_iter=map_iter, random_state=map_seed)
     m.fit(sd.map_points)
     return m, time.perf_counter() - t0
 
 
-def cim_config(preset: str, *, dac_bits=None, adc_bits=None, mean_bits=None, sigma_vth_V=None,
-               tile_m=None, bounds=None, columns=None, width_mode=None):
+def cim_config(
+    preset: str,
+    *,
+    dac_bits=None,
+    adc_bits=None,
+    mean_bits=None,
+    sigma_vth_V=None,
+    tile_m=None,
+    bounds=None,
+    columns=None,
+    width_mode=None,
+):
     """The preset with the swept fields replaced (``tile_m``: banked tiles of that size, 0 = one)."""
     from cimloc.cim import load_preset
 
@@ -121,8 +141,7 @@ def cim_config(preset: str, *, dac_bits=None, adc_bits=None, mean_bits=None, sig
             overlap = tuple(0.1 * float(tile_m) for _ in range(3))  # within the +-dvth_max reach
         else:
             tiles, overlap = (1, 1, 1), (0.0, 0.0, 0.0)
-        cfg = rep(cfg, width_mode="device",
-                  banking=rep(cfg.banking, enabled=True, tiles=tiles, overlap_m=overlap))
+        cfg = rep(cfg, width_mode="device", banking=rep(cfg.banking, enabled=True, tiles=tiles, overlap_m=overlap))
     return cfg
 
 
@@ -137,10 +156,15 @@ def chip_numbers(array, cfg, points: np.ndarray) -> dict[str, float]:
 
     card = load_card(cfg.device_card)
     rep = estimate_energy(cfg, card, array_activity(array, points), PAPER_PARTICLES, PAPER_PIXELS)
-    out = {"frame_time_ms": rep.frame_time_s * 1e3, "power_uW": rep.total_power_W * 1e6,
-           "energy_per_frame_J": rep.total_energy_J, "ratio_vs_digital": rep.ratio_vs_digital,
-           "ratio_vs_digital_arith": rep.ratio_vs_digital_arith, "n_banks": array.n_banks,
-           "physical_columns": array.n_columns}
+    out = {
+        "frame_time_ms": rep.frame_time_s * 1e3,
+        "power_uW": rep.total_power_W * 1e6,
+        "energy_per_frame_J": rep.total_energy_J,
+        "ratio_vs_digital": rep.ratio_vs_digital,
+        "ratio_vs_digital_arith": rep.ratio_vs_digital_arith,
+        "n_banks": array.n_banks,
+        "physical_columns": array.n_columns,
+    }
     for k, v in rep.shares.items():
         out[f"share_{k}"] = float(v)
     return out
@@ -173,23 +197,42 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
     from cimloc.localize.run import RunSettings, localize_sequence
 
     if cell.mode == "local":
-        settings = RunSettings(mode="local", n_particles=int(setting(cell, "particles")),
-                               gravity_world=sd.gravity_world, odometry=sd.odometry)
+        settings = RunSettings(
+            mode="local",
+            n_particles=int(setting(cell, "particles")),
+            gravity_world=sd.gravity_world,
+            odometry=sd.odometry,
+        )
         config = FilterConfig(n_pixels=int(setting(cell, "pixels")))
     else:
         # the localize layer's global settings (KLD-adaptive count, pixel budget, adaptive
         # tempering, roughening): without the last two the set does not survive its first frames
         k = int(setting(cell, "global_particles"))
-        settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world,
-                               odometry=sd.odometry)
+        settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world, odometry=sd.odometry)
         config = FilterConfig.for_global(k, int(setting(cell, "pixels")))
     free = FreeSpace(sd.bounds, map_points)
     t0 = time.perf_counter()
-    run = localize_sequence(sd.sequence, backend, settings=settings, config=config, seed=cell.trial_seed,
-                            free_space=free, frames=int(setting(cell, "frames")), desc=f"cell {cell.id}")
+    run = localize_sequence(
+        sd.sequence,
+        backend,
+        settings=settings,
+        config=config,
+        seed=cell.trial_seed,
+        free_space=free,
+        frames=int(setting(cell, "frames")),
+        desc=f"cell {cell.id}",
+    )
     m = run.metrics()
-    keys = ("ate_rmse_m", "mean_position_error_m", "max_position_error_m", "mean_rotation_error_deg",
-            "converged_frame", "ate_rmse_converged_m", "frames", "ms_per_frame")
+    keys = (
+        "ate_rmse_m",
+        "mean_position_error_m",
+        "max_position_error_m",
+        "mean_rotation_error_deg",
+        "converged_frame",
+        "ate_rmse_converged_m",
+        "frames",
+        "ms_per_frame",
+    )
     out = {k: (np.nan if m.get(k) is None else float(m[k])) for k in keys}
     out["run_s"] = time.perf_counter() - t0
     out["backend"] = run.backend
@@ -198,14 +241,28 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
 
 
 def _scene(cell: Cell):
-    return load_scene(cell.scene, int(setting(cell, "frames")), float(setting(cell, "image_scale")),
-                      str(setting(cell, "noise")), int(cell.settings.get("noise_seed", 0)))
+    return load_scene(
+        cell.scene,
+        int(setting(cell, "frames")),
+        float(setting(cell, "image_scale")),
+        str(setting(cell, "noise")),
+        int(cell.settings.get("noise_seed", 0)),
+    )
 
 
 def _map(cell: Cell, model: str, components: int, widths: tuple):
-    return fitted_map(cell.scene, int(setting(cell, "frames")), float(setting(cell, "image_scale")),
-                      str(setting(cell, "noise")), int(cell.settings.get("noise_seed", 0)), model,
-                      int(components), widths, int(setting(cell, "map_iter")), int(setting(cell, "map_seed")))
+    return fitted_map(
+        cell.scene,
+        int(setting(cell, "frames")),
+        float(setting(cell, "image_scale")),
+        str(setting(cell, "noise")),
+        int(cell.settings.get("noise_seed", 0)),
+        model,
+        int(components),
+        widths,
+        int(setting(cell, "map_iter")),
+        int(setting(cell, "map_seed")),
+    )
 
 
 def _metres(cell: Cell) -> tuple:
@@ -246,8 +303,7 @@ def cim_map_and_config(cell: Cell, sd, **fields):
         raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field="cim_mode")
     fields = {"dac_bits": BANK_DAC_BITS, **fields}
     model, _ = _map(cell, "hmgm", comps, ("device", BANK_TILE_M))
-    return model, cim_config(preset, tile_m=BANK_TILE_M, bounds=sd.bounds, columns=max(columns, comps),
-                             **fields)
+    return model, cim_config(preset, tile_m=BANK_TILE_M, bounds=sd.bounds, columns=max(columns, comps), **fields)
 
 
 def precision_cell(cell: Cell) -> list[dict[str, Any]]:
@@ -273,8 +329,13 @@ def variability_cell(cell: Cell) -> list[dict[str, Any]]:
     sd = _scene(cell)
     model, cfg = cim_map_and_config(cell, sd, sigma_vth_V=float(cell.params["vth_sigma_mV"]) * 1e-3)
     row = _cim_row(cell, model, cfg, sd)
-    row.update({"dac_bits": float(cfg.dac.bits), "adc_bits": float(cfg.adc.bits),
-                "mean_bits": float(cfg.programming.mean_bits)})
+    row.update(
+        {
+            "dac_bits": float(cfg.dac.bits),
+            "adc_bits": float(cfg.adc.bits),
+            "mean_bits": float(cfg.programming.mean_bits),
+        }
+    )
     return [row]
 
 
@@ -289,9 +350,15 @@ def components_cell(cell: Cell) -> list[dict[str, Any]]:
         widths = _metres(cell) if model_name == "hmgm" else ("full",)
         model, fit_s = _map(cell, model_name, comps, widths)
         row = localize(cell, MapLikelihood(model, model_name), sd, model.means_)
-        row.update({"model": model_name, "model_score": float(model.model_score(sd.map_points)),
-                    "fit_s": fit_s, "em_iterations": float(model.n_iter_),
-                    "trace_json": __import__("json").dumps([float(x) for x in model.trace_])})
+        row.update(
+            {
+                "model": model_name,
+                "model_score": float(model.model_score(sd.map_points)),
+                "fit_s": fit_s,
+                "em_iterations": float(model.n_iter_),
+                "trace_json": __import__("json").dumps([float(x) for x in model.trace_]),
+            }
+        )
         rows.append(row)
     return rows
 
@@ -312,8 +379,13 @@ def banks_cell(cell: Cell) -> list[dict[str, Any]]:
     tile = _tile(cell.params["tile_m"])
     comps = int(setting(cell, "components"))
     model, _ = _map(cell, "hmgm", comps, ("device", tile))
-    cfg = cim_config(str(setting(cell, "preset")), tile_m=tile, bounds=sd.bounds,
-                     columns=max(int(setting(cell, "columns")), comps), dac_bits=BANK_DAC_BITS)
+    cfg = cim_config(
+        str(setting(cell, "preset")),
+        tile_m=tile,
+        bounds=sd.bounds,
+        columns=max(int(setting(cell, "columns")), comps),
+        dac_bits=BANK_DAC_BITS,
+    )
     row = _cim_row(cell, model, cfg, sd)
     row["dac_bits"] = float(cfg.dac.bits)
     row["tile_size_m"] = tile if tile > 0 else float(np.max(sd.bounds[1] - sd.bounds[0]))
@@ -325,29 +397,55 @@ def _common_settings(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("run")
     g.add_argument("--frames", type=int, default=DEFAULTS["frames"], help="frames per run")
     g.add_argument("--particles", type=int, default=DEFAULTS["particles"], help="particles (local mode)")
-    g.add_argument("--global-particles", type=int, default=DEFAULTS["global_particles"],
-                   help="initial particles in global mode (KLD-adaptive)")
+    g.add_argument(
+        "--global-particles",
+        type=int,
+        default=DEFAULTS["global_particles"],
+        help="initial particles in global mode (KLD-adaptive)",
+    )
     g.add_argument("--pixels", type=int, default=DEFAULTS["pixels"], help="depth pixels per frame")
-    g.add_argument("--image-scale", type=float, default=DEFAULTS["image_scale"],
-                   help="rendered depth image scale (0.25 = 160x120)")
-    g.add_argument("--map-components", type=int, default=DEFAULTS["components"], dest="map_components",
-                   help="map components (precision, variability, banks)")
+    g.add_argument(
+        "--image-scale", type=float, default=DEFAULTS["image_scale"], help="rendered depth image scale (0.25 = 160x120)"
+    )
+    g.add_argument(
+        "--map-components",
+        type=int,
+        default=DEFAULTS["components"],
+        dest="map_components",
+        help="map components (precision, variability, banks)",
+    )
     g.add_argument("--columns", type=int, default=DEFAULTS["columns"], help="inverter columns of the array")
     g.add_argument("--preset", default=DEFAULTS["preset"], help="CIM preset (default: %(default)s)")
 
 
 def _settings(args) -> dict[str, Any]:
-    return {"frames": args.frames, "particles": args.particles, "global_particles": args.global_particles,
-            "pixels": args.pixels, "image_scale": args.image_scale, "components": args.map_components,
-            "columns": args.columns, "preset": args.preset, "noise": DEFAULTS["noise"],
-            "sigma_m": DEFAULTS["sigma_m"], "alpha_m": DEFAULTS["alpha_m"], "map_iter": DEFAULTS["map_iter"],
-            "map_seed": DEFAULTS["map_seed"], "noise_seed": args.seed}
+    return {
+        "frames": args.frames,
+        "particles": args.particles,
+        "global_particles": args.global_particles,
+        "pixels": args.pixels,
+        "image_scale": args.image_scale,
+        "components": args.map_components,
+        "columns": args.columns,
+        "preset": args.preset,
+        "noise": DEFAULTS["noise"],
+        "sigma_m": DEFAULTS["sigma_m"],
+        "alpha_m": DEFAULTS["alpha_m"],
+        "map_iter": DEFAULTS["map_iter"],
+        "map_seed": DEFAULTS["map_seed"],
+        "noise_seed": args.seed,
+    }
 
 
 def _cim_mode_arg(p):
-    p.add_argument("--cim-mode", default=DEFAULTS["cim_mode"], choices=CIM_MODES, dest="cim_mode",
-                   help="paper's mode (widths in metres, one DAC range) or banked (physically "
-                        "consistent, tiles of 0.5 m) (default: %(default)s)")
+    p.add_argument(
+        "--cim-mode",
+        default=DEFAULTS["cim_mode"],
+        choices=CIM_MODES,
+        dest="cim_mode",
+        help="paper's mode (widths in metres, one DAC range) or banked (physically "
+        "consistent, tiles of 0.5 m) (default: %(default)s)",
+    )
 
 
 def _cim_settings(args) -> dict[str, Any]:
@@ -418,13 +516,34 @@ def _banks_build(args):
 
 
 for _kind in (
-    SweepKind("precision", "Fig. 10: RMSE per bit width of the DAC, log-ADC and mean programming",
-              precision_cell, _precision_args, _precision_build),
-    SweepKind("variability", "Fig. 11: RMSE distribution per sigma(V_TH), Monte Carlo trials",
-              variability_cell, _variability_args, _variability_build, default_trials=20),
-    SweepKind("components", "Fig. 4c+: model score and accuracy against components, HMGM and GMM",
-              components_cell, _components_args, _components_build),
-    SweepKind("banks", "banked physically consistent array: accuracy and energy against tile size",
-              banks_cell, _banks_args, _banks_build),
+    SweepKind(
+        "precision",
+        "Fig. 10: RMSE per bit width of the DAC, log-ADC and mean programming",
+        precision_cell,
+        _precision_args,
+        _precision_build,
+    ),
+    SweepKind(
+        "variability",
+        "Fig. 11: RMSE distribution per sigma(V_TH), Monte Carlo trials",
+        variability_cell,
+        _variability_args,
+        _variability_build,
+        default_trials=20,
+    ),
+    SweepKind(
+        "components",
+        "Fig. 4c+: model score and accuracy against components, HMGM and GMM",
+        components_cell,
+        _components_args,
+        _components_build,
+    ),
+    SweepKind(
+        "banks",
+        "banked physically consistent array: accuracy and energy against tile size",
+        banks_cell,
+        _banks_args,
+        _banks_build,
+    ),
 ):
     register_kind(_kind)

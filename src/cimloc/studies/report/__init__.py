@@ -42,23 +42,35 @@ class Report:
 
 def build_sections(inputs: Inputs) -> list[Section]:
     """Every section of the report, in the paper's order."""
-    sections = [pipeline.device_section(), pipeline.maps_section(inputs),
-                sweep_figures.components_section(inputs), *pipeline.localization_sections(inputs),
-                sweep_figures.precision_section(inputs), sweep_figures.variability_section(inputs),
-                pipeline.chip_section(inputs), sweep_figures.banks_section(inputs)]
+    sections = [
+        pipeline.device_section(),
+        pipeline.maps_section(inputs),
+        sweep_figures.components_section(inputs),
+        *pipeline.localization_sections(inputs),
+        sweep_figures.precision_section(inputs),
+        sweep_figures.variability_section(inputs),
+        pipeline.chip_section(inputs),
+        sweep_figures.banks_section(inputs),
+    ]
     known = ("precision", "variability", "components", "banks")
     return sections + sweep_figures.other_sweeps_sections(inputs, known)
 
 
-def build_report(paths: list[str | os.PathLike], out: str | os.PathLike,
-                 title: str = "cimloc: reproduction report") -> Report:
+def build_report(
+    paths: list[str | os.PathLike], out: str | os.PathLike, title: str = "cimloc: reproduction report"
+) -> Report:
     """Build the HTML report from the folders ``paths`` into the file ``out``."""
     inputs = discover(paths)
     sections = build_sections(inputs)
     chip = pipeline.chip_numbers(inputs)
     claims = _claims.build_claims(inputs, chip)
-    page = _html.render_page(title, claims, sections, sweep_figures.inputs_table(inputs),
-                             {"cimloc": cimloc.__version__, "git": git_revision()[:12]})
+    page = _html.render_page(
+        title,
+        claims,
+        sections,
+        sweep_figures.inputs_table(inputs),
+        {"cimloc": cimloc.__version__, "git": git_revision()[:12]},
+    )
     write_text(out, page)
     return Report(Path(out), sections, claims)
 

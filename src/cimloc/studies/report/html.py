@@ -72,12 +72,16 @@ def table_html(df: pd.DataFrame, caption: str = "", table_id: str = "") -> str:
 
 
 def claims_html(claims: list[Claim]) -> str:
-    rows = ["<table id=\"paper-vs-ours\">",
-            "<tr><th>quantity</th><th>paper</th><th>ours</th><th>status</th><th>why they differ / agree</th></tr>"]
+    rows = [
+        '<table id="paper-vs-ours">',
+        "<tr><th>quantity</th><th>paper</th><th>ours</th><th>status</th><th>why they differ / agree</th></tr>",
+    ]
     for c in claims:
         cls = c.status.replace(" ", "-")
-        rows.append(f'<tr class="{_e(cls)}"><td>{_e(c.quantity)}</td><td>{_e(c.paper)}</td>'
-                    f"<td>{_e(c.ours)}</td><td>{_e(c.status)}</td><td>{_e(c.explanation)}</td></tr>")
+        rows.append(
+            f'<tr class="{_e(cls)}"><td>{_e(c.quantity)}</td><td>{_e(c.paper)}</td>'
+            f"<td>{_e(c.ours)}</td><td>{_e(c.status)}</td><td>{_e(c.explanation)}</td></tr>"
+        )
     rows.append("</table>")
     return "\n".join(rows)
 
@@ -90,8 +94,10 @@ def section_html(sec: Section) -> str:
         out.append(f'<p class="missing">Missing data: {_e(m)}</p>')
     for f in sec.figures:
         b64 = base64.b64encode(f.png).decode("ascii")
-        out.append(f'<figure><img alt="{_e(f.title)}" src="data:image/png;base64,{b64}">'
-                   f"<figcaption>{_e(f.title)}. {_e(f.caption)}</figcaption></figure>")
+        out.append(
+            f'<figure><img alt="{_e(f.title)}" src="data:image/png;base64,{b64}">'
+            f"<figcaption>{_e(f.title)}. {_e(f.caption)}</figcaption></figure>"
+        )
     for caption, df in sec.tables:
         out.append(table_html(df, caption))
     for n in sec.notes:
@@ -100,21 +106,28 @@ def section_html(sec: Section) -> str:
     return "\n".join(out)
 
 
-def render_page(title: str, claims: list[Claim], sections: list[Section], inputs: pd.DataFrame,
-                meta: dict[str, str]) -> str:
+def render_page(
+    title: str, claims: list[Claim], sections: list[Section], inputs: pd.DataFrame, meta: dict[str, str]
+) -> str:
     """The whole page."""
-    now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     nav = " ".join(f'<a href="#{_e(s.key)}">{_e(s.key)}</a>' for s in sections)
     meta_line = ", ".join(f"{_e(k)} {_e(v)}" for k, v in meta.items())
-    body = [f"<h1>{_e(title)}</h1>", f'<p class="meta">Generated {now}; {meta_line}</p>',
-            f'<nav><a href="#claims">claims</a> {nav}</nav>',
-            '<section id="claims"><h2>The paper\'s numbers beside ours</h2>', claims_html(claims),
-            "</section>"]
+    body = [
+        f"<h1>{_e(title)}</h1>",
+        f'<p class="meta">Generated {now}; {meta_line}</p>',
+        f'<nav><a href="#claims">claims</a> {nav}</nav>',
+        '<section id="claims"><h2>The paper\'s numbers beside ours</h2>',
+        claims_html(claims),
+        "</section>",
+    ]
     body += [section_html(s) for s in sections]
-    body += ['<section id="inputs"><h2>Inputs</h2>', table_html(inputs, table_id="inputs-table"),
-             "</section>"]
+    body += ['<section id="inputs"><h2>Inputs</h2>', table_html(inputs, table_id="inputs-table"), "</section>"]
     n_fig = sum(len(s.figures) for s in sections)
-    return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
-            f"<meta name=\"viewport\" content=\"width=device-width,initial-scale=1\"><title>{_e(title)}</title>"
-            f"<style>{_CSS}</style></head>\n<body data-figures=\"{n_fig}\">\n" + "\n".join(body)
-            + f"\n<script>{_SCRIPT}</script>\n</body></html>\n")
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f'<meta name="viewport" content="width=device-width,initial-scale=1"><title>{_e(title)}</title>'
+        f'<style>{_CSS}</style></head>\n<body data-figures="{n_fig}">\n'
+        + "\n".join(body)
+        + f"\n<script>{_SCRIPT}</script>\n</body></html>\n"
+    )

@@ -57,8 +57,11 @@ class Inputs:
         if not frames:
             return pd.DataFrame()
         df = pd.concat(frames, ignore_index=True)
-        return df.drop_duplicates("cell_id", keep="last") if "model" not in df.columns else \
-            df.drop_duplicates(["cell_id", "model"], keep="last")
+        return (
+            df.drop_duplicates("cell_id", keep="last")
+            if "model" not in df.columns
+            else df.drop_duplicates(["cell_id", "model"], keep="last")
+        )
 
     def kinds(self) -> list[str]:
         return sorted({s.kind for s in self.sweeps})

@@ -31,9 +31,11 @@ def _plt():
 def device_section() -> Section:
     """Fig. 3(b)-(e) and Fig. 12(a), drawn by :func:`cimloc.device.plots.draw_figures` from the
     shipped default device card."""
-    sec = Section("fig3", "Fig. 3(b)-(e), Fig. 12(a) - the floating-gate inverter",
-                  paper="Gaussian-like current of one input; peak programmed by dVth; 2-D HMG; "
-                        "about 11 ns settling.")
+    sec = Section(
+        "fig3",
+        "Fig. 3(b)-(e), Fig. 12(a) - the floating-gate inverter",
+        paper="Gaussian-like current of one input; peak programmed by dVth; 2-D HMG; about 11 ns settling.",
+    )
     try:
         from cimloc.device.card import load_default_card
         from cimloc.device.plots import draw_figures
@@ -44,19 +46,25 @@ def device_section() -> Section:
         return sec
     with tempfile.TemporaryDirectory() as tmp:
         for path in draw_figures(card, tmp):
-            sec.figures.append(Figure(Path(path).stem, Path(path).read_bytes(),
-                                      f"{card.pdk} {card.corner}, VDD = {card.vdd_V:g} V"))
-    sec.notes.append(f"Card: I0 = {card.i0_A * 1e6:.3g} uA, mu0 = {float(np.mean(card.mu0_V)):.3g} V, "
-                     f"sigma = {card.sigma_V * 1e3:.3g} mV, alpha = {card.alpha_V:.3g} V, "
-                     f"dmu/dD = {card.dmu_dD:.3g}, settling {card.settle_ns:.3g} ns at the card's "
-                     f"{card.c_load_F * 1e15:.3g} fF load (paper: ~11 ns, load not stated).")
+            sec.figures.append(
+                Figure(Path(path).stem, Path(path).read_bytes(), f"{card.pdk} {card.corner}, VDD = {card.vdd_V:g} V")
+            )
+    sec.notes.append(
+        f"Card: I0 = {card.i0_A * 1e6:.3g} uA, mu0 = {float(np.mean(card.mu0_V)):.3g} V, "
+        f"sigma = {card.sigma_V * 1e3:.3g} mV, alpha = {card.alpha_V:.3g} V, "
+        f"dmu/dD = {card.dmu_dD:.3g}, settling {card.settle_ns:.3g} ns at the card's "
+        f"{card.c_load_F * 1e15:.3g} fF load (paper: ~11 ns, load not stated)."
+    )
     return sec
 
 
 def maps_section(inputs: Inputs) -> Section:
     """Fig. 4(b): model score against EM iteration for HMGM and GMM (traces of a components sweep)."""
-    sec = Section("fig4b", "Fig. 4(b) - model score during EM", paper="HMGM and GMM model scores "
-                  "improve with EM iterations and plateau.")
+    sec = Section(
+        "fig4b",
+        "Fig. 4(b) - model score during EM",
+        paper="HMGM and GMM model scores improve with EM iterations and plateau.",
+    )
     df = inputs.kind("components")
     if df.empty or "trace_json" not in df.columns:
         sec.missing.append("no components sweep among the inputs (its cells record the EM traces)")
@@ -72,8 +80,13 @@ def maps_section(inputs: Inputs) -> Section:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
-    sec.figures.append(Figure("model score against EM iteration", figure_png(fig),
-                              "eq. 13 after each EM iteration (mean log-density per point, higher = better fit)."))
+    sec.figures.append(
+        Figure(
+            "model score against EM iteration",
+            figure_png(fig),
+            "eq. 13 after each EM iteration (mean log-density per point, higher = better fit).",
+        )
+    )
     return sec
 
 
@@ -91,10 +104,14 @@ def localization_sections(inputs: Inputs) -> list[Section]:
     """Fig. 8 and Fig. 9: per scene, the position error of every run against the frame, and
     each run's own trajectory and bounds figures (drawn by :mod:`cimloc.localize.plots`)."""
     if not inputs.runs:
-        sec = Section("fig8", "Fig. 8, 9 - trajectory tracking", paper="Global and local localization "
-                      "with HMGM and GMM track the trajectory; bounds converge.")
-        sec.missing.append("no localization runs among the inputs (cimloc localize ... -o DIR, or the "
-                           "folder of cimloc demo)")
+        sec = Section(
+            "fig8",
+            "Fig. 8, 9 - trajectory tracking",
+            paper="Global and local localization with HMGM and GMM track the trajectory; bounds converge.",
+        )
+        sec.missing.append(
+            "no localization runs among the inputs (cimloc localize ... -o DIR, or the folder of cimloc demo)"
+        )
         return [sec]
     from cimloc.datasets import read_tum_trajectory
     from cimloc.localize.metrics import position_errors
@@ -106,9 +123,12 @@ def localization_sections(inputs: Inputs) -> list[Section]:
     plt = _plt()
     for i, (scene, runs) in enumerate(groups.items()):
         key = "fig8" if i == 0 else f"fig9-{i}"
-        sec = Section(key, f"Fig. {8 if i == 0 else 9} - trajectory tracking on {scene}",
-                      paper="Tracking accuracy of HMGM similar to GMM; global bounds converge with "
-                            "subsequent scans; upper error limit of a few decimetres.")
+        sec = Section(
+            key,
+            f"Fig. {8 if i == 0 else 9} - trajectory tracking on {scene}",
+            paper="Tracking accuracy of HMGM similar to GMM; global bounds converge with "
+            "subsequent scans; upper error limit of a few decimetres.",
+        )
         fig, ax = plt.subplots(figsize=(9, 3.4))
         rows = []
         for r in sorted(runs, key=_run_label):
@@ -121,11 +141,18 @@ def localization_sections(inputs: Inputs) -> list[Section]:
             e = position_errors(T_est, T_gt)
             ax.plot(100 * e, lw=1, label=_run_label(r))
             m = r.metrics
-            rows.append({"run": r.path.name, "backend": m.get("backend"), "mode": m.get("mode"),
-                         "frames": m.get("frames"), "ATE RMSE (m)": m.get("ate_rmse_m"),
-                         "max error (m)": m.get("max_position_error_m"),
-                         "converged frame": m.get("converged_frame"),
-                         "ms per frame": m.get("ms_per_frame")})
+            rows.append(
+                {
+                    "run": r.path.name,
+                    "backend": m.get("backend"),
+                    "mode": m.get("mode"),
+                    "frames": m.get("frames"),
+                    "ATE RMSE (m)": m.get("ate_rmse_m"),
+                    "max error (m)": m.get("max_position_error_m"),
+                    "converged frame": m.get("converged_frame"),
+                    "ms per frame": m.get("ms_per_frame"),
+                }
+            )
         ax.set_xlabel("frame")
         ax.set_ylabel("position error (cm)")
         ax.set_yscale("log")
@@ -133,10 +160,18 @@ def localization_sections(inputs: Inputs) -> list[Section]:
         if rows:  # no run with trajectories: no legend to draw (matplotlib would warn)
             ax.legend(fontsize=7, ncol=3)
         fig.tight_layout()
-        sec.figures.append(Figure(f"position error of every run on {scene}", figure_png(fig),
-                                  "Fig. 8(d): error of the weighted-mean pose against ground truth."))
+        sec.figures.append(
+            Figure(
+                f"position error of every run on {scene}",
+                figure_png(fig),
+                "Fig. 8(d): error of the weighted-mean pose against ground truth.",
+            )
+        )
         for r in sorted(runs, key=_run_label):
-            for name, what in (("trajectory.png", "Fig. 8(b) trajectory"), ("error.png", "Fig. 8(c-d) bounds and errors")):
+            for name, what in (
+                ("trajectory.png", "Fig. 8(b) trajectory"),
+                ("error.png", "Fig. 8(c-d) bounds and errors"),
+            ):
                 f = r.path / name
                 if f.is_file():
                     sec.figures.append(Figure(f"{what}, {_run_label(r)}", f.read_bytes(), str(r.path.name)))
@@ -151,8 +186,10 @@ def localization_sections(inputs: Inputs) -> list[Section]:
 def _design_point_rows(inputs: Inputs):
     """CIM rows at the preset's design point: variability at sigma = 0, else banks with one bank."""
     # (precision cells hold the non-swept converters at 16 bits: not the design point)
-    for kind, sel in (("variability", lambda d: d[d["vth_sigma_mV"] == 0]),
-                      ("banks", lambda d: d[d["tile_m"].astype(str) == "whole"])):
+    for kind, sel in (
+        ("variability", lambda d: d[d["vth_sigma_mV"] == 0]),
+        ("banks", lambda d: d[d["tile_m"].astype(str) == "whole"]),
+    ):
         df = inputs.kind(kind)
         if not df.empty and "share_log_adc" in df.columns:
             rows = sel(df)
@@ -163,12 +200,16 @@ def _design_point_rows(inputs: Inputs):
 
 def chip_section(inputs: Inputs) -> Section:
     """Fig. 12(b): power breakdown of the CIM peripherals at the paper's workload."""
-    sec = Section("fig12", "Fig. 12(b) - power breakdown", paper="74% log-ADC, 19% DAC, 7% array "
-                  "of about 17 uW at 100 particles x ~185 pixels per 1.33 ms frame.")
+    sec = Section(
+        "fig12",
+        "Fig. 12(b) - power breakdown",
+        paper="74% log-ADC, 19% DAC, 7% array of about 17 uW at 100 particles x ~185 pixels per 1.33 ms frame.",
+    )
     kind, rows = _design_point_rows(inputs)
     if rows is None:
-        sec.missing.append("no CIM sweep cells among the inputs (a variability sweep at sigma = 0 "
-                           "carries the design point's energy)")
+        sec.missing.append(
+            "no CIM sweep cells among the inputs (a variability sweep at sigma = 0 carries the design point's energy)"
+        )
         return sec
     shares = {k[6:]: float(rows[k].mean()) for k in rows.columns if k.startswith("share_")}
     plt = _plt()
@@ -185,9 +226,14 @@ def chip_section(inputs: Inputs) -> Section:
     axes[1].pie([max(v, 1e-12) for v in power.values()], labels=[f"{n} {v:.3g} uW" for n, v in power.items()])
     axes[1].set_title(f"total {rows['power_uW'].mean():.3g} uW")
     fig.tight_layout()
-    sec.figures.append(Figure("power breakdown at the design point", figure_png(fig),
-                              f"From the {kind} sweep's cells ({len(rows)}): converter energies per the "
-                              "preset, array current simulated over the scene's depth points."))
+    sec.figures.append(
+        Figure(
+            "power breakdown at the design point",
+            figure_png(fig),
+            f"From the {kind} sweep's cells ({len(rows)}): converter energies per the "
+            "preset, array current simulated over the scene's depth points.",
+        )
+    )
     return sec
 
 
@@ -198,8 +244,10 @@ def _latency_note(kind: str, rows) -> str:
         from cimloc.device.card import load_default_card
 
         st = array_settling(load_preset("fgcim45"), load_default_card())
-        settle = (f"the array settles in {st['settle_ns']:.3g} ns at {st['load_F'] * 1e15:.3g} fF "
-                  f"(source: {st['source']}; the paper's ~11 ns)")
+        settle = (
+            f"the array settles in {st['settle_ns']:.3g} ns at {st['load_F'] * 1e15:.3g} fF "
+            f"(source: {st['source']}; the paper's ~11 ns)"
+        )
     except (ImportError, CimlocError, OSError):
         settle = "settling from the device card"
     return f"{settle}; from the {kind} sweep, {int(rows['physical_columns'].iloc[0])} columns"
@@ -213,12 +261,18 @@ def chip_numbers(inputs: Inputs) -> dict | None:
     from cimloc.cim import load_preset
 
     src = load_preset("fgcim45").sources
-    return {"power_uW": float(rows["power_uW"].mean()), "frame_ms": float(rows["frame_time_ms"].mean()),
-            "shares": {"adc": 100 * float(rows["share_log_adc"].mean()), "dac": 100 * float(rows["share_dac"].mean()),
-                       "array": 100 * float(rows["share_array"].mean())},
-            "ratio_vs_digital": float(rows["ratio_vs_digital"].mean()),
-            "from_paper": "; ".join(f"{k}: {v}" for k, v in src.items() if str(v).startswith("paper (calibrated)")),
-            "latency_note": _latency_note(kind, rows),
-            "digital_note": f"digital/CIM with memory reads {rows['ratio_vs_digital'].mean():.3g}x, arithmetic "
-                            f"only (as the paper counts) {rows['ratio_vs_digital_arith'].mean():.3g}x; "
-                            "Horowitz ISSCC 2014 45 nm energies, Fig. 13 pipeline, same workload and frame rate"}
+    return {
+        "power_uW": float(rows["power_uW"].mean()),
+        "frame_ms": float(rows["frame_time_ms"].mean()),
+        "shares": {
+            "adc": 100 * float(rows["share_log_adc"].mean()),
+            "dac": 100 * float(rows["share_dac"].mean()),
+            "array": 100 * float(rows["share_array"].mean()),
+        },
+        "ratio_vs_digital": float(rows["ratio_vs_digital"].mean()),
+        "from_paper": "; ".join(f"{k}: {v}" for k, v in src.items() if str(v).startswith("paper (calibrated)")),
+        "latency_note": _latency_note(kind, rows),
+        "digital_note": f"digital/CIM with memory reads {rows['ratio_vs_digital'].mean():.3g}x, arithmetic "
+        f"only (as the paper counts) {rows['ratio_vs_digital_arith'].mean():.3g}x; "
+        "Horowitz ISSCC 2014 45 nm energies, Fig. 13 pipeline, same workload and frame rate",
+    }

@@ -32,13 +32,14 @@ def _how(kind: str, example: str) -> str:
 
 def precision_section(inputs: Inputs) -> Section:
     """Fig. 10: RMSE of the predicted poses against the bit width of the mean, ADC and DAC."""
-    sec = Section("fig10", "Fig. 10 - low precision: mean, log-ADC and DAC bit widths",
-                  paper="Even with 2-bit mean, 8-bit DAC and 8-bit ADC the pose estimate is "
-                        "competitive with floating point.")
+    sec = Section(
+        "fig10",
+        "Fig. 10 - low precision: mean, log-ADC and DAC bit widths",
+        paper="Even with 2-bit mean, 8-bit DAC and 8-bit ADC the pose estimate is competitive with floating point.",
+    )
     df = inputs.kind("precision")
     if df.empty:
-        sec.missing.append(_how("precision", "cimloc sweep precision --param dac,adc,mean "
-                                "--bits 2,4,6,8,12,16,fp"))
+        sec.missing.append(_how("precision", "cimloc sweep precision --param dac,adc,mean --bits 2,4,6,8,12,16,fp"))
         return sec
     plt = _plt()
     t = analysis.precision_table(df)
@@ -53,8 +54,15 @@ def precision_section(inputs: Inputs) -> Section:
         xpos = {lab: i for i, lab in enumerate(labels)}
         for key, h in g.groupby(keys, sort=False):
             x = [xpos[b] for b in h["bits"]]
-            ax.errorbar(x, 100 * h["mean"], yerr=100 * h["std"].fillna(0), marker="o", capsize=3,
-                        color=colour[key], linestyle=_STYLE.get(key[1], "-"))
+            ax.errorbar(
+                x,
+                100 * h["mean"],
+                yerr=100 * h["std"].fillna(0),
+                marker="o",
+                capsize=3,
+                color=colour[key],
+                linestyle=_STYLE.get(key[1], "-"),
+            )
         if g["mean"].max() > 10 * g["mean"].min() > 0:
             ax.set_yscale("log")
         ax.set_xticks(range(len(labels)), labels)
@@ -63,26 +71,40 @@ def precision_section(inputs: Inputs) -> Section:
         ax.set_title(PARAM_TITLES.get(param, param))
         ax.grid(alpha=0.3, which="both")
     handles = [plt.Line2D([], [], color=colour[k], marker="o", linestyle=_STYLE.get(k[1], "-")) for k in series]
-    fig.legend(handles, [f"{sc} ({mo}, {cim}'s array)" for sc, mo, cim in series], fontsize=7,
-               loc="lower center", ncol=min(len(series), 4), frameon=False)
+    fig.legend(
+        handles,
+        [f"{sc} ({mo}, {cim}'s array)" for sc, mo, cim in series],
+        fontsize=7,
+        loc="lower center",
+        ncol=min(len(series), 4),
+        frameon=False,
+    )
     fig.tight_layout(rect=(0, 0.09, 1, 1))
-    sec.figures.append(Figure("RMSE against bit width", figure_png(fig),
-                              "Mean +- standard deviation over trials; the other two converters "
-                              "at the sweep's base setting. fp = floating point."))
+    sec.figures.append(
+        Figure(
+            "RMSE against bit width",
+            figure_png(fig),
+            "Mean +- standard deviation over trials; the other two converters "
+            "at the sweep's base setting. fp = floating point.",
+        )
+    )
     comp = analysis.competitive_summary(df)
-    sec.tables.append((f"Smallest bit width from which on the RMSE stays within "
-                       f"{analysis.TOLERANCE:.0%} of floating point", comp))
+    sec.tables.append(
+        (f"Smallest bit width from which on the RMSE stays within {analysis.TOLERANCE:.0%} of floating point", comp)
+    )
     return sec
 
 
 def variability_section(inputs: Inputs) -> Section:
     """Fig. 11: distribution of the RMSE over Monte Carlo trials against sigma(V_TH)."""
-    sec = Section("fig11", "Fig. 11 - process variation: RMSE against sigma(V_TH)",
-                  paper="sigma(V_TH) < 20 mV is tolerable and does not degrade accuracy significantly.")
+    sec = Section(
+        "fig11",
+        "Fig. 11 - process variation: RMSE against sigma(V_TH)",
+        paper="sigma(V_TH) < 20 mV is tolerable and does not degrade accuracy significantly.",
+    )
     df = inputs.kind("variability")
     if df.empty:
-        sec.missing.append(_how("variability", "cimloc sweep variability --vth-sigma-mv "
-                                "0,10,20,30,40,50 --trials 100"))
+        sec.missing.append(_how("variability", "cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100"))
         return sec
     plt = _plt()
     groups = list(analysis.with_cim_mode(df).groupby(["scene", "mode", "cim_mode"], sort=False))
@@ -94,23 +116,32 @@ def variability_section(inputs: Inputs) -> Section:
         ax.set_xticks(range(len(sig)), [f"{s:g}" for s in sig])
         ax.set_xlabel("sigma(V_TH) (mV)")
         ax.set_ylabel("RMSE of predicted pose (cm)")
-        ax.set_title(f"{scene} ({mode}, {cim}), {min(len(d) for d in data)} trials per sigma",
-                     fontsize=9)
+        ax.set_title(f"{scene} ({mode}, {cim}), {min(len(d) for d in data)} trials per sigma", fontsize=9)
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    sec.figures.append(Figure("RMSE distribution per sigma(V_TH)", figure_png(fig),
-                              "Box: quartiles over the Monte Carlo trials (each trial its own "
-                              "threshold-voltage draw); whiskers 1.5 IQR."))
-    sec.tables.append((f"Largest sigma(V_TH) up to which the median RMSE stays within "
-                       f"{analysis.TOLERANCE:.0%} of sigma = 0", analysis.variability_summary(df)))
+    sec.figures.append(
+        Figure(
+            "RMSE distribution per sigma(V_TH)",
+            figure_png(fig),
+            "Box: quartiles over the Monte Carlo trials (each trial its own threshold-voltage draw); whiskers 1.5 IQR.",
+        )
+    )
+    sec.tables.append(
+        (
+            f"Largest sigma(V_TH) up to which the median RMSE stays within {analysis.TOLERANCE:.0%} of sigma = 0",
+            analysis.variability_summary(df),
+        )
+    )
     return sec
 
 
 def components_section(inputs: Inputs) -> Section:
     """Fig. 4c and beyond: model score and localization accuracy against the number of components."""
-    sec = Section("fig4c", "Fig. 4(c) and beyond - model score and accuracy against components",
-                  paper="The model score of HMGM and GMM improves with more components, then plateaus; "
-                        "GMM scores better.")
+    sec = Section(
+        "fig4c",
+        "Fig. 4(c) and beyond - model score and accuracy against components",
+        paper="The model score of HMGM and GMM improves with more components, then plateaus; GMM scores better.",
+    )
     df = inputs.kind("components")
     if df.empty:
         sec.missing.append(_how("components", "cimloc sweep components --components 16,32,64,128,256,512,1024"))
@@ -122,8 +153,13 @@ def components_section(inputs: Inputs) -> Section:
         axes[0].plot(s.index, s["model_score"], marker="o", label=f"{model.upper()} {scene}")
         for mode, h in g.groupby("mode", sort=False):
             a = h.groupby("components")["ate_rmse_m"].mean()
-            axes[1].plot(a.index, 100 * a.values, marker="o", linestyle=_STYLE.get(mode, "-"),
-                         label=f"{model.upper()} {scene} ({mode})")
+            axes[1].plot(
+                a.index,
+                100 * a.values,
+                marker="o",
+                linestyle=_STYLE.get(mode, "-"),
+                label=f"{model.upper()} {scene} ({mode})",
+            )
     for ax, lab in zip(axes, ("model score, eq. 13 (nats per point)", "ATE RMSE (cm)")):
         ax.set_xscale("log", base=2)
         ax.set_xlabel("mixture components")
@@ -133,9 +169,15 @@ def components_section(inputs: Inputs) -> Section:
     axes[0].set_title("model score (higher = better fit)")
     axes[1].set_title("localization accuracy")
     fig.tight_layout()
-    sec.figures.append(Figure("Model score and accuracy against components", figure_png(fig),
-                              "Model score as eq. 13 read as the paper's text and Fig. 4b do (mean "
-                              "log-density of the map's points, higher is better; cimloc.maps.model_score); accuracy of the particle filter with that map."))
+    sec.figures.append(
+        Figure(
+            "Model score and accuracy against components",
+            figure_png(fig),
+            "Model score as eq. 13 read as the paper's text and Fig. 4b do (mean "
+            "log-density of the map's points, higher is better; cimloc.maps.model_score); "
+            "accuracy of the particle filter with that map.",
+        )
+    )
     sec.tables.append(("Means over trials", summarize(df, ["components"], extra_keys=("model",))))
     return sec
 
@@ -146,8 +188,11 @@ def _tile_value(t) -> float:
 
 def banks_section(inputs: Inputs) -> Section:
     """The banked, physically consistent array: accuracy and energy against the tile size."""
-    sec = Section("banks", "Banked array - accuracy and energy against tile size (beyond the paper)",
-                  paper="Not studied in the paper: one DAC range spans the whole map there.")
+    sec = Section(
+        "banks",
+        "Banked array - accuracy and energy against tile size (beyond the paper)",
+        paper="Not studied in the paper: one DAC range spans the whole map there.",
+    )
     df = inputs.kind("banks")
     if df.empty:
         sec.missing.append(_how("banks", "cimloc sweep banks --tile-m 0.25,0.5,1,2,whole"))
@@ -160,10 +205,10 @@ def banks_section(inputs: Inputs) -> Section:
         s = g.groupby(g["tile_m"].astype(str))[["ate_rmse_m", "energy_per_frame_J"]].mean()
         s = s.loc[[lab for lab in labels if lab in s.index]]
         x = [xpos[lab] for lab in s.index]
-        axes[0].plot(x, 100 * s["ate_rmse_m"], marker="o", linestyle=_STYLE.get(mode, "-"),
-                     label=f"{scene} ({mode})")
-        axes[1].plot(x, 1e9 * s["energy_per_frame_J"], marker="o", linestyle=_STYLE.get(mode, "-"),
-                     label=f"{scene} ({mode})")
+        axes[0].plot(x, 100 * s["ate_rmse_m"], marker="o", linestyle=_STYLE.get(mode, "-"), label=f"{scene} ({mode})")
+        axes[1].plot(
+            x, 1e9 * s["energy_per_frame_J"], marker="o", linestyle=_STYLE.get(mode, "-"), label=f"{scene} ({mode})"
+        )
     for ax, lab in zip(axes, ("ATE RMSE (cm)", "chip energy per frame (nJ)")):
         ax.set_xticks(range(len(labels)), labels)
         ax.set_xlabel("tile size (m)")
@@ -171,9 +216,14 @@ def banks_section(inputs: Inputs) -> Section:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    sec.figures.append(Figure("Accuracy and energy against tile size", figure_png(fig),
-                              "Physically consistent widths (card sigma, alpha over the DAC scale of "
-                              "one tile); 'whole' = one bank over the whole map."))
+    sec.figures.append(
+        Figure(
+            "Accuracy and energy against tile size",
+            figure_png(fig),
+            "Physically consistent widths (card sigma, alpha over the DAC scale of "
+            "one tile); 'whole' = one bank over the whole map.",
+        )
+    )
     sec.tables.append(("Means over trials", summarize(df, ["tile_m"])))
     return sec
 
@@ -210,8 +260,15 @@ def _generic_figure(table: pd.DataFrame, grid: list[str], df: pd.DataFrame) -> F
     for ax, m in zip(axes[0], metrics):
         for (scene, mode), g in table.groupby(["scene", "mode"], sort=False):
             g = g.sort_values(x)
-            ax.errorbar(g[x], g[m], yerr=g[f"{m}_std"].fillna(0), marker="o", capsize=3,
-                        linestyle=_STYLE.get(mode, "-"), label=f"{scene} ({mode})")
+            ax.errorbar(
+                g[x],
+                g[m],
+                yerr=g[f"{m}_std"].fillna(0),
+                marker="o",
+                capsize=3,
+                linestyle=_STYLE.get(mode, "-"),
+                label=f"{scene} ({mode})",
+            )
         ax.set_xlabel(x)
         ax.set_ylabel(m)
         ax.grid(alpha=0.3)
@@ -222,11 +279,26 @@ def _generic_figure(table: pd.DataFrame, grid: list[str], df: pd.DataFrame) -> F
 
 def inputs_table(inputs: Inputs) -> pd.DataFrame:
     """One row per input folder: kind, cells done, version and git revision."""
-    rows = [{"input": str(s.path), "kind": f"sweep {s.kind}", "cells done": f"{s.n_done}/{s.n_cells}",
-             "cimloc": s.manifest.get("cimloc_version", "?"),
-             "git revision": str(s.manifest.get("git_revision", "?"))[:12]} for s in inputs.sweeps]
-    rows += [{"input": str(r.path), "kind": "localization run", "cells done": "",
-              "cimloc": r.metrics.get("cimloc_version", ""), "git revision": ""} for r in inputs.runs]
+    rows = [
+        {
+            "input": str(s.path),
+            "kind": f"sweep {s.kind}",
+            "cells done": f"{s.n_done}/{s.n_cells}",
+            "cimloc": s.manifest.get("cimloc_version", "?"),
+            "git revision": str(s.manifest.get("git_revision", "?"))[:12],
+        }
+        for s in inputs.sweeps
+    ]
+    rows += [
+        {
+            "input": str(r.path),
+            "kind": "localization run",
+            "cells done": "",
+            "cimloc": r.metrics.get("cimloc_version", ""),
+            "git revision": "",
+        }
+        for r in inputs.runs
+    ]
     return pd.DataFrame(rows, columns=["input", "kind", "cells done", "cimloc", "git revision"])
 
 
