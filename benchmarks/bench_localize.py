@@ -31,7 +31,8 @@ def _setup():
     cam = PinholeCamera.rgbd_scenes_v2()
     depth = render_cloud_depth(cloud, cam, T[:1])[0]
     hmgm = fit_map(cloud.points, "hmgm", n_components=256, max_iter=20, seed=0)
-    cfg = FilterConfig(n_pixels=3072, ess_fraction=1.0)  # resample every step, as the paper does
+    # resample every step, as the paper does
+    cfg = FilterConfig.local(3072).with_overrides({"resampling.ess_fraction": 1.0})
 
     def make(name):
         be = build_backend(name, hmgm, seed=0)

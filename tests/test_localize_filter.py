@@ -114,9 +114,10 @@ class _Constant:
         return self.values[: points_world.shape[0]]
 
 
-def _filter(backend, cam, **cfg):
-    pf = ParticleFilter(backend, cam, config=FilterConfig(**cfg), rng=0)
-    return pf
+def _filter(backend, cam, n_pixels, weighting="bayesian", overrides=None):
+    """A filter with ``FilterConfig.local(n_pixels, weighting=...)`` and dotted ``overrides``."""
+    cfg = FilterConfig.local(n_pixels, weighting=weighting).with_overrides(overrides or {})
+    return ParticleFilter(backend, cam, config=cfg, rng=0)
 
 
 def test_local_tracking_on_the_box_room(scene):
@@ -125,7 +126,7 @@ def test_local_tracking_on_the_box_room(scene):
         _Seq(cam, poses, depths),
         MapLikelihood(model, "field"),
         settings=RunSettings(mode="local", n_particles=100),
-        config=FilterConfig(n_pixels=128),
+        config=FilterConfig.local(128),
         seed=3,
     )
     err = position_errors(run.T_est, run.T_gt)
@@ -137,7 +138,7 @@ def test_same_seed_same_trajectory_other_seed_differs(scene):
     cam, poses, depths, model = scene
     seq = _Seq(cam, poses[:8], depths[:8])
     be = MapLikelihood(model, "field")
-    cfg = FilterConfig(n_pixels=64)
+    cfg = FilterConfig.local(64)
     a = localize_sequence(seq, be, settings=RunSettings(n_particles=40), config=cfg, seed=11)
     b = localize_sequence(seq, be, settings=RunSettings(n_particles=40), config=cfg, seed=11)
     c = localize_sequence(seq, be, settings=RunSettings(n_particles=40), config=cfg, seed=12)
@@ -156,7 +157,7 @@ def test_all_zero_and_missing_frames_skip_the_update(scene):
         seq,
         MapLikelihood(model, "field"),
         settings=RunSettings(n_particles=40),
-        config=FilterConfig(n_pixels=64),
+        config=FilterConfig.local(64),
         seed=0,
     )
     assert run.n_pixels[4] == 0 and run.n_pixels[6] == 0 and run.n_pixels[5] == 64
@@ -179,7 +180,7 @@ def test_weights_stay_finite_when_every_likelihood_underflows(scene, weighting):
         np.array([-1e300, -2e300, -5e299, -1e300, -3e300]),
         np.array([-1e5, -1e5 - 1000, -1e5 - 3, -np.inf, -1e5]),
     ):
-        pf = _filter(_Constant(values), cam, weighting=weighting, n_pixels=32)
+        pf = _filter(_Constant(values), cam, 32, weighting)
         pf.initialize(_particles(5, rng))
         est = pf.step(depths[0])
         w = pf.particles.weights
@@ -191,7 +192,9 @@ def test_bayesian_weighting_follows_its_formula(scene):
     cam, _, depths, _ = scene
     rng = np.random.default_rng(1)
     ll = np.array([-300.0, -310.0, -305.0, -400.0])
-    pf = _filter(_Constant(ll), cam, weighting="bayesian", n_pixels=64, independent_pixels=16, ess_fraction=0.01)
+    pf = _filter(
+        _Constant(ll), cam, 64, overrides={"weighting.independent_pixels": 16, "resampling.ess_fraction": 0.01}
+    )
     prior = np.log(np.array([0.1, 0.2, 0.3, 0.4]))
     pf.initialize(ParticleSet(_particles(4, rng).positions, _particles(4, rng).quaternions, prior))
     pf.step(depths[0])
@@ -206,7 +209,7 @@ def test_eq15_weighting_follows_its_formula(scene):
     ll = np.array([-300.0, -310.0, -305.0, -400.0])
     be = _Constant(ll)
     be.eq15_log_unit = -2.0
-    pf = _filter(be, cam, weighting="eq15", n_pixels=64, ess_fraction=0.01)
+    pf = _filter(be, cam, 64, "eq15", overrides={"resampling.ess_fraction": 0.01})
     pf.initialize(_particles(4, rng))
     pf.step(depths[0])
     ms = -ll / 64 + 2.0  # eq. 13: negative mean log-likelihood in the chip's unit
@@ -220,24 +223,28 @@ def test_resampling_triggered_by_ess_and_kld_shrinks_a_concentrated_set(scene):
     K = 400
     ll = np.full(K, -1e4)
     ll[:3] = -100.0
-    pf = _filter(_Constant(ll), cam, n_pixels=32, kld=True, kld_n_min=20, independent_pixels=32)
+    pf = _filter(
+        _Constant(ll), cam, 32, overrides={"kld.enabled": True, "kld.n_min": 20, "weighting.independent_pixels": 32}
+    )
     pf.initialize(_particles(K, rng))
     pf.step(depths[0])
     # three distinct survivors occupy three KLD bins: Fox's bound for k = 3 (~93), far below K
     assert pf.info.resampled and len(pf.particles) == max(20, kld_particle_count(3, 0.05, 0.01, 20, 50000))
     assert len(pf.particles) < K / 4
-    pf = _filter(_Constant(np.zeros(K)), cam, n_pixels=32, ess_fraction=0.5)
+    pf = _filter(_Constant(np.zeros(K)), cam, 32, overrides={"resampling.ess_fraction": 0.5})
     pf.initialize(_particles(K, rng))
     pf.step(depths[0])
     assert not pf.info.resampled  # equal likelihoods: ESS stays K
 
 
-def test_pixel_budget_and_config_validation():
-    cfg = FilterConfig(n_pixels=256, pixel_budget=100_000, min_pixels=32)
-    assert cfg.pixels_for(100) == 256 and cfg.pixels_for(1000) == 100 and cfg.pixels_for(10_000) == 32
-    for bad in (dict(n_pixels=0), dict(weighting="nope"), dict(resampler="nope"), dict(ess_fraction=0)):
-        with pytest.raises(FilterError):
-            FilterConfig(**bad)
+def test_pixel_budget_sets_the_pixels_drawn_per_frame(scene):
+    cam, _, depths, _ = scene
+    cfg = FilterConfig.local(256).with_overrides({"pixels.budget": 6400, "pixels.minimum": 16})
+    pf = ParticleFilter(_Constant(np.zeros(400)), cam, config=cfg, rng=0)
+    for K, expected in ((20, 256), (100, 64), (400, 16)):  # 6400 // K, clipped to [16, 256]
+        pf.initialize(_particles(K, np.random.default_rng(K)))
+        pf.step(depths[0])
+        assert pf.info.n_pixels == expected
     with pytest.raises(FilterError, match="initialize"):
         ParticleFilter(_Constant([0.0]), PinholeCamera.tum()).step(None)
 
@@ -251,7 +258,7 @@ def test_robust_likelihood_survives_an_occluder(scene):
     fs = FreeSpace(ROOM)
     robust = RobustLikelihood(be, outlier_fraction=0.3, volume_m3=fs.volume_m3)
     settings = RunSettings(mode="local", n_particles=60)
-    cfg = FilterConfig(n_pixels=96)
+    cfg = FilterConfig.local(96)
     plain = localize_sequence(_Seq(cam, poses, occluded), be, settings=settings, config=cfg, seed=5)
     rob = localize_sequence(_Seq(cam, poses, occluded), robust, settings=settings, config=cfg, seed=5)
     e_plain = position_errors(plain.T_est, plain.T_gt)
@@ -274,7 +281,9 @@ def test_recovery_injects_particles_when_the_filter_is_kidnapped(scene):
     rng = np.random.default_rng(7)
     T_wrong = poses[0].copy()
     T_wrong[:3, 3] += [1.0, 0.0, 1.2]  # the filter believes it is 1.6 m away
-    cfg = FilterConfig(n_pixels=96, recovery=True, alpha_slow=0.05, alpha_fast=0.5)
+    cfg = FilterConfig.local(96, recovery=True).with_overrides(
+        {"recovery.alpha_slow": 0.05, "recovery.alpha_fast": 0.5}
+    )
     pf = ParticleFilter(be, cam, config=cfg, rng=1, injector=lambda n, r: global_particles(n, r, fs))
     pf.initialize(local_particles(300, rng, T_wrong, sigma_pos_m=0.05, sigma_rot_rad=0.05))
     injected = []

@@ -33,7 +33,7 @@ def _local(seq, backend, seed=0, frames=40):
         seq,
         backend,
         settings=RunSettings(n_particles=100, odometry=True, gravity_world=Z_DOWN),
-        config=FilterConfig(n_pixels=256),
+        config=FilterConfig.local(256),
         seed=seed,
         frames=frames,
     )

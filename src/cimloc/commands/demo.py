@@ -215,7 +215,7 @@ def stage_localize(ctx: dict) -> list:
     for mode in ("local", "global"):
         K = DEMO_LOCAL_PARTICLES if mode == "local" else ctx["global_particles"]
         frames = ctx["frames"] if mode == "local" else min(ctx["frames"], ctx["global_frames"])
-        cfg = FilterConfig(n_pixels=DEMO_PIXELS) if mode == "local" else FilterConfig.for_global(K, DEMO_PIXELS)
+        cfg = FilterConfig.local(DEMO_PIXELS) if mode == "local" else FilterConfig.for_global(K, DEMO_PIXELS)
         for name, be in backends.items():
             if mode == "global" and name == "cim-paper":
                 continue  # 20 mV of V_TH spread is ~12 cm at the whole room's DAC scale: it cannot relocalize

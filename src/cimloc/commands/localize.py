@@ -56,10 +56,10 @@ def register(subparsers) -> None:
     p.add_argument(
         "--particles", type=int, default=None, help="particles at the start (default 100 local, 20000 global)"
     )
-    p.add_argument("--pixels", type=int, default=d.n_pixels, help="depth pixels per frame")
+    p.add_argument("--pixels", type=int, default=d.pixels.per_frame, help="depth pixels per frame")
     p.add_argument("--frames", type=int, default=None, help="only the first FRAMES frames")
-    p.add_argument("--weighting", choices=["bayesian", "eq15"], default=d.weighting, help="weight update")
-    p.add_argument("--resampler", choices=sorted(RESAMPLERS), default=d.resampler)
+    p.add_argument("--weighting", choices=["bayesian", "eq15"], default=d.weighting.rule, help="weight update")
+    p.add_argument("--resampler", choices=sorted(RESAMPLERS), default=d.resampling.method)
     p.add_argument("--kld", action="store_true", help="KLD-adaptive particle count (default in global mode)")
     p.add_argument("--recovery", action="store_true", help="random particle injection when lost")
     p.add_argument(
@@ -155,7 +155,7 @@ def run(args) -> int:
     if global_mode:
         config = FilterConfig.for_global(K, args.pixels, **common)
     else:
-        config = FilterConfig(n_pixels=args.pixels, kld=args.kld, **common)
+        config = FilterConfig.local(args.pixels, kld=args.kld, **common)
     settings = RunSettings(mode=args.mode, n_particles=K, gravity_world=GRAVITY[fmt], odometry=args.odometry)
     run_ = localize_sequence(
         seq,

@@ -6,15 +6,17 @@
   (gmm, hmgm), the emulated CIM array, the outlier-robust mixture;
 - :mod:`.weighting` (eq. 15, Bayesian), :mod:`.tempering`, :mod:`.resampling` (four schemes,
   ESS, KLD), :mod:`.recovery` (alpha_slow / alpha_fast injection);
-- :mod:`.filter` -- :class:`ParticleFilter`; :mod:`.estimates` -- mean, best, bounds, covariance;
+- :mod:`.config` -- the filter's grouped settings; :mod:`.filter` -- :class:`ParticleFilter`;
+  :mod:`.estimates` -- mean, best, bounds, covariance;
 - :mod:`.run` -- runs over sequences and their output files; :mod:`.metrics`, :mod:`.plots`;
 - :mod:`.pipeline` -- map fitting and backends for the paper's and the banked CIM mode;
   :mod:`.accuracy` -- the scene 03 study.
 """
 
 from cimloc.localize.backends import CimLikelihood, LikelihoodBackend, MapLikelihood, RobustLikelihood
+from cimloc.localize.config import FilterConfig
 from cimloc.localize.estimates import PoseEstimate, estimate_pose
-from cimloc.localize.filter import FilterConfig, ParticleFilter
+from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
 from cimloc.localize.metrics import ate_rmse, convergence_frame, trajectory_metrics
 from cimloc.localize.motion import NoisyOdometry, RandomWalk

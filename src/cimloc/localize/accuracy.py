@@ -26,7 +26,6 @@ Measured (local, 100 particles, 256 pixels, 512 components, all 861 frames; seed
 
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 from cimloc.localize.filter import FilterConfig
@@ -82,7 +81,7 @@ def scene03_run(
     weighting: str = "bayesian",
     out_dir: str | Path | None = None,
     columns_per_component: int | None = None,
-    **config_changes,
+    config_overrides: dict | None = None,
 ) -> dict:
     """One localization run on scene 03; returns the metrics (and writes the run's files to ``out_dir``).
 
@@ -99,13 +98,9 @@ def scene03_run(
         columns = int(columns_per_component) * int(model.n_components)
     be = build_backend(backend, model, vth_sigma_mV=vth_sigma_mV, seed=seed, columns=columns)
     K = n_particles or (100 if mode == "local" else 20000)
-    cfg = (
-        FilterConfig(n_pixels=n_pixels, weighting=weighting)
-        if mode == "local"
-        else FilterConfig.for_global(K, n_pixels)
-    )
-    if config_changes:
-        cfg = replace(cfg, **config_changes)
+    cfg = FilterConfig.local(n_pixels, weighting=weighting) if mode == "local" else FilterConfig.for_global(K, n_pixels)
+    if config_overrides:
+        cfg = cfg.with_overrides(config_overrides)
     free = FreeSpace(model.bounds_, model.means_)
     run = localize_sequence(
         seq,

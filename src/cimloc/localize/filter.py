@@ -3,16 +3,18 @@
 One frame (:meth:`ParticleFilter.step`):
 
 1. predict (eq. 4a): children of every particle from the motion model (not on the first frame);
-2. measure (eq. 5): the frame's non-zero depth pixels, ``n_pixels`` of them drawn at random,
+2. measure (eq. 5): the frame's non-zero depth pixels, ``pixels.per_frame`` of them drawn at random,
    back-projected once into the camera frame and moved into the world frame for each
    particle (``(K, N, 3)``, compiled);
 3. weight (eq. 4b, 12, 15): the backend's log-likelihood per particle, turned into weights
-   by eq. 15 (``weighting="eq15"``) or by the tempered Bayesian rule (``"bayesian"``);
+   by eq. 15 (``weighting.rule="eq15"``) or by the tempered Bayesian rule (``"bayesian"``);
    a frame with no valid pixel skips this step and the filter keeps predicting;
 4. estimate: weighted mean, best particle, bounds, covariance (:mod:`.estimates`);
-5. resample when the effective sample size falls below ``ess_fraction * K``: one of the
+5. resample when the effective sample size falls below ``resampling.ess_fraction * K``: one of the
    four resamplers, or the KLD-adaptive count with low-variance resampling; then, with
    recovery on, replace a fraction of particles by global draws (:mod:`.recovery`).
+
+The settings are a :class:`~cimloc.localize.config.FilterConfig` (grouped by concern).
 
 Default pixel count: 256 per frame.  Measured on the procedural scene and scene 03 (see
 the report of ``benchmarks/bench_localize.py``), accuracy stops improving between 128 and
@@ -27,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cimloc.errors import InputError
 from cimloc.geometry import PinholeCamera, backproject, transform_points
 from cimloc.localize.backends import LikelihoodBackend
+from cimloc.localize.config import FilterConfig, FilterError
 from cimloc.localize.estimates import PoseEstimate, estimate_pose
 from cimloc.localize.motion import MotionModel, RandomWalk
 from cimloc.localize.particles import ParticleSet
@@ -39,8 +41,6 @@ from cimloc.localize.tempering import adaptive_temperature, roughen
 from cimloc.localize.weighting import bayesian_weights, inverse_model_score_weights
 from cimloc.threads import threads_for
 
-WEIGHTINGS = ("bayesian", "eq15")
-
 #: Points (particles x pixels) from which eq. 5b's transform runs on all threads of an idle
 #: machine, and from which it does so on a busy one (:func:`cimloc.threads.threads_for`).
 #: Measured on 2 cores at 100 x 3072 points: ~0.6 ms on two threads of an idle machine,
@@ -48,138 +48,6 @@ WEIGHTINGS = ("bayesian", "eq15")
 #: descheduled worker).
 PARALLEL_POINTS = 1 << 17
 BUSY_PARALLEL_POINTS = 1 << 21
-
-
-class FilterError(InputError):
-    """Bad filter configuration or a filter used before it was initialized."""
-
-
-@dataclass(frozen=True)
-class FilterConfig:
-    """Hyper-parameters of :class:`ParticleFilter`.
-
-    Parameters
-    ----------
-    n_pixels : int
-        Depth pixels drawn per frame (default 256).
-    weighting : {"bayesian", "eq15"}
-        ``"bayesian"``: ``w ∝ w_prev exp(loglik / T)``; ``"eq15"``: the paper's eq. 15,
-        ``w ∝ w_prev / MS``.  Default ``"bayesian"``: it localizes better (see the report).
-    independent_pixels : float
-        Bayesian temperature ``T = max(1, n_pixels / independent_pixels)``: the number of
-        pixels whose errors are treated as independent (neighbouring depth pixels and
-        model errors are strongly correlated; the untempered product is overconfident).
-    resampler : str
-        ``"systematic"`` (default, low variance), ``"stratified"``, ``"multinomial"``, ``"residual"``.
-    ess_fraction : float
-        Resample when ``ESS < ess_fraction * K``; 1.0 resamples every frame as the paper does.
-    kld : bool
-        Adapt the particle count with Fox's KLD bound (low-variance draws) when resampling.
-    kld_epsilon, kld_delta : float
-        KLD error bound and confidence.
-    kld_bin_m, kld_bin_rad : float
-        KLD histogram bins: metres for x, y, z and radians for roll, pitch, yaw.
-    kld_n_min, kld_n_max : int
-        Limits of the adaptive count.
-    pixel_budget : int or None
-        With a large particle count, draw only ``pixel_budget // K`` pixels (at least
-        ``min_pixels``, at most ``n_pixels``): global localization starts with many
-        particles and few pixels and ends with few particles and all ``n_pixels``.
-    min_pixels : int
-        Lower limit of the pixel count under ``pixel_budget``.
-    min_ess_fraction : float or None
-        Adaptive tempering (Bayesian weighting): raise the temperature above
-        ``temperature(n_pixels)`` until the ESS after the update is at least this fraction
-        of K (:func:`~cimloc.localize.tempering.adaptive_temperature`); None = off.
-        Global localization needs it (default there 0.1).
-    roughening : float
-        Gordon's roughening constant ``k`` applied after each resampling (0 = off; global
-        localization uses 0.2).
-    recovery : bool
-        Random particle injection when lost (alpha_slow / alpha_fast); needs an injector.
-    alpha_slow, alpha_fast : float
-        Rates of the recovery averages.
-    """
-
-    n_pixels: int = 256
-    weighting: str = "bayesian"
-    independent_pixels: float = 32.0
-    resampler: str = "systematic"
-    ess_fraction: float = 0.5
-    kld: bool = False
-    kld_epsilon: float = 0.05
-    kld_delta: float = 0.01
-    kld_bin_m: float = 0.1
-    kld_bin_rad: float = np.deg2rad(10.0)
-    kld_n_min: int = 100
-    kld_n_max: int = 50000
-    pixel_budget: int | None = None
-    min_pixels: int = 32
-    min_ess_fraction: float | None = None
-    roughening: float = 0.0
-    recovery: bool = False
-    alpha_slow: float = 0.01
-    alpha_fast: float = 0.3
-
-    def __post_init__(self):
-        if int(self.n_pixels) != self.n_pixels or self.n_pixels < 1:
-            raise FilterError(f"n_pixels = {self.n_pixels!r}; expected a positive integer", field="n_pixels")
-        if self.weighting not in WEIGHTINGS:
-            raise FilterError(f"weighting = {self.weighting!r}; expected one of {WEIGHTINGS}", field="weighting")
-        if not self.independent_pixels > 0:
-            raise FilterError(
-                f"independent_pixels = {self.independent_pixels!r}; expected > 0", field="independent_pixels"
-            )
-        get_resampler(self.resampler)
-        if not 0 < self.ess_fraction <= 1:
-            raise FilterError(f"ess_fraction = {self.ess_fraction!r}; expected in (0, 1]", field="ess_fraction")
-        if self.pixel_budget is not None and self.pixel_budget < 1:
-            raise FilterError(f"pixel_budget = {self.pixel_budget!r}; expected >= 1", field="pixel_budget")
-        if self.min_ess_fraction is not None and not 0 < self.min_ess_fraction <= 1:
-            raise FilterError(
-                f"min_ess_fraction = {self.min_ess_fraction!r}; expected in (0, 1] or None", field="min_ess_fraction"
-            )
-        if not (np.isfinite(self.roughening) and self.roughening >= 0):
-            raise FilterError(f"roughening = {self.roughening!r}; expected >= 0", field="roughening")
-        if not 1 <= self.kld_n_min <= self.kld_n_max:
-            raise FilterError(
-                f"need 1 <= kld_n_min <= kld_n_max, got {self.kld_n_min}, {self.kld_n_max}", field="kld_n_min"
-            )
-
-    @classmethod
-    def for_global(cls, n_particles: int, n_pixels: int = 256, **changes) -> FilterConfig:
-        """Settings of global localization from ``n_particles`` spread over the map.
-
-        KLD-adaptive count (at most the initial one, at least 100), a pixel budget of
-        ``n_pixels // 8`` pixels per particle at the start (so the first frames cost what
-        ``n_particles / 8`` fully measured particles cost, and the pixel count grows back to
-        ``n_pixels`` as the set shrinks), adaptive tempering to an ESS of 10 % and
-        roughening ``k = 0.2``.
-        """
-        kw = dict(
-            n_pixels=n_pixels,
-            kld=True,
-            kld_n_max=int(n_particles),
-            kld_n_min=min(100, int(n_particles)),
-            pixel_budget=max(16, n_pixels // 8) * int(n_particles),
-            min_pixels=16,
-            min_ess_fraction=0.1,
-            roughening=0.2,
-        )
-        kw.update(changes)
-        return cls(**kw)
-
-    def pixels_for(self, n_particles: int) -> int:
-        """Pixels to draw this frame for ``n_particles`` particles (see ``pixel_budget``)."""
-        if self.pixel_budget is None:
-            return int(self.n_pixels)
-        return int(
-            np.clip(self.pixel_budget // max(n_particles, 1), min(self.min_pixels, self.n_pixels), self.n_pixels)
-        )
-
-    def temperature(self, n_pixels: int) -> float:
-        """Bayesian temperature for ``n_pixels`` pixels: ``max(1, n_pixels / independent_pixels)``."""
-        return max(1.0, n_pixels / self.independent_pixels)
 
 
 def draw_pixels(depth_m: np.ndarray, n_pixels: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -266,11 +134,12 @@ class ParticleFilter:
         self.config = config or FilterConfig()
         self.rng = np.random.default_rng(rng)
         self.injector = injector
-        if self.config.recovery and injector is None:
-            raise FilterError("recovery needs an injector (a function drawing global particles)", field="recovery")
-        self.monitor = (
-            InjectionMonitor(self.config.alpha_slow, self.config.alpha_fast) if self.config.recovery else None
-        )
+        if self.config.recovery.enabled and injector is None:
+            raise FilterError(
+                "recovery needs an injector (a function drawing global particles)", field="recovery.enabled"
+            )
+        rec = self.config.recovery
+        self.monitor = InjectionMonitor(rec.alpha_slow, rec.alpha_fast) if rec.enabled else None
         self.particles: ParticleSet | None = None
         self.t = 0
         self.info = StepInfo()
@@ -291,14 +160,15 @@ class ParticleFilter:
     def weigh(self, loglik: np.ndarray, n_pixels: int) -> None:
         """Eq. 4b: multiply the weights by this frame's likelihood (eq. 15 or Bayesian)."""
         p = self.particles
-        if self.config.weighting == "eq15":
+        cfg = self.config.weighting
+        if cfg.rule == "eq15":
             w = inverse_model_score_weights(loglik, n_pixels, self.backend.eq15_log_unit)
             with np.errstate(divide="ignore"):
                 lw = p.log_weights + np.log(w)
         else:
-            T = self.config.temperature(n_pixels)
-            if self.config.min_ess_fraction is not None:
-                T = adaptive_temperature(loglik, p.log_weights, T, self.config.min_ess_fraction)
+            T = cfg.temperature(n_pixels)
+            if cfg.min_ess_fraction is not None:
+                T = adaptive_temperature(loglik, p.log_weights, T, cfg.min_ess_fraction)
             self.info.temperature = T
             w = bayesian_weights(loglik, T, log_prior=p.log_weights)
             with np.errstate(divide="ignore"):
@@ -309,27 +179,27 @@ class ParticleFilter:
 
     def resample(self) -> bool:
         """Resample if the ESS is low (or always with KLD); returns whether it did."""
-        cfg = self.config
+        kld = self.config.kld
+        rs = self.config.resampling
         p = self.particles
         w = p.weights
         K = len(p)
-        if not cfg.kld and effective_sample_size(w) >= cfg.ess_fraction * K and cfg.ess_fraction < 1:
+        if not kld.enabled and effective_sample_size(w) >= rs.ess_fraction * K and rs.ess_fraction < 1:
             return False
-        if cfg.kld:
-            bins = np.array([cfg.kld_bin_m] * 3 + [cfg.kld_bin_rad] * 3)
+        if kld.enabled:
             idx = kld_resample(
                 w,
                 p.states(),
                 self.rng,
-                bin_size=bins,
-                epsilon=cfg.kld_epsilon,
-                delta=cfg.kld_delta,
-                n_min=cfg.kld_n_min,
-                n_max=cfg.kld_n_max,
+                bin_size=kld.bins,
+                epsilon=kld.epsilon,
+                delta=kld.delta,
+                n_min=kld.n_min,
+                n_max=kld.n_max,
             )
         else:
-            idx = get_resampler(cfg.resampler)(w, self.rng)
-        self.particles = roughen(p.take(idx), cfg.roughening, self.rng)
+            idx = get_resampler(rs.method)(w, self.rng)
+        self.particles = roughen(p.take(idx), rs.roughening, self.rng)
         return True
 
     def inject(self, fraction: float) -> int:
@@ -355,7 +225,7 @@ class ParticleFilter:
         timings = {}
         if self.t > 0:
             self.particles = self.motion.predict(self.particles, self.rng, u)
-        n_pix = self.config.pixels_for(len(self.particles))
+        n_pix = self.config.pixels.for_particles(len(self.particles))
         pts_cam = frame_points(depth_m, self.camera, n_pix, self.rng)
         t1 = time.perf_counter()
         timings["predict_measure"] = t1 - t0

@@ -185,7 +185,7 @@ def localize_sequence(
     first = sequence[0]
     gt0 = None if first.T_wc is None else np.asarray(first.T_wc, dtype=np.float64)
     gravity_c = None
-    if settings.mode == "global" or config.recovery:
+    if settings.mode == "global" or config.recovery.enabled:
         if free_space is None:
             raise RunError("global localization and recovery need the map's free space", field="free_space")
         if settings.imu_tilt_sigma_rad is not None:
@@ -229,7 +229,7 @@ def localize_sequence(
         motion=motion,
         config=config,
         rng=np.random.default_rng([int(seed), 0]),
-        injector=injector if config.recovery else None,
+        injector=injector if config.recovery.enabled else None,
     )
     pf.initialize(particles)
     out = {k: [] for k in ("t", "T_est", "T_best", "lo", "hi", "cov", "ess", "K", "N", "sec")}
@@ -267,7 +267,7 @@ def localize_sequence(
         seconds=np.array(out["sec"]),
         backend=backend.name,
         settings=_jsonable(asdict(settings)),
-        config=_jsonable(asdict(config)),
+        config=config.to_dict(),
         seed=int(seed),
         chip=chip_summary(backend, K, N),
     )

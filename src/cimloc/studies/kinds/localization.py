@@ -203,7 +203,7 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
             gravity_world=sd.gravity_world,
             odometry=sd.odometry,
         )
-        config = FilterConfig(n_pixels=int(setting(cell, "pixels")))
+        config = FilterConfig.local(int(setting(cell, "pixels")))
     else:
         # the localize layer's global settings (KLD-adaptive count, pixel budget, adaptive
         # tempering, roughening): without the last two the set does not survive its first frames
