@@ -21,10 +21,12 @@ GRAVITY = {
     "tum": (0.0, 0.0, -1.0),
     "open3d": (0.0, 0.0, -1.0),
     "synthetic": (0.0, 0.0, -1.0),
+    "rosbag": (0.0, 0.0, -1.0),  # REP 103: world frames are z up
 }
 
 
 def register(subparsers) -> None:
+    from cimloc.commands._bag_options import add_bag_options
     from cimloc.localize.filter import FilterConfig
     from cimloc.localize.pipeline import BACKENDS, CIM_MODES, DEFAULT_COMPONENTS
     from cimloc.localize.resampling import RESAMPLERS
@@ -33,8 +35,10 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "localize", help="localize a depth sequence in a map with the particle filter", description=__doc__
     )
-    p.add_argument("--dataset", required=True, help="dataset folder, or 'synthetic' for the procedural scene")
-    p.add_argument("--format", choices=["rgbd-scenes", "tum", "open3d"], default=None, help="dataset layout")
+    p.add_argument(
+        "--dataset", required=True, help="dataset folder or ROS bag, or 'synthetic' for the procedural scene"
+    )
+    p.add_argument("--format", choices=["rgbd-scenes", "tum", "open3d", "rosbag"], default=None, help="dataset layout")
     p.add_argument("--scene", type=int, default=None, help="scene number (rgbd-scenes) or procedural scene seed")
     p.add_argument("--map", type=Path, default=None, help="map file from `cimloc map` (.npz)")
     p.add_argument("--backend", choices=list(BACKENDS), default="hmgm", help="likelihood backend")
@@ -69,10 +73,15 @@ def register(subparsers) -> None:
         metavar="FRACTION",
         help="outlier-robust likelihood: mixture with a uniform of this weight",
     )
-    p.add_argument("--odometry", action="store_true", help="noisy odometry motion model (simulated u_t)")
+    p.add_argument(
+        "--odometry",
+        action="store_true",
+        help="noisy odometry motion model (u_t from a bag's --odometry-topic, else simulated)",
+    )
     p.add_argument("--scale", type=float, default=0.25, help="image scale of the synthetic camera")
     p.add_argument("--seed", type=int, default=0, help="filter seed")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    add_bag_options(p)
     p.set_defaults(func=run)
 
 
@@ -93,8 +102,8 @@ def _check_args(args) -> None:
         raise InputError("a map is needed for a dataset folder; make one with `cimloc map`", field="--map")
     if args.map is not None and not args.map.is_file():
         raise InputError("map file not found", path=args.map, field="--map")
-    if args.dataset != "synthetic" and not Path(args.dataset).is_dir():
-        raise InputError("dataset folder not found (or pass 'synthetic')", path=args.dataset, field="--dataset")
+    if args.dataset != "synthetic" and not Path(args.dataset).exists():
+        raise InputError("dataset folder or bag not found (or pass 'synthetic')", path=args.dataset, field="--dataset")
     if not args.scale > 0:
         raise InputError(f"{args.scale}; expected a positive image scale", field="--scale")
 
@@ -109,7 +118,10 @@ def open_input(args):
         scene = procedural_scene(seed, n_frames=max(frames, 2))
         scene = _with_camera(scene, scene.camera.scaled(args.scale))
         return scene.sequence(noise=kinect_noise, seed=seed), "synthetic", scene.cloud.points
+    from cimloc.commands._bag_options import bag_options
+
     kw = {} if args.scene is None else {"scene": args.scene}
+    kw.update(bag_options(args, args.dataset))
     seq = open_sequence(args.dataset, args.format, **kw)
     fmt = args.format or _guess_format(Path(args.dataset))
     return seq, fmt, None
@@ -122,6 +134,10 @@ def _with_camera(scene, camera):
 
 
 def _guess_format(path: Path) -> str:
+    from cimloc.datasets.rosbag import is_rosbag
+
+    if is_rosbag(path):
+        return "rosbag"
     if (path / "depth.txt").is_file():
         return "tum"
     if (path / "trajectory.log").is_file():

@@ -14,6 +14,7 @@ from cimloc.errors import InputError
 
 
 def register(subparsers) -> None:
+    from cimloc.commands._bag_options import add_bag_options
     from cimloc.localize.pipeline import (
         BANK_TILE_M,
         CIM_MODES,
@@ -29,10 +30,10 @@ def register(subparsers) -> None:
         description="Fuse the depth frames of a sequence with their ground-truth poses "
         "into a voxel-downsampled cloud and fit the map (HMGM or GMM).",
     )
-    p.add_argument("--dataset", required=True, type=Path, help="dataset folder")
+    p.add_argument("--dataset", required=True, type=Path, help="dataset folder or ROS bag")
     p.add_argument(
         "--format",
-        choices=["rgbd-scenes", "tum", "open3d"],
+        choices=["rgbd-scenes", "tum", "open3d", "rosbag"],
         default=None,
         help="dataset layout (default: recognised from its files)",
     )
@@ -55,10 +56,12 @@ def register(subparsers) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="fuse at most this many frames")
     p.add_argument("--max-iter", type=int, default=50, help="EM iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
+    add_bag_options(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from cimloc.commands._bag_options import bag_options
     from cimloc.datasets import fuse_frames, open_sequence
     from cimloc.localize.pipeline import fit_map
 
@@ -69,6 +72,7 @@ def run(args) -> int:
     if args.output.suffix != ".npz":
         raise InputError("expected a .npz map file name", path=args.output, field="-o")
     kw = {} if args.scene is None else {"scene": args.scene}
+    kw.update(bag_options(args, args.dataset))
     t0 = time.perf_counter()
     seq = open_sequence(args.dataset, args.format, **kw)
     cloud = fuse_frames(seq, voxel_m=args.voxel_m, stride=args.stride, max_frames=args.max_frames)

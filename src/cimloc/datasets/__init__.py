@@ -6,7 +6,7 @@ Modules: :mod:`~cimloc.datasets.pointcloud` (PointCloud, TriangleMesh, voxel gri
 :mod:`~cimloc.datasets.depth_png`, :mod:`~cimloc.datasets.intrinsics` (Open3D JSON),
 :mod:`~cimloc.datasets.sequence` (Frame, Sequence), :mod:`~cimloc.datasets.layouts`
 (RGB-D Scenes v2, TUM, Open3D folders), :mod:`~cimloc.datasets.fusion`,
-:mod:`~cimloc.datasets.procedural`, :mod:`~cimloc.datasets.rendering`,
+:mod:`~cimloc.datasets.rosbag` (ROS bags), :mod:`~cimloc.datasets.procedural`, :mod:`~cimloc.datasets.rendering`,
 :mod:`~cimloc.datasets.noise`.
 """
 

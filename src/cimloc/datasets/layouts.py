@@ -35,7 +35,7 @@ from cimloc.progress import progress
 #: Frame rate of the Kinect sequences without timestamps (RGB-D Scenes v2, Redwood), Hz.
 KINECT_FPS = 30.0
 INTRINSICS_FILE = "intrinsics.json"
-_FORMATS = ("rgbd-scenes", "tum", "open3d")
+_FORMATS = ("rgbd-scenes", "tum", "open3d", "rosbag")
 
 
 def frame_timestamps(n: int, fps: float = KINECT_FPS, t0: float = 0.0) -> np.ndarray:
@@ -154,9 +154,15 @@ def open_sequence(path: str | os.PathLike, format: str | None = None, **kw) -> F
     """Open a depth sequence folder as ``format`` ``"rgbd-scenes"`` (needs ``scene=``), ``"tum"`` or ``"open3d"``.
 
     Without ``format`` the layout is recognised by its files (``depth.txt`` -> TUM,
-    ``trajectory.log`` -> Open3D, ``pc/`` + ``imgs/`` -> RGB-D Scenes v2).
+    ``trajectory.log`` -> Open3D, ``pc/`` + ``imgs/`` -> RGB-D Scenes v2, a ``.bag`` /
+    ``.db3`` / ``.mcap`` file or a folder with ``metadata.yaml`` -> ``"rosbag"``, read by
+    :func:`cimloc.datasets.rosbag.open_rosbag` with the topic keywords ``kw``).
     """
     path = Path(path)
+    from cimloc.datasets.rosbag import is_rosbag, open_rosbag
+
+    if format == "rosbag" or (format is None and is_rosbag(path)):
+        return open_rosbag(path, **kw)
     if not path.is_dir():
         raise DatasetError("folder not found; expected a dataset folder", path=path)
     if format is None:

@@ -54,8 +54,10 @@ class RunSettings:
     clearance_m : float
         Free-space clearance of global particles from the map.
     odometry : bool
-        Use noisy odometry from the ground-truth increments (the control input ``u_t``,
-        itself corrupted once by the model's noise) instead of the random walk.
+        Use the noisy odometry motion model instead of the random walk, with the control
+        input ``u_t`` from the sequence's own odometry (``sequence.odometry``, e.g. a ROS
+        bag's odometry topic) where it has one, else from the ground-truth increments,
+        corrupted once by the model's noise (simulated).
     """
 
     mode: str = "local"
@@ -217,9 +219,15 @@ def localize_sequence(
         )
     else:
         particles = injector(settings.n_particles, rng_init)
+    recorded = getattr(sequence, "odometry", None)  # a sequence's own odometry poses (a ROS bag's topic)
+    odometry_source = "none"
     if settings.odometry:
         motion = NoisyOdometry()
-        controls = _simulated_odometry(sequence, F, motion, np.random.default_rng([int(seed), 2]))
+        if recorded is not None:
+            controls, odometry_source = odometry_increments(np.asarray(recorded, dtype=np.float64)[:F]), "recorded"
+        else:
+            controls = _simulated_odometry(sequence, F, motion, np.random.default_rng([int(seed), 2]))
+            odometry_source = "simulated"
     else:
         motion = RandomWalk(settings.random_walk_sigma_pos_m, settings.random_walk_sigma_rot_rad)
         controls = None
@@ -270,6 +278,7 @@ def localize_sequence(
         config=config.to_dict(),
         seed=int(seed),
         chip=chip_summary(backend, K, N),
+        extra={"odometry_source": odometry_source},
     )
 
 
