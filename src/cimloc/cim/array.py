@@ -125,14 +125,9 @@ def _check_finite(nonfinite: np.ndarray) -> None:
         raise CimError(f"points contain {int(nonfinite.sum())} points with non-finite coordinates", field="points")
 
 
-#: Lookups (points) from which the table path runs on all threads of an idle machine, and
-#: from which it does so on a busy one (load average one or more above the core count; see
-#: :func:`cimloc.threads.threads_for`).  Measured on 2 cores at a load average of 0.3: the
-#: benchmark's 307,200 lookups take 1.5-1.9 ms on one thread and 0.9-1.1 ms on two; at a
-#: load average of 5, two threads took 4-12 ms, since joining a parallel region then waits
-#: up to a scheduler tick (~4 ms), while one thread took ~1.2-2.5 ms.
-PARALLEL_LOOKUPS = 1 << 17
-BUSY_PARALLEL_LOOKUPS = 1 << 21
+#: Lookups (points) below which the table path runs on one thread; from there the thread
+#: count is the one measured fastest at the call site (:func:`cimloc.threads.threads_for`).
+PARALLEL_LOOKUPS = 1 << 15
 
 
 # ----------------------------------------------------------------------------- results
@@ -433,7 +428,7 @@ class ProgrammedArray:
         code_sum = np.empty(K, dtype=np.int64)
         low = np.empty(K, dtype=np.int64)
         high = np.empty(K, dtype=np.int64)
-        with threads_for(K * N, PARALLEL_LOOKUPS, BUSY_PARALLEL_LOOKUPS):
+        with threads_for(K * N, PARALLEL_LOOKUPS):
             kernels.lookup_kernel(
                 p,
                 lo,

@@ -41,13 +41,9 @@ from cimloc.localize.tempering import adaptive_temperature, roughen
 from cimloc.localize.weighting import bayesian_weights, inverse_model_score_weights
 from cimloc.threads import threads_for
 
-#: Points (particles x pixels) from which eq. 5b's transform runs on all threads of an idle
-#: machine, and from which it does so on a busy one (:func:`cimloc.threads.threads_for`).
-#: Measured on 2 cores at 100 x 3072 points: ~0.6 ms on two threads of an idle machine,
-#: ~1.1 ms on one, but 4-8 ms on two at a load average of 4-5 (joining waits for a
-#: descheduled worker).
-PARALLEL_POINTS = 1 << 17
-BUSY_PARALLEL_POINTS = 1 << 21
+#: Points (particles x pixels) below which eq. 5b's transform runs on one thread; from there
+#: the thread count is the one measured fastest (:func:`cimloc.threads.threads_for`).
+PARALLEL_POINTS = 1 << 15
 
 
 def draw_pixels(depth_m: np.ndarray, n_pixels: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -154,7 +150,7 @@ class ParticleFilter:
         shape = (len(self.particles), pts_cam.shape[0], 3)
         if self._buf is None or self._buf.shape != shape:
             self._buf = np.empty(shape, dtype=np.float32)
-        with threads_for(shape[0] * shape[1], PARALLEL_POINTS, BUSY_PARALLEL_POINTS):
+        with threads_for(shape[0] * shape[1], PARALLEL_POINTS):
             return transform_points(self.particles.poses(), pts_cam, out=self._buf)
 
     def weigh(self, loglik: np.ndarray, n_pixels: int) -> None:

@@ -28,6 +28,8 @@ components are given by ``prec_chol`` (M, 3, 3), upper triangular with
 
 from __future__ import annotations
 
+import sys
+
 import numba
 import numpy as np
 from numba import njit, prange
@@ -50,13 +52,15 @@ LOG3 = float(np.log(3.0))
 _FMAX = float(np.finfo(np.float64).max)
 
 
-#: Point-component pairs from which the maps' kernels use all threads.
+#: Point-component pairs below which the maps' kernels run on one thread; from there the
+#: thread count is the one measured fastest at the call site (:mod:`cimloc.threads`).
 PARALLEL_PAIRS = 2e5
 
 
 def threads_for(work: float):
-    """One thread for fewer than :data:`PARALLEL_PAIRS` point-component pairs (see :mod:`cimloc.threads`)."""
-    return _threads_for(work, PARALLEL_PAIRS)
+    """:func:`cimloc.threads.threads_for` with :data:`PARALLEL_PAIRS`, timed per caller of this function."""
+    f = sys._getframe(1)
+    return _threads_for(work, PARALLEL_PAIRS, site=(f.f_code, f.f_lineno))
 
 
 #: Points per block of the HMGM kernels' chunks (see :func:`_block_range`).
