@@ -297,3 +297,64 @@ def test_tum_folder_without_matching_timestamps(tmp_path):
     write_tum_trajectory(out / "groundtruth.txt", seq.timestamps + 100.0, seq.poses)
     with pytest.raises(DatasetError, match="found no matching timestamps"):
         open_sequence(out)
+
+
+def test_point_cloud_extension_picks_the_reader(tmp_path):
+    from cimloc.datasets.clouds import CLOUD_READERS
+
+    assert set(CLOUD_READERS) == {".ply", ".pcd"}
+    pts = np.arange(12, dtype=np.float64).reshape(4, 3)
+    write_ply(tmp_path / "c.PLY", PointCloud(pts))
+    assert np.array_equal(read_point_cloud(tmp_path / "c.PLY").points, pts)
+    with pytest.raises(DatasetError, match="unknown point cloud extension '.xyz'") as exc:
+        read_point_cloud(tmp_path / "c.xyz")
+    assert "c.xyz" in str(exc.value)
+
+
+# ------------------------------------------------------------------ layering
+
+
+def _module_imports(package: str) -> dict[str, set[str]]:
+    """Every module of ``package`` (its ``__init__`` included) and the cimloc modules it imports, lazily or not."""
+    import ast
+    import importlib
+    from pathlib import Path
+
+    root = Path(importlib.import_module(package).__file__).parent
+    names = {}
+    for f in root.glob("*.py"):
+        names[package if f.stem == "__init__" else f"{package}.{f.stem}"] = f
+    graph = {}
+    for name, f in names.items():
+        deps = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                cands = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                cands = [a.name for a in node.names]
+            else:
+                continue
+            deps |= {c for c in cands if c in names and c != name}
+        graph[name] = deps
+    return graph
+
+
+@pytest.mark.parametrize("package", ["cimloc.datasets", "cimloc.geometry"])
+def test_no_module_imports_one_that_imports_it_back(package):
+    """The package's import graph (function-level imports and the package itself included) has no cycle."""
+    graph = _module_imports(package)
+    assert len(graph) >= 5 and all(d.startswith(package) for deps in graph.values() for d in deps)
+    done, path = set(), []
+
+    def visit(m):
+        assert m not in path, "import circle: " + " -> ".join(path[path.index(m) :] + [m])
+        if m in done:
+            return
+        path.append(m)
+        for d in sorted(graph[m]):
+            visit(d)
+        path.pop()
+        done.add(m)
+
+    for m in sorted(graph):
+        visit(m)

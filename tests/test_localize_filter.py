@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from cimloc.geometry import PinholeCamera, pose_from_quat_trans
+from cimloc.geometry import PinholeCamera, pose_from_quat_trans, quat_from_rotvec
 from cimloc.localize.backends import BackendError, MapLikelihood, RobustLikelihood, robust_pixel_log_likelihood
 from cimloc.localize.filter import FilterConfig, FilterError, ParticleFilter, frame_points
 from cimloc.localize.initialization import FreeSpace, local_particles
 from cimloc.localize.metrics import position_errors
-from cimloc.localize.particles import ParticleSet, quat_from_rotvec
+from cimloc.localize.particles import ParticleSet
 from cimloc.localize.resampling import kld_particle_count
 from cimloc.localize.run import RunSettings, localize_sequence
 

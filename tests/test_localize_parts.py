@@ -3,12 +3,19 @@
 import numpy as np
 import pytest
 
-from cimloc.geometry import pose_from_quat_trans, quat_multiply, quat_to_rotmat, rotmat_to_euler
+from cimloc.geometry import (
+    pose_from_quat_trans,
+    quat_align_vectors,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_to_rotmat,
+    quat_to_rotvec,
+    rotmat_to_euler,
+)
 from cimloc.localize.estimates import estimate_pose, weighted_mean_quaternion, weighted_quantile
 from cimloc.localize.initialization import (
     FreeSpace,
     InitializationError,
-    align_vectors_quat,
     global_particles,
     gravity_aligned_quaternions,
     local_particles,
@@ -22,7 +29,7 @@ from cimloc.localize.metrics import (
     trajectory_metrics,
 )
 from cimloc.localize.motion import MotionError, NoisyOdometry, RandomWalk, odometry_increments
-from cimloc.localize.particles import ParticleError, ParticleSet, quat_from_rotvec, quat_to_rotvec
+from cimloc.localize.particles import ParticleError, ParticleSet
 from cimloc.localize.recovery import InjectionMonitor, RecoveryError
 
 
@@ -118,7 +125,7 @@ def test_gravity_prior_fixes_roll_and_pitch_and_leaves_yaw_uniform():
     cosang = np.einsum("kij,j->ki", quat_to_rotmat(q), g_c) @ g_w
     ang = np.arccos(np.clip(cosang, -1, 1))
     assert 0.015 < np.sqrt(np.mean(ang**2)) / np.sqrt(2) < 0.025
-    q = align_vectors_quat(np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]))
+    q = quat_align_vectors(np.array([1.0, 0, 0]), np.array([-1.0, 0, 0]))
     np.testing.assert_allclose(quat_to_rotmat(q) @ [1, 0, 0], [-1, 0, 0], atol=1e-12)
 
 

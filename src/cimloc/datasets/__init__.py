@@ -2,6 +2,7 @@
 
 Modules: :mod:`~cimloc.datasets.pointcloud` (PointCloud, TriangleMesh, voxel grid),
 :mod:`~cimloc.datasets.ply` / :mod:`~cimloc.datasets.pcd` (cloud files),
+:mod:`~cimloc.datasets.clouds` (``read_point_cloud`` by extension),
 :mod:`~cimloc.datasets.trajectories` (``.pose``, TUM, ``trajectory.log``),
 :mod:`~cimloc.datasets.depth_png`, :mod:`~cimloc.datasets.intrinsics` (Open3D JSON),
 :mod:`~cimloc.datasets.sequence` (Frame, Sequence), :mod:`~cimloc.datasets.layouts`
@@ -10,6 +11,7 @@ Modules: :mod:`~cimloc.datasets.pointcloud` (PointCloud, TriangleMesh, voxel gri
 :mod:`~cimloc.datasets.noise`.
 """
 
+from cimloc.datasets.clouds import read_point_cloud
 from cimloc.datasets.depth_png import read_depth_png, write_depth_png
 from cimloc.datasets.errors import DatasetError
 from cimloc.datasets.fusion import fuse_frames
@@ -26,7 +28,7 @@ from cimloc.datasets.layouts import (
 from cimloc.datasets.noise import kinect_axial_sigma, kinect_noise
 from cimloc.datasets.pcd import read_pcd
 from cimloc.datasets.ply import read_ply, write_mesh_ply, write_ply
-from cimloc.datasets.pointcloud import PointCloud, TriangleMesh, read_point_cloud, voxel_downsample
+from cimloc.datasets.pointcloud import PointCloud, TriangleMesh, voxel_downsample
 from cimloc.datasets.procedural import ProceduralScene, SceneObject, procedural_scene, sample_mesh_surface
 from cimloc.datasets.rendering import (
     MeshRaycaster,

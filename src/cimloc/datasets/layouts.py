@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from cimloc.datasets.clouds import read_point_cloud
 from cimloc.datasets.depth_png import write_depth_png
 from cimloc.datasets.errors import DatasetError
 from cimloc.datasets.intrinsics import read_open3d_intrinsics, write_open3d_intrinsics
-from cimloc.datasets.pointcloud import PointCloud, read_point_cloud
+from cimloc.datasets.pointcloud import PointCloud
 from cimloc.datasets.sequence import FileSequence, Sequence
 from cimloc.datasets.trajectories import (
     associate_timestamps,

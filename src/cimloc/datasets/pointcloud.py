@@ -1,4 +1,4 @@
-"""In-memory geometry containers: point clouds (with optional normals) and triangle meshes."""
+"""In-memory geometry containers: point clouds (with optional normals), triangle meshes, the voxel grid."""
 
 from __future__ import annotations
 
@@ -101,19 +101,3 @@ def voxel_downsample(points, voxel_m: float, normals=None) -> PointCloud:
         out_n = mean(np.asarray(normals, dtype=np.float64))
         out_n /= np.maximum(np.linalg.norm(out_n, axis=1, keepdims=True), 1e-12)
     return PointCloud(mean(p), out_n)
-
-
-def read_point_cloud(path) -> PointCloud:
-    """Read a point cloud by file extension: ``.ply`` (ascii/binary) or ``.pcd`` (ascii/binary)."""
-    from pathlib import Path
-
-    from cimloc.datasets.pcd import read_pcd
-    from cimloc.datasets.ply import read_ply
-
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".ply":
-        return read_ply(path)
-    if suffix == ".pcd":
-        return read_pcd(path)
-    raise DatasetError(f"unknown point cloud extension {path.suffix!r}; expected .ply or .pcd", path=path)

@@ -20,7 +20,9 @@ from scipy.interpolate import CubicSpline
 
 from cimloc.datasets.errors import DatasetError
 from cimloc.datasets.pointcloud import PointCloud, TriangleMesh
-from cimloc.geometry import PinholeCamera, euler_to_rotmat
+from cimloc.geometry.camera import PinholeCamera
+from cimloc.geometry.poses import pose_from_rotmat_trans
+from cimloc.geometry.rotations import euler_to_rotmat
 
 #: Camera axes (x right, y down, z forward) in the body frame (x forward, y left, z up).
 R_BODY_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -320,11 +322,7 @@ def _flight(rng, spline: CubicSpline, size: np.ndarray, n_frames: int, fps: floa
     yaw = np.unwrap(yaw) + 0.5 * np.sin(2 * np.pi * t / rng.uniform(9.0, 13.0) + rng.uniform(0, 2 * np.pi))
     pitch = 0.15 + 0.06 * np.sin(2 * np.pi * t / rng.uniform(5.0, 8.0) + rng.uniform(0, 2 * np.pi))  # nose down
     roll = 0.05 * np.sin(2 * np.pi * t / rng.uniform(4.0, 7.0) + rng.uniform(0, 2 * np.pi))
-    T = np.zeros((n_frames, 4, 4))
-    T[:, :3, :3] = euler_to_rotmat(roll, pitch, yaw) @ R_BODY_CAM
-    T[:, :3, 3] = pos
-    T[:, 3, 3] = 1.0
-    return t, T
+    return t, pose_from_rotmat_trans(euler_to_rotmat(roll, pitch, yaw) @ R_BODY_CAM, pos)
 
 
 def procedural_scene(

@@ -19,7 +19,9 @@ import numpy as np
 
 from cimloc.datasets.errors import DatasetError
 from cimloc.fileio import atomic_path
-from cimloc.geometry import GeometryError, pose_from_quat_trans, pose_to_quat_trans, pose_validate, quat_validate
+from cimloc.geometry.errors import GeometryError
+from cimloc.geometry.poses import pose_from_quat_trans, pose_to_quat_trans, pose_validate
+from cimloc.geometry.rotations import quat_validate
 
 
 def _read_table(path: Path, ncols: int, layout: str) -> tuple[np.ndarray, np.ndarray]:

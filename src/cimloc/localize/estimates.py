@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from cimloc.geometry import pose_from_quat_trans, quat_normalize
+from cimloc.geometry.poses import pose_from_quat_trans
+from cimloc.geometry.rotations import quat_multiply_nb, quat_normalize, quat_to_euler_nb, quat_to_rotvec_nb
 from cimloc.localize.particles import ParticleSet
 
 BOUND_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -105,9 +106,8 @@ def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no co
     ``p_mean (3,)``: the weighted mean position; ``cov (6, 6)``: the weighted covariance
     of ``[position - p_mean, rotvec(q_mean^-1 q_i)]``; ``states (K, 6)``: positions and the
     mean's Euler angles plus each particle's Euler deviation wrapped to (-pi, pi].  The
-    same formulas as :func:`cimloc.geometry.rotmat_to_euler` and
-    :func:`cimloc.localize.particles.quat_to_rotvec`, without the NumPy temporaries
-    (1 ms at 100 particles in NumPy, 40 us here).
+    rotation algebra is that of :mod:`cimloc.geometry.rotations` (its ``*_nb`` forms),
+    without the NumPy temporaries (1 ms at 100 particles in NumPy, 40 us here).
     """
     K = pos.shape[0]
     for a in range(3):
@@ -116,51 +116,23 @@ def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no co
             s += w[k] * pos[k, a]
         p_mean[a] = s
     cw, cx, cy, cz = q_mean[0], -q_mean[1], -q_mean[2], -q_mean[3]
-    eul_m = np.empty(3)
-    _euler_of_quat(q_mean[0], q_mean[1], q_mean[2], q_mean[3], eul_m)
+    eul_m = quat_to_euler_nb(q_mean[0], q_mean[1], q_mean[2], q_mean[3])
     dev = np.empty(6)
-    eul = np.empty(3)
     cov[:, :] = 0.0
     for k in range(K):
         w2, x2, y2, z2 = quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3]
-        dw = cw * w2 - cx * x2 - cy * y2 - cz * z2
-        dx = cw * x2 + cx * w2 + cy * z2 - cz * y2
-        dy = cw * y2 - cx * z2 + cy * w2 + cz * x2
-        dz = cw * z2 + cx * y2 - cy * x2 + cz * w2
-        n = np.sqrt(dw * dw + dx * dx + dy * dy + dz * dz)
-        if dw < 0:
-            n = -n
-        dw, dx, dy, dz = dw / n, dx / n, dy / n, dz / n
-        sv = np.sqrt(dx * dx + dy * dy + dz * dz)
-        f = 2.0 if sv < 1e-12 else 2.0 * np.arctan2(sv, dw) / sv
+        dw, dx, dy, dz = quat_multiply_nb(cw, cx, cy, cz, w2, x2, y2, z2)
         for a in range(3):
             dev[a] = pos[k, a] - p_mean[a]
-        dev[3], dev[4], dev[5] = f * dx, f * dy, f * dz
+        dev[3], dev[4], dev[5] = quat_to_rotvec_nb(dw, dx, dy, dz)
         for i in range(6):
             for j in range(6):
                 cov[i, j] += w[k] * dev[i] * dev[j]
-        _euler_of_quat(w2, x2, y2, z2, eul)
+        eul = quat_to_euler_nb(w2, x2, y2, z2)
         for a in range(3):
             states[k, a] = pos[k, a]
             d = eul[a] - eul_m[a]
             states[k, 3 + a] = eul_m[a] + np.arctan2(np.sin(d), np.cos(d))
-
-
-@njit(cache=True)
-def _euler_of_quat(w, x, y, z, out):  # pragma: no cover - compiled
-    """(roll, pitch, yaw) of a quaternion into ``out``, as :func:`cimloc.geometry.rotmat_to_euler`."""
-    n = np.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    r20 = 2 * (x * z - w * y)
-    r21 = 2 * (y * z + w * x)
-    r22 = 1 - 2 * (x * x + y * y)
-    out[1] = np.arcsin(min(max(-r20, -1.0), 1.0))
-    if abs(r20) > 1.0 - 1e-12:
-        out[0] = 0.0
-        out[2] = np.arctan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
-    else:
-        out[0] = np.arctan2(r21, r22)
-        out[2] = np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
 
 def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:

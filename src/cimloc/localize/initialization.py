@@ -14,8 +14,15 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from cimloc.errors import InputError
-from cimloc.geometry import pose_to_quat_trans, quat_multiply, quat_normalize, quat_to_rotmat
-from cimloc.localize.particles import ParticleSet, quat_from_rotvec
+from cimloc.geometry.poses import pose_to_quat_trans
+from cimloc.geometry.rotations import (
+    quat_align_vectors,
+    quat_from_rotvec,
+    quat_multiply,
+    quat_normalize,
+    quat_to_rotmat,
+)
+from cimloc.localize.particles import ParticleSet
 
 
 class InitializationError(InputError):
@@ -33,26 +40,6 @@ def _unit(v: np.ndarray, name: str) -> np.ndarray:
 def uniform_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` rotations uniform on SO(3) (normalized 4-D Gaussians), ``(n, 4)`` (w, x, y, z)."""
     return quat_normalize(rng.normal(size=(n, 4)))
-
-
-def align_vectors_quat(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Shortest-arc rotations ``q`` with ``R(q) a = b`` for unit vectors ``a, b`` ``(..., 3)``."""
-    a = _unit(a, "a")
-    b = _unit(b, "b")
-    a, b = np.broadcast_arrays(a, b)
-    w = 1.0 + np.sum(a * b, axis=-1, keepdims=True)
-    xyz = np.cross(a, b)
-    # antiparallel: rotate by pi about any axis orthogonal to a
-    anti = w[..., 0] < 1e-9
-    if np.any(anti):
-        ortho = np.cross(a[anti], np.array([1.0, 0.0, 0.0]))
-        bad = np.linalg.norm(ortho, axis=-1) < 1e-6
-        ortho[bad] = np.cross(a[anti][bad], np.array([0.0, 1.0, 0.0]))
-        xyz = xyz.copy()
-        w = w.copy()
-        xyz[anti] = ortho / np.linalg.norm(ortho, axis=-1, keepdims=True)
-        w[anti] = 0.0
-    return quat_normalize(np.concatenate([w, xyz], axis=-1))
 
 
 def simulate_imu_gravity(
@@ -92,7 +79,7 @@ def gravity_aligned_quaternions(
     g_w = _unit(gravity_world, "gravity_world")
     tilt = quat_from_rotvec(rng.normal(0.0, tilt_sigma_rad, (n, 3)))
     g_c_noisy = np.einsum("kij,j->ki", quat_to_rotmat(tilt), g_c)
-    q_align = align_vectors_quat(g_c_noisy, np.broadcast_to(g_w, (n, 3)))
+    q_align = quat_align_vectors(g_c_noisy, np.broadcast_to(g_w, (n, 3)))
     yaw = rng.uniform(-np.pi, np.pi, n)
     q_yaw = quat_from_rotvec(yaw[:, None] * g_w[None, :])
     return quat_normalize(quat_multiply(q_yaw, q_align))
@@ -221,7 +208,6 @@ __all__ = [
     "InitializationError",
     "FreeSpace",
     "uniform_quaternions",
-    "align_vectors_quat",
     "simulate_imu_gravity",
     "gravity_aligned_quaternions",
     "global_particles",

@@ -19,8 +19,9 @@ from typing import Protocol
 import numpy as np
 
 from cimloc.errors import InputError
-from cimloc.geometry import pose_to_quat_trans, quat_multiply, quat_to_rotmat
-from cimloc.localize.particles import ParticleSet, quat_from_rotvec, quat_to_rotvec
+from cimloc.geometry.poses import pose_compose, pose_inverse, pose_to_quat_trans
+from cimloc.geometry.rotations import quat_from_rotvec, quat_multiply, quat_to_rotmat, quat_to_rotvec
+from cimloc.localize.particles import ParticleSet
 
 
 class MotionError(InputError):
@@ -126,8 +127,6 @@ class NoisyOdometry:
 
 def odometry_increments(T_wc: np.ndarray) -> np.ndarray:
     """Control inputs ``u_t = T_{t-1}^-1 T_t`` ``(F, 4, 4)`` of a trajectory ``(F, 4, 4)`` (``u_0 = I``)."""
-    from cimloc.geometry import pose_compose, pose_inverse
-
     T = np.asarray(T_wc, dtype=np.float64)
     u = np.empty_like(T)
     u[0] = np.eye(4)

@@ -1,4 +1,4 @@
-"""The particle set of the 6-DoF filter and the small rotation-vector maps it needs.
+"""The particle set of the 6-DoF filter.
 
 A particle is a camera pose hypothesis ``T_wc`` stored as a position ``(3,)`` in metres
 and a unit quaternion ``(4,)`` (w, x, y, z), with a log-weight.  Weights are kept in the
@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from cimloc.errors import InputError
-from cimloc.geometry import pose_from_quat_trans, quat_multiply, quat_normalize, quat_to_rotmat, rotmat_to_euler
+from cimloc.geometry.poses import pose_from_quat_trans, pose_to_quat_trans
+from cimloc.geometry.rotations import quat_from_rotvec, quat_multiply, quat_normalize, quat_to_rotmat, rotmat_to_euler
 
 
 def logsumexp(x: np.ndarray) -> float:
@@ -26,28 +27,6 @@ def logsumexp(x: np.ndarray) -> float:
 
 class ParticleError(InputError):
     """A malformed particle set (shapes that disagree, non-finite states or weights)."""
-
-
-def quat_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
-    """Exponential map: unit quaternions ``(..., 4)`` (w, x, y, z) of rotation vectors ``(..., 3)`` (rad)."""
-    rv = np.asarray(rotvec, dtype=np.float64)
-    angle = np.linalg.norm(rv, axis=-1, keepdims=True)
-    half = 0.5 * angle
-    # sin(a/2)/a, with its Taylor series near 0
-    small = angle < 1e-8
-    k = np.where(small, 0.5 - angle * angle / 48.0, np.sin(half) / np.where(small, 1.0, angle))
-    return np.concatenate([np.cos(half), k * rv], axis=-1)
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """Logarithmic map: rotation vectors ``(..., 3)`` (rad, angle in [0, pi]) of quaternions ``(..., 4)``."""
-    q = quat_normalize(q)  # w >= 0: the short way round
-    v = q[..., 1:]
-    s = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(s, q[..., :1])
-    small = s < 1e-12
-    k = np.where(small, 2.0, angle / np.where(small, 1.0, s))
-    return k * v
 
 
 @dataclass
@@ -100,8 +79,6 @@ class ParticleSet:
     @classmethod
     def from_poses(cls, T_wc: np.ndarray, log_weights: np.ndarray | None = None) -> ParticleSet:
         """Particles from camera-to-world poses ``(K, 4, 4)`` (equal weights unless given)."""
-        from cimloc.geometry import pose_to_quat_trans
-
         q, t = pose_to_quat_trans(np.asarray(T_wc, dtype=np.float64))
         if log_weights is None:
             return cls.uniform(t, q)
@@ -125,7 +102,7 @@ class ParticleSet:
         return quat_to_rotmat(self.quaternions)
 
     def euler(self) -> np.ndarray:
-        """(roll, pitch, yaw) ``(K, 3)`` in radians (:func:`cimloc.geometry.rotmat_to_euler`)."""
+        """(roll, pitch, yaw) ``(K, 3)`` in radians (:func:`cimloc.geometry.rotations.rotmat_to_euler`)."""
         return np.stack(rotmat_to_euler(self.rotations()), axis=-1)
 
     def states(self) -> np.ndarray:

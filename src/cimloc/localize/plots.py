@@ -7,6 +7,7 @@ import os
 import numpy as np
 
 from cimloc.fileio import atomic_path
+from cimloc.geometry.poses import pose_to_xyz_rpy
 from cimloc.localize.estimates import BOUND_AXES
 
 
@@ -68,16 +69,14 @@ def plot_errors(
     converged_frame: int | None = None,
 ) -> None:
     """Fig. 8c-d: per-axis particle bounds around the estimate and the ground truth, and the errors."""
-    from cimloc.geometry import rotmat_to_euler
-
     plt = _pyplot()
     fig, axes = plt.subplots(4, 2, figsize=(11, 9), sharex=True)
     F = len(T_est)
     f = np.arange(F)
-    est = np.concatenate([T_est[:, :3, 3], np.stack(rotmat_to_euler(T_est[:, :3, :3]), axis=1)], axis=1)
+    est = pose_to_xyz_rpy(T_est)
     gt = None
     if T_gt is not None:
-        gt = np.concatenate([T_gt[:, :3, 3], np.stack(rotmat_to_euler(T_gt[:, :3, :3]), axis=1)], axis=1)
+        gt = pose_to_xyz_rpy(T_gt)
     for i, name in enumerate(BOUND_AXES):
         ax = axes[i % 3, i // 3]
         scale = 1.0 if i < 3 else 180.0 / np.pi

@@ -309,9 +309,9 @@ def _jsonable(d: dict) -> dict:
 
 def bounds_csv(run: LocalizationRun) -> str:
     """``bounds.csv``: frame, timestamp, estimate and 95 % particle bounds per axis (Fig. 8c)."""
-    from cimloc.geometry import rotmat_to_euler
+    from cimloc.geometry.poses import pose_to_xyz_rpy
 
-    est = np.concatenate([run.T_est[:, :3, 3], np.stack(rotmat_to_euler(run.T_est[:, :3, :3]), axis=1)], axis=1)
+    est = pose_to_xyz_rpy(run.T_est)
     cols = ["frame", "timestamp"]
     for a in BOUND_AXES:
         unit = "m" if a in ("x", "y", "z") else "rad"
