@@ -48,8 +48,9 @@ def _sweep(card, a):
 
 def test_writes_the_card_and_the_five_figures(run):
     card, plots = run
-    assert sorted(p.name for p in plots.iterdir()) == sorted(FIGURES)
-    for p in plots.iterdir():
+    figures = [p for p in plots.iterdir() if not p.name.startswith(".")]  # beside cimloc's hidden output marker
+    assert sorted(p.name for p in figures) == sorted(FIGURES)
+    for p in figures:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000
     assert card.meta["command"].startswith("cimloc characterize --pdk freepdk45 --corner nom")
 

@@ -42,3 +42,12 @@ class InputError(CimlocError, ValueError):
 
 class FormatError(InputError):
     """A saved cimloc file (``.npz`` map, JSON card, results) is corrupt or of another kind/version."""
+
+
+class WriteError(CimlocError):
+    """An output could not be written: the path and the operating system's reason (no space, not a folder, ...)."""
+
+    def __init__(self, path: str | os.PathLike | None, reason: str):
+        self.path = None if path is None else os.fspath(path)
+        self.reason = reason
+        super().__init__(f"{self.path}: cannot write ({reason})" if self.path else f"cannot write ({reason})")

@@ -3,7 +3,10 @@
 Saved files are never pickles: arrays go to ``numpy.savez`` and are read back with
 ``allow_pickle=False``; metadata is JSON stored inside the archive as a byte array.
 Every write goes to a temporary file in the target folder and is renamed into place,
-so an interrupted run never leaves a half-written file.
+so an interrupted run never leaves a half-written file; a write that fails raises
+:class:`~cimloc.errors.WriteError` naming the target and the system's reason.  Files get
+the permissions the umask allows (``0666 & ~umask``), like any other program's.
+Output folders (:func:`atomic_dir`) live in :mod:`cimloc.outdirs`.
 """
 
 from __future__ import annotations
@@ -11,7 +14,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import shutil
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -20,9 +22,41 @@ from typing import Any
 
 import numpy as np
 
-from cimloc.errors import FormatError, InputError
+from cimloc.errors import FormatError, InputError, WriteError
 
 _META_KEY = "__meta_json__"
+
+
+def umask() -> int:
+    """The process's umask, read without changing it where the system allows (Linux)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
+def write_error(exc: OSError, path: str | os.PathLike | None = None) -> WriteError:
+    """The :class:`WriteError` for ``exc``: the target ``path`` (else the file the system names) and the reason."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    return WriteError(path if path is not None else exc.filename, reason)
+
+
+def make_dirs(path: str | os.PathLike) -> Path:
+    """``mkdir -p path``, raising :class:`WriteError` naming the folder and the reason."""
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise WriteError(path, "exists and is not a folder") from None
+    except OSError as exc:
+        raise write_error(exc, path) from None
+    return path
 
 
 @contextlib.contextmanager
@@ -31,19 +65,31 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
 
     The temporary file keeps ``path``'s suffix (or ``suffix``) so writers that look at the
     extension behave.  On an exception the temporary file is removed and ``path`` is left
-    as it was.
+    as it was; an ``OSError`` (no space, not a folder, permission) becomes a
+    :class:`WriteError` naming ``path``.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix or ".tmp", dir=path.parent)
-    os.close(fd)
+    if path.is_dir():
+        raise WriteError(path, "is a folder")
+    try:
+        make_dirs(path.parent)
+    except WriteError as exc:
+        raise WriteError(path, f"{exc.path}: {exc.reason}") from None
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix or ".tmp", dir=path.parent)
+        os.fchmod(fd, 0o666 & ~umask())
+        os.close(fd)
+    except OSError as exc:
+        raise write_error(exc, path) from None
     tmp_path = Path(tmp)
     try:
         yield tmp_path
         os.replace(tmp_path, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             tmp_path.unlink()
+        if isinstance(exc, OSError):
+            raise write_error(exc, path) from None
         raise
 
 
@@ -80,32 +126,11 @@ def _json_default(o: Any) -> Any:
     raise TypeError(f"cannot serialise {type(o).__name__} to JSON")
 
 
-@contextlib.contextmanager
-def atomic_dir(path: str | os.PathLike, overwrite: bool = True) -> Iterator[Path]:
-    """Build an output folder in a temporary sibling and move it into place at the end.
+def atomic_dir(path: str | os.PathLike, overwrite: bool = False):
+    """Build an output folder aside and move it into place at the end (see :func:`cimloc.outdirs.atomic_dir`)."""
+    from cimloc.outdirs import atomic_dir as _atomic_dir
 
-    Nothing appears at ``path`` unless the block succeeds.  With ``overwrite`` an existing
-    folder at ``path`` is replaced only after the new one is complete.
-    """
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise InputError("exists and is not a folder", path=path)
-    if path.exists() and not overwrite:
-        raise InputError("folder exists (pass overwrite=True to replace it)", path=path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
-    try:
-        yield tmp
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
-            os.replace(path, old / "x")
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    return _atomic_dir(path, overwrite=overwrite)
 
 
 def save_npz(

@@ -26,6 +26,11 @@ def register(subparsers) -> None:
     p.add_argument("--corner", default="nom", help="process corner: nom, ff or ss (default nom)")
     p.add_argument("-o", "--output", required=True, type=Path, help="device card to write (JSON)")
     p.add_argument("--plots", type=Path, default=None, help="folder for the PNG figures")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
+    )
     p.add_argument("--vdd", type=float, default=None, help="supply voltage in V (default 1.0)")
     p.add_argument("--w", type=float, default=None, help="transistor width in m (default 90e-9)")
     p.add_argument("--l", type=float, default=None, help="transistor length in m (default 50e-9)")
@@ -49,6 +54,11 @@ def run(args: argparse.Namespace) -> int:
         raise DeviceInputError(f"must be 0 or at least 2, got {args.mc_trials}", field="--mc-trials")
     if args.output.exists() and args.output.is_dir():
         raise DeviceInputError("is a folder; expected a JSON file name", path=args.output, field="-o")
+    from cimloc.outdirs import check_output_dir, check_output_file
+
+    check_output_file(args.output)  # before the simulations, not after them
+    if args.plots is not None:
+        check_output_dir(args.plots, overwrite=args.overwrite)
     over = {
         k: v
         for k, v in (("vdd_V", args.vdd), ("w_m", args.w), ("l_m", args.l), ("c_load_F", args.c_load))
@@ -61,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         from cimloc.device.plots import draw_figures
         from cimloc.fileio import atomic_dir
 
-        with atomic_dir(args.plots) as tmp:
+        with atomic_dir(args.plots, overwrite=args.overwrite) as tmp:
             draw_figures(card, tmp)
     card.save(args.output)
     f = card.fits["eq10_1d_X"]

@@ -289,6 +289,11 @@ def register(subparsers) -> None:
         "a TUM-layout sequence and the scene's cloud, and print a summary.",
     )
     p.add_argument("-o", "--output", type=Path, default=Path("outputs/demo"), help="output folder")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
+    )
     p.add_argument("--seed", type=int, default=0, help="scene seed")
     p.add_argument(
         "--frames", type=int, default=120, help="frames to render and track locally (30 per second of flight)"
@@ -331,15 +336,18 @@ def run(args) -> int:
         "hmgm_components": args.hmgm_components,
         "gmm_components": args.gmm_components,
     }
+    from cimloc.outdirs import owned_dir
+
     rows, timings = [], {}
     t_all = time.perf_counter()
-    for name, stage in STAGES:
-        t0 = time.perf_counter()
-        rows += stage(ctx)
-        timings[name] = time.perf_counter() - t0
-    total = time.perf_counter() - t_all
-    rows.append(("time (s)", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()) + f"; total {total:.1f}"))
-    write_json(args.output / "summary.json", {"seed": args.seed, "rows": dict(rows), "timings_s": timings})
+    with owned_dir(args.output, overwrite=args.overwrite):  # the folder is cimloc's; a user's is refused
+        for name, stage in STAGES:
+            t0 = time.perf_counter()
+            rows += stage(ctx)
+            timings[name] = time.perf_counter() - t0
+        total = time.perf_counter() - t_all
+        rows.append(("time (s)", ", ".join(f"{k} {v:.1f}" for k, v in timings.items()) + f"; total {total:.1f}"))
+        write_json(args.output / "summary.json", {"seed": args.seed, "rows": dict(rows), "timings_s": timings})
     width = max(len(k) for k, _ in rows)
     print(f"cimloc demo (seed {args.seed})")
     for k, v in rows:

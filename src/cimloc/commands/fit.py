@@ -110,6 +110,11 @@ def trace_csv(model) -> str:
 def run(args) -> int:
     if args.voxel <= 0:
         raise MapError(f"voxel size must be > 0 m, got {args.voxel}", field="--voxel")
+    from cimloc.outdirs import check_output_file
+
+    for out in (args.output, args.trace):  # before fitting, not after the map is written
+        if out:
+            check_output_file(out)
     points = load_points(args.input, args.voxel, args.format, args.scene)
     model = build_model(args, points)
     t0 = time.perf_counter()

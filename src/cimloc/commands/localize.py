@@ -82,6 +82,11 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="filter seed")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
     add_bag_options(p)
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
+    )
     p.set_defaults(func=run)
 
 
@@ -106,6 +111,9 @@ def _check_args(args) -> None:
         raise InputError("dataset folder or bag not found (or pass 'synthetic')", path=args.dataset, field="--dataset")
     if not args.scale > 0:
         raise InputError(f"{args.scale}; expected a positive image scale", field="--scale")
+    from cimloc.outdirs import check_output_dir
+
+    check_output_dir(args.output, overwrite=args.overwrite)  # before the run, not after it
 
 
 def open_input(args):
@@ -151,9 +159,22 @@ def run(args) -> int:
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.pipeline import build_backend, fit_map, load_map
     from cimloc.localize.run import RunSettings, localize_sequence, write_run
+    from cimloc.resources import check_memory, filter_bytes
 
     _check_args(args)
     t0 = time.perf_counter()
+    global_mode = args.mode == "global"
+    K = args.particles or (20000 if global_mode else 100)
+    common = dict(weighting=args.weighting, resampler=args.resampler, recovery=args.recovery)
+    if global_mode:
+        config = FilterConfig.for_global(K, args.pixels, **common)
+    else:
+        config = FilterConfig.local(args.pixels, kld=args.kld, **common)
+    check_memory(
+        filter_bytes(K, config.pixels.for_particles(K)),
+        f"{K} particles x {config.pixels.for_particles(K)} pixels",
+        field="--particles",
+    )
     model = None if args.map is None else load_map(args.map)  # fail on a bad map before any work
     seq, fmt, cloud = open_input(args)
     if model is None:
@@ -165,13 +186,6 @@ def run(args) -> int:
     free = FreeSpace(model.bounds_, model.means_)
     if args.robust is not None:
         backend = RobustLikelihood(backend, args.robust, free.volume_m3)
-    global_mode = args.mode == "global"
-    K = args.particles or (20000 if global_mode else 100)
-    common = dict(weighting=args.weighting, resampler=args.resampler, recovery=args.recovery)
-    if global_mode:
-        config = FilterConfig.for_global(K, args.pixels, **common)
-    else:
-        config = FilterConfig.local(args.pixels, kld=args.kld, **common)
     settings = RunSettings(mode=args.mode, n_particles=K, gravity_world=GRAVITY[fmt], odometry=args.odometry)
     run_ = localize_sequence(
         seq,
@@ -187,7 +201,7 @@ def run(args) -> int:
     if getattr(backend, "cim_mode", None):
         extra["cim_mode"] = backend.cim_mode
         extra["vth_sigma_mV"] = args.vth_sigma_mv
-    m = write_run(run_, args.output, metrics_extra=extra)
+    m = write_run(run_, args.output, metrics_extra=extra, overwrite=args.overwrite)
     conv = m.get("converged_frame")
     ate = m.get("ate_rmse_m")
     print(

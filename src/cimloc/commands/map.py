@@ -71,6 +71,9 @@ def run(args) -> int:
         raise InputError(f"{args.voxel_m}; expected a positive voxel size in metres", field="--voxel-m")
     if args.output.suffix != ".npz":
         raise InputError("expected a .npz map file name", path=args.output, field="-o")
+    from cimloc.outdirs import check_output_file
+
+    check_output_file(args.output)  # before fusing and fitting, not after
     kw = {} if args.scene is None else {"scene": args.scene}
     kw.update(bag_options(args, args.dataset))
     t0 = time.perf_counter()

@@ -92,6 +92,11 @@ def register(subparsers) -> None:
     p.add_argument("--camera", choices=sorted(CAMERAS), default="rgbd-scenes", help="intrinsics (640x480)")
     p.add_argument("--scale", type=float, default=1.0, help="image scale factor (0.5 = 320x240)")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder (replaced atomically)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
+    )
     p.set_defaults(func=run)
 
 
@@ -128,9 +133,12 @@ def build_sequence(args) -> RenderedSequence:
 
 
 def run(args) -> int:
+    from cimloc.outdirs import check_output_dir
+
     t0 = time.perf_counter()
     seq = build_sequence(args)
-    write_tum_sequence(args.output, seq, desc="rendering")
+    check_output_dir(args.output, overwrite=args.overwrite)
+    write_tum_sequence(args.output, seq, desc="rendering", overwrite=args.overwrite)
     dt = time.perf_counter() - t0
     print(
         f"wrote {len(seq)} depth frames ({seq.camera.width}x{seq.camera.height}, noise {args.noise}) to "

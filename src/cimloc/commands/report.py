@@ -32,8 +32,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from cimloc.outdirs import check_output_file
     from cimloc.studies.report import build_report
 
+    check_output_file(args.out)  # before reading the inputs and drawing the figures
     rep = build_report(args.inputs, args.out, title=args.title)
     missing = ", ".join(rep.missing) or "none"
     print(f"report: {rep.n_figures} figures, {len(rep.claims)} claims -> {rep.path} (sections missing data: {missing})")

@@ -190,16 +190,22 @@ def open_sequence(path: str | os.PathLike, format: str | None = None, **kw) -> F
 
 
 def write_tum_sequence(
-    root: str | os.PathLike, sequence: Sequence, *, depth_scale: float = 5000.0, desc: str = "writing frames"
+    root: str | os.PathLike,
+    sequence: Sequence,
+    *,
+    depth_scale: float = 5000.0,
+    desc: str = "writing frames",
+    overwrite: bool = False,
 ) -> Path:
     """Write ``sequence`` as a TUM RGB-D folder, built aside and moved into place at the end.
 
     Writes ``depth/<timestamp>.png`` (16-bit, ``depth_scale`` units per metre, 5000 by TUM's
     convention), ``depth.txt``, ``groundtruth.txt`` (``evo_traj tum`` reads it) and
-    ``intrinsics.json`` (Open3D format, the camera with ``depth_scale``).
+    ``intrinsics.json`` (Open3D format, the camera with ``depth_scale``).  ``overwrite`` as in
+    :func:`cimloc.outdirs.atomic_dir`.
     """
     root = Path(root)
-    with atomic_dir(root) as tmp:
+    with atomic_dir(root, overwrite=overwrite) as tmp:
         (tmp / "depth").mkdir()
         lines = ["# depth maps", "# written by cimloc", "# timestamp filename"]
         for i in progress(range(len(sequence)), desc=desc, total=len(sequence)):

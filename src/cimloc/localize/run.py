@@ -334,10 +334,11 @@ def write_run(
     title: str = "",
     cloud: np.ndarray | None = None,
     metrics_extra: dict | None = None,
+    overwrite: bool = False,
 ) -> dict:
     """Write a run's files into ``out_dir`` (built in a temporary sibling, moved into place at the end).
 
-    Returns the metrics written to ``metrics.json``.
+    Returns the metrics written to ``metrics.json``.  ``overwrite`` as in :func:`cimloc.outdirs.atomic_dir`.
     """
     from cimloc.datasets import write_tum_trajectory
     from cimloc.localize.plots import plot_errors, plot_trajectory
@@ -349,7 +350,7 @@ def write_run(
     if run.T_gt is not None:
         pe = position_errors(run.T_est, run.T_gt)
         re = rotation_errors_deg(run.T_est, run.T_gt)
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
         write_tum_trajectory(tmp / "trajectory.tum", run.timestamps, run.T_est)
         if run.T_gt is not None:
             write_tum_trajectory(tmp / "groundtruth.tum", run.timestamps, run.T_gt)

@@ -53,23 +53,28 @@ def fig4(
     tol: float = 1e-5,
     seed: int = 0,
     plot: bool = True,
+    overwrite: bool = False,
 ) -> dict:
     """Compute (and plot) the Fig. 4b/4c data on ``points`` (P, 3), metres.
 
     Parameters
     ----------
     points : (P, 3) array
-    out_dir : folder to write (replaced atomically when complete)
+    out_dir : folder to write (replaced atomically when complete; checked before the fits)
     sigma, alpha : HMGM widths (m), the paper's mode (default: e^-2 half-width 5 cm)
     trace_components : M of the Fig. 4b traces
     components : the M of Fig. 4c
     max_iter, tol, seed : EM settings; both models start from the same k-means++ means
+    overwrite : write into a folder holding other files (:func:`cimloc.outdirs.atomic_dir`)
 
     Returns
     -------
     dict with ``fig4b`` (iteration, hmgm, gmm lists), ``fig4c`` (rows per M) and settings;
     also written as ``fig4.json``.
     """
+    from cimloc.outdirs import check_output_dir
+
+    check_output_dir(out_dir, overwrite=overwrite)
     X = np.asarray(points, dtype=np.float64)
     traces = _fit_both(X, trace_components, sigma, alpha, max_iter, tol, seed)
     th = np.concatenate([[traces["hmgm"][0].initial_score_], traces["hmgm"][0].trace_])
@@ -119,7 +124,7 @@ def fig4(
         "fig4b": {"iteration": list(range(n)), "hmgm": th.tolist(), "gmm": tg.tolist()},
         "fig4c": table,
     }
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
         write_text(tmp / "fig4b.csv", "\n".join(rows_b) + "\n")
         write_text(tmp / "fig4c.csv", "\n".join(rows_c) + "\n")
         write_json(tmp / "fig4.json", result)

@@ -4,6 +4,8 @@
 deep) for sweep folders (``manifest.json`` of format ``cimloc.sweep``) and localization
 run folders (``metrics.json`` written by ``cimloc localize``).  Several folders of the
 same sweep kind are concatenated (for example one per ``--param`` of a precision sweep).
+A folder in which nothing is found, or a ``manifest.json`` that cannot be read, is an
+error naming the folder or the file (never a silent skip).
 """
 
 from __future__ import annotations
@@ -68,13 +70,15 @@ class Inputs:
 
 
 def _is_sweep(d: Path) -> bool:
+    """Whether ``d`` is a sweep folder; a ``manifest.json`` that cannot be read is an error, not a skip."""
     m = d / MANIFEST
     if not m.is_file():
         return False
     try:
-        return json.loads(m.read_text()).get("format") == MANIFEST_FORMAT
-    except (json.JSONDecodeError, UnicodeDecodeError, OSError, AttributeError):
-        return False
+        data = json.loads(m.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as exc:
+        raise StudyError(f"unreadable sweep manifest ({exc}); restore it or remove the folder", path=m) from None
+    return isinstance(data, dict) and data.get("format") == MANIFEST_FORMAT
 
 
 def discover(paths: list[str | os.PathLike]) -> Inputs:
@@ -87,7 +91,15 @@ def discover(paths: list[str | os.PathLike]) -> Inputs:
             raise StudyError("input not found", path=p)
         if not p.is_dir():
             raise StudyError("expected a folder (a sweep results folder or a localization run)", path=p)
+        before = (len(found.sweeps), len(found.runs))
         _walk(p, 0, found, seen)
+        got = [s for s in found.sweeps[before[0] :] if len(s.rows)] + found.runs[before[1] :]
+        if not got:
+            raise StudyError(
+                f"nothing to report: no sweep with finished cells ({MANIFEST}) and no localization run "
+                f"(metrics.json) within {MAX_DEPTH} levels",
+                path=p,
+            )
     return found
 
 
