@@ -11,3 +11,11 @@ class StudyError(InputError):
 
 class SweepIncomplete(StudyError):
     """Some cells of a sweep failed; the finished ones are on disk and a re-run retries the rest."""
+
+    exit_code = 3
+
+
+class NoWorkers(StudyError):
+    """The sweep's cluster had no workers for longer than allowed; the finished cells are on disk."""
+
+    exit_code = 4
