@@ -95,7 +95,7 @@ def rows() -> list[dict]:
     ]
 
     def build():
-        arr._tables = None
+        arr.lookup.clear()
         arr.build_tables()
 
     build_s = median_time(build, repeats=1, warmup=1)

@@ -9,6 +9,7 @@ from cimloc.cim import CimError, device_scale_V_per_m, device_widths_m, load_pre
 from cimloc.device.card import load_default_card
 from cimloc.device.model import hmg_log_current
 from cimloc.maps.hmgm import HMGM
+from cimloc.threads import forced_threads
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [2.0, 2.0, 1.0]])
 
@@ -119,8 +120,10 @@ def test_lut_equals_direct_bit_for_bit_on_100k_inputs():
         arr.evaluate(pts, path="fast")
 
 
-def test_lookup_table_layout_threads_and_input_layout(monkeypatch):
-    from cimloc.cim import array as array_mod
+def test_lookup_table_layout_threads_and_input_layout():
+    import numba
+
+    from cimloc.cim.evaluation import as_points
     from cimloc.cim.kernels import morton_index
 
     # Morton order: a bijection of the code triples onto [0, L^3), 4x4x4 bricks per 64 entries
@@ -145,11 +148,12 @@ def test_lookup_table_layout_threads_and_input_layout(monkeypatch):
     assert np.array_equal(arr.table_codes(0)[77].ravel(), arr.evaluate(plane[None], "direct").codes[0])
     # the particle filter's (K, N, 3) float32 C-contiguous points are taken without a copy
     pts = rng.uniform(BOUNDS[0] - 0.1, BOUNDS[1] + 0.1, (16, 700, 3)).astype(np.float32)
-    assert array_mod._points(pts) is pts
-    serial = arr.evaluate(pts, "lut", return_codes=True)
-    # the threaded path (large inputs) gives the same numbers as the one-thread path
-    monkeypatch.setattr(array_mod, "PARALLEL_LOOKUPS", 1)
-    threaded = arr.evaluate(pts, "lut", return_codes=True)
+    assert as_points(pts) is pts
+    with forced_threads(1):
+        serial = arr.evaluate(pts, "lut", return_codes=True)
+    # the threaded path gives the same numbers as the one-thread path
+    with forced_threads(numba.config.NUMBA_NUM_THREADS):
+        threaded = arr.evaluate(pts, "lut", return_codes=True)
     for name in ("codes", "code_sum", "dac_clipped", "adc_low", "adc_high"):
         np.testing.assert_array_equal(getattr(threaded, name), getattr(serial, name))
     np.testing.assert_array_equal(threaded.codes, arr.evaluate(pts, "direct").codes)
@@ -230,7 +234,7 @@ def test_banked_lookup_tables_equal_the_direct_path():
     direct = arr.evaluate(pts, "direct")
     np.testing.assert_array_equal(lut.codes, direct.codes)
     np.testing.assert_array_equal(lut.dac_clipped, direct.dac_clipped)
-    assert (arr._slot_of_bank >= 0).sum() == 6  # one table per touched bank
+    assert arr.lookup.n_built == 6  # one table per touched bank
     for bad in (np.nan, np.inf):  # the banked lookup refuses them too
         pts_bad = pts.copy()
         pts_bad[7, 11, 1] = bad
@@ -310,3 +314,57 @@ def test_bad_inputs():
         program_array(_map(banked, card, [[0.5, 0.5, 0.5]], [1.0]), card, banked)
     with pytest.raises(CimError, match="lacks"):
         program_array(SimpleNamespace(means_=np.zeros((1, 3))), card, cfg)
+
+
+def test_out_of_range_policy_floors_pixels_outside_the_box_on_both_paths():
+    card = _card()
+    cfg = load_preset("fgcim45").with_overrides({"variability.sigma_vth_V": 0.02})
+    rng = np.random.default_rng(6)
+    hm = _map(cfg, card, rng.uniform(BOUNDS[0], BOUNDS[1], (15, 3)), rng.dirichlet(np.ones(15)))
+    arr = program_array(hm, card, cfg, seed=5)
+    pts = rng.uniform(BOUNDS[0] - 0.3, BOUNDS[1] + 0.3, (12, 400, 3)).astype(np.float32)
+    outside = np.any((pts < arr.mapping.lo_m.astype(np.float32)) | (pts > arr.mapping.hi_m.astype(np.float32)), -1)
+    assert 0 < outside.sum() < outside.size
+    want = arr.evaluate(pts, "direct").codes.copy()
+    want[outside] = 0  # the floor code, without a conversion
+    top = cfg.adc.levels - 1
+    for path in ("direct", "lut"):
+        ev = arr.evaluate(pts, path, return_codes=True, out_of_range="floor")
+        np.testing.assert_array_equal(ev.codes, want)
+        np.testing.assert_array_equal(ev.code_sum, want.sum(axis=1))
+        np.testing.assert_array_equal(ev.adc_low, (want == 0).sum(axis=1))
+        np.testing.assert_array_equal(ev.adc_high, (want == top).sum(axis=1))
+        assert arr.evaluate(pts, path, out_of_range="floor").code_sum.tolist() == want.sum(axis=1).tolist()
+        ll = arr.log_likelihood(pts, path, out_of_range="floor")
+        np.testing.assert_allclose(ll, want.sum(axis=1) * arr.nats_per_code + 400 * arr.nats_offset, rtol=1e-12)
+        px = arr.pixel_log_likelihood(pts, path, out_of_range="floor")
+        np.testing.assert_array_equal(px, want * arr.nats_per_code + arr.nats_offset)
+    # "clip" is the DACs' clipped conversion: never below the floored codes
+    assert np.all(arr.log_likelihood(pts, out_of_range="clip") >= arr.log_likelihood(pts, out_of_range="floor"))
+    assert arr.evaluate(pts, "lut", out_of_range="floor").codes is None
+    with pytest.raises(CimError) as ei:
+        arr.evaluate(pts, out_of_range="wrap")
+    assert ei.value.field == "out_of_range"
+
+
+def test_a_programmed_array_is_finished():
+    import dataclasses
+
+    card = _card()
+    cfg = load_preset("fgcim45")
+    hm = _map(cfg, card, [[0.5, 0.5, 0.5], [1.5, 1.0, 0.5]], [0.3, 0.7])
+    arr = program_array(hm, card, cfg, seed=0)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        arr.tia_gain_ohm = 2.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        arr.columns.mu_V = np.zeros((arr.n_columns, 3))
+    # the TIA is set to full scale at headroom x the largest summed current at the means
+    peak = arr.evaluate(np.asarray(hm.means_)[None], "direct").currents_A.max()
+    assert arr.tia_gain_ohm == pytest.approx(cfg.adc.v_range_V / (cfg.tia.headroom * peak), rel=1e-15)
+    fixed = program_array(hm, card, cfg.with_overrides({"tia.gain_ohm": 1e5}), seed=0)
+    assert fixed.tia_gain_ohm == 1e5
+    np.testing.assert_array_equal(fixed.mu_V, arr.mu_V)
+    # building the tables fills the cache, not the array
+    assert arr.lookup.n_built == 0 and arr.build_tables() == 1 and arr.lookup.n_built == 1
+    arr.lookup.clear()
+    assert arr.lookup.n_built == 0

@@ -6,19 +6,24 @@
 - :mod:`~cimloc.cim.programming` -- means to V_TH shifts, ISPP program-and-verify (Fig. 6);
 - :mod:`~cimloc.cim.variability` -- device-to-device sigma(V_TH) (Fig. 11);
 - :mod:`~cimloc.cim.mapping` / :mod:`~cimloc.cim.banking` -- DAC mapping, width modes, banks;
-- :mod:`~cimloc.cim.array` -- :func:`program_array` and :class:`ProgrammedArray` (direct and
-  lookup-table evaluation, ``log_likelihood`` for the particle filter);
+- :mod:`~cimloc.cim.array` -- :func:`program_array`, the programming of a map in named steps;
+- :mod:`~cimloc.cim.programmed` -- :class:`ProgrammedArray`, the finished array
+  (``log_likelihood`` for the particle filter);
+- :mod:`~cimloc.cim.evaluation` / :mod:`~cimloc.cim.lookup` -- the direct path and the
+  out-of-range policy, the lookup tables and their cache (the two paths agree bit for bit);
 - :mod:`~cimloc.cim.energy` -- latency, power, energy, the digital baseline of Fig. 13.
 """
 
-from cimloc.cim.array import Evaluation, ProgrammedArray, load_card, program_array
+from cimloc.cim.array import load_card, program_array
 from cimloc.cim.banking import bank_members, truncation_bound
 from cimloc.cim.columns import ColumnAllocation, allocate_columns
 from cimloc.cim.config import CimConfig, list_presets, load_preset
 from cimloc.cim.converters import dac_locate, dac_voltage, log_adc_code, log_adc_level, tia_voltage
 from cimloc.cim.energy import ArrayActivity, EnergyReport, array_activity, estimate_energy, frame_time_s
 from cimloc.cim.errors import CimError
+from cimloc.cim.evaluation import OUT_OF_RANGE, Evaluation
 from cimloc.cim.mapping import DacMapping, dac_mapping, device_scale_V_per_m, device_widths_m
+from cimloc.cim.programmed import ProgrammedArray
 from cimloc.cim.programming import ProgramResult, ispp_program, quantize_shifts
 from cimloc.cim.variability import perturb_columns, sample_vth_offsets
 from cimloc.cim.workload import Workload, localization_workload
@@ -47,6 +52,7 @@ __all__ = [
     "bank_members",
     "truncation_bound",
     "Evaluation",
+    "OUT_OF_RANGE",
     "ProgrammedArray",
     "load_card",
     "program_array",

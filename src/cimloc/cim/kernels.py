@@ -39,6 +39,7 @@ __all__ = [
     "build_table_kernel",
     "lookup_kernel",
     "touched_banks_kernel",
+    "floor_outside_kernel",
     "morton_spread",
     "morton_index",
     "morton_spread_nb",
@@ -306,3 +307,30 @@ def lookup_kernel(
             nonfinite[k] = nbad
             low_rail[k] = nlow
             high_rail[k] = nhigh
+
+
+@njit(cache=True, parallel=True)
+def floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low_rail, high_rail):  # pragma: no cover
+    """The out-of-range floor: codes of points outside the box ``[lo, hi]`` set to 0 in place.
+
+    Writes the per-particle sums of the resulting codes ``code_sum (K,)`` and the counts of
+    codes on the ADC's rails (``low_rail``: 0, ``high_rail``: ``top_code``), in one pass.
+    """
+    K, N = codes.shape
+    for k in prange(K):
+        s = 0
+        nlow = 0
+        nhigh = 0
+        for i in range(N):
+            x = points[k, i, 0]
+            y = points[k, i, 1]
+            z = points[k, i, 2]
+            if x < lo[0] or x > hi[0] or y < lo[1] or y > hi[1] or z < lo[2] or z > hi[2]:
+                codes[k, i] = 0
+            q = np.int64(codes[k, i])
+            s += q
+            nlow += q == 0
+            nhigh += q == top_code
+        code_sum[k] = s
+        low_rail[k] = nlow
+        high_rail[k] = nhigh
