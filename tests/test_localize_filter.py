@@ -73,6 +73,10 @@ class LikelihoodField:
         d, _ = self.tree.query(np.asarray(X, dtype=np.float64), k=1)
         return -0.5 * (d / self.sigma) ** 2 - np.log(np.sqrt(2 * np.pi) * self.sigma) - np.log(20.0)
 
+    def log_likelihood_sum(self, points):
+        P = np.asarray(points)
+        return self.score_samples(P.reshape(-1, 3)).reshape(P.shape[:2]).sum(axis=1)
+
 
 @pytest.fixture(scope="module")
 def scene():

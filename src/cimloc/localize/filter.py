@@ -122,8 +122,11 @@ class ParticleFilter:
         rng: np.random.Generator | int | None = 0,
         injector: Callable[[int, np.random.Generator], ParticleSet] | None = None,
     ):
-        if not hasattr(backend, "log_likelihood"):
-            raise FilterError(f"backend {backend!r} has no log_likelihood()", field="backend")
+        if not isinstance(backend, LikelihoodBackend):
+            raise FilterError(
+                f"backend {backend!r} is not a LikelihoodBackend (name, eq15_log_unit, log_likelihood)",
+                field="backend",
+            )
         self.backend = backend
         self.camera = camera
         self.motion = motion or RandomWalk()

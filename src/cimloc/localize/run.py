@@ -19,7 +19,7 @@ import numpy as np
 
 from cimloc.errors import InputError
 from cimloc.fileio import atomic_dir, write_json, write_text
-from cimloc.localize.backends import LikelihoodBackend
+from cimloc.localize.backends import LikelihoodBackend, PixelBackend
 from cimloc.localize.estimates import BOUND_AXES
 from cimloc.localize.filter import FilterConfig, ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
@@ -121,18 +121,18 @@ class LocalizationRun:
 
 
 def chip_summary(backend: LikelihoodBackend, n_particles: np.ndarray, n_pixels: np.ndarray) -> dict | None:
-    """The emulated chip's cost of the run, if the backend has an energy model (``chip_report``).
+    """The emulated chip's cost of the run, if the backend has a chip model (:class:`PixelBackend`'s ``chip_report``).
 
     ``chip_report(n_particles, n_pixels) -> dict`` with ``frame_time_s``, ``power_W`` and
     ``energy_J`` for one frame; reported for the mean and the largest frame of the run.
     """
-    report = getattr(backend, "chip_report", None)
-    if report is None:
-        return None
     used = n_pixels > 0
-    if not np.any(used):
+    if not isinstance(backend, PixelBackend) or not np.any(used):
         return None
     k, n = n_particles[used], n_pixels[used]
+    report = backend.chip_report
+    if report(int(k[0]), int(n[0])) is None:
+        return None
     per_frame = [report(int(a), int(b)) for a, b in zip(k, n)]
     t = np.array([r["frame_time_s"] for r in per_frame])
     e = np.array([r["energy_J"] for r in per_frame])

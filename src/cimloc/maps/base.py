@@ -1,4 +1,10 @@
-"""What the HMGM and the GMM share: input checks, the EM driver, the model score (eq. 13).
+"""What the HMGM and the GMM share: their contract, input checks, the EM driver, the model score (eq. 13).
+
+Contract.  :class:`MixtureMap` (a :class:`typing.Protocol`) is what the layers above read
+from a fitted map; :class:`DensityMap`, its part a likelihood needs.  :class:`MixtureModel`
+is the abstract base that implements the contract once (fitting, scoring, files) over
+the hooks each mixture defines (its abstract methods); ``tests/test_maps_contract.py``
+holds the tests every mixture model passes.
 
 The EM driver does one compiled pass over the points per iteration (:mod:`cimloc.maps.kernels`):
 the pass at the current parameters gives both the model score of those parameters and
@@ -15,7 +21,9 @@ an iteration that re-seeds never counts as converged.
 from __future__ import annotations
 
 import time
-from typing import Any
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -27,7 +35,48 @@ from cimloc.maps.init import kmeans_pp_means
 from cimloc.maps.kernels import threads_for
 from cimloc.progress import progress
 
-__all__ = ["check_points", "check_weights", "model_score", "MixtureModel"]
+__all__ = ["check_points", "check_weights", "model_score", "DensityMap", "MixtureMap", "MixtureModel"]
+
+
+@runtime_checkable
+class DensityMap(Protocol):
+    """What a likelihood reads from a fitted map: its log-density at points, per point and per particle."""
+
+    means_: np.ndarray
+
+    def score_samples(self, points) -> np.ndarray:
+        """Per-point log-density ``(P,)`` (log(1/m^3)) of points ``(P, 3)``."""
+        ...
+
+    def log_likelihood_sum(self, points) -> np.ndarray:
+        """Eq. 12 per particle: the summed log-densities ``(K,)`` of points ``(K, N, 3)``."""
+        ...
+
+
+@runtime_checkable
+class MixtureMap(DensityMap, Protocol):
+    """A fitted 3D mixture map (HMGM, GMM): parameters, fitting, scoring and files."""
+
+    n_components: int
+    weights_: np.ndarray
+    bounds_: np.ndarray
+
+    def fit(self, points, sample_weight=None, *, desc: str | None = None) -> MixtureMap:
+        """Learn the mixture from points ``(P, 3)`` (m); returns the map."""
+        ...
+
+    def model_score(self, points, sample_weight=None) -> float:
+        """Model score of eq. 13: the (weighted) mean log-density of ``points``."""
+        ...
+
+    def save(self, path: str | Path) -> None:
+        """Write the fitted map (no pickle)."""
+        ...
+
+    @classmethod
+    def load(cls, path: str | Path) -> MixtureMap:
+        """Read a map written by :meth:`save`."""
+        ...
 
 
 def check_points(points, *, field: str = "points", min_points: int = 1) -> np.ndarray:
@@ -79,12 +128,11 @@ def model_score(log_density: np.ndarray, sample_weight: np.ndarray | None = None
     return float(np.dot(sample_weight, log_density) / sample_weight.sum())
 
 
-class MixtureModel:
+class MixtureModel(ABC):
     """Base of :class:`~cimloc.maps.hmgm.HMGM` and :class:`~cimloc.maps.gmm.GMM` (scikit-learn style).
 
-    Subclasses provide ``_kind``, ``_version``, ``_init_from_means``, ``_radii``,
-    ``_em_pass``, ``_m_step``, ``_reseed``, ``_score_kernel``, ``_llsum_kernel``,
-    ``_arrays``, ``_from_arrays``.
+    Implements :class:`MixtureMap`.  Subclasses set ``_kind`` and ``_version`` (the file
+    format) and define the abstract hooks below.
     """
 
     _kind = ""
@@ -116,6 +164,44 @@ class MixtureModel:
         self.random_state = random_state
         self.cull_tol = float(cull_tol)
         self._grid: ComponentGrid | None = None
+
+    # ---------------------------------------------------------------- the hooks of a mixture
+    @abstractmethod
+    def _init_from_means(self, X: np.ndarray, w: np.ndarray, means: np.ndarray) -> None:
+        """Set the initial parameters from the initial means ``(M, 3)``."""
+
+    @abstractmethod
+    def _radii(self, tau: float) -> np.ndarray:
+        """Per-component culling radii ``(M, 3)`` at the culling threshold ``tau``."""
+
+    @abstractmethod
+    def _em_pass(self, X: np.ndarray, w: np.ndarray, grid: ComponentGrid) -> tuple[np.ndarray, np.ndarray]:
+        """One compiled pass: per-point log-densities ``(P,)`` and the M-step's statistics."""
+
+    @abstractmethod
+    def _m_step(self, stats: np.ndarray, mean_w: float, X: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Update the parameters from the statistics; returns the components to re-seed."""
+
+    @abstractmethod
+    def _reseed(self, bad: np.ndarray, X: np.ndarray, loglik: np.ndarray, rng: np.random.Generator) -> None:
+        """Re-seed components ``bad`` (empty or collapsed)."""
+
+    @abstractmethod
+    def _score_kernel(self, X: np.ndarray, grid: ComponentGrid) -> np.ndarray:
+        """Per-point log-densities ``(P,)`` of points ``(P, 3)``."""
+
+    @abstractmethod
+    def _llsum_kernel(self, P: np.ndarray, grid: ComponentGrid) -> np.ndarray:
+        """Summed log-densities ``(K,)`` of points ``(K, N, 3)``."""
+
+    @abstractmethod
+    def _arrays(self) -> tuple[dict, dict]:
+        """The arrays and metadata to save (beyond bounds and trace)."""
+
+    @classmethod
+    @abstractmethod
+    def _from_arrays(cls, data: dict, meta: dict) -> MixtureModel:
+        """A model with the saved hyper-parameters and mixture-specific arrays."""
 
     # ---------------------------------------------------------------- fitting
     def _initial_means(self, X: np.ndarray, w: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -315,5 +401,6 @@ class MixtureModel:
             raise FormatError(str(exc), path=path) from None
         return model
 
-    def _after_load(self, data, path) -> None:
-        """Rebuild derived arrays after loading (subclasses)."""
+    @abstractmethod
+    def _after_load(self, data: dict, path) -> None:
+        """Rebuild derived arrays after loading."""
