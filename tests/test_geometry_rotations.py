@@ -30,6 +30,7 @@ from cimloc.geometry.rotations import (
     quat_to_rotvec,
     quat_to_rotvec_nb,
     quat_validate,
+    quat_weighted_mean,
     rotmat_to_euler,
     rotmat_to_quat,
 )
@@ -170,6 +171,24 @@ def test_quat_slerp_is_scipys_slerp(rand):
     assert np.abs(got - scipy_quat(ref)).max() < TOL
     # identical rotations stay put
     assert np.abs(quat_slerp(q[3], q[3], 0.4) - q[3]).max() < TOL
+
+
+def test_quat_weighted_mean_is_scipys_mean(rand):
+    r, q, q_scaled = rand
+    rng = np.random.default_rng(3)
+    # a cloud around one rotation (with signs mixed: q and -q are the same particle), and a uniform one
+    centre = Rotation.from_rotvec([0.3, -2.0, 1.1])
+    cloud = centre * Rotation.from_rotvec(rng.normal(0, 0.3, (300, 3)))
+    qc = scipy_quat(cloud) * rng.choice([-1.0, 1.0], (300, 1))
+    for quats_, rots in ((qc, cloud), (q, r)):
+        w = rng.uniform(0, 1, len(rots))
+        w /= w.sum()
+        assert np.abs(quat_weighted_mean(quats_, w) - scipy_quat(rots.mean(weights=w))).max() < TOL
+    # one particle carrying all the weight is the mean; equal copies average to themselves
+    w = np.zeros(500)
+    w[7] = 1.0
+    assert np.abs(quat_weighted_mean(q, w) - q[7]).max() < TOL
+    assert np.abs(quat_weighted_mean(np.tile(-q[4], (5, 1)), np.full(5, 0.2)) - q[4]).max() < TOL
 
 
 def test_quat_align_vectors_is_scipys_shortest_arc():

@@ -10,9 +10,10 @@ from cimloc.geometry import (
     quat_multiply,
     quat_to_rotmat,
     quat_to_rotvec,
+    quat_weighted_mean,
     rotmat_to_euler,
 )
-from cimloc.localize.estimates import estimate_pose, weighted_mean_quaternion, weighted_quantile
+from cimloc.localize.estimates import estimate_pose, weighted_quantile
 from cimloc.localize.initialization import (
     FreeSpace,
     InitializationError,
@@ -162,9 +163,7 @@ def test_estimate_mean_bounds_covariance():
     est = estimate_pose(ParticleSet(pos, qs, lw))
     np.testing.assert_allclose(est.T_best[:3, 3], pos[7])
     np.testing.assert_allclose(weighted_quantile(np.arange(5.0)[:, None], np.ones(5), (0.5,)), [[2.0]])
-    np.testing.assert_allclose(
-        np.abs(weighted_mean_quaternion(np.tile(q0, (3, 1)), np.ones(3) / 3)), np.abs(q0), atol=1e-12
-    )
+    np.testing.assert_allclose(np.abs(quat_weighted_mean(np.tile(q0, (3, 1)), np.ones(3) / 3)), np.abs(q0), atol=1e-12)
 
 
 @pytest.mark.parametrize("rotvec", [[0.1, 0.2, 0.3], [0.0, 0.0, np.pi - 1e-3], [0.0, np.pi / 2, 0.0]])
@@ -177,7 +176,7 @@ def test_estimate_kernel_matches_the_numpy_formulas(rotvec):
     p = ParticleSet(rng.normal(0, 1, (K, 3)), qs, rng.normal(0, 2, K))
     est = estimate_pose(p)
     w = p.weights
-    q_mean = weighted_mean_quaternion(p.quaternions, w)
+    q_mean = quat_weighted_mean(p.quaternions, w)
     p_mean = w @ p.positions
     drot = quat_to_rotvec(quat_multiply((q_mean * [1, -1, -1, -1])[None], p.quaternions))
     dev = np.concatenate([p.positions - p_mean, drot], axis=1)

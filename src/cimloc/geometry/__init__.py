@@ -31,6 +31,7 @@ from cimloc.geometry.rotations import (
     quat_to_rotmat,
     quat_to_rotvec,
     quat_validate,
+    quat_weighted_mean,
     rotmat_to_euler,
     rotmat_to_quat,
 )
@@ -43,6 +44,7 @@ __all__ = [
     "rotmat_to_quat",
     "quat_multiply",
     "quat_conjugate",
+    "quat_weighted_mean",
     "quat_slerp",
     "quat_from_rotvec",
     "quat_to_rotvec",

@@ -34,6 +34,7 @@ __all__ = [
     "rotmat_to_quat",
     "quat_from_rotvec",
     "quat_to_rotvec",
+    "quat_weighted_mean",
     "quat_slerp",
     "quat_align_vectors",
     "euler_to_rotmat",
@@ -196,6 +197,20 @@ def quat_to_rotvec(q) -> np.ndarray:
     small = s < 1e-12
     k = np.where(small, 2.0, angle / np.where(small, 1.0, s))
     return k * v
+
+
+def quat_weighted_mean(q, w) -> np.ndarray:
+    """Weighted average rotation ``(4,)`` of quaternions ``(K, 4)`` with weights ``(K,)``.
+
+    Markley et al., "Averaging quaternions" (J. Guidance, Control, and Dynamics, 2007): the
+    principal eigenvector of ``sum_i w_i q_i q_i^T``, insensitive to the sign of each ``q_i``;
+    unit with ``w >= 0``.
+    """
+    q = np.asarray(q, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    M = np.einsum("k,ki,kj->ij", w, q, q)
+    _, vecs = np.linalg.eigh(M)
+    return quat_normalize(vecs[:, -1])
 
 
 def quat_slerp(q0, q1, t) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from cimloc.geometry.poses import pose_from_quat_trans
-from cimloc.geometry.rotations import quat_multiply_nb, quat_normalize, quat_to_euler_nb, quat_to_rotvec_nb
+from cimloc.geometry.rotations import quat_multiply_nb, quat_to_euler_nb, quat_to_rotvec_nb, quat_weighted_mean
 from cimloc.localize.particles import ParticleSet
 
 BOUND_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -56,15 +56,6 @@ class PoseEstimate:
     def position_std_m(self) -> np.ndarray:
         """Standard deviation of x, y, z (m)."""
         return np.sqrt(np.diag(self.covariance)[:3])
-
-
-def weighted_mean_quaternion(q: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Markley's weighted quaternion average ``(4,)``: principal eigenvector of ``sum w_i q_i q_i^T``."""
-    q = np.asarray(q, dtype=np.float64)
-    w = np.asarray(w, dtype=np.float64)
-    M = np.einsum("k,ki,kj->ij", w, q, q)
-    _, vecs = np.linalg.eigh(M)
-    return quat_normalize(vecs[:, -1])
 
 
 def weighted_quantile(x: np.ndarray, w: np.ndarray, qs: tuple[float, ...]) -> np.ndarray:
@@ -138,13 +129,13 @@ def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no co
 def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:
     """Weighted mean, best particle, Fig. 8c bounds and covariance of ``particles``.
 
-    The mean quaternion is Markley's (:func:`weighted_mean_quaternion`); the rotation
+    The mean quaternion is Markley's (:func:`~cimloc.geometry.rotations.quat_weighted_mean`); the rotation
     deviations live in the tangent space at the mean (camera frame); the angle bounds are
     the mean's Euler angles plus each particle's deviation from them, wrapped to
     (-pi, pi], so an interval never wraps around (:func:`_tangent_kernel`).
     """
     w = particles.weights
-    q_mean = weighted_mean_quaternion(particles.quaternions, w)
+    q_mean = quat_weighted_mean(particles.quaternions, w)
     K = len(particles)
     p_mean = np.empty(3)
     cov = np.empty((6, 6))
