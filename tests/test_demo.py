@@ -56,6 +56,7 @@ def test_demo_small_run(tmp_path, capsys):
         "gmm global",
         "hmgm global",
         "cim-banked global",
+        "3D view",
         "report",
         "time (s)",
     ):
@@ -90,6 +91,11 @@ def test_demo_small_run(tmp_path, capsys):
     assert metrics["cim-paper-local"]["cim_mode"] == "paper" and metrics["cim-banked-local"]["cim_mode"] == "banked"
     assert metrics["cim-banked-local"]["chip"]["power_uW"] > 0
     assert metrics["hmgm-local"]["max_position_error_m"] < 0.3
+    # the hmgm local run recorded for the rerun viewer, one particle set per frame
+    from rerun.chunk import RrdReader
+
+    chunks = RrdReader(out / "localize" / "hmgm-local.rrd").stream().to_chunks()
+    assert sum(c.num_rows for c in chunks if c.entity_path == "/world/particles") == 12
     # the demo links to its report: one self-contained page with the runs' figures embedded
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 3

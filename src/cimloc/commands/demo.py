@@ -7,8 +7,9 @@ scene -> render -> write (TUM sequence, cloud, mesh) -> map (HMGM in the paper's
 GMM baseline, fitted on the scene's cloud) -> card (the shipped FreePDK45 device card) ->
 array (the HMGM programmed onto the emulated ``fgcim45`` array with sigma(V_TH) = 20 mV) ->
 localize (local and global runs for gmm, hmgm and cim, each written under
-``localize/<backend>-<mode>/`` with trajectories, metrics and Fig. 8-9 plots) and a
-``metrics.json`` with every run side by side.
+``localize/<backend>-<mode>/`` with trajectories, metrics and Fig. 8-9 plots; the hmgm local
+run also as ``localize/hmgm-local.rrd`` for the rerun viewer) and a ``metrics.json`` with
+every run side by side.
 
 The drone's odometry (simulated from the flight with the motion model's own noise) is the
 control input: the procedural flight moves up to 3 cm and 2 degrees per frame, often
@@ -219,16 +220,18 @@ def stage_localize(ctx: dict) -> list:
         for name, be in backends.items():
             if mode == "global" and name == "cim-paper":
                 continue  # 20 mV of V_TH spread is ~12 cm at the whole room's DAC scale: it cannot relocalize
-            run = localize_sequence(
-                seq,
-                be,
-                settings=RunSettings(mode=mode, n_particles=K, odometry=True, gravity_world=gravity),
-                config=cfg,
-                seed=ctx["seed"],
-                free_space=free,
-                frames=frames,
-                desc=f"{name} {mode}",
-            )
+            with _rerun_view(ctx, f"{name}-{mode}", hmgm, gravity, rows) as view:
+                run = localize_sequence(
+                    seq,
+                    be,
+                    settings=RunSettings(mode=mode, n_particles=K, odometry=True, gravity_world=gravity),
+                    config=cfg,
+                    seed=ctx["seed"],
+                    free_space=free,
+                    frames=frames,
+                    desc=f"{name} {mode}",
+                    on_frame=None if view is None else view.on_frame,
+                )
             extra = {
                 "cim_mode": getattr(be, "cim_mode", None),
                 "vth_sigma_mV": DEMO_VTH_SIGMA_MV if name.startswith("cim") else None,
@@ -258,6 +261,29 @@ def stage_localize(ctx: dict) -> list:
     ctx["results"] = results
     write_json(ctx["out"] / "metrics.json", results)
     return rows
+
+
+#: The demo run recorded for the rerun viewer (``localize/<run>.rrd``).
+DEMO_RERUN_RUN = "hmgm-local"
+
+
+def _rerun_view(ctx: dict, run: str, model, gravity, rows: list):
+    """The rerun recording of the run :data:`DEMO_RERUN_RUN` (a null context for the others, or without rerun)."""
+    import contextlib
+
+    from cimloc.localize.rerun_log import RerunError, RerunLog
+
+    if run != DEMO_RERUN_RUN:
+        return contextlib.nullcontext()
+    path = ctx["out"] / "localize" / f"{run}.rrd"
+    try:
+        view = RerunLog(path, camera=ctx["sequence"].camera, gravity_world=gravity)
+    except RerunError as exc:
+        rows.append(("3D view", f"not written: {exc}"))
+        return contextlib.nullcontext()
+    view.log_map(model, seed=ctx["seed"])
+    rows.append(("3D view", f"rerun {path}"))
+    return view
 
 
 def stage_report(ctx) -> list[tuple[str, str]]:

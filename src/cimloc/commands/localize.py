@@ -5,6 +5,9 @@ without alignment, position and rotation errors, convergence frame, ms per frame
 ``cim`` the emulated chip's frame time, power and energy), ``bounds.csv``, ``error.png``
 and ``trajectory.png`` (Fig. 8-9).  ``--dataset synthetic`` uses the procedural scene
 (no files needed; the map is fitted on the fly unless ``--map`` is given).
+``--rerun FILE.rrd`` records the run for the rerun viewer (``rerun FILE.rrd``: the map, each
+frame's depth points, the weighted particles, the estimate with its covariance and the ground
+truth); ``--rerun-spawn`` starts a viewer and streams to it live (needs ``cimloc[viz]``).
 """
 
 from __future__ import annotations
@@ -81,6 +84,12 @@ def register(subparsers) -> None:
     p.add_argument("--scale", type=float, default=0.25, help="image scale of the synthetic camera")
     p.add_argument("--seed", type=int, default=0, help="filter seed")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
+    p.add_argument(
+        "--rerun", type=Path, default=None, metavar="FILE.rrd", help="write a rerun recording of the run (3D view)"
+    )
+    p.add_argument(
+        "--rerun-spawn", action="store_true", help="stream the run to a rerun viewer started for it (live 3D view)"
+    )
     add_bag_options(p)
     p.add_argument(
         "--overwrite",
@@ -109,6 +118,8 @@ def _check_args(args) -> None:
         raise InputError("map file not found", path=args.map, field="--map")
     if args.dataset != "synthetic" and not Path(args.dataset).exists():
         raise InputError("dataset folder or bag not found (or pass 'synthetic')", path=args.dataset, field="--dataset")
+    if args.rerun is not None and args.rerun.suffix != ".rrd":
+        raise InputError("expected an .rrd file name", path=args.rerun, field="--rerun")
     if not args.scale > 0:
         raise InputError(f"{args.scale}; expected a positive image scale", field="--scale")
     from cimloc.outdirs import check_output_dir
@@ -153,6 +164,23 @@ def _guess_format(path: Path) -> str:
     return "rgbd-scenes"
 
 
+def _rerun_view(args, seq, model, settings):
+    """The rerun log of ``--rerun FILE.rrd`` / ``--rerun-spawn`` with the map logged, or a null context."""
+    import contextlib
+
+    if args.rerun is None and not args.rerun_spawn:
+        return contextlib.nullcontext()
+    from cimloc.localize.rerun_log import RerunLog
+
+    view = RerunLog(args.rerun, spawn=args.rerun_spawn, camera=seq.camera, gravity_world=settings.gravity_world)
+    try:
+        view.log_map(model, seed=args.seed)
+    except BaseException:
+        view.abort()
+        raise
+    return view
+
+
 def run(args) -> int:
     from cimloc.localize.backends import RobustLikelihood
     from cimloc.localize.filter import FilterConfig
@@ -187,16 +215,18 @@ def run(args) -> int:
     if args.robust is not None:
         backend = RobustLikelihood(backend, args.robust, free.volume_m3)
     settings = RunSettings(mode=args.mode, n_particles=K, gravity_world=GRAVITY[fmt], odometry=args.odometry)
-    run_ = localize_sequence(
-        seq,
-        backend,
-        settings=settings,
-        config=config,
-        seed=args.seed,
-        free_space=free,
-        frames=args.frames,
-        desc=f"localize ({args.backend})",
-    )
+    with _rerun_view(args, seq, model, settings) as view:
+        run_ = localize_sequence(
+            seq,
+            backend,
+            settings=settings,
+            config=config,
+            seed=args.seed,
+            free_space=free,
+            frames=args.frames,
+            desc=f"localize ({args.backend})",
+            on_frame=None if view is None else view.on_frame,
+        )
     extra = {"dataset": str(args.dataset), "format": fmt, "map": None if args.map is None else str(args.map)}
     if getattr(backend, "cim_mode", None):
         extra["cim_mode"] = backend.cim_mode

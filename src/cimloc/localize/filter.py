@@ -92,6 +92,7 @@ class StepInfo:
     loglik: np.ndarray | None = None
     seconds: float = 0.0
     timings_s: dict = field(default_factory=dict)
+    weighted: ParticleSet | None = None  # the particles with this frame's weights, before resampling
 
 
 class ParticleFilter:
@@ -247,6 +248,7 @@ class ParticleFilter:
             info.loglik = loglik
         t_w = time.perf_counter()
         est = estimate_pose(self.particles, updated=updated)
+        info.weighted = self.particles
         t4 = time.perf_counter()
         timings["estimate"] = t4 - t_w
         if updated:

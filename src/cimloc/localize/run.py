@@ -12,6 +12,7 @@ atomically.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -159,6 +160,7 @@ def localize_sequence(
     free_space: FreeSpace | None = None,
     frames: int | None = None,
     desc: str = "localize",
+    on_frame: Callable | None = None,
 ) -> LocalizationRun:
     """Run the particle filter along ``sequence`` and collect the per-frame estimates.
 
@@ -177,6 +179,10 @@ def localize_sequence(
         Required in global mode (and for recovery): where global particles are drawn.
     frames : int, optional
         Only the first ``frames`` frames.
+    on_frame : callable, optional
+        Called after each frame's step as ``on_frame(i, frame, filter, estimate)`` (e.g.
+        :meth:`cimloc.localize.rerun_log.RerunLog.on_frame`); ``filter.info.weighted`` holds the
+        particles weighted by the frame, before resampling.
     """
     settings = settings or RunSettings()
     config = config or FilterConfig()
@@ -257,6 +263,8 @@ def localize_sequence(
         out["K"].append(K)
         out["N"].append(pf.info.n_pixels)
         out["sec"].append(pf.info.seconds)
+        if on_frame is not None:
+            on_frame(i, fr, pf, est)
         if have_gt:
             T_gt.append(fr.T_wc)
     K = np.array(out["K"])
