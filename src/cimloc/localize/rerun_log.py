@@ -158,11 +158,8 @@ class RerunLog:
         self.rec = rr.RecordingStream(application_id)
         self.rec.set_log_time_enabled(False)  # the recording holds the run's times only
         self._stack = contextlib.ExitStack()
-        if self.path is not None:
-            try:  # written beside the target and renamed onto it by close()
-                self._tmp = self._stack.enter_context(atomic_path(self.path))
-            except OSError as exc:
-                raise RerunError(f"cannot write the recording ({exc.strerror})", path=self.path) from None
+        if self.path is not None:  # written beside the target, renamed onto it by close()
+            self._tmp = self._stack.enter_context(atomic_path(self.path))
         if spawn and self._tmp is not None:  # the viewer and the file side by side
             self.rec.spawn(connect=False)
             self.rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(self._tmp)))
