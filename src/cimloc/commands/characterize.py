@@ -13,8 +13,6 @@ import argparse
 import shlex
 from pathlib import Path
 
-from cimloc.device.errors import DeviceInputError
-
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -48,6 +46,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cimloc.device.characterize import DEFAULT_SPEC, characterize
+    from cimloc.device.errors import DeviceInputError
+    from cimloc.device.pdk import model_library_path
     from cimloc.device.spice import InverterSpec
 
     if args.mc_trials < 0 or args.mc_trials == 1:
@@ -59,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     check_output_file(args.output)  # before the simulations, not after them
     if args.plots is not None:
         check_output_dir(args.plots, overwrite=args.overwrite)
+    model_library_path(args.pdk)  # without the optional `device` extra: one line naming it, before any work
     over = {
         k: v
         for k, v in (("vdd_V", args.vdd), ("w_m", args.w), ("l_m", args.l), ("c_load_F", args.c_load))

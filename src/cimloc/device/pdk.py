@@ -35,6 +35,8 @@ class PdkInfo:
         Corner name (lower case, as on the command line) -> ``.lib`` section name.
     nmos, pmos : str
         Model names of the transistors.
+    extra : str
+        The optional extra of cimloc that installs ``distribution`` (``pip install 'cimloc[device]'``).
     """
 
     name: str
@@ -43,6 +45,7 @@ class PdkInfo:
     corners: dict
     nmos: str
     pmos: str
+    extra: str = "device"
 
 
 PDKS: dict[str, PdkInfo] = {
@@ -122,6 +125,6 @@ def model_library_path(pdk: str = "freepdk45", override: str | os.PathLike | Non
     looked = ", ".join(str(c) for c in candidates) or "nowhere (package not installed)"
     raise ModelFileNotFound(
         f"SPICE model library {info.library_file!r} of {info.name} not found "
-        f"(looked in {looked}); install it with "
-        f"'pip install {info.distribution}' or set CIMLOC_PDK_MODEL"
+        f"(looked in {looked}); install the optional extra with "
+        f"\"pip install 'cimloc[{info.extra}]'\" ({info.distribution}) or set CIMLOC_PDK_MODEL"
     )
