@@ -22,27 +22,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
-from cimloc.datasets import (
-    MemorySequence,
-    kinect_noise,
-    procedural_scene,
-    render_mesh_depth,
-    write_mesh_ply,
-    write_ply,
-    write_tum_sequence,
-)
-from cimloc.datasets.errors import DatasetError
-from cimloc.fileio import write_json
-from cimloc.geometry import PinholeCamera
-from cimloc.progress import progress
-
 Stage = Callable[[dict], list]
 
 
 def stage_scene(ctx: dict) -> list:
     """Build the procedural room, furniture, map cloud and flight from the seed."""
+    from cimloc.datasets import procedural_scene
+    from cimloc.geometry import PinholeCamera
+
     camera = PinholeCamera.rgbd_scenes_v2().scaled(ctx["scale"])
     scene = procedural_scene(ctx["seed"], n_frames=max(ctx["frames"], 2), camera=camera)
     ctx["scene"] = scene
@@ -60,6 +47,12 @@ def stage_scene(ctx: dict) -> list:
 
 def stage_render(ctx: dict) -> list:
     """Ray-cast the depth frames along the flight."""
+    import numpy as np
+
+    from cimloc.datasets import MemorySequence, kinect_noise, render_mesh_depth
+    from cimloc.datasets.errors import DatasetError
+    from cimloc.progress import progress
+
     scene = ctx["scene"]
     T = scene.poses[: ctx["frames"]]
     depths = np.concatenate(
@@ -85,6 +78,8 @@ def stage_render(ctx: dict) -> list:
 
 def stage_write(ctx: dict) -> list:
     """Write the TUM-layout sequence, the map cloud and the mesh under the output folder."""
+    from cimloc.datasets import write_mesh_ply, write_ply, write_tum_sequence
+
     out: Path = ctx["out"]
     scene = ctx["scene"]
     write_tum_sequence(out / "sequence", ctx["sequence"])
@@ -114,6 +109,8 @@ DEMO_PIXELS = 256
 def stage_map(ctx: dict) -> list:
     """Fit the maps on the scene's cloud: HMGM in the paper's mode (widths in metres), HMGM in the
     banked mode (the device card's widths over one tile's DAC scale) and the GMM baseline."""
+    import numpy as np
+
     from cimloc.localize.pipeline import fit_map
 
     pts = ctx["scene"].cloud.points
@@ -197,6 +194,7 @@ def stage_localize(ctx: dict) -> list:
     and cim in the banked mode (in the paper's mode the V_TH spread moves every component by
     ~12 cm at the room-wide DAC scale, and global runs from that map go nowhere).
     """
+    from cimloc.fileio import write_json
     from cimloc.localize.filter import FilterConfig
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.pipeline import build_backend
@@ -341,6 +339,9 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from cimloc.datasets.errors import DatasetError
+    from cimloc.fileio import write_json
+
     if args.frames < 1:
         raise DatasetError(f"{args.frames}; expected a positive frame count", field="--frames")
     if args.global_frames < 1:

@@ -8,7 +8,6 @@ particle), the converters' from the preset's energy model.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 
@@ -18,7 +17,6 @@ def register(subparsers) -> None:
         "energy",
         help="latency, power and energy per frame of the FG-CIM (Fig. 12b, 13)",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--preset", default="fgcim45", help="hardware preset name or preset JSON file (default fgcim45)")
     p.add_argument("--particles", type=int, default=100, help="pose hypotheses K per frame (default 100)")

@@ -13,14 +13,12 @@ are fused with their ground-truth poses and voxel-downsampled before fitting.
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from cimloc.fileio import write_text
-from cimloc.maps import GMM, HMGM, MapError
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def register(subparsers) -> None:
@@ -28,10 +26,9 @@ def register(subparsers) -> None:
         "fit",
         help="learn an HMGM or GMM map by EM",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("input", help="point cloud (.ply/.pcd) or depth-sequence folder")
-    p.add_argument("--model", choices=("hmgm", "gmm"), default="hmgm")
+    p.add_argument("--model", choices=("hmgm", "gmm"), default="hmgm", help="map model")
     p.add_argument("--components", "-m", type=int, default=256, help="number of components M")
     p.add_argument("--sigma", type=float, default=None, help="HMGM sigma of eq. 10 (m), paper's mode")
     p.add_argument("--alpha", type=float, default=None, help="HMGM alpha of eq. 10 (m), paper's mode")
@@ -49,9 +46,9 @@ def register(subparsers) -> None:
         help="DAC output range (V) for --device-card (default 0..VDD of the card)",
     )
     p.add_argument("--covariance", choices=("full", "diag"), default="full", help="GMM covariance type")
-    p.add_argument("--max-iter", type=int, default=100)
+    p.add_argument("--max-iter", type=int, default=100, help="EM iterations at most")
     p.add_argument("--tol", type=float, default=1e-5, help="relative change of the model score")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
     p.add_argument("--voxel", type=float, default=0.02, help="voxel size (m) for fusing a sequence")
     p.add_argument("--format", default=None, help="sequence layout (tum, open3d, rgbd-scenes)")
     p.add_argument("--scene", default=None, help="scene number for the rgbd-scenes layout")
@@ -81,6 +78,10 @@ def _load_card(spec: str):
 
 def build_model(args, points: np.ndarray):
     """The estimator the arguments ask for (checking the width options)."""
+    import numpy as np
+
+    from cimloc.maps import GMM, HMGM, MapError
+
     common = dict(max_iter=args.max_iter, tol=args.tol, random_state=args.seed)
     if args.model == "gmm":
         if args.sigma is not None or args.alpha is not None or args.device_card is not None:
@@ -108,6 +109,9 @@ def trace_csv(model) -> str:
 
 
 def run(args) -> int:
+    from cimloc.fileio import write_text
+    from cimloc.maps import MapError
+
     if args.voxel <= 0:
         raise MapError(f"voxel size must be > 0 m, got {args.voxel}", field="--voxel")
     from cimloc.outdirs import check_output_file

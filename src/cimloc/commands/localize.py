@@ -30,20 +30,34 @@ GRAVITY = {
 
 def register(subparsers) -> None:
     from cimloc.commands._bag_options import add_bag_options
-    from cimloc.localize.filter import FilterConfig
-    from cimloc.localize.pipeline import BACKENDS, CIM_MODES, DEFAULT_COMPONENTS
-    from cimloc.localize.resampling import RESAMPLERS
+    from cimloc.commands._choices import (
+        BACKENDS,
+        CIM_MODES,
+        DEFAULT_COMPONENTS,
+        FILTER_DEFAULTS,
+        RESAMPLERS,
+        WEIGHTINGS,
+    )
 
-    d = FilterConfig()
     p = subparsers.add_parser(
         "localize", help="localize a depth sequence in a map with the particle filter", description=__doc__
     )
     p.add_argument(
         "--dataset", required=True, help="dataset folder or ROS bag, or 'synthetic' for the procedural scene"
     )
-    p.add_argument("--format", choices=["rgbd-scenes", "tum", "open3d", "rosbag"], default=None, help="dataset layout")
+    p.add_argument(
+        "--format",
+        choices=["rgbd-scenes", "tum", "open3d", "rosbag"],
+        default=None,
+        help="dataset layout (default: recognised from its files)",
+    )
     p.add_argument("--scene", type=int, default=None, help="scene number (rgbd-scenes) or procedural scene seed")
-    p.add_argument("--map", type=Path, default=None, help="map file from `cimloc map` (.npz)")
+    p.add_argument(
+        "--map",
+        type=Path,
+        default=None,
+        help="map file from cimloc map (.npz; default: fitted on the fly for synthetic)",
+    )
     p.add_argument("--backend", choices=list(BACKENDS), default="hmgm", help="likelihood backend")
     p.add_argument("--preset", default="fgcim45", help="CIM hardware preset")
     p.add_argument("--vth-sigma-mv", type=float, default=0.0, help="CIM device-to-device sigma(V_TH), mV")
@@ -63,10 +77,16 @@ def register(subparsers) -> None:
     p.add_argument(
         "--particles", type=int, default=None, help="particles at the start (default 100 local, 20000 global)"
     )
-    p.add_argument("--pixels", type=int, default=d.pixels.per_frame, help="depth pixels per frame")
-    p.add_argument("--frames", type=int, default=None, help="only the first FRAMES frames")
-    p.add_argument("--weighting", choices=["bayesian", "eq15"], default=d.weighting.rule, help="weight update")
-    p.add_argument("--resampler", choices=sorted(RESAMPLERS), default=d.resampling.method)
+    p.add_argument("--pixels", type=int, default=FILTER_DEFAULTS["pixels.per_frame"], help="depth pixels per frame")
+    p.add_argument(
+        "--frames", type=int, default=None, help="only the first FRAMES frames (default: all; 300 for synthetic)"
+    )
+    p.add_argument(
+        "--weighting", choices=list(WEIGHTINGS), default=FILTER_DEFAULTS["weighting.rule"], help="weight update"
+    )
+    p.add_argument(
+        "--resampler", choices=list(RESAMPLERS), default=FILTER_DEFAULTS["resampling.method"], help="resampling scheme"
+    )
     p.add_argument("--kld", action="store_true", help="KLD-adaptive particle count (default in global mode)")
     p.add_argument("--recovery", action="store_true", help="random particle injection when lost")
     p.add_argument(

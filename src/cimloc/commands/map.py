@@ -15,7 +15,7 @@ from cimloc.errors import InputError
 
 def register(subparsers) -> None:
     from cimloc.commands._bag_options import add_bag_options
-    from cimloc.localize.pipeline import (
+    from cimloc.commands._choices import (
         BANK_TILE_M,
         CIM_MODES,
         DEFAULT_COMPONENTS,
@@ -39,7 +39,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--scene", type=int, default=None, help="scene number (rgbd-scenes)")
     p.add_argument("-o", "--output", required=True, type=Path, help="map file to write (.npz)")
-    p.add_argument("--model", choices=list(MODELS), default="hmgm", help="map model (default hmgm)")
+    p.add_argument("--model", choices=list(MODELS), default="hmgm", help="map model")
     p.add_argument(
         "--cim-mode",
         choices=list(CIM_MODES),
@@ -53,7 +53,7 @@ def register(subparsers) -> None:
     p.add_argument("--preset", default="fgcim45", help="hardware preset (banked widths)")
     p.add_argument("--voxel-m", type=float, default=0.02, help="voxel size of the fused cloud (m)")
     p.add_argument("--stride", type=int, default=4, help="pixel stride within a frame when fusing")
-    p.add_argument("--max-frames", type=int, default=None, help="fuse at most this many frames")
+    p.add_argument("--max-frames", type=int, default=None, help="fuse at most this many frames (default: all)")
     p.add_argument("--max-iter", type=int, default=50, help="EM iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
     add_bag_options(p)

@@ -12,28 +12,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
-
-from cimloc.datasets import (
-    DatasetError,
-    RenderedSequence,
-    SurfelSplatter,
-    frame_timestamps,
-    kinect_noise,
-    procedural_scene,
-    read_open3d_trajectory_log,
-    read_point_cloud,
-    read_rgbd_scenes_poses,
-    read_tum_trajectory,
-    write_tum_sequence,
-)
-from cimloc.geometry import PinholeCamera
-
-CAMERAS = {"rgbd-scenes": PinholeCamera.rgbd_scenes_v2, "tum": PinholeCamera.tum}
+#: ``--camera`` name -> the :class:`~cimloc.geometry.PinholeCamera` constructor's name.
+CAMERAS = {"rgbd-scenes": "rgbd_scenes_v2", "tum": "tum"}
 
 
 def parse_frames(text: str | None, n: int) -> slice:
     """``START:STOP[:STEP]`` (Python slice syntax, any part optional) or a count ``N`` -> slice."""
+    from cimloc.datasets import DatasetError
+
     if text is None:
         return slice(None)
     try:
@@ -50,8 +36,15 @@ def parse_frames(text: str | None, n: int) -> slice:
     return sl
 
 
-def read_trajectory(path: Path, fps: float = 30.0) -> tuple[np.ndarray, np.ndarray]:
-    """Timestamps and ``T_wc`` from ``.pose`` (RGB-D Scenes v2), ``.log`` (Open3D) or TUM text."""
+def read_trajectory(path: Path, fps: float = 30.0):
+    """Timestamps (F,) and ``T_wc`` (F, 4, 4) from ``.pose`` (RGB-D Scenes v2), ``.log`` (Open3D) or TUM text."""
+    from cimloc.datasets import (
+        frame_timestamps,
+        read_open3d_trajectory_log,
+        read_rgbd_scenes_poses,
+        read_tum_trajectory,
+    )
+
     if path.suffix == ".pose":
         T = read_rgbd_scenes_poses(path)
         return frame_timestamps(T.shape[0], fps), T
@@ -64,6 +57,8 @@ def read_trajectory(path: Path, fps: float = 30.0) -> tuple[np.ndarray, np.ndarr
 def _noise(kind: str):
     if kind == "none":
         return None
+    from cimloc.datasets import kinect_noise
+
     return kinect_noise
 
 
@@ -100,9 +95,19 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def build_sequence(args) -> RenderedSequence:
-    """The lazily rendered sequence the arguments describe."""
-    camera = CAMERAS[args.camera]().scaled(args.scale)
+def build_sequence(args):
+    """The lazily rendered sequence (a :class:`~cimloc.datasets.RenderedSequence`) the arguments describe."""
+    from cimloc.datasets import (
+        DatasetError,
+        RenderedSequence,
+        SurfelSplatter,
+        frame_timestamps,
+        procedural_scene,
+        read_point_cloud,
+    )
+    from cimloc.geometry import PinholeCamera
+
+    camera = getattr(PinholeCamera, CAMERAS[args.camera])().scaled(args.scale)
     if args.scene == "synthetic":
         scene = procedural_scene(args.seed, camera=camera)
         if args.trajectory is not None:
@@ -133,6 +138,7 @@ def build_sequence(args) -> RenderedSequence:
 
 
 def run(args) -> int:
+    from cimloc.datasets import write_tum_sequence
     from cimloc.outdirs import check_output_dir
 
     t0 = time.perf_counter()

@@ -8,7 +8,6 @@ DIR are sweep results folders (``cimloc sweep``) and/or localization runs
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 
@@ -17,7 +16,6 @@ def register(subparsers) -> None:
         "report",
         help="write the HTML report (figures + paper-vs-ours table)",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("inputs", nargs="+", type=Path, metavar="DIR", help="sweep folders and/or run folders")
     p.add_argument(
@@ -27,7 +25,7 @@ def register(subparsers) -> None:
         default=Path("outputs/report.html"),
         help="the HTML file to write (default: %(default)s)",
     )
-    p.add_argument("--title", default="cimloc: reproduction report")
+    p.add_argument("--title", default="cimloc: reproduction report", help="title of the report page")
     p.set_defaults(func=run)
 
 

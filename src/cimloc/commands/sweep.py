@@ -21,21 +21,24 @@ KEY_METRICS = ("ate_rmse_m", "model_score", "power_uW", "energy_per_frame_J", "d
 
 
 def register(subparsers) -> None:
-    from cimloc.studies.kinds import all_kinds
-
     p = subparsers.add_parser(
         "sweep",
         help="run a parameter sweep (Fig. 10, 11, 4c, banks) on Dask",
         description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    p.set_defaults(func=_no_kind)
+    p.defer(lambda: _add_kinds(p))  # the kinds import NumPy: only once `sweep` is chosen
+
+
+def _add_kinds(p: argparse.ArgumentParser) -> None:
+    from cimloc.studies.kinds import all_kinds
+
     kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=type(p))
     for kind in all_kinds().values():
         kp = kinds.add_parser(kind.name, help=kind.summary, description=kind.summary)
         kind.add_arguments(kp)
         _common(kp, kind)
         kp.set_defaults(func=run)
-    p.set_defaults(func=_no_kind)
 
 
 def _common(p: argparse.ArgumentParser, kind) -> None:

@@ -7,10 +7,37 @@
 - :mod:`cimloc.studies.report`  the self-contained HTML report (figures + paper-vs-ours table)
 """
 
-from cimloc.studies.errors import StudyError, SweepIncomplete
-from cimloc.studies.runner import SweepRun, execute_cell, run_sweep
-from cimloc.studies.spec import Cell, Sweep, make_cell
-from cimloc.studies.store import ResultStore, read_results
+from __future__ import annotations
+
+import importlib
+
+# Names are imported on first use (PEP 562), so that ``cimloc sweep --help`` and the kinds'
+# argument definitions do not start Dask, pandas and pyarrow.
+_EXPORTS = {
+    "StudyError": "errors",
+    "SweepIncomplete": "errors",
+    "SweepRun": "runner",
+    "execute_cell": "runner",
+    "run_sweep": "runner",
+    "Cell": "spec",
+    "Sweep": "spec",
+    "make_cell": "spec",
+    "ResultStore": "store",
+    "read_results": "store",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted([*globals(), *_EXPORTS])
+
 
 __all__ = [
     "StudyError",

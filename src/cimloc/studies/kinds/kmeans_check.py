@@ -14,8 +14,6 @@ import argparse
 from typing import Any
 
 import numpy as np
-from scipy.cluster.vq import kmeans2
-from scipy.optimize import linear_sum_assignment
 
 from cimloc.studies.kinds import SweepKind, parse_list, register_kind
 from cimloc.studies.spec import Cell
@@ -28,6 +26,9 @@ def blob_centres(true_k: int, seed: int = 12345) -> np.ndarray:
 
 def kmeans_cell(cell: Cell) -> list[dict[str, Any]]:
     """Cluster seeded blob data with k-means; distortion (m^2) and centre error (m)."""
+    from scipy.cluster.vq import kmeans2  # here, not at import: `cimloc sweep --help` needs no SciPy
+    from scipy.optimize import linear_sum_assignment
+
     k = int(cell.params["k"])
     true_k = int(cell.settings.get("true_k", 4))
     n_points = int(cell.settings.get("n_points", 20000))
