@@ -140,6 +140,13 @@ class _Parser(argparse.ArgumentParser):
                         if isinstance(sub, _Parser):
                             sub.complete(recursive=True)
 
+    def parse_known_args(self, args=None, namespace=None):
+        if getattr(self, "config_spec", None) is None:
+            return super().parse_known_args(args, namespace)
+        from cimloc.runconfig import parse_known_args  # --config FILE.toml: its values under the flags
+
+        return parse_known_args(self, super().parse_known_args, args, namespace)
+
     def error(self, message: str):  # one line, exit 2 (argparse's own convention)
         self.exit(2, f"{self.prog}: error: {message}\n")
 

@@ -38,6 +38,7 @@ def register(subparsers) -> None:
         RESAMPLERS,
         WEIGHTINGS,
     )
+    from cimloc.runconfig import ConfigSpec, add_config_option
 
     p = subparsers.add_parser(
         "localize", help="localize a depth sequence in a map with the particle filter", description=__doc__
@@ -116,7 +117,7 @@ def register(subparsers) -> None:
         action="store_true",
         help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
     )
-    p.set_defaults(func=run)
+    add_config_option(p, run, ConfigSpec("localize", output=lambda a: a.output / "config.toml"))
 
 
 def _check_args(args) -> None:

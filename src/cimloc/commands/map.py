@@ -23,6 +23,7 @@ def register(subparsers) -> None:
         PAPER_ALPHA_M,
         PAPER_SIGMA_M,
     )
+    from cimloc.runconfig import ConfigSpec, add_config_option
 
     p = subparsers.add_parser(
         "map",
@@ -57,7 +58,7 @@ def register(subparsers) -> None:
     p.add_argument("--max-iter", type=int, default=50, help="EM iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
     add_bag_options(p)
-    p.set_defaults(func=run)
+    add_config_option(p, run, ConfigSpec("map", output=lambda a: a.output.with_suffix(".config.toml")))
 
 
 def run(args) -> int:

@@ -31,6 +31,7 @@ def register(subparsers) -> None:
 
 
 def _add_kinds(p: argparse.ArgumentParser) -> None:
+    from cimloc.runconfig import ConfigSpec, add_config_option
     from cimloc.studies.kinds import all_kinds
 
     kinds = p.add_subparsers(dest="kind", metavar="KIND", parser_class=type(p))
@@ -38,7 +39,13 @@ def _add_kinds(p: argparse.ArgumentParser) -> None:
         kp = kinds.add_parser(kind.name, help=kind.summary, description=kind.summary)
         kind.add_arguments(kp)
         _common(kp, kind)
-        kp.set_defaults(func=run)
+        spec = ConfigSpec("sweep", kind=kind.name, output=lambda a: _out(a) / "config.toml", resolve={"out": _out})
+        add_config_option(kp, run, spec)
+
+
+def _out(args) -> Path:
+    """The results folder: ``-o`` or ``outputs/sweeps/KIND``."""
+    return args.out or outputs_dir() / "sweeps" / args.kind
 
 
 def _common(p: argparse.ArgumentParser, kind) -> None:
@@ -92,7 +99,7 @@ def run(args) -> int:
         settings=settings,
         base_seed=args.seed,
     )
-    out = args.out or outputs_dir() / "sweeps" / kind.name
+    out = _out(args)
     result = run_sweep(sweep, out, scheduler=args.scheduler, n_workers=args.workers)
     df, _ = read_results(out)
     table = summarize(df, list(grid), extra_keys=("model",))
