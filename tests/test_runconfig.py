@@ -177,6 +177,11 @@ def test_localize_config_reproduces_the_run(tmp_path):
     assert _metrics(a) == _metrics(b) and "ate_rmse_m" in _metrics(a)
     again = tomllib.loads((b / "config.toml").read_text())
     assert {**again, "output": None} == {**written, "output": None}
+    # the file counts as cimloc's own: the same run into its own folder is no clash with a user's file
+    listed = json.loads((a / ".cimloc-output.json").read_text())["files"]
+    assert "config.toml" in listed and "metrics.json" in listed
+    assert main(["localize", "--config", str(a / "config.toml")]) == 0
+    assert (a / "trajectory.tum").read_text() == (b / "trajectory.tum").read_text()
 
 
 def test_map_config_reproduces_the_map(tmp_path):
@@ -220,6 +225,7 @@ def test_sweep_config_reproduces_the_sweep(tmp_path):
     a = d1[[c for c in cols if c in d1.columns]].sort_values(key).reset_index(drop=True)
     b = d2[[c for c in cols if c in d2.columns]].sort_values(key).reset_index(drop=True)
     assert a.equals(b)
+    assert main(["sweep", "kmeans-check", "--config", str(s1 / "config.toml")]) == 0  # resumes its own folder
 
 
 def test_no_config_written_when_the_run_fails(tmp_path, capsys):

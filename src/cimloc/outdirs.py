@@ -280,6 +280,23 @@ def _merge(tmp: Path, path: Path, new: set[str], ours: set[str], others: set[str
     _write_marker(path, new)
 
 
+def add_file(folder: str | os.PathLike, name: str, text: str) -> Path:
+    """Write the file ``name`` into the cimloc output ``folder`` (atomically) and list it in the marker.
+
+    For a file written after the folder itself (the resolved ``config.toml`` of a run), so
+    that the next run into the folder counts it as cimloc's own.
+    """
+    from cimloc.fileio import write_text
+
+    folder = _abs(folder)
+    with _locked(folder):
+        listed = _listed(folder)
+        out = write_text(folder / name, text)
+        if listed is not None:
+            _write_marker(folder, listed | {name})
+    return out
+
+
 @contextlib.contextmanager
 def owned_dir(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
     """Write into the folder ``path`` in place (for outputs built step by step, like the demo's).

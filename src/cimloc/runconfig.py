@@ -294,14 +294,17 @@ def resolved_settings(parser: argparse.ArgumentParser, args: argparse.Namespace,
 def write_config(path: str | os.PathLike, settings: dict[str, Any], spec: ConfigSpec) -> Path:
     """Write ``settings`` (from :func:`resolved_settings`) with the command, kind and versions as TOML, atomically."""
     from cimloc.fileio import write_text
+    from cimloc.outdirs import MARKER, add_file
 
     path = Path(path)
     head = {"command": spec.command, **({"kind": spec.kind} if spec.kind else {})}
     text = (
         f"# cimloc {_title(spec)}: the resolved settings of the run whose results are beside this file.\n"
-        f"# Re-run it with: cimloc {_title(spec)} --config {path.name} (flags given there override the file).\n"
+        f"# Re-run it with: cimloc {_title(spec)} --config {path} (flags given there override the file).\n"
         + dumps({**head, **settings, "versions": dependency_versions()})
     )
+    if (path.parent / MARKER).is_file():  # a cimloc output folder: the file is listed as cimloc's own
+        return add_file(path.parent, path.name, text)
     return write_text(path, text)
 
 
