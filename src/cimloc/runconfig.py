@@ -104,10 +104,12 @@ class _Recorded:
         self.__doc__ = getattr(run, "__doc__", None)
 
     def __call__(self, args: argparse.Namespace) -> int:
+        # resolved before the run, so that after it only one small atomic write is left to do
+        path = Path(self.spec.output(args))
+        text = config_text(path, resolved_settings(self.parser, args, self.spec), self.spec)
         rc = self.run(args)
         if not rc:
-            path = write_config(self.spec.output(args), resolved_settings(self.parser, args, self.spec), self.spec)
-            log.info("wrote %s", path)
+            log.info("wrote %s", _write(path, text))
         return rc
 
 
@@ -291,18 +293,25 @@ def resolved_settings(parser: argparse.ArgumentParser, args: argparse.Namespace,
     return out
 
 
-def write_config(path: str | os.PathLike, settings: dict[str, Any], spec: ConfigSpec) -> Path:
-    """Write ``settings`` (from :func:`resolved_settings`) with the command, kind and versions as TOML, atomically."""
-    from cimloc.fileio import write_text
-    from cimloc.outdirs import MARKER, add_file
-
-    path = Path(path)
+def config_text(path: str | os.PathLike, settings: dict[str, Any], spec: ConfigSpec) -> str:
+    """The TOML text of ``settings`` (from :func:`resolved_settings`) with the command, kind and versions."""
     head = {"command": spec.command, **({"kind": spec.kind} if spec.kind else {})}
-    text = (
+    return (
         f"# cimloc {_title(spec)}: the resolved settings of the run whose results are beside this file.\n"
         f"# Re-run it with: cimloc {_title(spec)} --config {path} (flags given there override the file).\n"
         + dumps({**head, **settings, "versions": dependency_versions()})
     )
+
+
+def write_config(path: str | os.PathLike, settings: dict[str, Any], spec: ConfigSpec) -> Path:
+    """Write :func:`config_text` to ``path`` atomically."""
+    return _write(Path(path), config_text(path, settings, spec))
+
+
+def _write(path: Path, text: str) -> Path:
+    from cimloc.fileio import write_text
+    from cimloc.outdirs import MARKER, add_file
+
     if (path.parent / MARKER).is_file():  # a cimloc output folder: the file is listed as cimloc's own
         return add_file(path.parent, path.name, text)
     return write_text(path, text)
