@@ -1,9 +1,11 @@
 """``cimloc localize``: run the particle filter on a depth sequence against a map, write results.
 
-Writes into ``-o DIR``: ``trajectory.tum``, ``groundtruth.tum``, ``metrics.json`` (ATE
-without alignment, position and rotation errors, convergence frame, ms per frame, and for
-``cim`` the emulated chip's frame time, power and energy), ``bounds.csv``, ``error.png``
-and ``trajectory.png`` (Fig. 8-9).  ``--dataset synthetic`` uses the procedural scene
+Writes into ``-o DIR``: ``trajectory.tum``, ``groundtruth.tum`` (TUM, full precision, for
+``evo_ape`` / ``evo_rpe``), ``metrics.json`` (ATE without alignment, RPE per frame and per
+metre, position and rotation errors, 5 cm / 5 deg recall, time to converge, ms per frame,
+and for ``cim`` the emulated chip's frame time, power and energy), ``bounds.csv``,
+``covariance.csv`` (6x6 pose covariance per frame), ``error.png`` and ``trajectory.png``
+(Fig. 8-9); docs/localization-outputs.md lists every field.  ``--dataset synthetic`` uses the procedural scene
 (no files needed; the map is fitted on the fly unless ``--map`` is given).
 ``--rerun FILE.rrd`` records the run for the rerun viewer (``rerun FILE.rrd``: the map, each
 frame's depth points, the weighted particles, the estimate with its covariance and the ground

@@ -105,7 +105,7 @@ def read_tum_trajectory(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray
 
 
 def write_tum_trajectory(path: str | os.PathLike, timestamps, T_wc) -> Path:
-    """Write a TUM trajectory file (readable by ``evo_traj tum``), atomically."""
+    """Write a TUM trajectory file (readable by ``evo_traj tum``), atomically, every value to full precision."""
     ts = np.asarray(timestamps, dtype=np.float64).reshape(-1)
     T = pose_validate(T_wc, where="T_wc").reshape(-1, 4, 4)
     if ts.shape[0] != T.shape[0]:
@@ -114,15 +114,15 @@ def write_tum_trajectory(path: str | os.PathLike, timestamps, T_wc) -> Path:
         )
     q, t = pose_to_quat_trans(T)
     tab = np.concatenate([ts[:, None], t, q[:, 1:4], q[:, :1]], axis=1)
-    return _write_rows(Path(path), tab, header="# timestamp tx ty tz qx qy qz qw")
+    return _write_rows(Path(path), tab, header="# timestamp tx ty tz qx qy qz qw", fmt="%.17g")
 
 
-def _write_rows(path: Path, tab: np.ndarray, header: str | None) -> Path:
+def _write_rows(path: Path, tab: np.ndarray, header: str | None, fmt: str = "%.9f") -> Path:
     with atomic_path(path) as tmp:
         with open(tmp, "w") as fh:
             if header:
                 fh.write(header + "\n")
-            np.savetxt(fh, tab, fmt="%.9f")
+            np.savetxt(fh, tab, fmt=fmt)
     return path
 
 

@@ -5,8 +5,8 @@ share: a sequence (anything with ``camera``, ``len()``, ``seq[i] -> Frame(timest
 depth_m, T_wc)``), a likelihood backend, a mode (``"local"`` around the first
 ground-truth pose, or ``"global"`` over the map's free space with a simulated IMU gravity
 prior), and a seed.  :func:`write_run` writes ``trajectory.tum``, ``groundtruth.tum``,
-``metrics.json``, ``bounds.csv``, ``error.png`` and ``trajectory.png`` into a folder,
-atomically.
+``metrics.json``, ``bounds.csv``, ``covariance.csv``, ``error.png`` and ``trajectory.png``
+into a folder, atomically.
 """
 
 from __future__ import annotations
@@ -105,7 +105,7 @@ class LocalizationRun:
         """The content of ``metrics.json``."""
         m: dict[str, Any] = {"backend": self.backend, "mode": self.settings["mode"], "seed": self.seed}
         if self.T_gt is not None:
-            m.update(trajectory_metrics(self.T_est, self.T_gt))
+            m.update(trajectory_metrics(self.T_est, self.T_gt, timestamps=self.timestamps))
         m["ms_per_frame"] = float(1e3 * np.mean(self.seconds))
         m["ms_per_frame_median"] = float(1e3 * np.median(self.seconds))
         m["skipped_frames"] = int(np.sum(self.n_pixels == 0))
@@ -335,6 +335,31 @@ def bounds_csv(run: LocalizationRun) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: Axes of the 6x6 covariance: world position (m) and the rotation vector of ``q_mean^-1 q`` (rad).
+COVARIANCE_AXES = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def covariance_csv(run: LocalizationRun) -> str:
+    """``covariance.csv``: frame, timestamp and the upper triangle of each frame's 6x6 pose covariance.
+
+    Column ``cov_<a>_<b>_<unit>`` is the covariance of axes ``a`` and ``b`` of
+    :data:`COVARIANCE_AXES` (``x, y, z``: the weighted spread of the particles' world
+    positions; ``rx, ry, rz``: of their rotation vectors relative to the mean, in the mean
+    camera's frame), in m^2, m rad or rad^2; 21 columns in row-major upper-triangle order.
+    """
+    iu = np.triu_indices(6)
+    cols = ["frame", "timestamp"]
+    for i, j in zip(*iu):
+        a, b = COVARIANCE_AXES[i], COVARIANCE_AXES[j]
+        unit = "m2" if j < 3 else ("m_rad" if i < 3 else "rad2")
+        cols.append(f"cov_{a}_{b}_{unit}")
+    lines = [",".join(cols)]
+    for f in range(len(run.timestamps)):
+        vals = run.covariance[f][iu]
+        lines.append(",".join([str(f), repr(float(run.timestamps[f]))] + [repr(float(v)) for v in vals]))
+    return "\n".join(lines) + "\n"
+
+
 def write_run(
     run: LocalizationRun,
     out_dir: str | os.PathLike,
@@ -364,6 +389,7 @@ def write_run(
             write_tum_trajectory(tmp / "groundtruth.tum", run.timestamps, run.T_gt)
         write_json(tmp / "metrics.json", metrics)
         write_text(tmp / "bounds.csv", bounds_csv(run))
+        write_text(tmp / "covariance.csv", covariance_csv(run))
         label = title or f"{run.backend}, {run.settings['mode']} localization"
         plot_errors(
             tmp / "error.png",
@@ -388,5 +414,7 @@ __all__ = [
     "localize_sequence",
     "write_run",
     "bounds_csv",
+    "covariance_csv",
+    "COVARIANCE_AXES",
     "chip_summary",
 ]
