@@ -34,12 +34,32 @@ def _installed(reqs: list[str], env: dict) -> set[str]:
 
 
 @pytest.mark.parametrize("platform", sorted(PLATFORMS))
-def test_one_open3d_per_platform_cpu_wheel_on_x86_64_linux(platform):
-    for reqs in (PYPROJECT["project"]["dependencies"], PYPROJECT["project"]["optional-dependencies"]["dev"]):
+def test_open3d_is_optional_and_the_cpu_wheel_only_on_x86_64_linux(platform):
+    extras = PYPROJECT["project"]["optional-dependencies"]
+    assert not _installed(PYPROJECT["project"]["dependencies"], PLATFORMS[platform]) & {"open3d", "open3d-cpu"}
+    for reqs in (extras["open3d"], extras["dev"]):
         got = _installed(reqs, PLATFORMS[platform]) & {"open3d", "open3d-cpu"}
-        want = {"open3d-cpu"} if platform == "linux-x86_64" else {"open3d"}
-        if got:  # the package's or the dev extra's own entry
-            assert got == want, (platform, got)
+        assert got == ({"open3d-cpu"} if platform == "linux-x86_64" else {"open3d"}), (platform, got)
+
+
+def test_rendering_without_open3d(tmp_path):
+    """With Open3D not importable, the procedural room is rendered by the compiled caster, from the CLI too."""
+    out = tmp_path / "seq"
+    code = (
+        "import sys\n"
+        "sys.modules['open3d'] = None\n"
+        "from cimloc.cli import main\n"
+        "from cimloc.datasets import procedural_scene\n"
+        "from cimloc.datasets.rendering import MeshRaycaster\n"
+        "s = procedural_scene(0, n_frames=4)\n"
+        "print(MeshRaycaster(s.mesh, s.camera).backend)\n"
+        f"rc = main(['render', '--scene', 'synthetic', '--frames', '3', '--scale', '0.1', '-o', {str(out)!r}])\n"
+        "print(rc)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[0] == "numba" and r.stdout.split()[-1] == "0"
+    assert len(list((tmp_path / "seq" / "depth").glob("*.png"))) == 3
 
 
 def test_pdk_is_an_extra_that_make_test_installs():

@@ -1,8 +1,9 @@
 """Depth rendering along a trajectory: meshes by ray casting, point clouds by surfel splatting.
 
-Meshes are ray cast with Open3D's ``RaycastingScene`` (Embree BVH): it is the field's
-standard tool for synthetic depth, exact per pixel, and casts a 640x480 frame of a room in
-milliseconds, so there is no reason to write a triangle rasterizer here.
+Meshes are ray cast with Open3D's ``RaycastingScene`` (Embree BVH), the field's standard
+tool for synthetic depth, when Open3D is installed; without it (it is an optional
+dependency) with the compiled exact caster of :mod:`cimloc.datasets.raycast`, which gives
+the same depths to float precision.
 
 Point clouds with normals (the RGB-D Scenes v2 reconstructions) are rendered by surfel
 splatting: each point is a disk of radius ``r_i`` in its tangent plane; every pixel whose
@@ -38,17 +39,37 @@ def _poses(T_wc) -> np.ndarray:
 # --------------------------------------------------------------------------- meshes
 
 
-class MeshRaycaster:
-    """Ray caster of one triangle mesh (Open3D ``RaycastingScene``, built once, reused per frame)."""
+def open3d_available() -> bool:
+    """Whether Open3D can be imported (it is an optional dependency: ``pip install 'cimloc[open3d]'``)."""
+    import importlib.util
 
-    def __init__(self, mesh: TriangleMesh, camera: PinholeCamera):
+    return importlib.util.find_spec("open3d") is not None
+
+
+class MeshRaycaster:
+    """Ray caster of one triangle mesh, built once and reused per frame.
+
+    ``backend="open3d"`` casts with Open3D's ``RaycastingScene`` (Embree), ``"numba"`` with
+    :func:`cimloc.datasets.raycast.cast_depth` (the same depths to float precision, no Open3D
+    needed); ``"auto"`` (the default) takes Open3D when it is installed.
+    """
+
+    def __init__(self, mesh: TriangleMesh, camera: PinholeCamera, backend: str = "auto"):
+        if backend not in ("auto", "open3d", "numba"):
+            raise DatasetError(f"unknown ray caster {backend!r}; expected auto, open3d or numba", field="backend")
+        if backend == "auto":
+            backend = "open3d" if open3d_available() else "numba"
+        self.backend = backend
+        self.camera = camera
+        if backend == "numba":
+            self._mesh = mesh
+            return
         import open3d as o3d
 
         # Open3D loads an older TBB than numba accepts; numba then falls back to its other
         # threading layers, which is fine, but warns on every first parallel launch.
         warnings.filterwarnings("ignore", message=".*TBB threading layer.*")
 
-        self.camera = camera
         self._scene = o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
             o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.triangles.astype(np.uint32))
@@ -59,6 +80,10 @@ class MeshRaycaster:
     def render(self, T_wc) -> np.ndarray:
         """Depth ``(F, H, W)`` float32 of the mesh seen from poses ``(F, 4, 4)`` (or ``(4, 4)``)."""
         T = _poses(T_wc)
+        if self.backend == "numba":
+            from cimloc.datasets.raycast import cast_depth
+
+            return cast_depth(self._mesh.vertices, self._mesh.triangles, self.camera, T)
         H, W = self.camera.shape
         out = np.empty((T.shape[0], H, W), dtype=np.float32)
         rays = np.empty((H * W, 6), dtype=np.float32)
@@ -72,15 +97,15 @@ class MeshRaycaster:
         return out
 
 
-def render_mesh_depth(mesh: TriangleMesh, camera: PinholeCamera, T_wc) -> np.ndarray:
-    """Ray-cast depth of a triangle mesh along poses ``T_wc`` ``(F, 4, 4)``.
+def render_mesh_depth(mesh: TriangleMesh, camera: PinholeCamera, T_wc, backend: str = "auto") -> np.ndarray:
+    """Ray-cast depth of a triangle mesh along poses ``T_wc`` ``(F, 4, 4)`` (``backend`` as in :class:`MeshRaycaster`).
 
     Returns
     -------
     numpy.ndarray, float32, shape (F, H, W)
         Camera-z depth in metres, 0 where a ray hits nothing.
     """
-    return MeshRaycaster(mesh, camera).render(T_wc)
+    return MeshRaycaster(mesh, camera, backend).render(T_wc)
 
 
 # --------------------------------------------------------------------------- surfels
