@@ -108,23 +108,29 @@ def test_an_exception_in_the_body_restores_the_count_and_records_nothing():
 
 
 @needs_two
-def test_the_kernels_give_the_same_numbers_on_any_thread_count():
+def test_fits_and_kernels_give_the_same_numbers_on_any_thread_count():
+    """Seeds in, same numbers out, whatever thread count the measured choice takes."""
     from cimloc.geometry import transform_points
     from cimloc.maps import GMM, HMGM
 
     rng = np.random.default_rng(0)
-    X = rng.normal(size=(3000, 3))
-    hm = HMGM(16, 0.1, 0.3, max_iter=3, random_state=0).fit(X)
-    gm = GMM(16, max_iter=3, random_state=0).fit(X)
+    X = rng.normal(size=(40_000, 3)) * [2.0, 1.0, 0.5]
     T = np.tile(np.eye(4), (50, 1, 1))
     T[:, :3, 3] = rng.normal(size=(50, 3))
     P = rng.normal(size=(400, 3))
     out = {}
     for n in (1, numba.get_num_threads()):
-        numba.set_num_threads(n)
-        try:
-            out[n] = (hm.score_samples(X), gm.score_samples(X), transform_points(T, P))
-        finally:
-            numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        with threads.forced_threads(n):
+            hm = HMGM(32, 0.1, 0.3, max_iter=4, random_state=0).fit(X)
+            gm = GMM(32, max_iter=4, random_state=0).fit(X)
+            out[n] = (
+                hm.means_,
+                hm.weights_,
+                gm.means_,
+                gm.covariances_,
+                hm.score_samples(X),
+                gm.score_samples(X),
+                transform_points(T, P),
+            )
     for a, b in zip(*out.values()):
         np.testing.assert_array_equal(a, b)

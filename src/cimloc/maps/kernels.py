@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import sys
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -79,9 +78,27 @@ def _block_range(b, n):
     return b * BLOCK, min(n, (b + 1) * BLOCK)
 
 
+#: Most point chunks of an EM pass. The chunking does not depend on the thread count, so
+#: neither do the sums: a seed gives the same map on any machine and any thread choice.
+MAX_CHUNKS = 64
+
+
 def n_chunks_for(n: int) -> int:
-    """Number of point chunks: a few per thread, none smaller than 256 points."""
-    return int(max(1, min(4 * numba.get_num_threads(), n // 256)))
+    """Number of point chunks: at most :data:`MAX_CHUNKS`, none smaller than 256 points."""
+    return int(max(1, min(MAX_CHUNKS, n // 256)))
+
+
+@njit(cache=True)
+def _sum_chunks(acc):
+    """``acc.sum(axis=0)`` summed chunk after chunk, on one thread.
+
+    Inside a parallel kernel numba would split ``acc.sum(axis=0)`` over the threads, and the
+    statistics would then depend in their last bits on the thread count.
+    """
+    out = np.zeros(acc.shape[1:])
+    for c in range(acc.shape[0]):
+        out += acc[c]
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -557,7 +574,7 @@ def hmgm_em_pass(
                                 alp[j, 2],
                             )
                         a[j, 11] += prev_wr[i, q] * lh
-    return loglik, acc.sum(axis=0)
+    return loglik, _sum_chunks(acc)
 
 
 @njit(cache=True, parallel=True)
@@ -607,7 +624,7 @@ def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, it
                 a[j, 7] += wr * d0 * d1
                 a[j, 8] += wr * d0 * d2
                 a[j, 9] += wr * d1 * d2
-    return loglik, acc.sum(axis=0)
+    return loglik, _sum_chunks(acc)
 
 
 @njit(cache=True, parallel=True)
@@ -670,4 +687,4 @@ def hmgm_q_pairs(X, pair_j, pair_wr, sig, alp, trial_means, active, n_chunks):
                         alp[j, 1],
                         alp[j, 2],
                     )
-    return acc.sum(axis=0)
+    return _sum_chunks(acc)
