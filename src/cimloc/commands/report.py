@@ -1,7 +1,8 @@
 """``cimloc report DIR... -o report.html``: one self-contained HTML report.
 
-Every reproduced figure (Fig. 3b-e, 4b-c, 8, 9, 10, 11, 12, and the banked-array study),
-embedded as PNG, and the table of the paper's numbers beside ours, each gap explained.
+Every reproduced figure (Fig. 3b-e, 4a-c, 7, 8, 9, 10, 11, 12, and the banked-array study),
+embedded as PNG (with --figure-format svg|pdf also written as vector files), and the
+table of the paper's numbers beside ours, each gap explained.
 DIR are sweep results folders (``cimloc sweep``) and/or localization runs
 (``cimloc localize -o DIR``), searched a few levels deep.
 """
@@ -26,6 +27,13 @@ def register(subparsers) -> None:
         help="the HTML file to write (default: %(default)s)",
     )
     p.add_argument("--title", default="cimloc: reproduction report", help="title of the report page")
+    p.add_argument(
+        "--figure-format",
+        choices=["png", "svg", "pdf"],
+        default="png",
+        help="png: figures embedded in the page only; svg / pdf: also each drawn figure as a vector file in "
+        "<out stem>_figures/ beside the page (default: %(default)s)",
+    )
     p.set_defaults(func=run)
 
 
@@ -34,7 +42,8 @@ def run(args) -> int:
     from cimloc.studies.report import build_report
 
     check_output_file(args.out)  # before reading the inputs and drawing the figures
-    rep = build_report(args.inputs, args.out, title=args.title)
+    fmt = None if args.figure_format == "png" else args.figure_format
+    rep = build_report(args.inputs, args.out, title=args.title, figure_format=fmt)
     missing = ", ".join(rep.missing) or "none"
     print(f"report: {rep.n_figures} figures, {len(rep.claims)} claims -> {rep.path} (sections missing data: {missing})")
     return 0

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -278,4 +279,84 @@ class RerunLog:
             self.abort()
 
 
-__all__ = ["RerunLog", "RerunError", "covariance_ellipsoids", "map_ellipsoids", "map_samples"]
+@dataclass
+class Recording:
+    """What :func:`read_recording` gets back from a recording: the map and, per logged frame, the run.
+
+    ``frames`` (F,) are the frame indices; ``particles`` and ``weights`` hold one array per
+    frame (``(K_t, 3)``, ``(K_t,)``), ``depth`` one ``(N_t, 3)`` array (empty on a frame
+    without depth); ``estimate`` and ``ground_truth`` are ``(F, 3)`` positions (``None``
+    without ground truth).
+    """
+
+    map_means: np.ndarray
+    map_half_sizes: np.ndarray
+    map_weights: np.ndarray
+    map_samples: np.ndarray
+    frames: np.ndarray
+    particles: list[np.ndarray]
+    weights: list[np.ndarray]
+    depth: list[np.ndarray]
+    estimate: np.ndarray
+    ground_truth: np.ndarray | None
+
+
+def read_recording(path: str | os.PathLike) -> Recording:
+    """Read a recording written by :class:`RerunLog` back with rerun's own reader."""
+    try:
+        from rerun.chunk import RrdReader
+    except ImportError:
+        raise RerunError("reading a recording needs rerun-sdk; install cimloc[viz]", path=path) from None
+    path = Path(path)
+    try:
+        chunks = RrdReader(path).stream().to_chunks()
+    except Exception as exc:  # rerun's reader raises its own errors on a damaged or foreign file
+        raise RerunError(f"cannot read the recording ({type(exc).__name__}: {exc})", path=path) from None
+    cols: dict[str, dict[str, list]] = {}
+    for c in chunks:
+        b = c.to_record_batch()
+        frames = b.column("frame").to_pylist() if "frame" in b.schema.names else [-1] * b.num_rows
+        ent = cols.setdefault(c.entity_path, {})
+        for name in b.schema.names:
+            ent.setdefault(name, []).extend(zip(frames, b.column(name).to_pylist()))
+
+    def rows(entity: str, column: str) -> list:
+        got = cols.get(entity, {}).get(column)
+        if got is None:
+            raise RerunError(f"no {column} of {entity} in the recording; not one of cimloc localize --rerun", path=path)
+        return [v for _, v in sorted(got, key=lambda r: r[0])]
+
+    def arr(v) -> np.ndarray:
+        return np.asarray(v if v is not None else [], dtype=np.float64).reshape(-1, 3)
+
+    frames = np.array(sorted(f for f, _ in cols.get("/world/particles", {}).get("frame", [])), dtype=np.int64)
+    gt = cols.get("/world/ground_truth/pose")
+    return Recording(
+        map_means=arr(rows("/world/map/means", "Points3D:positions")[0]),
+        map_half_sizes=arr(rows("/world/map/components", "Ellipsoids3D:half_sizes")[0]),
+        map_weights=np.asarray(rows("/world/map/components", "weight")[0], dtype=np.float64),
+        map_samples=arr(cols.get("/world/map/samples", {}).get("Points3D:positions", [(0, None)])[0][1]),
+        frames=frames,
+        particles=[arr(v) for v in rows("/world/particles", "Points3D:positions")],
+        weights=[np.asarray(v, dtype=np.float64) for v in rows("/world/particles", "weight")],
+        depth=_per_frame(cols.get("/world/depth", {}), frames, arr),
+        estimate=arr(rows("/world/estimate/pose", "Transform3D:translation")),
+        ground_truth=None if gt is None else arr(rows("/world/ground_truth/pose", "Transform3D:translation")),
+    )
+
+
+def _per_frame(ent: dict, frames: np.ndarray, arr) -> list[np.ndarray]:
+    """One array per frame of ``frames`` from an entity's points (empty where it was cleared or not logged)."""
+    by_frame = {f: arr(v) for f, v in ent.get("Points3D:positions", [])}
+    return [by_frame.get(int(f), np.zeros((0, 3))) for f in frames]
+
+
+__all__ = [
+    "RerunLog",
+    "RerunError",
+    "Recording",
+    "read_recording",
+    "covariance_ellipsoids",
+    "map_ellipsoids",
+    "map_samples",
+]

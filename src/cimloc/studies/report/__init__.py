@@ -2,7 +2,7 @@
 table of the paper's numbers beside ours.
 
 :func:`build_report` finds the inputs (sweep folders, localization runs), draws each
-section (Fig. 3b-e, 4b-c, 8, 9, 10, 11, 12 and the banked-array study), computes the
+section (Fig. 3b-e, 4a-c, 7, 8, 9, 10, 11, 12 and the banked-array study), computes the
 chip's numbers from the shipped device card and the energy model, and writes the page
 atomically.  A section whose data is missing says so on the page.
 """
@@ -17,9 +17,9 @@ import cimloc
 from cimloc.fileio import write_text
 from cimloc.studies.report import claims as _claims
 from cimloc.studies.report import html as _html
-from cimloc.studies.report import pipeline, sweep_figures
+from cimloc.studies.report import pipeline, run_figures, sweep_figures
 from cimloc.studies.report.inputs import Inputs, discover
-from cimloc.studies.report.model import Claim, Figure, Section
+from cimloc.studies.report.model import Claim, Figure, Section, vector_figures, write_vector_figures
 from cimloc.studies.store import git_revision
 
 
@@ -42,10 +42,13 @@ class Report:
 
 def build_sections(inputs: Inputs) -> list[Section]:
     """Every section of the report, in the paper's order."""
+    fig4a, *run_figs = run_figures.run_figure_sections(inputs)
     sections = [
         pipeline.device_section(),
+        fig4a,
         pipeline.maps_section(inputs),
         sweep_figures.components_section(inputs),
+        *run_figs,
         *pipeline.localization_sections(inputs),
         sweep_figures.precision_section(inputs),
         sweep_figures.variability_section(inputs),
@@ -57,11 +60,20 @@ def build_sections(inputs: Inputs) -> list[Section]:
 
 
 def build_report(
-    paths: list[str | os.PathLike], out: str | os.PathLike, title: str = "cimloc: reproduction report"
+    paths: list[str | os.PathLike],
+    out: str | os.PathLike,
+    title: str = "cimloc: reproduction report",
+    figure_format: str | None = None,
 ) -> Report:
-    """Build the HTML report from the folders ``paths`` into the file ``out``."""
+    """Build the HTML report from the folders ``paths`` into the file ``out``.
+
+    ``figure_format`` ``"svg"`` or ``"pdf"`` also writes every figure drawn for the report
+    as a vector file into the folder ``<out stem>_figures`` beside it (figures that come
+    as PNG files, such as the runs' own plots, stay PNG only).
+    """
     inputs = discover(paths)
-    sections = build_sections(inputs)
+    with vector_figures(figure_format) as vectors:
+        sections = build_sections(inputs)
     chip = pipeline.chip_numbers(inputs)
     claims = _claims.build_claims(inputs, chip)
     page = _html.render_page(
@@ -71,6 +83,8 @@ def build_report(
         sweep_figures.inputs_table(inputs),
         {"cimloc": cimloc.__version__, "git": git_revision()[:12]},
     )
+    if figure_format is not None:
+        write_vector_figures(Path(out).with_name(Path(out).stem + "_figures"), sections, vectors, figure_format)
     write_text(out, page)
     return Report(Path(out), sections, claims)
 

@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import pandas as pd
+
+from cimloc.errors import InputError
 
 
 @dataclass
@@ -45,11 +50,56 @@ class Claim:
     explanation: str
 
 
+#: Vector formats a report's figures can be written in besides the embedded PNG.
+VECTOR_FORMATS = ("svg", "pdf")
+_vector: dict = {"format": None, "store": None}
+
+
 def figure_png(fig, dpi: int = 110) -> bytes:
-    """Render a matplotlib figure to PNG bytes and close it."""
+    """Render a matplotlib figure to PNG bytes and close it.
+
+    Inside :func:`vector_figures` the figure is also rendered in the vector format, kept
+    under its PNG bytes.
+    """
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    png = buf.getvalue()
+    if _vector["format"] is not None:
+        vec = io.BytesIO()
+        fig.savefig(vec, format=_vector["format"], bbox_inches="tight")
+        _vector["store"][png] = vec.getvalue()
     plt.close(fig)
-    return buf.getvalue()
+    return png
+
+
+@contextlib.contextmanager
+def vector_figures(fmt: str | None) -> Iterator[dict]:
+    """While open, :func:`figure_png` also renders each figure as ``fmt`` (``svg``/``pdf``; ``None``: off).
+
+    Yields the store ``{png bytes: vector bytes}``.
+    """
+    if fmt is not None and fmt not in VECTOR_FORMATS:
+        raise InputError(f"{fmt!r}; expected one of {list(VECTOR_FORMATS)}", field="--figure-format")
+    store: dict = {}
+    _vector.update(format=fmt, store=store)
+    try:
+        yield store
+    finally:
+        _vector.update(format=None, store=None)
+
+
+def write_vector_figures(folder: Path, sections: list[Section], store: dict, fmt: str) -> list[Path]:
+    """Write the vector form of every figure in ``store`` as ``folder/<section>-<n>.<fmt>`` (atomically)."""
+    from cimloc.fileio import atomic_dir
+
+    written = []
+    with atomic_dir(folder) as tmp:
+        for sec in sections:
+            for n, f in enumerate(sec.figures, start=1):
+                if f.png in store:
+                    name = f"{sec.key}-{n}.{fmt}"
+                    (tmp / name).write_bytes(store[f.png])
+                    written.append(folder / name)
+    return written
