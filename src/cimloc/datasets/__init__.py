@@ -8,7 +8,7 @@ Modules: :mod:`~cimloc.datasets.pointcloud` (PointCloud, TriangleMesh, voxel gri
 :mod:`~cimloc.datasets.sequence` (Frame, Sequence), :mod:`~cimloc.datasets.layouts`
 (RGB-D Scenes v2, TUM, Open3D folders), :mod:`~cimloc.datasets.fusion`,
 :mod:`~cimloc.datasets.rosbag` (ROS bags), :mod:`~cimloc.datasets.procedural`, :mod:`~cimloc.datasets.rendering`,
-:mod:`~cimloc.datasets.noise`.
+:mod:`~cimloc.datasets.raycast` (the compiled mesh ray caster), :mod:`~cimloc.datasets.noise`.
 """
 
 from cimloc.datasets.clouds import read_point_cloud
