@@ -300,3 +300,51 @@ def test_cli_map_and_localize_on_a_bag(tmp_path, scene, depths, capsys):
     rc = main(["map", "--dataset", str(tmp_path), "-o", str(tmp_path / "m3.npz"), "--depth-topic", "/d"])
     err = capsys.readouterr().err
     assert rc == 2 and "field '--depth-topic': only for ROS bags" in err
+
+
+def test_decode_depth_big_endian_with_row_padding(tmp_path):
+    from types import SimpleNamespace
+
+    from cimloc.datasets.rosbag import decode_depth
+
+    mm = np.array([[1000, 0, 2500], [65535, 42, 7]], dtype=">u2")
+    rows = np.zeros((2, 8), dtype=np.uint8)  # 6 bytes of pixels + 2 bytes of padding per row
+    rows[:, :6] = mm.view(np.uint8).reshape(2, 6)
+    msg = SimpleNamespace(encoding="16UC1", is_bigendian=1, height=2, width=3, step=8, data=rows.reshape(-1))
+    np.testing.assert_array_equal(decode_depth(msg, tmp_path, "/d"), mm.astype(np.float32) / np.float32(1000))
+    msg.data = rows.reshape(-1)[:10]  # shorter than height x step
+    with pytest.raises(DatasetError, match="field 'data'"):
+        decode_depth(msg, tmp_path, "/d")
+
+
+def test_tf_tree_lookup_both_ways_and_unconnected():
+    from cimloc.datasets.tf_tree import TfTree
+    from cimloc.geometry import euler_to_rotmat
+
+    def pose(yaw, t):
+        T = np.eye(4)
+        T[:3, :3] = euler_to_rotmat(0.0, 0.0, yaw)
+        T[:3, 3] = t
+        return T
+
+    tree = TfTree()
+    A = pose(0.3, [1.0, 2.0, 0.0])  # world -> base at t = 0 and t = 1 (moving)
+    B = pose(-0.2, [1.5, 2.0, 0.5])
+    S = pose(1.0, [0.1, 0.0, 0.2])  # base -> cam, static
+    tree.add("world", "base", 0.0, A, static=False)
+    tree.add("world", "base", 1.0, B, static=False)
+    tree.add("/base", "cam", 0.0, S, static=True)
+    tree.add("world", "other", 0.0, pose(0.0, [0.0, 0.0, 0.0]), static=True)
+    ok, T = tree.lookup("world", "cam", np.array([0.004, 0.99, 5.0]), max_diff_s=0.02, what="f")
+    assert ok.tolist() == [True, True, False]
+    np.testing.assert_allclose(T[0], A @ S, atol=1e-12)
+    np.testing.assert_allclose(T[1], B @ S, atol=1e-12)
+    ok, T = tree.lookup("cam", "world", np.array([1.0]), max_diff_s=0.02, what="f")
+    np.testing.assert_allclose(T[0], np.linalg.inv(B @ S), atol=1e-12)
+    ok, T = tree.lookup("cam", "other", np.array([0.0]), max_diff_s=0.02, what="f")  # across the root
+    np.testing.assert_allclose(T[0], np.linalg.inv(A @ S), atol=1e-12)
+    assert (
+        tree.root("cam") == "world" and tree.is_static_path("base", "cam") and not tree.is_static_path("world", "cam")
+    )
+    with pytest.raises(DatasetError, match="field 'f'.*'nowhere'"):
+        tree.lookup("world", "nowhere", np.zeros(1), max_diff_s=1.0, what="f")
