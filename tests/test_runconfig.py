@@ -228,6 +228,21 @@ def test_sweep_config_reproduces_the_sweep(tmp_path):
     assert main(["sweep", "kmeans-check", "--config", str(s1 / "config.toml")]) == 0  # resumes its own folder
 
 
+def test_resolved_paths_are_absolute(tmp_path, monkeypatch):
+    from cimloc.runconfig import resolved_settings
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "seq").mkdir()
+    parser = build_parser()
+    for dataset, want in (("seq", str(tmp_path / "seq")), ("synthetic", "synthetic")):
+        args = parser.parse_args(["localize", "--dataset", dataset, "--map", "m.npz", "-o", "out"])
+        sub = next(a for a in parser._actions if a.dest == "command").choices["localize"]
+        got = resolved_settings(sub, args, sub.config_spec)
+        assert got["dataset"] == want
+        assert got["map"] == str(tmp_path / "m.npz") and got["output"] == str(tmp_path / "out")
+        assert "scene" not in got and "rerun" not in got  # None: left out, the default again on reading
+
+
 def test_no_config_written_when_the_run_fails(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["localize", "--dataset", "synthetic", "--particles", "0", "-o", str(out)]) == 2

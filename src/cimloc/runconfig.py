@@ -66,12 +66,17 @@ class ConfigSpec:
     resolve : dict
         Option name -> ``fn(args)``, the value to record for an option left at None whose
         default is resolved later (a sweep's results folder).
+    paths : tuple of str
+        Options taking a string that may name a file or folder (``localize --dataset``:
+        a folder or ``synthetic``): recorded as absolute paths when they name one that exists.
+        Options of type ``Path`` always are.
     """
 
     command: str
     output: Callable[[argparse.Namespace], Path]
     kind: str | None = None
     resolve: dict[str, Callable[[argparse.Namespace], Any]] = field(default_factory=dict)
+    paths: tuple[str, ...] = ()
 
 
 def add_config_option(
@@ -285,8 +290,8 @@ def resolved_settings(parser: argparse.ArgumentParser, args: argparse.Namespace,
             value = spec.resolve[name](args)
         if value is None:
             continue
-        if isinstance(value, Path):
-            value = str(value.resolve())
+        if isinstance(value, Path) or (name in spec.paths and isinstance(value, str) and os.path.exists(value)):
+            value = str(Path(value).resolve())
         elif isinstance(value, tuple):
             value = list(value)
         out[name] = value

@@ -119,7 +119,7 @@ def register(subparsers) -> None:
         action="store_true",
         help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
     )
-    add_config_option(p, run, ConfigSpec("localize", output=lambda a: a.output / "config.toml"))
+    add_config_option(p, run, ConfigSpec("localize", output=lambda a: a.output / "config.toml", paths=("dataset",)))
 
 
 def _check_args(args) -> None:
