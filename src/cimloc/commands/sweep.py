@@ -6,7 +6,18 @@ Examples::
     cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100
     cimloc sweep kmeans-check --k 1,2,4,8 --scheduler tcp://127.0.0.1:8786
 
-Re-running the same command with the same ``-o`` skips the finished cells.
+Re-running the same command with the same ``-o`` skips the finished cells.  One sweep
+writes a results folder at a time (a second one is refused, naming the first).
+
+Clusters: ``--scheduler tcp://HOST:PORT``, ``--scheduler-file FILE`` (as written by
+``dask scheduler --scheduler-file``) or ``$DASK_SCHEDULER_ADDRESS`` join a running Dask
+cluster, whose workers need cimloc but not this machine's files (the scenes' files are
+shipped to them); ``--cluster slurm`` submits ``--jobs`` SLURM jobs of workers through
+dask-jobqueue (``pip install cimloc[cluster]``), and ``--print-job-script`` shows the job
+script without submitting anything.
+
+Exit status: 0 done, 2 bad input, 3 some cells failed (the rest is saved; re-run to
+retry), 4 no workers for ``--worker-timeout`` seconds, 130/143 interrupted.
 """
 
 from __future__ import annotations
@@ -15,6 +26,9 @@ import argparse
 from pathlib import Path
 
 from cimloc.paths import outputs_dir
+
+#: Seconds without workers before a sweep stops (the runner's default, repeated to keep imports lazy).
+WORKER_TIMEOUT_S = 300.0
 
 #: Metrics printed in the summary when a kind returns them (all are in the Parquet files).
 KEY_METRICS = ("ate_rmse_m", "model_score", "power_uW", "energy_per_frame_J", "distortion_m2", "centre_error_m")
@@ -72,8 +86,32 @@ def _common(p: argparse.ArgumentParser, kind) -> None:
         help="tcp://HOST:PORT of an existing Dask scheduler (default: an in-process LocalCluster)",
     )
     g.add_argument(
-        "--workers", type=int, default=None, help="worker processes of the LocalCluster (default: one per core)"
+        "--scheduler-file",
+        default=None,
+        help="Dask scheduler file (JSON with the address) of an existing cluster; $DASK_SCHEDULER_ADDRESS also works",
     )
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the LocalCluster, at least 1 (default: one per core)",
+    )
+    g.add_argument(
+        "--worker-timeout",
+        type=float,
+        default=WORKER_TIMEOUT_S,
+        help="seconds without any worker before the sweep stops with exit status 4 (default: %(default)s)",
+    )
+    g.add_argument("--dashboard", default=None, metavar="ADDR", help="serve the Dask dashboard at ADDR (e.g. :8787)")
+    j = p.add_argument_group("SLURM (through dask-jobqueue)")
+    j.add_argument("--cluster", choices=["local", "slurm"], default="local", help="where workers run")
+    j.add_argument("--jobs", type=int, default=1, help="SLURM jobs to submit (default: %(default)s)")
+    j.add_argument("--job-cores", type=int, default=4, help="cores (= worker processes) per job")
+    j.add_argument("--job-memory", default="16GB", help="memory per job (default: %(default)s)")
+    j.add_argument("--job-walltime", default="02:00:00", help="wall time per job (default: %(default)s)")
+    j.add_argument("--job-queue", default=None, help="SLURM partition")
+    j.add_argument("--job-account", default=None, help="SLURM account")
+    j.add_argument("--print-job-script", action="store_true", help="print the SLURM job script and exit")
 
 
 def _no_kind(args) -> int:
@@ -85,6 +123,7 @@ def _no_kind(args) -> int:
 
 def run(args) -> int:
     from cimloc.studies import Sweep, read_results, run_sweep
+    from cimloc.studies.errors import StudyError
     from cimloc.studies.kinds import get_kind, parse_list
     from cimloc.studies.summary import summarize
 
@@ -99,8 +138,40 @@ def run(args) -> int:
         settings=settings,
         base_seed=args.seed,
     )
+    from cimloc.studies.runner import resolve_scheduler
+
     out = _out(args)
-    result = run_sweep(sweep, out, scheduler=args.scheduler, n_workers=args.workers)
+    cluster = None
+    if args.cluster == "slurm":
+        from cimloc.studies.slurm import slurm_cluster
+
+        if args.scheduler or args.scheduler_file:
+            raise StudyError("--cluster slurm starts its own scheduler; drop --scheduler", field="--cluster")
+        cluster = slurm_cluster(
+            jobs=args.jobs,
+            cores=args.job_cores,
+            memory=args.job_memory,
+            walltime=args.job_walltime,
+            queue=args.job_queue,
+            account=args.job_account,
+        )
+        if args.print_job_script:
+            with cluster:
+                print(cluster.job_script())
+            return 0
+        cluster.scale(jobs=args.jobs)
+    elif args.print_job_script:
+        raise StudyError("--print-job-script needs --cluster slurm", field="--print-job-script")
+    scheduler = None if cluster is not None else resolve_scheduler(args.scheduler, args.scheduler_file)
+    result = run_sweep(
+        sweep,
+        out,
+        scheduler=scheduler,
+        n_workers=args.workers,
+        worker_timeout=args.worker_timeout,
+        dashboard=args.dashboard,
+        cluster=cluster,
+    )
     df, _ = read_results(out)
     table = summarize(df, list(grid), extra_keys=("model",))
     key = [c for c in table.columns if c.split("_std")[0] in KEY_METRICS]

@@ -2,16 +2,28 @@
 
 Every cell is one Dask task (``execute_cell``) with its own seed.  By default the sweep
 runs on an in-process ``LocalCluster`` (one single-threaded worker process per core);
-``scheduler="tcp://HOST:PORT"`` connects to an existing cluster instead.  Results come
-back to this process as they finish (``distributed.as_completed``) and each is written at
-once, atomically, into the results folder, so a crash, a killed worker or Ctrl-C loses
-only the cells in flight.  A re-run lists the finished cell files and submits only the
-rest: nothing is lost and nothing is duplicated, because a cell's file name is its id.
+``scheduler="tcp://HOST:PORT"`` (or a scheduler file, or ``DASK_SCHEDULER_ADDRESS``)
+connects to an existing cluster instead, and ``cluster="slurm"`` submits SLURM jobs
+through ``dask-jobqueue``.  Results come back to this process as they finish and each is
+written at once, atomically, into the results folder, so a crash, a killed worker or
+Ctrl-C loses only the cells in flight.  A re-run lists the finished cell files and submits
+only the rest: nothing is lost and nothing is duplicated, because a cell's file name is
+its id.
+
+On a real cluster the workers need not share this machine's files or working directory:
+the scenes' input files are read here and shipped to the workers
+(:mod:`cimloc.studies.shipping`); each worker gets the compute environment (one numba
+thread, no progress bars) and must run the same cimloc, NumPy, numba and Python as this
+process (:func:`check_workers`).  A cluster left without workers for ``worker_timeout``
+seconds ends the sweep with :class:`~cimloc.studies.errors.NoWorkers` (exit status 4);
+failed cells end it with :class:`~cimloc.studies.errors.SweepIncomplete` (exit status 3).
 """
 
 from __future__ import annotations
 
+import logging
 import os
+import time
 from collections.abc import Callable
 from contextlib import ExitStack
 from dataclasses import dataclass, field
@@ -19,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from cimloc.progress import progress
-from cimloc.studies.errors import StudyError, SweepIncomplete
+from cimloc.studies.errors import NoWorkers, StudyError, SweepIncomplete
 from cimloc.studies.kinds import get_kind
 from cimloc.studies.spec import Cell, Sweep
 from cimloc.studies.store import ResultStore, cell_frame
@@ -41,8 +53,17 @@ class SweepRun:
         return self.n_skipped + self.n_run == self.n_cells
 
 
-def execute_cell(cell: Cell) -> list[dict[str, Any]]:
-    """Run one cell on a worker: look up its kind's cell function and call it."""
+#: Seconds a sweep waits with no worker in its cluster before it gives up (``--worker-timeout``).
+WORKER_TIMEOUT_S = 300.0
+
+
+def execute_cell(cell: Cell, threads: int = 1, shipped: dict | None = None) -> list[dict[str, Any]]:
+    """Run one cell on a worker: set the compute environment, install shipped inputs, call its kind's function."""
+    apply_worker_env(threads)
+    if shipped:
+        from cimloc.studies.shipping import install
+
+        install(shipped)
     rows = get_kind(cell.kind).cell(cell)
     if isinstance(rows, dict):
         rows = [rows]
@@ -59,7 +80,53 @@ def _worker_env(threads: int) -> dict[str, str]:
         "OPENBLAS_NUM_THREADS": t,
         "MKL_NUM_THREADS": t,
         "CIMLOC_NO_PROGRESS": "1",
+        "TQDM_DISABLE": "1",
     }
+
+
+def apply_worker_env(threads: int) -> None:
+    """On a worker (any worker, also one started by hand): no progress bars, ``threads`` numba threads here."""
+    os.environ["CIMLOC_NO_PROGRESS"] = "1"
+    os.environ["TQDM_DISABLE"] = "1"
+    import numba
+
+    numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # this thread's count
+
+
+def worker_versions() -> dict[str, str]:
+    """What must agree between the client and its workers for a cell to give the same numbers anywhere."""
+    import platform
+
+    import numba
+    import numpy as np
+
+    import cimloc
+    from cimloc.studies.store import git_revision
+
+    return {
+        "cimloc": cimloc.__version__,
+        "revision": git_revision(),
+        "python": ".".join(platform.python_version_tuple()[:2]),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+    }
+
+
+def check_workers(client) -> int:
+    """Refuse a cluster whose workers run another cimloc, revision, Python, NumPy or numba; returns the worker count."""
+    mine = worker_versions()
+    try:
+        theirs = client.run(worker_versions)
+    except Exception as exc:  # noqa: BLE001 (a worker without cimloc raises ModuleNotFoundError there)
+        raise StudyError(f"a worker cannot run cimloc ({type(exc).__name__}: {exc})", field="--scheduler") from None
+    for addr, v in sorted(theirs.items()):
+        diff = [f"{k} {v.get(k)!r} (here {mine[k]!r})" for k in mine if v.get(k) != mine[k]]
+        if diff:
+            raise StudyError(
+                f"worker {addr} runs {', '.join(diff)}; install the same versions on every worker",
+                field="--scheduler",
+            )
+    return len(theirs)
 
 
 def check_scheduler_address(scheduler: str) -> None:
@@ -68,10 +135,44 @@ def check_scheduler_address(scheduler: str) -> None:
         raise StudyError(f"{scheduler!r} is not a scheduler address (expected tcp://HOST:PORT)", field="--scheduler")
 
 
+def resolve_scheduler(scheduler: str | None = None, scheduler_file: str | os.PathLike | None = None) -> str | None:
+    """The scheduler address from ``scheduler``, a Dask scheduler file, or ``$DASK_SCHEDULER_ADDRESS`` (None: local)."""
+    import json
+
+    if scheduler and scheduler_file:
+        raise StudyError("give either --scheduler or --scheduler-file, not both", field="--scheduler-file")
+    if scheduler_file:
+        p = Path(scheduler_file)
+        try:
+            address = json.loads(p.read_text())["address"]
+        except FileNotFoundError:
+            raise StudyError("scheduler file not found", path=p, field="--scheduler-file") from None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise StudyError(
+                f"not a Dask scheduler file ({type(exc).__name__}: {exc})", path=p, field="address"
+            ) from None
+        check_scheduler_address(address)
+        return address
+    scheduler = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+    if scheduler:
+        check_scheduler_address(scheduler)
+    return scheduler
+
+
 def open_client(
-    stack: ExitStack, *, scheduler: str | None = None, n_workers: int | None = None, threads_per_worker: int = 1
+    stack: ExitStack,
+    *,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    threads_per_worker: int = 1,
+    dashboard: str | None = None,
+    cluster=None,
 ):
-    """A Dask client: connected to ``scheduler`` or to a new in-process ``LocalCluster``."""
+    """A Dask client: connected to ``scheduler``, to ``cluster`` (a dask-jobqueue cluster) or a new LocalCluster.
+
+    The LocalCluster serves no dashboard unless ``dashboard`` (an address such as ``:8787``)
+    is given; Dask's own health endpoint listens on a free port of 127.0.0.1.
+    """
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -80,19 +181,32 @@ def open_client(
             return stack.enter_context(Client(scheduler, timeout="10s"))
         except (OSError, TimeoutError) as exc:
             raise StudyError(f"cannot connect to the scheduler at {scheduler} ({exc})", field="--scheduler") from None
-    n = int(n_workers or os.cpu_count() or 1)
-    if n < 1:
-        raise StudyError(f"{n} workers requested, need at least 1", field="--workers")
-    cluster = stack.enter_context(
+    if cluster is not None:
+        return stack.enter_context(Client(stack.enter_context(cluster)))
+    n = check_workers_arg(n_workers)
+    local = stack.enter_context(
         LocalCluster(
             n_workers=n,
             threads_per_worker=threads_per_worker,
             processes=True,
-            dashboard_address=None,
+            dashboard_address=dashboard,
+            scheduler_kwargs=None if dashboard else {"dashboard": False, "dashboard_address": "127.0.0.1:0"},
             env=_worker_env(threads_per_worker),
+            silence_logs=logging.CRITICAL,  # a failed cell is reported once, by the sweep, not as a worker traceback
         )
     )
-    return stack.enter_context(Client(cluster))
+    return stack.enter_context(Client(local))
+
+
+def check_workers_arg(n_workers: int | None) -> int:
+    """The LocalCluster's worker count: ``None`` means one per core; 0 or fewer is refused."""
+    if n_workers is None:
+        return int(os.cpu_count() or 1)
+    if int(n_workers) < 1:
+        raise StudyError(
+            f"{n_workers} workers requested, need at least 1 (leave it out for one per core)", field="--workers"
+        )
+    return int(n_workers)
 
 
 def run_sweep(
@@ -105,6 +219,10 @@ def run_sweep(
     retries: int = 1,
     on_cell_done: Callable[[Cell, SweepRun], None] | None = None,
     raise_on_failure: bool = True,
+    worker_timeout: float = WORKER_TIMEOUT_S,
+    dashboard: str | None = None,
+    cluster=None,
+    ship: bool | None = None,
 ) -> SweepRun:
     """Run the cells of ``sweep`` that are not yet in ``out_dir``.
 
@@ -113,10 +231,12 @@ def run_sweep(
     sweep : Sweep
         The specification; its kind must be registered.
     out_dir : path
-        The results folder (created; a folder of another sweep is refused).
+        The results folder (created; a folder of another sweep, or of other files, is
+        refused; locked against a second sweep for the life of this one).
     client : distributed.Client, optional
-        Use this client; otherwise connect to ``scheduler`` or start a ``LocalCluster``
-        with ``n_workers`` single-threaded worker processes (default: one per core).
+        Use this client; otherwise connect to ``scheduler``, start ``cluster`` (a
+        dask-jobqueue cluster object) or a ``LocalCluster`` with ``n_workers``
+        single-threaded worker processes (default: one per core).
     retries : int
         How many times Dask retries a cell whose task raised.
     on_cell_done : callable, optional
@@ -124,48 +244,79 @@ def run_sweep(
     raise_on_failure : bool
         Raise :class:`SweepIncomplete` at the end if some cells failed (their message is
         kept in ``run.failed``); the finished cells are on disk either way.
+    worker_timeout : float
+        Seconds without any worker after which the sweep stops with :class:`NoWorkers`.
+    dashboard : str, optional
+        Address of the LocalCluster's dashboard (none by default).
+    ship : bool, optional
+        Ship the scenes' input files to the workers (default: when not on a LocalCluster
+        of this machine).
     """
-    from distributed import as_completed
+    from distributed import wait
 
     kind = get_kind(sweep.kind)  # fail early, before any cluster starts or file is written
     if scheduler and client is None:
         check_scheduler_address(scheduler)
+    if client is None and scheduler is None and cluster is None:
+        check_workers_arg(n_workers)
+    if not worker_timeout > 0:
+        raise StudyError(f"{worker_timeout}; expected a positive number of seconds", field="--worker-timeout")
     store = ResultStore(out_dir)
-    cells = store.open(sweep)
-    done = store.finished_ids()
-    todo = [c for c in cells if c.id not in done]
-    run = SweepRun(path=Path(out_dir), n_cells=len(cells), n_skipped=len(cells) - len(todo))
-    if not todo:
-        return run
+    store.check_writable()  # before connecting: a bad location is refused at once
     with ExitStack() as stack:
+        remote = client is not None or scheduler is not None or cluster is not None
+        if client is None and (scheduler or cluster is not None):
+            client = open_client(stack, scheduler=scheduler, cluster=cluster)  # unreachable: no folder is created
+        stack.enter_context(store.lock())
+        cells = store.open(sweep)
+        done, _ = store.verify_finished(cells)
+        todo = [c for c in cells if c.id not in done]
+        run = SweepRun(path=Path(out_dir), n_cells=len(cells), n_skipped=len(cells) - len(todo))
+        if not todo:
+            return run
         if client is None:
-            client = open_client(stack, scheduler=scheduler, n_workers=n_workers)
+            client = open_client(stack, n_workers=n_workers, dashboard=dashboard)
+        if remote:
+            check_workers(client)
         run.scheduler = str(client.scheduler.address)
+        shipped = None
+        if ship if ship is not None else remote:
+            from cimloc.studies.shipping import pack_scenes
+
+            packed = pack_scenes(sweep.scenes)
+            shipped = {k: client.scatter(v, broadcast=True, hash=False) for k, v in packed.items()} or None
         by_key = {}
         futures = []
         for c in todo:
-            fut = client.submit(execute_cell, c, key=f"cimloc-{kind.name}-{c.id}", pure=False, retries=retries)
+            fut = client.submit(
+                execute_cell, c, 1, shipped, key=f"cimloc-{kind.name}-{c.id}", pure=False, retries=retries
+            )
             by_key[fut.key] = c
             futures.append(fut)
         bar = progress(total=len(todo), desc=f"sweep {kind.name}")
+        pending = set(futures)
+        alone_since = None
         try:
-            for fut in as_completed(futures):
-                c = by_key[fut.key]
-                if fut.status != "finished":
-                    try:
-                        exc = fut.exception()
-                    except Exception as e:  # noqa: BLE001 (cancelled / lost futures)
-                        exc = e
-                    run.failed[c.id] = f"{type(exc).__name__}: {exc}"
+            while pending:
+                try:
+                    finished, pending = wait(pending, timeout=1.0, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    finished = set()
+                for fut in finished:
+                    _collect(fut, by_key[fut.key], sweep, store, run, on_cell_done)
                     bar.update(1)
-                    continue
-                rows = fut.result()
-                store.write_cell(cell_frame(sweep, c, rows), c.id)
-                run.n_run += 1
-                bar.update(1)
-                fut.release()
-                if on_cell_done is not None:
-                    on_cell_done(c, run)
+                if finished:
+                    alone_since = None
+                elif not client.nthreads():
+                    alone_since = alone_since or time.monotonic()
+                    if time.monotonic() - alone_since > worker_timeout:
+                        raise NoWorkers(
+                            f"no Dask workers for {worker_timeout:g} s at {run.scheduler}; {run.n_run} cells "
+                            f"finished now are saved and a re-run resumes ({len(pending)} left)",
+                            path=out_dir,
+                        )
+                else:
+                    alone_since = None
         finally:
             bar.close()
             for fut in futures:
@@ -180,3 +331,20 @@ def run_sweep(
             path=out_dir,
         )
     return run
+
+
+def _collect(fut, c: Cell, sweep: Sweep, store: ResultStore, run: SweepRun, on_cell_done) -> None:
+    """Write a finished cell's file, or record why it failed."""
+    if fut.status != "finished":
+        try:
+            exc = fut.exception()
+        except Exception as e:  # noqa: BLE001 (cancelled / lost futures)
+            exc = e
+        run.failed[c.id] = f"{type(exc).__name__}: {exc}"
+        return
+    rows = fut.result()
+    store.write_cell(cell_frame(sweep, c, rows), c.id, c)
+    run.n_run += 1
+    fut.release()
+    if on_cell_done is not None:
+        on_cell_done(c, run)

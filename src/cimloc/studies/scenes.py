@@ -26,6 +26,10 @@ import numpy as np
 
 from cimloc.studies.errors import StudyError
 
+#: Where this process reads a scene's files instead of its spec's path: copies shipped to a
+#: Dask worker that does not share the client's files (:mod:`cimloc.studies.shipping`).
+LOCAL_COPIES: dict[str, Path] = {}
+
 #: Gravity direction in the map frame of RGB-D Scenes v2 (the first camera's, y down).
 GRAVITY_RGBD_SCENES = (0.0, 1.0, 0.0)
 
@@ -98,11 +102,11 @@ def load_scene(
     if m:
         from cimloc.paths import shared_data_dir
 
-        ply = shared_data_dir() / "rgbd-scenes-v2" / f"{m.group(1)}_ascii.ply"
+        ply = LOCAL_COPIES.get(spec) or shared_data_dir() / "rgbd-scenes-v2" / f"{m.group(1)}_ascii.ply"
         if not ply.is_file():
             raise StudyError("scene cloud not found", path=ply, field="scenes")
         return _cloud_scene(spec, ply, frames, image_scale, noise, noise_seed)
-    p = Path(spec)
+    p = LOCAL_COPIES.get(spec) or Path(spec)
     if p.suffix.lower() == ".ply" and p.is_file():
         return _cloud_scene(spec, p, frames, image_scale, noise, noise_seed)
     if p.is_dir():

@@ -9,14 +9,25 @@ A cell file appears only once its cell is complete (temp file + rename via
 :func:`cimloc.fileio.atomic_path`), so a crash or a killed worker never leaves half a
 cell, and a re-run skips exactly the cells whose files are there.  Reading concatenates
 the cell files in the manifest's cell order.
+
+One writer: a sweep holds an ``fcntl`` lock on ``DIR/.lock`` for its whole life
+(:meth:`ResultStore.lock`), and a second sweep on the folder is refused naming the
+process that holds it.  The manifest is created with an exclusive link (it appears whole,
+and only once).  A finished cell is trusted only if its file reads back and holds the
+cell's id and seeds (the seeds depend on the base seed and on every setting, through the
+cell id), so cells of another sweep are never adopted; an unreadable cell file is moved
+to ``DIR/damaged/`` with a warning naming it, and its cell runs again.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import platform
 import subprocess
+import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +36,18 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 import cimloc
-from cimloc.fileio import atomic_path, read_json, write_json
+from cimloc.fileio import atomic_path, make_dirs, read_json, umask, write_error, write_json
+from cimloc.locks import exclusive_lock
 from cimloc.paths import REPO_ROOT
 from cimloc.studies.errors import StudyError
 from cimloc.studies.spec import Cell, Sweep
 
 MANIFEST = "manifest.json"
 CELLS = "cells"
+DAMAGED = "damaged"
+LOCK = ".lock"
+#: Parquet schema-metadata key holding a cell file's identity (id, seeds, base seed, kind).
+CELL_META_KEY = b"cimloc.cell"
 MANIFEST_FORMAT = "cimloc.sweep"
 MANIFEST_VERSION = 1
 
@@ -40,7 +56,10 @@ CELL_COLUMNS = ("cell_id", "kind", "scene", "mode", "trial", "seed", "trial_seed
 
 
 def git_revision(repo: str | os.PathLike = REPO_ROOT) -> str:
-    """``git rev-parse HEAD`` of the source tree (``+dirty`` if it has changes), or ``"unknown"``."""
+    """The revision of this cimloc: ``git rev-parse HEAD`` of a source checkout (``+dirty`` with changes),
+    else what the installed distribution records (:func:`installed_revision`), else ``"unknown"``."""
+    if not (Path(repo) / ".git").exists():
+        return installed_revision()
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=10)
         if rev.returncode != 0:
@@ -53,7 +72,24 @@ def git_revision(repo: str | os.PathLike = REPO_ROOT) -> str:
         )
         return rev.stdout.strip() + ("+dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
+        return installed_revision()
+
+
+def installed_revision() -> str:
+    """Revision of an installed cimloc from ``importlib.metadata``: the VCS commit of its ``direct_url.json``
+    (``pip install git+...`` or a local checkout), else ``cimloc==VERSION``; ``"unknown"`` if not installed."""
+    from importlib import metadata
+
+    try:
+        dist = metadata.distribution("cimloc")
+    except metadata.PackageNotFoundError:
         return "unknown"
+    try:
+        url = json.loads(dist.read_text("direct_url.json") or "{}")
+    except ValueError:
+        url = {}
+    commit = (url.get("vcs_info") or {}).get("commit_id")
+    return commit or f"cimloc=={dist.version}"
 
 
 def cell_frame(sweep: Sweep, cell: Cell, rows: list[dict[str, Any]]) -> pd.DataFrame:
@@ -95,6 +131,30 @@ class ResultStore:
         self.path = Path(path)
         self.cells_dir = self.path / CELLS
         self.manifest_path = self.path / MANIFEST
+
+    # -- one writer ---------------------------------------------------------------------
+    def lock(self):
+        """Hold the folder's lock (created if needed) for a ``with`` block; refused if another process has it."""
+        make_dirs(self.path)
+        return exclusive_lock(self.path / LOCK, what=f"results folder {self.path}")
+
+    def check_writable(self) -> None:
+        """Before any work: refuse a path that is a file, a folder of someone else's files, or unwritable.
+
+        Creates nothing.  A sweep folder holds only ``manifest.json``, ``cells/``, ``damaged/``
+        and the lock file, so a folder with other entries and no manifest is not one.
+        """
+        from cimloc.outdirs import check_output_dir
+
+        if self.path.is_dir() and not self.exists():
+            others = sorted(set(os.listdir(self.path)) - {LOCK, CELLS, DAMAGED, "config.toml"})
+            if others:
+                raise StudyError(
+                    f"holds {len(others)} entries and no {MANIFEST} ({', '.join(others[:3])}); a sweep writes "
+                    "only into a new, empty or its own results folder",
+                    path=self.path,
+                )
+        check_output_dir(self.path, overwrite=True)
 
     # -- manifest -------------------------------------------------------------------------
     def exists(self) -> bool:
@@ -150,7 +210,16 @@ class ResultStore:
                     field=diff[0],
                 )
             m["runs"] = m.get("runs", []) + [self._run_record(now)]
+            write_json(self.manifest_path, m)
         else:
+            stray = self.finished_ids()
+            if stray:
+                raise StudyError(
+                    f"holds {len(stray)} cell files but no {MANIFEST}; they cannot be checked against this sweep, "
+                    "so use another output folder (or restore the manifest)",
+                    path=self.path,
+                    field="cells",
+                )
             m = {
                 "format": MANIFEST_FORMAT,
                 "format_version": MANIFEST_VERSION,
@@ -161,9 +230,29 @@ class ResultStore:
                 "runs": [self._run_record(now)],
                 "cells": self._cell_records(cells),
             }
-        self.cells_dir.mkdir(parents=True, exist_ok=True)
-        write_json(self.manifest_path, m)
+            self._create_manifest(m)
+        make_dirs(self.cells_dir)
         return cells
+
+    def _create_manifest(self, m: dict[str, Any]) -> None:
+        """Write the manifest whole, failing if one exists already (``link`` is an exclusive create)."""
+        make_dirs(self.path)
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", dir=self.path)
+            with os.fdopen(fd, "w") as fh:
+                os.fchmod(fh.fileno(), 0o666 & ~umask())
+                json.dump(m, fh, indent=2)
+                fh.write("\n")
+            try:
+                os.link(tmp, self.manifest_path)
+            finally:
+                os.unlink(tmp)
+        except FileExistsError:
+            raise StudyError(
+                "was created by another sweep at the same moment; re-run to resume it", path=self.manifest_path
+            ) from None
+        except OSError as exc:
+            raise write_error(exc, self.manifest_path) from None
 
     @staticmethod
     def _cell_records(cells: list[Cell]) -> list[dict[str, Any]]:
@@ -200,13 +289,70 @@ class ResultStore:
             return set()
         return {p.stem for p in self.cells_dir.glob("*.parquet") if not p.name.startswith(".")}
 
-    def write_cell(self, frame: pd.DataFrame, cell_id: str) -> Path:
-        """Write one cell's table atomically as ``cells/<cell_id>.parquet``."""
+    def write_cell(self, frame: pd.DataFrame, cell_id: str, cell: Cell | None = None) -> Path:
+        """Write one cell's table atomically as ``cells/<cell_id>.parquet`` (with ``cell``'s identity as metadata)."""
         path = self.cell_path(cell_id)
         table = pa.Table.from_pandas(frame, preserve_index=False)
+        if cell is not None:
+            ident = {"id": cell.id, "kind": cell.kind, "seed": cell.seed, "trial_seed": cell.trial_seed}
+            table = table.replace_schema_metadata({**(table.schema.metadata or {}), CELL_META_KEY: json.dumps(ident)})
         with atomic_path(path) as tmp:
             pq.write_table(table, tmp)
         return path
+
+    def _cell_rows(self, cid: str, seed: int | None, trial_seed: int | None, columns=None) -> pd.DataFrame:
+        """The rows of cell file ``cid``, checked: readable, only that cell's rows, that cell's seeds."""
+        p = self.cell_path(cid)
+        try:
+            df = pq.read_table(p, columns=columns).to_pandas()
+        except (pa.ArrowException, OSError) as exc:
+            raise DamagedCell(f"unreadable cell file ({exc})", path=p) from None
+        if "cell_id" not in df.columns or set(df["cell_id"]) != {cid}:
+            raise StudyError(
+                f"holds rows of cells {sorted(set(df.get('cell_id', [])))}, expected only {cid}",
+                path=p,
+                field="cell_id",
+            )
+        for name, want in (("seed", seed), ("trial_seed", trial_seed)):
+            if want is not None and name in df.columns and set(df[name].astype("int64")) != {int(want)}:
+                raise StudyError(
+                    f"holds results computed with {name} {sorted(set(df[name]))}, this sweep's cell has {want} "
+                    "(another base seed or settings); use another output folder",
+                    path=p,
+                    field=name,
+                )
+        return df
+
+    def verify_finished(self, cells: list[Cell]) -> tuple[set[str], list[Path]]:
+        """Ids of the cells whose files read back as theirs, and the damaged files moved to ``damaged/``.
+
+        A file of another sweep (other seeds) raises :class:`StudyError`; an unreadable one is moved
+        aside (its cell is then not finished and runs again), with a warning naming it on stderr.
+        """
+        done, moved = set(), []
+        present = self.finished_ids()
+        for c in cells:
+            if c.id not in present:
+                continue
+            try:
+                self._cell_rows(c.id, c.seed, c.trial_seed, columns=["cell_id", "seed", "trial_seed"])
+            except DamagedCell as exc:
+                moved.append(self._move_aside(c.id, str(exc)))
+                continue
+            done.add(c.id)
+        return done, moved
+
+    def _move_aside(self, cid: str, why: str) -> Path:
+        src = self.cell_path(cid)
+        dst_dir = make_dirs(self.path / DAMAGED)
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%S")
+        dst = dst_dir / f"{cid}.{stamp}.parquet"
+        try:
+            os.replace(src, dst)
+        except OSError as exc:
+            raise write_error(exc, src) from None
+        print(f"cimloc: warning: {why}; moved to {dst}, the cell runs again", file=sys.stderr)
+        return dst
 
     def read(self, require_complete: bool = False) -> pd.DataFrame:
         """All finished cells' rows, in the manifest's cell order (an empty table if none).
@@ -224,25 +370,22 @@ class ResultStore:
                 path=self.path,
                 field="cells",
             )
+        seeds = {c["id"]: (c.get("seed"), c.get("trial_seed")) for c in m["cells"]}
         frames = []
         for cid in order:
             if cid not in done:
                 continue
-            p = self.cell_path(cid)
             try:
-                df = pq.read_table(p).to_pandas()
-            except (pa.ArrowException, OSError) as exc:
-                raise StudyError(f"unreadable cell file ({exc})", path=p) from None
-            if "cell_id" not in df.columns or set(df["cell_id"]) != {cid}:
-                raise StudyError(
-                    f"holds rows of cells {sorted(set(df.get('cell_id', [])))}, expected only {cid}",
-                    path=p,
-                    field="cell_id",
-                )
-            frames.append(df)
+                frames.append(self._cell_rows(cid, *seeds[cid]))
+            except DamagedCell as exc:
+                raise StudyError(f"{exc}; re-run the sweep to move it aside and redo the cell") from None
         if not frames:
             return pd.DataFrame(columns=list(CELL_COLUMNS))
         return pd.concat(frames, ignore_index=True)
+
+
+class DamagedCell(StudyError):
+    """A cell file that cannot be read (truncated, overwritten, not Parquet)."""
 
 
 def read_results(path: str | os.PathLike, require_complete: bool = False) -> tuple[pd.DataFrame, dict]:
