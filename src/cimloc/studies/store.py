@@ -23,10 +23,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import logging
 import os
 import platform
 import subprocess
-import sys
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,8 @@ from cimloc.locks import exclusive_lock
 from cimloc.paths import REPO_ROOT
 from cimloc.studies.errors import StudyError
 from cimloc.studies.spec import Cell, Sweep
+
+log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 CELLS = "cells"
@@ -351,7 +353,7 @@ class ResultStore:
             os.replace(src, dst)
         except OSError as exc:
             raise write_error(exc, src) from None
-        print(f"cimloc: warning: {why}; moved to {dst}, the cell runs again", file=sys.stderr)
+        log.warning("%s; moved to %s, the cell runs again", why, dst)
         return dst
 
     def read(self, require_complete: bool = False) -> pd.DataFrame:
