@@ -105,7 +105,7 @@ def test_another_seed_or_a_lost_manifest_never_adopts_old_cells(tmp_path):
         run_sweep(_sweep(1, k=(2,)), other, n_workers=1)
 
 
-def test_a_truncated_cell_file_is_named_moved_aside_and_run_again(tmp_path, capfd):
+def test_a_truncated_cell_file_is_named_moved_aside_and_run_again(tmp_path, caplog):
     out = tmp_path / "s"
     sw = _sweep(0)
     run_sweep(sw, out, n_workers=1)
@@ -114,9 +114,9 @@ def test_a_truncated_cell_file_is_named_moved_aside_and_run_again(tmp_path, capf
     victim.write_bytes(victim.read_bytes()[:100])  # truncated by hand
     with pytest.raises(StudyError, match=rf"{victim}: unreadable cell file.*re-run the sweep to move it aside"):
         read_results(out)
-    capfd.readouterr()
+    caplog.clear()
     run = run_sweep(sw, out, n_workers=1)
-    err = capfd.readouterr().err
+    err = "\n".join(r.getMessage() for r in caplog.records if r.name == "cimloc.studies.store")
     assert (run.n_skipped, run.n_run) == (1, 1)
     assert f"{victim}" in err and "moved to" in err and "runs again" in err
     assert [p.name.split(".")[0] for p in (out / "damaged").iterdir()] == [victim.stem]

@@ -158,7 +158,7 @@ def run(args) -> int:
         if args.print_job_script:
             with cluster:
                 print(cluster.job_script())
-            return 0
+            raise SystemExit(0)  # like --help: shown, nothing written (no results folder, no config.toml)
         cluster.scale(jobs=args.jobs)
     elif args.print_job_script:
         raise StudyError("--print-job-script needs --cluster slurm", field="--print-job-script")
