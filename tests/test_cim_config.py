@@ -10,19 +10,33 @@ from cimloc.cim.config import DACConfig, ProgrammingConfig
 
 def test_fgcim45_is_the_papers_design_point():
     cfg = load_preset("fgcim45")
-    assert "fgcim45" in list_presets()
+    assert "fgcim45" in list_presets() and "paper-calibrated" in list_presets()
     assert cfg.columns == 100 and cfg.technology_nm == 45
     assert cfg.dac.bits == 8 and cfg.dac.count == 3 and cfg.adc.bits == 8
     assert cfg.device_card == "default:nom"
     # parameters taken from the paper say so; ours say so too
-    assert cfg.source_of("adc.energy_fom_J_per_step").startswith("paper")
-    assert cfg.source_of("dac.latency_ns").startswith("paper")
+    assert cfg.source_of("dac.bits").startswith("paper")
     assert cfg.source_of("adc.code_efficiency").startswith("ours")
-    # converter energies reproduce the paper's breakdown: 74% / 19% of 17 uW over 1.33 ms
-    n = 100 * 185
-    e_frame = 17e-6 * 1.33e-3
-    assert n * cfg.adc.energy_per_conversion_J == pytest.approx(0.74 * e_frame, rel=1e-3)
-    assert 3 * n * cfg.dac.energy_per_conversion_J == pytest.approx(0.19 * e_frame, rel=1e-3)
+    # the default computes its converters: no energy or latency override, none solved from the paper
+    assert cfg.dac.energy_fom_J_per_step is None and cfg.adc.energy_fom_J_per_step is None
+    assert cfg.dac.latency_ns is None and cfg.adc.latency_ns is None and cfg.array_settle_ns is None
+    assert cfg.dac.calibrated_energy_J is None and cfg.adc.calibrated_energy_J is None
+    assert not any(str(v).startswith("paper (calibrated)") for v in cfg.sources.values())
+    for key in ("gate_capacitance_F", "output_node_capacitance_F", "dac.unit_capacitance_F", "adc.stage_bias_A"):
+        assert cfg.source_of(key) != "ours" and len(cfg.source_of(key)) > 20  # a stated source, not the default
+    assert cfg.source_of("gate_capacitance_F").startswith("ngspice")
+
+
+def test_paper_calibrated_preset_says_what_it_took_from_the_paper():
+    cal = load_preset("paper-calibrated")
+    phys = load_preset("fgcim45")
+    # the same array; the converters' energy per conversion is fom * 2^bits
+    assert cal.columns == phys.columns and cal.device_card == phys.device_card
+    assert cal.dac.calibrated_energy_J == cal.dac.energy_fom_J_per_step * 2**cal.dac.bits
+    assert cal.adc.calibrated_energy_J == cal.adc.energy_fom_J_per_step * 2**cal.adc.bits
+    for key in ("dac.energy_fom_J_per_step", "adc.energy_fom_J_per_step", "dac.latency_ns", "adc.latency_ns"):
+        assert cal.source_of(key).startswith("paper (calibrated)")
+    assert cal.source_of("array_load_F").startswith("paper (calibrated)")
 
 
 def test_aihwkit_names():
@@ -40,6 +54,8 @@ def test_round_trip_and_overrides(tmp_path):
     c2 = cfg.with_overrides({"columns": 256, "dac.bits": 6, "banking.tiles": [2, 2, 1]})
     assert c2.columns == 256 and c2.dac.bits == 6 and c2.banking.tiles == (2, 2, 1)
     assert load_preset(str(p)) == cfg
+    cal = load_preset("paper-calibrated")
+    assert CimConfig.load(cal.save(tmp_path / "cal.json")) == cal
 
 
 @pytest.mark.parametrize(
@@ -55,6 +71,13 @@ def test_round_trip_and_overrides(tmp_path):
         ({"banking.tiles": [2, 2]}, "banking.tiles"),
         ({"variability.sigma_vth_V": -0.01}, "variability.sigma_vth_V"),
         ({"digital.ops_per_tuple": {"fma": 3}}, "digital.ops_per_tuple.fma"),
+        ({"dac.buffer_bias_A": 0.0}, "dac.buffer_bias_A"),
+        ({"dac.energy_fom_J_per_step": -1.0}, "dac.energy_fom_J_per_step"),
+        ({"adc.stage_capacitance_F": 0.0}, "adc.stage_capacitance_F"),
+        ({"adc.latency_ns": "fast"}, "adc.latency_ns"),
+        ({"tia.bias_A": -1e-6}, "tia.bias_A"),
+        ({"output_toggle_rate": 1.5}, "output_toggle_rate"),
+        ({"gate_capacitance_F": -1e-15}, "gate_capacitance_F"),
     ],
 )
 def test_bad_values_name_the_field(override, field):

@@ -43,8 +43,8 @@ def test_precision_cells_are_real_and_deterministic():
         shares = sum(v for k, v in r.items() if k.startswith("share_"))
         assert shares == pytest.approx(1.0)
     assert rows[0]["adc_bits"] == 2 and rows[1]["adc_bits"] == 16 and rows[0]["dac_bits"] == 16
-    # fewer ADC bits, fewer conversion steps: less converter energy (Walden model)
-    assert rows[0]["power_uW"] < rows[1]["power_uW"]
+    # fewer ADC bits, fewer pipeline stages: less energy per frame
+    assert rows[0]["energy_per_frame_J"] < rows[1]["energy_per_frame_J"]
     again = execute_cell(cells[0])[0]  # same cell, same numbers (wall-clock timings aside)
     assert _untimed(again) == _untimed(rows[0])
 

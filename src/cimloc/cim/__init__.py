@@ -11,6 +11,9 @@
   (``log_likelihood`` for the particle filter);
 - :mod:`~cimloc.cim.evaluation` / :mod:`~cimloc.cim.lookup` -- the direct path and the
   out-of-range policy, the lookup tables and their cache (the two paths agree bit for bit);
+- :mod:`~cimloc.cim.circuits` / :mod:`~cimloc.cim.frame_cost` -- the periphery's and the array's
+  energy and latency from circuit parameters, term by term; :mod:`~cimloc.cim.loads` -- the
+  gate and output-node capacitances measured in ngspice;
 - :mod:`~cimloc.cim.energy` -- latency, power, energy, the digital baseline of Fig. 13.
 """
 

@@ -4,8 +4,11 @@ A :class:`CimConfig` holds every design parameter of the array of Fig. 5: the in
 the TIA and the logarithmic ADC (eq. 14), the column budget, threshold-voltage programming
 (Fig. 6), device-to-device variability, banking, the lookup-table fast path, the energy
 model and the digital GMM baseline of Fig. 13.  Presets are JSON files shipped in
-``cimloc/data/presets/`` (the first is ``fgcim45``, the paper's design point); each preset
-has a ``sources`` table that says which numbers come from the paper and which are ours.
+``cimloc/data/presets/``: ``fgcim45``, the paper's design point with every converter and
+array energy computed from stated circuit parameters (the default), and
+``paper-calibrated``, the same array with the converter energies and latencies solved
+from the paper's own power split and frame time; each preset has a ``sources`` table that
+says where every number comes from.
 
 Where a parameter exists in IBM's aihwkit (``IOParameters``), the config exposes the name a
 user of that toolkit knows as a read-only property: ``inp_res`` / ``inp_bound`` for the
@@ -74,28 +77,42 @@ def _num(section, name, value, lo=None, hi=None, lo_open=False):
 class DACConfig:
     """The three input DACs (one per axis) that drive the shared gate lines V_X, V_Y, V_Z.
 
+    Each DAC is a binary-weighted charge-redistribution capacitor array followed by a
+    unity-gain buffer that drives its gate line across every column (the energy and
+    latency model is :mod:`cimloc.cim.circuits`).
+
     Attributes
     ----------
     bits : int
         Resolution b (1-16); codes 0 .. 2^b - 1 map linearly onto ``[v_lo_V, v_hi_V]``.
     v_lo_V, v_hi_V : float
         Output range (V); the map's bounding box (or a bank's tile) fills it.
-    latency_ns : float
-        Conversion and settling time of one DAC sample (ns).
-    energy_fom_J_per_step : float
-        Energy per conversion divided by 2^bits (J): ``E_conv = fom * 2^bits`` (a
-        Walden-style figure of merit for a binary-weighted DAC, whose switched capacitance
-        grows with 2^b).
     count : int
         Number of DACs converting per pixel (3: one per axis).
+    unit_capacitance_F : float
+        Unit capacitor C_u of the capacitor array (F); the array holds 2^b C_u.
+    buffer_bias_A : float
+        Quiescent current of the line buffer (A), on while the DAC converts; it is also the
+        buffer's slew current.
+    buffer_gm_over_id : float
+        Transconductance efficiency gm/I_D of the buffer's input pair (1/V).
+    latency_ns : float or None
+        Overrides the conversion time (ns); ``None`` computes it from the buffer's slewing
+        and settling into the gate-line load.
+    energy_fom_J_per_step : float or None
+        Overrides the whole energy of one conversion with ``fom * 2^bits`` (J per step, the
+        paper-calibrated preset); ``None`` computes it from the circuit.
     """
 
     bits: int = 8
     v_lo_V: float = 0.0
     v_hi_V: float = 1.0
-    latency_ns: float = 15.0
-    energy_fom_J_per_step: float = 3.0e-16
     count: int = 3
+    unit_capacitance_F: float = 1e-15
+    buffer_bias_A: float = 20e-6
+    buffer_gm_over_id: float = 15.0
+    latency_ns: float | None = None
+    energy_fom_J_per_step: float | None = None
 
     def __post_init__(self):
         s = "dac"
@@ -104,9 +121,14 @@ class DACConfig:
         _num(s, "v_hi_V", self.v_hi_V)
         if not self.v_hi_V > self.v_lo_V:
             raise _err(s, "v_hi_V", f"expected v_hi_V > v_lo_V, got [{self.v_lo_V}, {self.v_hi_V}] V")
-        _num(s, "latency_ns", self.latency_ns, 0.0)
-        _num(s, "energy_fom_J_per_step", self.energy_fom_J_per_step, 0.0)
         _int(s, "count", self.count, 1, 64)
+        _num(s, "unit_capacitance_F", self.unit_capacitance_F, 0.0, 1e-9)
+        _num(s, "buffer_bias_A", self.buffer_bias_A, 0.0, 1.0, lo_open=True)
+        _num(s, "buffer_gm_over_id", self.buffer_gm_over_id, 0.0, 40.0, lo_open=True)
+        if self.latency_ns is not None:
+            _num(s, "latency_ns", self.latency_ns, 0.0)
+        if self.energy_fom_J_per_step is not None:
+            _num(s, "energy_fom_J_per_step", self.energy_fom_J_per_step, 0.0)
 
     @property
     def levels(self) -> int:
@@ -129,14 +151,17 @@ class DACConfig:
         return (self.v_lo_V, self.v_hi_V)
 
     @property
-    def energy_per_conversion_J(self) -> float:
-        """Energy of one conversion (J), ``fom * 2^bits``."""
-        return self.energy_fom_J_per_step * self.levels
+    def calibrated_energy_J(self) -> float | None:
+        """The overriding energy of one conversion, ``fom * 2^bits`` (J), or ``None``."""
+        return None if self.energy_fom_J_per_step is None else self.energy_fom_J_per_step * self.levels
 
 
 @dataclass(frozen=True)
 class ADCConfig:
     """The N-bit logarithmic pipelined ADC of Fig. 5b (eq. 14).
+
+    A pipeline of 1.5-bit stages (two comparators and a gain-2 residue amplifier each)
+    ending in a 2-bit flash; the energy and latency model is :mod:`cimloc.cim.circuits`.
 
     Attributes
     ----------
@@ -147,26 +172,48 @@ class ADCConfig:
         so ``ln C`` is its dynamic range in nats and ``ln C / 2^N`` its step.
     v_range_V : float
         ``V_range`` of eq. 14 (V), the full-scale input.
-    latency_ns : float
-        Conversion time per sample (ns).
-    energy_fom_J_per_step : float
-        Walden figure of merit (J per conversion step): ``E_conv = fom * 2^N``.  Includes
-        the TIA op-amp, which the paper counts with the log-ADC.
+    stage_capacitance_F : float
+        Sampling capacitor of each stage, equal to its feedback capacitor (F).
+    stage_bias_A : float
+        Bias current of each stage's residue amplifier (A), on during the stage's slot.
+    gm_over_id : float
+        Transconductance efficiency of the residue amplifiers (1/V).
+    comparator_capacitance_F : float
+        Capacitance one comparator decision switches rail to rail (F).
+    comparator_ns : float
+        Decision time of one comparator (ns).
+    latency_ns : float or None
+        Overrides the conversion time (ns); ``None`` computes it from the stages.
+    energy_fom_J_per_step : float or None
+        Overrides the energy of one conversion, TIA included, with ``fom * 2^N`` (J per
+        step, the paper-calibrated preset); ``None`` computes it from the stages.
     """
 
     bits: int = 8
     code_efficiency: float = 2.0**20
     v_range_V: float = 1.0
-    latency_ns: float = 46.0
-    energy_fom_J_per_step: float = 3.5e-15
+    stage_capacitance_F: float = 20e-15
+    stage_bias_A: float = 5e-6
+    gm_over_id: float = 15.0
+    comparator_capacitance_F: float = 10e-15
+    comparator_ns: float = 0.3
+    latency_ns: float | None = None
+    energy_fom_J_per_step: float | None = None
 
     def __post_init__(self):
         s = "adc"
         _int(s, "bits", self.bits, 1, 16)
         _num(s, "code_efficiency", self.code_efficiency, 1.0, lo_open=True)
         _num(s, "v_range_V", self.v_range_V, 0.0, lo_open=True)
-        _num(s, "latency_ns", self.latency_ns, 0.0)
-        _num(s, "energy_fom_J_per_step", self.energy_fom_J_per_step, 0.0)
+        _num(s, "stage_capacitance_F", self.stage_capacitance_F, 0.0, 1e-9, lo_open=True)
+        _num(s, "stage_bias_A", self.stage_bias_A, 0.0, 1.0, lo_open=True)
+        _num(s, "gm_over_id", self.gm_over_id, 0.0, 40.0, lo_open=True)
+        _num(s, "comparator_capacitance_F", self.comparator_capacitance_F, 0.0, 1e-9)
+        _num(s, "comparator_ns", self.comparator_ns, 0.0)
+        if self.latency_ns is not None:
+            _num(s, "latency_ns", self.latency_ns, 0.0)
+        if self.energy_fom_J_per_step is not None:
+            _num(s, "energy_fom_J_per_step", self.energy_fom_J_per_step, 0.0)
 
     @property
     def levels(self) -> int:
@@ -189,9 +236,9 @@ class ADCConfig:
         return self.v_range_V
 
     @property
-    def energy_per_conversion_J(self) -> float:
-        """Energy of one conversion (J), ``fom * 2^bits``."""
-        return self.energy_fom_J_per_step * self.levels
+    def calibrated_energy_J(self) -> float | None:
+        """The overriding energy of one conversion, ``fom * 2^bits`` (J), or ``None``."""
+        return None if self.energy_fom_J_per_step is None else self.energy_fom_J_per_step * self.levels
 
 
 @dataclass(frozen=True)
@@ -207,15 +254,24 @@ class TIAConfig:
     headroom : float
         Factor over the largest component peak kept below full scale (>= 1), for
         overlapping components.
+    bias_A : float
+        Quiescent current of the TIA's op-amp (A), on through the whole frame; 0 when its
+        energy is counted elsewhere (the paper-calibrated preset counts it with the log-ADC).
+    gm_over_id : float
+        Transconductance efficiency of its input pair (1/V).
     """
 
     gain_ohm: float | None = None
     headroom: float = 2.0
+    bias_A: float = 5e-6
+    gm_over_id: float = 15.0
 
     def __post_init__(self):
         if self.gain_ohm is not None:
             _num("tia", "gain_ohm", self.gain_ohm, 0.0, lo_open=True)
         _num("tia", "headroom", self.headroom, 1.0)
+        _num("tia", "bias_A", self.bias_A, 0.0, 1.0)
+        _num("tia", "gm_over_id", self.gm_over_id, 0.0, 40.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -456,12 +512,24 @@ class CimConfig:
         widths divided by the DAC scale; ``"metres"``: the paper's mode, the map's widths
         are chosen in metres and the array is given them at the DAC scale.
     array_load_F : float
-        Capacitive load on the array's output (F): the shared column line, the TIA input
-        and the wiring.  The array's settling time is the device card's
+        Capacitance on each column's output node beyond its own transistors' (F): the
+        card's ``CL``.  The array's settling time is the device card's
         ``settle_ns_at(array_load_F)`` (its ngspice settling sweep, Fig. 12a).
     array_settle_ns : float or None
         Overrides the array settling time (ns); ``None`` (the default) takes it from the
         card at ``array_load_F``.
+    gate_capacitance_F : float
+        Charge one column's two gates of one input take per volt of a full input step (F),
+        Miller effect included (measured in ngspice, :mod:`cimloc.cim.loads`).
+    output_node_capacitance_F : float
+        Capacitance of a column's output node from its own transistors (F; ngspice AC).
+    column_pitch_m : float
+        Pitch of the columns along the gate lines (m).
+    wire_capacitance_F_per_m : float
+        Capacitance of the gate-line wire per metre (F/m).
+    output_toggle_rate : float
+        Rising transitions of each column's output node per pixel evaluation (0-1); each
+        draws ``C V_DD dV`` with dV the card's transient output swing.
     dac, adc, tia, programming, variability, banking, lut, digital
         The sections (see their classes).
     sources : dict
@@ -475,8 +543,13 @@ class CimConfig:
     columns: int = 100
     min_columns_per_component: int = 0
     width_mode: str = "device"
-    array_load_F: float = 10e-15
+    array_load_F: float = 1e-15
     array_settle_ns: float | None = None
+    gate_capacitance_F: float = 0.25e-15
+    output_node_capacitance_F: float = 0.17e-15
+    column_pitch_m: float = 1e-6
+    wire_capacitance_F_per_m: float = 0.2e-9
+    output_toggle_rate: float = 0.5
     dac: DACConfig = field(default_factory=DACConfig)
     adc: ADCConfig = field(default_factory=ADCConfig)
     tia: TIAConfig = field(default_factory=TIAConfig)
@@ -496,6 +569,11 @@ class CimConfig:
         _num("", "array_load_F", self.array_load_F, 0.0, 1e-9, lo_open=True)
         if self.array_settle_ns is not None:
             _num("", "array_settle_ns", self.array_settle_ns, 0.0)
+        _num("", "gate_capacitance_F", self.gate_capacitance_F, 0.0, 1e-9)
+        _num("", "output_node_capacitance_F", self.output_node_capacitance_F, 0.0, 1e-9)
+        _num("", "column_pitch_m", self.column_pitch_m, 0.0, 1.0)
+        _num("", "wire_capacitance_F_per_m", self.wire_capacitance_F_per_m, 0.0, 1e-6)
+        _num("", "output_toggle_rate", self.output_toggle_rate, 0.0, 1.0)
         if not isinstance(self.device_card, str) or not self.device_card:
             raise _err("", "device_card", f"expected 'default:<corner>' or a path, got {self.device_card!r}")
         for name, cls in _SECTIONS.items():

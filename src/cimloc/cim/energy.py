@@ -1,21 +1,32 @@
 """Latency, power and energy of the FG-CIM likelihood engine, and the digital baseline (Fig. 12b, 13).
 
-Latency.  One pixel of one particle takes the DAC conversion, the array's settling and
-one log-ADC conversion, one after another; a frame of K particles x N pixels takes
-``K N`` such evaluations (the paper: 72 ns x 100 x ~185 = 1.33 ms).  The settling comes
-from the device card's ngspice sweep at the config's stated array load
-(``DeviceCard.settle_ns_at(array_load_F)``, Fig. 12a) unless ``array_settle_ns``
-overrides it (:func:`array_settling`).
+Latency.  One pixel of one particle takes the DAC conversion, the array's settling, the
+TIA's settling and one log-ADC conversion, one after another; a frame of K particles x N
+pixels takes ``K N`` such evaluations.  The DAC's time is its buffer slewing and settling
+into the gate lines of every column; the array's comes from the device card's ngspice
+sweep at each column's output load (``DeviceCard.settle_ns_at(array_load_F)``, Fig. 12a);
+the TIA's and the log-ADC's from their bias currents and capacitors
+(:mod:`cimloc.cim.circuits`).
 
-Energy per frame, by part:
+Energy per frame, term by term (:func:`energy_terms`; each has a formula and a source):
 
-- DACs: ``count * K N * fom_DAC * 2^b`` (Walden-style model, ``DACConfig``);
-- log-ADC (with the TIA): ``K N * fom_ADC * 2^N`` (``ADCConfig``);
-- array: computed, not assumed: ``VDD * mean(I_LL) * T_frame``, the mean of the summed
-  column currents simulated over the actual inputs of a run (:func:`array_activity`; the
-  array stays biased through the whole frame);
+- DACs: the capacitor array's reference charge, the gate lines charged from the supply
+  (``C_line V_DD`` times the mean rise of each DAC's voltage between consecutive pixels,
+  counted from the inputs; ``C_line`` grows with the columns) and the buffer's bias while
+  it converts;
+- log-ADC: each 1.5-bit stage's residue amplifier while it amplifies, its sampling
+  capacitor, and every comparator decision;
+- TIA: its op-amp's bias through the frame;
+- array: ``VDD * mean(I_LL) * T_frame``, the mean summed column current simulated over the
+  actual inputs (:func:`array_activity`; the columns stay biased through the frame), and
+  the ``C V_DD dV`` of each column's output node, dV the card's transient swing;
 - banking (when enabled): a decode per evaluation plus ``C_switch VDD^2`` each time
   consecutive pixels select different banks (counted from the inputs).
+
+A preset may instead give a converter's energy per conversion as ``fom * 2^b`` and its
+latency directly (the ``paper-calibrated`` preset solves both from the paper's power split
+and frame time); those terms are then marked as taken from the preset.  The paper's own
+figures (:data:`PAPER_REFERENCE`) are only ever compared with.
 
 The digital baseline of Fig. 13 processes every (pixel, particle, component) tuple with
 8-bit arithmetic at 45 nm per-operation energies (``DigitalBaselineConfig``), for the same
@@ -31,25 +42,41 @@ import numpy as np
 
 from cimloc.cim.config import CimConfig
 from cimloc.cim.errors import CimError
+from cimloc.cim.frame_cost import (
+    EnergyTerm,
+    array_settling,
+    card_output_swing_V,
+    energy_terms,
+    frame_time_s,
+    gate_line_F,
+    pixel_latency_ns,
+)
 
 __all__ = [
     "ArrayActivity",
     "EnergyReport",
+    "EnergyTerm",
     "array_activity",
     "array_settling",
+    "energy_terms",
     "pixel_latency_ns",
     "frame_time_s",
     "estimate_energy",
+    "gate_line_F",
+    "card_output_swing_V",
+    "paper_inputs",
     "PAPER_REFERENCE",
 ]
 
-#: What the paper reports (numbers recovered from its abstract and the journal version).
+#: What the paper reports (abstract, Sec. VI, Fig. 12; the ~25x from its journal version),
+#: for comparison only: nothing in the physical model is solved from these.
 PAPER_REFERENCE = {
     "power_uW": 17.0,
     "frame_ms": 1.33,
     "particles": 100,
     "pixels": 185,
     "pixel_ns": 72.0,
+    "latency_ns": {"dac": 15.0, "array_settle": 11.0, "log_adc": 46.0},
     "columns": 100,
     "shares": {"log_adc": 0.74, "dac": 0.19, "array": 0.07},
     "ratio_vs_digital": 25.0,
@@ -73,6 +100,9 @@ class ArrayActivity:
     n_banks : int
     n_components : int
         Components of the programmed map (the digital baseline's workload per tuple).
+    dac_rise_V : tuple of 3 float, optional
+        Mean rise ``max(V_t - V_(t-1), 0)`` of each DAC's output between consecutive
+        evaluations (V); ``None``: that of independent uniform codes (span / 6).
     """
 
     mean_current_A: float
@@ -81,10 +111,25 @@ class ArrayActivity:
     physical_columns: int
     n_banks: int
     n_components: int
+    dac_rise_V: tuple | None = None
+
+
+def _dac_rises(array, points) -> tuple:
+    from cimloc.cim.converters import dac_locate, dac_voltage
+
+    m = array.mapping
+    lsb = (m.v_hi_V - m.v_lo_V) / ((1 << int(m.bits)) - 1)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)  # evaluation order: particle, then pixel
+    out = []
+    for a in range(3):
+        code = dac_locate(p[:, a], m.lo_m[a], m.tile_m[a], int(m.tiles[a]), m.bits)[1]
+        v = dac_voltage(code, m.v_lo_V, lsb)
+        out.append(float(np.maximum(np.diff(v), 0.0).mean()) if v.size > 1 else 0.0)
+    return tuple(out)
 
 
 def array_activity(array, points) -> ArrayActivity:
-    """Simulate the array over ``points (K, N, 3)`` and summarize its currents and bank changes."""
+    """Simulate the array over ``points (K, N, 3)``: its currents, bank changes and DAC steps."""
     ev = array.evaluate(points, path="direct")
     banks = array.banks_of(points)
     switches = float(np.mean(banks[:, 1:] != banks[:, :-1])) if banks.shape[1] > 1 else 0.0
@@ -95,58 +140,18 @@ def array_activity(array, points) -> ArrayActivity:
         physical_columns=array.n_columns,
         n_banks=array.n_banks,
         n_components=int(array.allocation.counts.size),
+        dac_rise_V=_dac_rises(array, points),
     )
 
 
-def array_settling(config: CimConfig, card) -> dict:
-    """The array's settling time and where it comes from.
-
-    Returns
-    -------
-    dict
-        ``settle_ns`` (ns); ``load_F``, the config's ``array_load_F`` (F); ``source``:
-        ``"card"`` (the card's ``settle_ns_at(load_F)``) or ``"override"``
-        (``array_settle_ns``); ``card`` (``"<pdk> <corner>"``) and the card's own
-        ``card_load_F`` and ``card_settle_ns``.
-
-    Raises
-    ------
-    CimError
-        When the card was not simulated at loads around ``array_load_F``.
-    """
-    from cimloc.errors import InputError
-
-    out = {
-        "load_F": float(config.array_load_F),
-        "card": f"{card.pdk} {card.corner}",
-        "card_load_F": float(card.c_load_F),
-        "card_settle_ns": float(card.settle_ns),
-    }
-    if config.array_settle_ns is not None:
-        return {"settle_ns": float(config.array_settle_ns), "source": "override", **out}
-    try:
-        t = card.settle_ns_at(config.array_load_F)
-    except InputError as exc:
-        raise CimError(str(exc), field="array_load_F") from None
-    return {"settle_ns": float(t), "source": "card", **out}
-
-
-def pixel_latency_ns(config: CimConfig, card) -> dict:
-    """Per-pixel latency parts (ns): DAC, array settling (:func:`array_settling`), log-ADC, total."""
-    settle = array_settling(config, card)["settle_ns"]
-    parts = {"dac": float(config.dac.latency_ns), "array_settle": settle, "log_adc": float(config.adc.latency_ns)}
-    parts["total"] = parts["dac"] + parts["array_settle"] + parts["log_adc"]
-    return parts
-
-
-def frame_time_s(config: CimConfig, card, particles: int, pixels: int) -> float:
-    """Time to evaluate ``particles x pixels`` pixel projections, one after another (s)."""
-    return particles * pixels * pixel_latency_ns(config, card)["total"] * 1e-9
+def paper_inputs(config: CimConfig) -> dict:
+    """The config fields whose values were solved from the paper's results (``"paper (calibrated)..."``)."""
+    return {k: v for k, v in config.sources.items() if str(v).startswith("paper (calibrated)")}
 
 
 @dataclass(frozen=True)
 class EnergyReport:
-    """Latency, energy and power of one frame, by part, beside the digital baseline and the paper.
+    """Latency, energy and power of one frame, by term, beside the digital baseline and the paper.
 
     Attributes
     ----------
@@ -154,8 +159,8 @@ class EnergyReport:
     latency_ns : dict
         Per-pixel latency parts (ns).
     frame_time_s : float
-    energy_J : dict
-        Energy per frame by part (``dac``, ``log_adc``, ``array``, ``banking``).
+    terms : tuple of EnergyTerm
+        Every energy term of the frame.
     digital_energy_J, digital_arith_energy_J : float
         Digital GMM pipeline per frame, with and without memory reads.
     digital_tuples : int
@@ -165,23 +170,34 @@ class EnergyReport:
         The array's settling time, its load and its source (:func:`array_settling`).
     sources : dict
         Where each model parameter comes from.
+    from_paper : dict
+        Config fields solved from the paper's results (empty for a physical preset).
     """
 
     particles: int
     pixels: int
     latency_ns: dict
     frame_time_s: float
-    energy_J: dict
+    terms: tuple
     digital_energy_J: float
     digital_arith_energy_J: float
     digital_tuples: int
     activity: ArrayActivity
     settling: dict = field(default_factory=dict)
     sources: dict = field(default_factory=dict)
+    from_paper: dict = field(default_factory=dict)
+
+    @property
+    def energy_J(self) -> dict:
+        """Energy per frame by part (J)."""
+        out: dict = {}
+        for t in self.terms:
+            out[t.part] = out.get(t.part, 0.0) + t.energy_J
+        return out
 
     @property
     def total_energy_J(self) -> float:
-        return float(sum(self.energy_J.values()))
+        return float(sum(t.energy_J for t in self.terms))
 
     @property
     def power_W(self) -> dict:
@@ -206,6 +222,18 @@ class EnergyReport:
         """Digital energy per frame (arithmetic only, as the paper counts) over the CIM's."""
         return self.digital_arith_energy_J / self.total_energy_J
 
+    @property
+    def energy_calibrated(self) -> bool:
+        """Whether a converter energy was taken from the paper's power split."""
+        return any(k.endswith("energy_fom_J_per_step") for k in self.from_paper)
+
+    @property
+    def latency_calibrated(self) -> bool:
+        """Whether a latency or the array's load was taken from the paper's timing."""
+        return any(
+            k in self.from_paper for k in ("dac.latency_ns", "adc.latency_ns", "array_load_F", "array_settle_ns")
+        )
+
     def to_dict(self) -> dict:
         return {
             "particles": self.particles,
@@ -217,6 +245,7 @@ class EnergyReport:
             "total_energy_nJ": self.total_energy_J * 1e9,
             "total_power_uW": self.total_power_W * 1e6,
             "shares": self.shares,
+            "terms": [{**asdict(t), "energy_nJ": t.energy_J * 1e9} for t in self.terms],
             "digital": {
                 "tuples": self.digital_tuples,
                 "energy_nJ": self.digital_energy_J * 1e9,
@@ -227,77 +256,16 @@ class EnergyReport:
             },
             "activity": asdict(self.activity),
             "settling": self.settling,
+            "from_paper": self.from_paper,
             "paper": PAPER_REFERENCE,
             "sources": self.sources,
         }
 
-    def _settling_text(self) -> str:
-        st = self.settling
-        if not st:
-            return f"{self.latency_ns['array_settle']:.2f} ns"
-        load = f"{st['load_F'] * 1e15:g} fF"
-        if st["source"] == "override":
-            return f"{st['settle_ns']:.2f} ns (array_settle_ns override; array load {load} unused)"
-        return (
-            f"{st['settle_ns']:.2f} ns at {load} (device card {st['card']}, ngspice settling sweep; "
-            f"{st['card_settle_ns']:.2f} ns at the card's {st['card_load_F'] * 1e15:g} fF)"
-        )
-
     def table(self) -> str:
-        """A plain-text table: latency, power, energy, breakdown, baseline, ratio, beside the paper."""
-        P = PAPER_REFERENCE
-        lat = self.latency_ns
-        rows = [
-            (
-                "per-pixel latency",
-                f"{lat['total']:.1f} ns (DAC {lat['dac']:.1f} + array {lat['array_settle']:.1f}"
-                f" + log-ADC {lat['log_adc']:.1f})",
-                f"{P['pixel_ns']:.0f} ns (15 + 11 + 46)",
-            ),
-            ("array settling", self._settling_text(), "~11 ns (Fig. 12a, no load stated)"),
-            (
-                "frame time",
-                f"{self.frame_time_s * 1e3:.3f} ms ({self.particles} particles x {self.pixels} pixels)",
-                f"{P['frame_ms']} ms (100 x ~185)",
-            ),
-            ("total power", f"{self.total_power_W * 1e6:.2f} uW", f"~{P['power_uW']:.0f} uW"),
-            ("energy per frame", f"{self.total_energy_J * 1e9:.2f} nJ", f"{P['power_uW'] * P['frame_ms']:.1f} nJ"),
-        ]
-        paper_share = {"log_adc": P["shares"]["log_adc"], "dac": P["shares"]["dac"], "array": P["shares"]["array"]}
-        for k, v in self.energy_J.items():
-            ps = paper_share.get(k)
-            rows.append(
-                (
-                    f"  {k}",
-                    f"{self.power_W[k] * 1e6:.3f} uW, {v * 1e9:.3f} nJ, {self.shares[k] * 100:.1f}%",
-                    "-" if ps is None else f"{ps * 100:.0f}%",
-                )
-            )
-        rows += [
-            (
-                "array mean current",
-                f"{self.activity.mean_current_A * 1e6:.4f} uA over "
-                f"{self.activity.evaluations} evaluations, {self.activity.physical_columns} columns",
-                "-",
-            ),
-            (
-                "digital GMM (Fig. 13)",
-                f"{self.digital_energy_J * 1e9:.1f} nJ/frame, "
-                f"{self.digital_energy_J / self.frame_time_s * 1e6:.1f} uW ({self.digital_tuples} tuples)",
-                "-",
-            ),
-            ("  arithmetic only", f"{self.digital_arith_energy_J * 1e9:.1f} nJ/frame", "-"),
-            (
-                "ratio digital / CIM",
-                f"{self.ratio_vs_digital:.1f}x (arithmetic only {self.ratio_vs_digital_arith:.1f}x)",
-                f"~{P['ratio_vs_digital']:.0f}x",
-            ),
-        ]
-        w0 = max(len(r[0]) for r in rows)
-        w1 = max(len(r[1]) for r in rows)
-        head = f"{'quantity':<{w0}}  {'cimloc':<{w1}}  paper"
-        lines = [head, "-" * len(head)] + [f"{a:<{w0}}  {b:<{w1}}  {c}" for a, b, c in rows]
-        return "\n".join(lines)
+        """Plain text: every energy term with its formula and source, then totals beside the paper."""
+        from cimloc.cim.energy_table import report_table
+
+        return report_table(self)
 
 
 def estimate_energy(
@@ -309,9 +277,9 @@ def estimate_energy(
     ----------
     config : CimConfig
     card
-        Device card (``vdd_V``, ``settle_ns_at``).
+        Device card (``vdd_V``, ``settle_ns_at``, its transient curve).
     activity : ArrayActivity
-        Simulated array currents (:func:`array_activity`).
+        Simulated array currents and DAC steps (:func:`array_activity`).
     particles, pixels : int
         Workload per frame.
     n_components : int, optional
@@ -323,42 +291,22 @@ def estimate_energy(
     """
     if particles < 1 or pixels < 1:
         raise CimError(f"particles and pixels must be >= 1, got {particles} and {pixels}", field="particles")
+    terms, lat = energy_terms(config, card, activity, particles, pixels)
     n_eval = particles * pixels
-    t_frame = frame_time_s(config, card, particles, pixels)
-    e = {
-        "log_adc": n_eval * config.adc.energy_per_conversion_J,
-        "dac": n_eval * config.dac.count * config.dac.energy_per_conversion_J,
-        "array": float(card.vdd_V) * activity.mean_current_A * t_frame,
-    }
-    if config.banking.enabled:
-        e["banking"] = n_eval * (
-            config.banking.decode_energy_J
-            + activity.bank_switch_fraction * config.banking.switch_capacitance_F * float(card.vdd_V) ** 2
-        )
     m = activity.n_components if n_components is None else int(n_components)
     tuples = n_eval * m
     d = config.digital
-    keys = (
-        "columns",
-        "dac.latency_ns",
-        "adc.latency_ns",
-        "array_load_F",
-        "array_settle_ns",
-        "dac.energy_fom_J_per_step",
-        "adc.energy_fom_J_per_step",
-        "banking",
-        "digital",
-    )
     return EnergyReport(
         particles=int(particles),
         pixels=int(pixels),
-        latency_ns=pixel_latency_ns(config, card),
-        frame_time_s=t_frame,
-        energy_J=e,
+        latency_ns=lat,
+        frame_time_s=n_eval * lat["total"] * 1e-9,
+        terms=tuple(terms),
         digital_energy_J=tuples * d.energy_per_tuple_J(True),
         digital_arith_energy_J=tuples * d.energy_per_tuple_J(False),
         digital_tuples=tuples,
         activity=activity,
         settling=array_settling(config, card),
-        sources={k: config.source_of(k) for k in keys} | {"digital_source": d.source},
+        sources=dict(config.sources) | {"digital_source": d.source},
+        from_paper=paper_inputs(config),
     )

@@ -3,7 +3,11 @@
 The array's power is computed from the column currents of a simulated localization step
 (:func:`cimloc.cim.workload.localization_workload`: cimloc's procedural room, an HMGM
 fitted to it and programmed onto the array, one ray-cast depth frame projected for every
-particle), the converters' from the preset's energy model.
+particle), the converters' from the preset's circuit parameters (:mod:`cimloc.cim.circuits`).
+Every energy term is printed with its formula and its source; the paper's figures appear
+only beside them, as comparisons.  ``--preset paper-calibrated`` gives the paper's own
+operating point (converter energies and latencies solved from its power split and frame
+time).
 """
 
 from __future__ import annotations
@@ -18,9 +22,20 @@ def register(subparsers) -> None:
         help="latency, power and energy per frame of the FG-CIM (Fig. 12b, 13)",
         description=__doc__,
     )
-    p.add_argument("--preset", default="fgcim45", help="hardware preset name or preset JSON file (default fgcim45)")
+    p.add_argument(
+        "--preset",
+        default="fgcim45",
+        help="hardware preset name or preset JSON file (default fgcim45, computed from circuit parameters; "
+        "paper-calibrated: converter energies and latencies solved from the paper's figures)",
+    )
     p.add_argument("--particles", type=int, default=100, help="pose hypotheses K per frame (default 100)")
-    p.add_argument("--pixels", type=int, default=185, help="non-zero depth pixels N per frame (default 185)")
+    p.add_argument(
+        "--pixels",
+        type=int,
+        default=185,
+        help="non-zero depth pixels N per frame (default 185, the count the paper's 1.33 ms at 72 ns per pixel "
+        "and 100 particles implies)",
+    )
     p.add_argument("--columns", type=int, default=None, help="column budget (default: the preset's)")
     p.add_argument(
         "--components", type=int, default=None, help="components of the fitted map (default: the column budget)"
