@@ -189,8 +189,9 @@ def test_a_sweep_without_workers_says_so_and_exits_4(tmp_path, scheduler):
 
 def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_path, scheduler):
     """Workers started by hand in another folder; the client finds them through $DASK_SCHEDULER_ADDRESS."""
-    from cimloc.datasets import write_ply
-    from cimloc.datasets.pointcloud import PointCloud
+    from cimloc.datasets import procedural_scene, write_tum_sequence
+    from cimloc.geometry import PinholeCamera
+    from cimloc.studies.scenes import load_scene
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
@@ -216,9 +217,9 @@ def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_p
     try:
         client_dir = tmp_path / "client"
         client_dir.mkdir()
-        import numpy as np
-
-        write_ply(client_dir / "03_room.ply", PointCloud(np.random.default_rng(0).normal(size=(50, 3))))
+        scene = procedural_scene(3, n_frames=3, n_points=2000, camera=PinholeCamera.rgbd_scenes_v2().scaled(0.05))
+        write_tum_sequence(client_dir / "seq", scene.sequence())
+        here = load_scene(str(client_dir / "seq"), 3)
         address = json.loads(scheduler.read_text())["address"]
         with ExitStack() as stack:
             from distributed import Client
@@ -227,7 +228,7 @@ def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_p
             cl.wait_for_workers(2, timeout=120)
             # the worker processes run elsewhere and cannot see the relative path
             assert cl.run(os.getcwd) == {a: str(elsewhere) for a in cl.nthreads()}
-            assert set(cl.run(lambda: os.path.exists("03_room.ply")).values()) == {False}
+            assert set(cl.run(lambda: os.path.exists("seq")).values()) == {False}
         r = subprocess.run(
             [sys.executable, "-c", _SHIP_CHECK, address],
             capture_output=True, text=True, env={**ENV, "DASK_SCHEDULER_ADDRESS": address}, cwd=client_dir,
@@ -238,7 +239,9 @@ def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_p
         # each worker read the shipped copy (its own temporary folder), got the numba setting and no progress bars
         assert len(got["where"]) == 2 and all("cimloc-shipped-" in w for w in got["where"])
         assert got["env"] == [["1", "1"], ["1", "1"]]
-        assert got["size"] == [50, 50]
+        # the scene the workers loaded from the relative path is the one loaded here, frame and map points alike
+        assert got["frames"] == [3, 3] and got["points"] == [len(here.map_points)] * 2
+        assert got["depth_sum"] == [float(here.sequence[2].depth_m.sum())] * 2
         out = client_dir / "out"
         r = cimloc(*sweep_args(out)[:-4], "-o", out, cwd=client_dir, env={"DASK_SCHEDULER_ADDRESS": address})
         assert r.returncode == 0, r.stderr
@@ -252,8 +255,8 @@ def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_p
             w.wait(timeout=60)
 
 
-# Run in the client's folder: ship the relative scene file to the two workers and have each read it back through
-# the scene loader's path, as a sweep cell does, reporting where it read it and the environment it runs with.
+# Run in the client's folder: ship the relative scene folder to the two workers and have each load it through the
+# scene loader, as a sweep cell does, reporting where it read it, what it read and the environment it runs with.
 _SHIP_CHECK = r"""
 import json, os, sys
 from distributed import Client
@@ -264,18 +267,19 @@ def probe(shipped):
     from cimloc.studies.runner import apply_worker_env
     from cimloc.studies import scenes
     import numba
-    from cimloc.datasets import read_point_cloud
     apply_worker_env(1)
     install(shipped)
-    p = scenes.LOCAL_COPIES["03_room.ply"]
-    return str(p), len(read_point_cloud(p).points), [os.environ["CIMLOC_NO_PROGRESS"], str(numba.get_num_threads())]
+    sd = scenes.load_scene("seq", 3)  # the spec as typed on the client, relative to a folder the worker lacks
+    return (str(scenes.LOCAL_COPIES["seq"]), len(sd.sequence), len(sd.map_points),
+            float(sd.sequence[2].depth_m.sum()), [os.environ["CIMLOC_NO_PROGRESS"], str(numba.get_num_threads())])
 
 with Client(sys.argv[1]) as cl:
     assert check_workers(cl) == 2
-    fut = cl.scatter(pack_scenes(["03_room.ply"]), broadcast=True, hash=False)
+    fut = cl.scatter(pack_scenes(["seq"]), broadcast=True, hash=False)
     workers = list(cl.nthreads())
     res = [cl.submit(probe, fut, workers=[w], pure=False).result() for w in workers]
-print(json.dumps({"where": [r[0] for r in res], "size": [r[1] for r in res], "env": [r[2] for r in res]}))
+print(json.dumps({"where": [r[0] for r in res], "frames": [r[1] for r in res], "points": [r[2] for r in res],
+                  "depth_sum": [r[3] for r in res], "env": [r[4] for r in res]}))
 """
 
 
@@ -300,3 +304,37 @@ def test_slurm_job_script_carries_the_worker_environment(tmp_path):
     assert f"{sys.executable} -m distributed.cli.dask_worker tcp://" in script
     assert "--nworkers 3" in script and "--nthreads 1" in script
     assert not (tmp_path / "s").exists()
+
+
+def test_a_worker_with_another_cimloc_is_refused_before_anything_is_written(tmp_path, scheduler):
+    import shutil
+
+    other = tmp_path / "other-install"
+    shutil.copytree(Path(SRC) / "cimloc", other / "cimloc", ignore=shutil.ignore_patterns("__pycache__"))
+    init = other / "cimloc" / "__init__.py"
+    init.write_text(init.read_text().replace('__version__ = "', '__version__ = "0.0.0-other+'))
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_worker", "--scheduler-file", str(scheduler), "--nthreads", "1",
+         "--no-dashboard"],
+        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**ENV, "PYTHONPATH": str(other)},
+    )  # fmt: skip
+    try:
+        from distributed import Client
+
+        with Client(json.loads(scheduler.read_text())["address"]) as cl:
+            cl.wait_for_workers(1, timeout=120)
+        out = tmp_path / "s"
+        r = cimloc(*sweep_args(out)[:-4], "--scheduler-file", scheduler, "-o", out)
+        line = last_line_error(r, 2, "worker tcp://", "runs cimloc '0.0.0-other+", "install the same versions")
+        assert len(r.stderr.strip().splitlines()) == 1, line
+        assert not out.exists()
+    finally:
+        worker.terminate()
+        worker.wait(timeout=60)
+
+
+def test_a_local_sweep_bigger_than_the_memory_is_refused_with_the_estimate(tmp_path):
+    out = tmp_path / "s"
+    r = cimloc("sweep", "variability", "--particles", 10**9, "--workers", "2", "-o", out)
+    last_line_error(r, 2, "--particles", "2 workers", "needs about", "available")
+    assert not out.exists()

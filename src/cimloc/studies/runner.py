@@ -21,6 +21,7 @@ failed cells end it with :class:`~cimloc.studies.errors.SweepIncomplete` (exit s
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import time
@@ -57,8 +58,16 @@ class SweepRun:
 WORKER_TIMEOUT_S = 300.0
 
 
-def execute_cell(cell: Cell, threads: int = 1, shipped: dict | None = None) -> list[dict[str, Any]]:
-    """Run one cell on a worker: set the compute environment, install shipped inputs, call its kind's function."""
+def execute_cell(
+    cell: Cell, threads: int = 1, shipped: dict | None = None, expect: dict | None = None
+) -> list[dict[str, Any]]:
+    """Run one cell on a worker: check its versions against ``expect`` (the client's), set the compute
+    environment, install shipped inputs, call its kind's function."""
+    if expect is not None:
+        mine = worker_versions()
+        diff = [f"{k} {mine.get(k)!r} (the sweep runs {v!r})" for k, v in expect.items() if mine.get(k) != v]
+        if diff:
+            raise StudyError(f"this worker runs {', '.join(diff)}; install the same versions on every worker")
     apply_worker_env(threads)
     if shipped:
         from cimloc.studies.shipping import install
@@ -93,6 +102,7 @@ def apply_worker_env(threads: int) -> None:
     numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))  # this thread's count
 
 
+@functools.lru_cache(maxsize=1)
 def worker_versions() -> dict[str, str]:
     """What must agree between the client and its workers for a cell to give the same numbers anywhere."""
     import platform
@@ -267,6 +277,8 @@ def run_sweep(
         remote = client is not None or scheduler is not None or cluster is not None
         if client is None and (scheduler or cluster is not None):
             client = open_client(stack, scheduler=scheduler, cluster=cluster)  # unreachable: no folder is created
+        if remote:
+            check_workers(client)  # another cimloc on a worker: refused before the folder is touched
         stack.enter_context(store.lock())
         cells = store.open(sweep)
         done, _ = store.verify_finished(cells)
@@ -276,8 +288,6 @@ def run_sweep(
             return run
         if client is None:
             client = open_client(stack, n_workers=n_workers, dashboard=dashboard)
-        if remote:
-            check_workers(client)
         run.scheduler = str(client.scheduler.address)
         shipped = None
         if ship if ship is not None else remote:
@@ -285,11 +295,12 @@ def run_sweep(
 
             packed = pack_scenes(sweep.scenes)
             shipped = {k: client.scatter(v, broadcast=True, hash=False) for k, v in packed.items()} or None
+        expect = dict(worker_versions()) if remote else None  # also checked on workers that join later
         by_key = {}
         futures = []
         for c in todo:
             fut = client.submit(
-                execute_cell, c, 1, shipped, key=f"cimloc-{kind.name}-{c.id}", pure=False, retries=retries
+                execute_cell, c, 1, shipped, expect, key=f"cimloc-{kind.name}-{c.id}", pure=False, retries=retries
             )
             by_key[fut.key] = c
             futures.append(fut)
