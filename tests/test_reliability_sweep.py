@@ -338,3 +338,45 @@ def test_a_local_sweep_bigger_than_the_memory_is_refused_with_the_estimate(tmp_p
     r = cimloc("sweep", "variability", "--particles", 10**9, "--workers", "2", "-o", out)
     last_line_error(r, 2, "--particles", "2 workers", "needs about", "available")
     assert not out.exists()
+
+
+def test_leftover_temporary_cell_files_of_a_killed_sweep_are_removed_on_resume(tmp_path):
+    out = tmp_path / "s"
+    sw = _sweep(0, k=(2,))
+    run_sweep(sw, out, n_workers=1)
+    stray = out / "cells" / f".{sw.cells()[0].id}.parquet.k1x2.parquet"  # what atomic_path leaves when killed
+    stray.write_bytes(b"half a cell")
+    run = run_sweep(sw, out, n_workers=1)
+    assert (run.n_skipped, run.n_run) == (1, 0)
+    assert sorted(p.name for p in (out / "cells").iterdir()) == [f"{sw.cells()[0].id}.parquet"]
+
+
+_PROVENANCE = r"""
+import json, sys
+from pathlib import Path
+from cimloc.studies.store import git_revision, installed_revision
+print(json.dumps([installed_revision(), git_revision(Path(sys.argv[1]))]))
+"""
+
+
+def test_provenance_of_an_installed_copy_comes_from_its_metadata(tmp_path):
+    """An installed distribution (found by importlib.metadata) without a git checkout records its VCS commit."""
+    site = tmp_path / "site"
+    dist = site / "cimloc-0.1.0.dist-info"
+    dist.mkdir(parents=True)
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: cimloc\nVersion: 0.1.0\n")
+    commit = "0123456789abcdef0123456789abcdef01234567"
+    url = {"url": "https://example.org/cimloc.git", "vcs_info": {"vcs": "git", "commit_id": commit}}
+    (dist / "direct_url.json").write_text(json.dumps(url))
+    r = subprocess.run(
+        [sys.executable, "-c", _PROVENANCE, str(tmp_path / "no-checkout")],
+        capture_output=True, text=True, timeout=120, env={**ENV, "PYTHONPATH": f"{site}{os.pathsep}{SRC}"},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == [commit, commit]
+    (dist / "direct_url.json").unlink()  # a plain wheel install: the version is what is known
+    r = subprocess.run(
+        [sys.executable, "-c", _PROVENANCE, str(tmp_path / "no-checkout")],
+        capture_output=True, text=True, timeout=120, env={**ENV, "PYTHONPATH": f"{site}{os.pathsep}{SRC}"},
+    )  # fmt: skip
+    assert json.loads(r.stdout) == ["cimloc==0.1.0", "cimloc==0.1.0"]

@@ -329,9 +329,14 @@ class ResultStore:
         """Ids of the cells whose files read back as theirs, and the damaged files moved to ``damaged/``.
 
         A file of another sweep (other seeds) raises :class:`StudyError`; an unreadable one is moved
-        aside (its cell is then not finished and runs again), with a warning naming it on stderr.
+        aside (its cell is then not finished and runs again), with a warning naming it.  Temporary
+        files of cells that were being written when a sweep was killed are removed (call with the
+        folder's lock held).
         """
         done, moved = set(), []
+        if self.cells_dir.is_dir():  # temporary files of cells in flight when a sweep was killed (we hold the lock)
+            for tmp in self.cells_dir.glob(".*.parquet.*"):
+                tmp.unlink(missing_ok=True)
         present = self.finished_ids()
         for c in cells:
             if c.id not in present:
