@@ -30,13 +30,13 @@ N_PARTICLES, N_PIXELS, N_COMPONENTS, N_COLUMNS = 100, 3072, 256, 512
 
 
 def _setup():
-    from cimloc.cim import device_scale_V_per_m, load_preset, program_array
-    from cimloc.cim.array import load_card
-    from cimloc.cim.workload import perturbed_poses
+    from cimloc.cim import load_preset, program_array
+    from cimloc.cim.modes import fit_map
     from cimloc.datasets import read_point_cloud, read_rgbd_scenes_poses, render_cloud_depth
+    from cimloc.device.card import load_card
     from cimloc.geometry import PinholeCamera, backproject, select_pixels, transform_points
-    from cimloc.maps.hmgm import HMGM
     from cimloc.paths import shared_data_dir
+    from cimloc.studies.workload import perturbed_poses
 
     d = shared_data_dir() / "rgbd-scenes-v2"
     cloud = read_point_cloud(d / "03_ascii.ply")
@@ -46,8 +46,8 @@ def _setup():
     X = cloud.points
     rng = np.random.default_rng(0)
     sub = np.unique(np.concatenate([X.argmin(0), X.argmax(0), rng.choice(len(X), 4000, replace=False)]))
-    s = device_scale_V_per_m(np.stack([X.min(0), X.max(0)]), cfg)
-    hm = HMGM.from_device_card(card, s, n_components=N_COMPONENTS, max_iter=5, random_state=0).fit(X[sub])
+    # device widths at cfg's DAC scale over the whole box (the subset keeps the extreme points)
+    hm = fit_map(X[sub], "hmgm", n_components=N_COMPONENTS, cim_mode="banked", config=cfg, card=card, max_iter=5)
     arr = program_array(hm, card, cfg, seed=0)
     cam = PinholeCamera.rgbd_scenes_v2()
     depth = render_cloud_depth(cloud, cam, poses[:1])[0]

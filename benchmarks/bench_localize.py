@@ -18,11 +18,12 @@ from benchmarks.harness import compare
 
 
 def _setup():
+    from cimloc.cim.modes import fit_map
     from cimloc.datasets import read_point_cloud, read_rgbd_scenes_poses, render_cloud_depth
     from cimloc.geometry import PinholeCamera
     from cimloc.localize.filter import FilterConfig, ParticleFilter
     from cimloc.localize.initialization import local_particles
-    from cimloc.localize.pipeline import build_backend, fit_map
+    from cimloc.localize.pipeline import build_backend
     from cimloc.paths import shared_data_dir
 
     d = shared_data_dir() / "rgbd-scenes-v2"

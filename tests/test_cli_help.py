@@ -117,18 +117,21 @@ def test_description_paragraphs_refilled_and_examples_kept():
 
 def test_parser_choices_and_defaults_are_the_librarys():
     """The copies in cimloc.commands._choices (read by the parsers) equal the library's own."""
+    from cimloc.cim import modes
     from cimloc.commands import _choices as c
+    from cimloc.datasets import layouts
     from cimloc.localize import config, pipeline, resampling
 
     assert c.BACKENDS == pipeline.BACKENDS
-    assert c.CIM_MODES == pipeline.CIM_MODES
-    assert c.MODELS == pipeline.MODELS
-    assert c.DEFAULT_COMPONENTS == pipeline.DEFAULT_COMPONENTS
+    assert c.CIM_MODES == modes.CIM_MODES
+    assert c.MODELS == modes.MODELS
+    assert c.DEFAULT_COMPONENTS == modes.DEFAULT_COMPONENTS
     assert (c.PAPER_SIGMA_M, c.PAPER_ALPHA_M, c.BANK_TILE_M) == (
-        pipeline.PAPER_SIGMA_M,
-        pipeline.PAPER_ALPHA_M,
-        pipeline.BANK_TILE_M,
+        modes.PAPER_SIGMA_M,
+        modes.PAPER_ALPHA_M,
+        modes.BANK_TILE_M,
     )
+    assert sorted(c.FORMATS) == sorted(layouts.FOLDER_LAYOUTS)
     assert c.RESAMPLERS == tuple(sorted(resampling.RESAMPLERS))
     assert c.WEIGHTINGS == config.WEIGHTINGS
     d = config.FilterConfig()

@@ -125,3 +125,23 @@ def test_settling_at_a_load_interpolates_the_ngspice_sweep(cards):
     assert bare.settle_ns_at(nom.c_load_F) == nom.settle_ns
     with pytest.raises(DeviceInputError, match="outside the range"):
         bare.settle_ns_at(17e-15)
+
+
+def test_one_parser_for_card_specs(tmp_path, cards):
+    from cimloc.device.card import load_card
+    from cimloc.errors import InputError
+
+    def same(a, b):
+        return json.dumps(a.to_dict(), sort_keys=True) == json.dumps(b.to_dict(), sort_keys=True)
+
+    # a config's "default:<corner>", a bare corner (cimloc fit --device-card) and a card path
+    for spec in ("default:nom", "nom", "NOM", str(default_card_path("nom"))):
+        assert same(load_card(spec), cards["nom"]), spec
+    assert same(load_card("default:ss"), cards["ss"]) and same(load_card("ss"), cards["ss"])
+    copy = tmp_path / "mycard.json"
+    cards["ff"].save(copy)
+    assert same(load_card(copy), cards["ff"])
+    with pytest.raises(DeviceInputError, match="no shipped device card"):
+        load_card("tt")
+    with pytest.raises(InputError, match="file not found"):
+        load_card(tmp_path / "missing.json")

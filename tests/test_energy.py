@@ -13,7 +13,6 @@ import pytest
 
 from cimloc.cim import CimError, load_preset
 from cimloc.cim import circuits as cc
-from cimloc.cim.array import load_card
 from cimloc.cim.energy import (
     PAPER_REFERENCE,
     ArrayActivity,
@@ -23,8 +22,9 @@ from cimloc.cim.energy import (
     pixel_latency_ns,
 )
 from cimloc.cim.loads import gate_charge_capacitance, output_node_capacitance
-from cimloc.cim.workload import localization_workload
 from cimloc.cli import main
+from cimloc.device.card import load_card
+from cimloc.studies.workload import localization_workload
 
 K, N = 100, 185
 

@@ -8,12 +8,13 @@ the ground truth with the model's own noise), as a drone with an IMU has it.
 import numpy as np
 import pytest
 
+from cimloc.cim.modes import fit_map
 from cimloc.datasets import kinect_noise, procedural_scene
 from cimloc.geometry import PinholeCamera
 from cimloc.localize.filter import FilterConfig
 from cimloc.localize.initialization import FreeSpace
 from cimloc.localize.metrics import position_errors
-from cimloc.localize.pipeline import build_backend, fit_map
+from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import RunSettings, localize_sequence
 
 Z_DOWN = (0.0, 0.0, -1.0)  # gravity of the procedural scene (z up)

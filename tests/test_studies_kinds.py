@@ -123,3 +123,33 @@ def test_global_and_banks_cells_use_the_localize_layers_settings():
     rb = execute_cell(b)[0]
     assert rb["dac_bits"] == 6 and rb["n_banks"] > 1 and rb["cim_mode"] == "banked"
     assert rg["odometry"] == rb["odometry"] == 1.0  # the procedural flight: noisy odometry
+
+
+@pytest.mark.parametrize("cim_mode", ["paper", "banked"])
+def test_sweeps_and_cimloc_localize_build_the_same_array(cim_mode):
+    """A sweep cell and `cimloc localize` (fit_map, then build_backend) give the same map,
+    configuration and programmed columns for the same mode, seed and sigma(V_TH)."""
+    from cimloc.cim.modes import fit_map
+    from cimloc.localize.pipeline import build_backend
+    from cimloc.studies.kinds.localization import _scene, cim_backend, cim_map_and_config
+
+    # the column budget of `cimloc localize` follows the map (2 per component), so the
+    # sweep's is set to the same
+    s = dict(TINY, components=64, columns=128, map_iter=3, cim_mode=cim_mode)
+    cell = Sweep(kind="variability", grid={"vth_sigma_mV": (20.0,)}, scenes=("synthetic",), settings=s).cells()[0]
+    sd = _scene(cell)
+    model, cfg = cim_map_and_config(cell, sd, vth_sigma_mV=20.0)
+    study = cim_backend(cell, model, cfg)
+
+    cli_map = fit_map(sd.map_points, "hmgm", n_components=64, cim_mode=cim_mode, max_iter=3, seed=0)
+    np.testing.assert_array_equal(cli_map.means_, model.means_)
+    np.testing.assert_array_equal(cli_map.sigma_, model.sigma_)
+    cli = build_backend("cim", cli_map, vth_sigma_mV=20.0, seed=cell.trial_seed)
+
+    assert cli.array.config == study.array.config == cfg
+    assert cli.cim_mode == study.cim_mode == cim_mode
+    assert cfg.min_columns_per_component == 1 and cfg.banking.enabled == (cim_mode == "banked")
+    for name in ("mu_V", "sigma_V", "alpha_V", "i0_A", "bank_start", "component_of_column", "dvth_variability_V"):
+        np.testing.assert_array_equal(getattr(cli.array, name), getattr(study.array, name), err_msg=name)
+    pts = np.asarray(sd.map_points[:60], dtype=np.float32).reshape(3, 20, 3)
+    np.testing.assert_array_equal(cli.log_likelihood(pts), study.log_likelihood(pts))

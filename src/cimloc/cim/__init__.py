@@ -6,6 +6,7 @@
 - :mod:`~cimloc.cim.programming` -- means to V_TH shifts, ISPP program-and-verify (Fig. 6);
 - :mod:`~cimloc.cim.variability` -- device-to-device sigma(V_TH) (Fig. 11);
 - :mod:`~cimloc.cim.mapping` / :mod:`~cimloc.cim.banking` -- DAC mapping, width modes, banks;
+- :mod:`~cimloc.cim.modes` -- the two CIM modes: the array configuration and the map of a mode;
 - :mod:`~cimloc.cim.array` -- :func:`program_array`, the programming of a map in named steps;
 - :mod:`~cimloc.cim.programmed` -- :class:`ProgrammedArray`, the finished array
   (``log_likelihood`` for the particle filter);
@@ -29,7 +30,6 @@ from cimloc.cim.mapping import DacMapping, dac_mapping, device_scale_V_per_m, de
 from cimloc.cim.programmed import ProgrammedArray
 from cimloc.cim.programming import ProgramResult, ispp_program, quantize_shifts
 from cimloc.cim.variability import perturb_columns, sample_vth_offsets
-from cimloc.cim.workload import Workload, localization_workload
 
 __all__ = [
     "CimError",
@@ -64,6 +64,4 @@ __all__ = [
     "array_activity",
     "estimate_energy",
     "frame_time_s",
-    "Workload",
-    "localization_workload",
 ]

@@ -40,6 +40,7 @@ from cimloc.cim.mapping import DacMapping, array_widths_V, dac_mapping
 from cimloc.cim.programmed import ProgrammedArray
 from cimloc.cim.programming import ProgramResult, ispp_program, pair_targets, quantize_shifts
 from cimloc.cim.variability import perturb_columns, sample_vth_offsets
+from cimloc.device.card import load_card
 
 __all__ = [
     "program_array",
@@ -60,15 +61,6 @@ __all__ = [
 
 
 # ----------------------------------------------------------------------------- inputs
-def load_card(spec: str):
-    """The device card named by a config's ``device_card``: ``"default:<corner>"`` or a path."""
-    from cimloc.device.card import DeviceCard, load_default_card
-
-    if spec.startswith("default:"):
-        return load_default_card(spec.split(":", 1)[1])
-    return DeviceCard.load(spec)
-
-
 @dataclass(frozen=True)
 class MapView:
     """The parameters of an HMGM the array needs, validated (any object with HMGM's attributes)."""

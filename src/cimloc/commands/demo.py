@@ -111,7 +111,7 @@ def stage_map(ctx: dict) -> list:
     banked mode (the device card's widths over one tile's DAC scale) and the GMM baseline."""
     import numpy as np
 
-    from cimloc.localize.pipeline import fit_map
+    from cimloc.cim.modes import fit_map
 
     pts = ctx["scene"].cloud.points
     rows = []
@@ -153,7 +153,8 @@ def stage_map(ctx: dict) -> list:
 
 def stage_card(ctx: dict) -> list:
     """Load the shipped device card (FreePDK45, nominal corner, made by ``cimloc characterize``)."""
-    from cimloc.cim import load_card, load_preset
+    from cimloc.cim import load_preset
+    from cimloc.device.card import load_card
 
     card = load_card(load_preset("fgcim45").device_card)
     ctx["card"] = card
@@ -194,6 +195,7 @@ def stage_localize(ctx: dict) -> list:
     and cim in the banked mode (in the paper's mode the V_TH spread moves every component by
     ~12 cm at the room-wide DAC scale, and global runs from that map go nowhere).
     """
+    from cimloc.datasets.layouts import layout
     from cimloc.fileio import write_json
     from cimloc.localize.filter import FilterConfig
     from cimloc.localize.initialization import FreeSpace
@@ -209,7 +211,7 @@ def stage_localize(ctx: dict) -> list:
         "cim-banked": ctx["cim-banked"],
     }
     free = FreeSpace(hmgm.bounds_, hmgm.means_)
-    gravity = (0.0, 0.0, -1.0)
+    gravity = layout("synthetic").gravity_world
     results, rows = {}, []
     for mode in ("local", "global"):
         K = DEMO_LOCAL_PARTICLES if mode == "local" else ctx["global_particles"]

@@ -1,7 +1,7 @@
 """``cimloc energy``: latency, power and energy per frame of the FG-CIM, beside the digital baseline.
 
 The array's power is computed from the column currents of a simulated localization step
-(:func:`cimloc.cim.workload.localization_workload`: cimloc's procedural room, an HMGM
+(:func:`cimloc.studies.workload.localization_workload`: cimloc's procedural room, an HMGM
 fitted to it and programmed onto the array, one ray-cast depth frame projected for every
 particle), the converters' from the preset's circuit parameters (:mod:`cimloc.cim.circuits`).
 Every energy term is printed with its formula and its source; the paper's figures appear
@@ -54,9 +54,9 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from cimloc.cim import CimError, load_preset
-    from cimloc.cim.array import load_card
     from cimloc.cim.energy import array_activity, estimate_energy
-    from cimloc.cim.workload import localization_workload
+    from cimloc.device.card import load_card
+    from cimloc.studies.workload import localization_workload
 
     for name in ("particles", "pixels", "columns", "components"):
         v = getattr(args, name)

@@ -68,14 +68,6 @@ def load_points(path: str, voxel_m: float, fmt: str | None, scene: str | None) -
     return read_point_cloud(p).points
 
 
-def _load_card(spec: str):
-    from cimloc.device.card import DeviceCard, load_default_card
-
-    if spec.lower() in ("nom", "ff", "ss"):
-        return load_default_card(spec.lower())
-    return DeviceCard.load(spec)
-
-
 def build_model(args, points: np.ndarray):
     """The estimator the arguments ask for (checking the width options)."""
     import numpy as np
@@ -90,12 +82,17 @@ def build_model(args, points: np.ndarray):
     if args.device_card is not None:
         if args.sigma is not None or args.alpha is not None:
             raise MapError("give either --sigma/--alpha or --device-card, not both", field="--device-card")
-        card = _load_card(args.device_card)
+        from cimloc.cim import CimConfig, device_scale_V_per_m
+        from cimloc.device.card import load_card
+
+        card = load_card(args.device_card)
         v_lo, v_hi = args.dac_range if args.dac_range else (0.0, float(card.vdd_V))
         if not v_hi > v_lo:
             raise MapError(f"DAC range {v_lo}..{v_hi} V is empty", field="--dac-range")
-        side = np.maximum(points.max(axis=0) - points.min(axis=0), 1e-6)
-        return HMGM.from_device_card(card, (v_hi - v_lo) / side, args.components, **common)
+        # one DAC range over the cloud's whole box (no banking)
+        config = CimConfig().with_overrides({"dac.v_lo_V": float(v_lo), "dac.v_hi_V": float(v_hi)})
+        bounds = np.stack([points.min(axis=0), points.max(axis=0)])
+        return HMGM.from_device_card(card, device_scale_V_per_m(bounds, config), args.components, **common)
     if args.sigma is None or args.alpha is None:
         raise MapError("an HMGM needs --sigma and --alpha (m) or --device-card", field="--sigma")
     return HMGM(args.components, args.sigma, args.alpha, **common)

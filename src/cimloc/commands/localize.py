@@ -19,16 +19,6 @@ from pathlib import Path
 
 from cimloc.errors import InputError
 
-#: Gravity in the world frame of each dataset layout (RGB-D Scenes v2: the first camera's
-#: frame, y down; TUM and the procedural scene: z up).
-GRAVITY = {
-    "rgbd-scenes": (0.0, 1.0, 0.0),
-    "tum": (0.0, 0.0, -1.0),
-    "open3d": (0.0, 0.0, -1.0),
-    "synthetic": (0.0, 0.0, -1.0),
-    "rosbag": (0.0, 0.0, -1.0),  # REP 103: world frames are z up
-}
-
 
 def register(subparsers) -> None:
     from cimloc.commands._bag_options import add_bag_options
@@ -37,6 +27,7 @@ def register(subparsers) -> None:
         CIM_MODES,
         DEFAULT_COMPONENTS,
         FILTER_DEFAULTS,
+        FORMATS,
         RESAMPLERS,
         WEIGHTINGS,
     )
@@ -50,7 +41,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--format",
-        choices=["rgbd-scenes", "tum", "open3d", "rosbag"],
+        choices=list(FORMATS),
         default=None,
         help="dataset layout (default: recognised from its files)",
     )
@@ -153,6 +144,7 @@ def _check_args(args) -> None:
 def open_input(args):
     """The sequence, its layout name and (for synthetic) the cloud to fit a map on."""
     from cimloc.datasets import kinect_noise, open_sequence, procedural_scene
+    from cimloc.datasets.layouts import detect_layout
 
     if args.dataset == "synthetic":
         seed = 0 if args.scene is None else args.scene
@@ -165,7 +157,7 @@ def open_input(args):
     kw = {} if args.scene is None else {"scene": args.scene}
     kw.update(bag_options(args, args.dataset))
     seq = open_sequence(args.dataset, args.format, **kw)
-    fmt = args.format or _guess_format(Path(args.dataset))
+    fmt = args.format or detect_layout(args.dataset)
     return seq, fmt, None
 
 
@@ -173,18 +165,6 @@ def _with_camera(scene, camera):
     from dataclasses import replace
 
     return replace(scene, camera=camera)
-
-
-def _guess_format(path: Path) -> str:
-    from cimloc.datasets.rosbag import is_rosbag
-
-    if is_rosbag(path):
-        return "rosbag"
-    if (path / "depth.txt").is_file():
-        return "tum"
-    if (path / "trajectory.log").is_file():
-        return "open3d"
-    return "rgbd-scenes"
 
 
 def _rerun_view(args, seq, model, settings):
@@ -205,10 +185,12 @@ def _rerun_view(args, seq, model, settings):
 
 
 def run(args) -> int:
+    from cimloc.cim.modes import fit_map
+    from cimloc.datasets.layouts import layout
     from cimloc.localize.backends import RobustLikelihood
     from cimloc.localize.filter import FilterConfig
     from cimloc.localize.initialization import FreeSpace
-    from cimloc.localize.pipeline import build_backend, fit_map, load_map
+    from cimloc.localize.pipeline import build_backend, load_map
     from cimloc.localize.run import RunSettings, localize_sequence, write_run
     from cimloc.resources import check_memory, filter_bytes
 
@@ -237,7 +219,9 @@ def run(args) -> int:
     free = FreeSpace(model.bounds_, model.means_)
     if args.robust is not None:
         backend = RobustLikelihood(backend, args.robust, free.volume_m3)
-    settings = RunSettings(mode=args.mode, n_particles=K, gravity_world=GRAVITY[fmt], odometry=args.odometry)
+    settings = RunSettings(
+        mode=args.mode, n_particles=K, gravity_world=layout(fmt).gravity_world, odometry=args.odometry
+    )
     with _rerun_view(args, seq, model, settings) as view:
         run_ = localize_sequence(
             seq,
@@ -265,4 +249,4 @@ def run(args) -> int:
     return 0
 
 
-__all__ = ["register", "run", "GRAVITY"]
+__all__ = ["register", "run"]

@@ -19,6 +19,7 @@ def register(subparsers) -> None:
         BANK_TILE_M,
         CIM_MODES,
         DEFAULT_COMPONENTS,
+        FORMATS,
         MODELS,
         PAPER_ALPHA_M,
         PAPER_SIGMA_M,
@@ -34,7 +35,7 @@ def register(subparsers) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="dataset folder or ROS bag")
     p.add_argument(
         "--format",
-        choices=["rgbd-scenes", "tum", "open3d", "rosbag"],
+        choices=list(FORMATS),
         default=None,
         help="dataset layout (default: recognised from its files)",
     )
@@ -62,9 +63,9 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from cimloc.cim.modes import fit_map
     from cimloc.commands._bag_options import bag_options
     from cimloc.datasets import fuse_frames, open_sequence
-    from cimloc.localize.pipeline import fit_map
 
     if args.components < 1:
         raise InputError(f"{args.components}; expected a positive number of components", field="--components")

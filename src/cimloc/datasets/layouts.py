@@ -1,4 +1,8 @@
-"""Dataset folder layouts: RGB-D Scenes v2, TUM RGB-D and Open3D/Redwood; the TUM writer.
+"""Dataset layouts: RGB-D Scenes v2, TUM RGB-D, Open3D/Redwood and ROS bags; the TUM writer.
+
+:data:`LAYOUTS` is the one table of layouts: each row knows how a folder of that layout is
+recognised, its reader, the gravity direction of its world frame and where its camera
+intrinsics come from.  Adding a layout is adding one row.
 
 - RGB-D Scenes v2: ``pc/NN.ply``, ``pc/NN.pose``, ``imgs/scene_NN/NNNNN-depth.png``
   (uint16 mm, f = 570.3 px); a loose ``NN*.ply`` + ``NN.pose`` pair is read with
@@ -12,6 +16,8 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,7 +42,6 @@ from cimloc.progress import progress
 #: Frame rate of the Kinect sequences without timestamps (RGB-D Scenes v2, Redwood), Hz.
 KINECT_FPS = 30.0
 INTRINSICS_FILE = "intrinsics.json"
-_FORMATS = ("rgbd-scenes", "tum", "open3d", "rosbag")
 
 
 def frame_timestamps(n: int, fps: float = KINECT_FPS, t0: float = 0.0) -> np.ndarray:
@@ -151,42 +156,138 @@ def open_open3d(
     return FileSequence(camera, frame_timestamps(len(depth), fps), poses, depth)
 
 
-def open_sequence(path: str | os.PathLike, format: str | None = None, **kw) -> FileSequence:
-    """Open a depth sequence folder as ``format`` ``"rgbd-scenes"`` (needs ``scene=``), ``"tum"`` or ``"open3d"``.
+def _is_rosbag(path: Path) -> bool:
+    from cimloc.datasets.rosbag import is_rosbag
 
-    Without ``format`` the layout is recognised by its files (``depth.txt`` -> TUM,
-    ``trajectory.log`` -> Open3D, ``pc/`` + ``imgs/`` -> RGB-D Scenes v2, a ``.bag`` /
-    ``.db3`` / ``.mcap`` file or a folder with ``metadata.yaml`` -> ``"rosbag"``, read by
-    :func:`cimloc.datasets.rosbag.open_rosbag` with the topic keywords ``kw``).
+    return is_rosbag(path)
+
+
+def _open_rosbag(path: Path, **kw) -> Sequence:
+    from cimloc.datasets.rosbag import open_rosbag
+
+    return open_rosbag(path, **kw)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One dataset layout (a row of :data:`LAYOUTS`).
+
+    Attributes
+    ----------
+    name : str
+        The ``format`` name (``--format`` on the CLI).
+    gravity_world : (3,) tuple
+        Direction of gravity in the layout's world frame (the global mode's IMU prior).
+    intrinsics : str
+        Where the camera intrinsics come from.
+    recognise : callable or None
+        ``recognise(path) -> bool``: whether a path has this layout's files; ``None`` for a
+        source that is no path (the procedural scene).
+    open : callable or None
+        ``open(path, **kw) -> Sequence``: the reader.
+    needs : tuple of str
+        Keyword arguments the reader cannot do without (``scene`` for RGB-D Scenes v2).
+    single_file : bool
+        Whether the source may be one file rather than a folder (a ROS bag).
+    """
+
+    name: str
+    gravity_world: tuple[float, float, float]
+    intrinsics: str
+    recognise: Callable[[Path], bool] | None = None
+    open: Callable[..., Sequence] | None = None
+    needs: tuple[str, ...] = ()
+    single_file: bool = False
+
+
+#: The dataset layouts, in the order a path is tried against them.
+LAYOUTS: dict[str, Layout] = {
+    row.name: row
+    for row in (
+        Layout(
+            "rosbag",
+            (0.0, 0.0, -1.0),  # REP 103: world frames are z up
+            "the bag's sensor_msgs/CameraInfo topic",
+            recognise=_is_rosbag,
+            open=_open_rosbag,
+            single_file=True,
+        ),
+        Layout(
+            "tum",
+            (0.0, 0.0, -1.0),  # z up
+            "intrinsics.json in the folder when present, else TUM's default (f = 525 px, 5000 units/m)",
+            recognise=lambda p: (p / "depth.txt").is_file(),
+            open=open_tum,
+        ),
+        Layout(
+            "open3d",
+            (0.0, 0.0, -1.0),  # z up
+            "the Open3D intrinsics JSON in the folder (1000 units/m)",
+            recognise=lambda p: (p / "trajectory.log").is_file(),
+            open=open_open3d,
+        ),
+        Layout(
+            "rgbd-scenes",
+            (0.0, 1.0, 0.0),  # the first camera's frame: y down
+            "the RGB-D Scenes v2 Kinect (f = 570.3 px, 1000 units/m)",
+            recognise=lambda p: (p / "pc").is_dir() and (p / "imgs").is_dir(),
+            open=open_rgbd_scenes,
+            needs=("scene",),
+        ),
+        Layout(
+            "synthetic",
+            (0.0, 0.0, -1.0),  # z up
+            "the procedural scene's camera (the RGB-D Scenes v2 Kinect, scaled)",
+        ),
+    )
+}
+#: The layouts read from a path (``open_sequence``'s formats).
+FOLDER_LAYOUTS = tuple(name for name, row in LAYOUTS.items() if row.open is not None)
+
+
+def layout(name: str) -> Layout:
+    """The row of :data:`LAYOUTS` called ``name``."""
+    if name not in LAYOUTS:
+        raise DatasetError(f"unknown format {name!r}; expected one of {list(LAYOUTS)}", field="format")
+    return LAYOUTS[name]
+
+
+def _recognised(path: Path) -> str | None:
+    return next((row.name for row in LAYOUTS.values() if row.recognise is not None and row.recognise(path)), None)
+
+
+def detect_layout(path: str | os.PathLike) -> str:
+    """The name of the layout whose files ``path`` has (the first row of :data:`LAYOUTS` that matches)."""
+    path = Path(path)
+    name = _recognised(path)
+    if name is None:
+        raise DatasetError(
+            "cannot tell the layout: no depth.txt (TUM), trajectory.log (Open3D), pc/ + imgs/ (RGB-D Scenes v2) "
+            "or ROS bag",
+            path=path,
+        )
+    return name
+
+
+def open_sequence(path: str | os.PathLike, format: str | None = None, **kw) -> Sequence:
+    """Open a depth sequence as ``format`` (a name in :data:`FOLDER_LAYOUTS`; ``"rgbd-scenes"`` needs ``scene=``).
+
+    Without ``format`` the layout is recognised by its files (:func:`detect_layout`: a
+    ``.bag`` / ``.db3`` / ``.mcap`` file or a folder with ``metadata.yaml`` -> ``"rosbag"``,
+    read by :func:`cimloc.datasets.rosbag.open_rosbag` with the topic keywords ``kw``;
+    ``depth.txt`` -> TUM, ``trajectory.log`` -> Open3D, ``pc/`` + ``imgs/`` -> RGB-D Scenes v2).
     """
     path = Path(path)
-    from cimloc.datasets.rosbag import is_rosbag, open_rosbag
-
-    if format == "rosbag" or (format is None and is_rosbag(path)):
-        return open_rosbag(path, **kw)
-    if not path.is_dir():
+    if format is not None and format not in FOLDER_LAYOUTS:
+        raise DatasetError(f"unknown format {format!r}; expected one of {list(FOLDER_LAYOUTS)}", field="format")
+    name = format if format is not None else _recognised(path)
+    if (name is None or not LAYOUTS[name].single_file) and not path.is_dir():
         raise DatasetError("folder not found; expected a dataset folder", path=path)
-    if format is None:
-        if (path / "depth.txt").is_file():
-            format = "tum"
-        elif (path / "trajectory.log").is_file():
-            format = "open3d"
-        elif (path / "pc").is_dir() and (path / "imgs").is_dir():
-            format = "rgbd-scenes"
-        else:
-            raise DatasetError(
-                "cannot tell the layout: no depth.txt (TUM), trajectory.log (Open3D) or pc/ + imgs/ (RGB-D Scenes v2)",
-                path=path,
-            )
-    if format == "tum":
-        return open_tum(path, **kw)
-    if format == "open3d":
-        return open_open3d(path, **kw)
-    if format == "rgbd-scenes":
-        if "scene" not in kw:
-            raise DatasetError("the RGB-D Scenes v2 layout needs scene= (a scene number)", path=path, field="scene")
-        return open_rgbd_scenes(path, **kw)
-    raise DatasetError(f"unknown format {format!r}; expected one of {list(_FORMATS)}", field="format")
+    row = LAYOUTS[name if name is not None else detect_layout(path)]
+    for arg in row.needs:
+        if arg not in kw:
+            raise DatasetError(f"the {row.name} layout needs {arg}=", path=path, field=arg)
+    return row.open(path, **kw)
 
 
 def write_tum_sequence(

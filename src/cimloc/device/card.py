@@ -30,7 +30,7 @@ from cimloc.fileio import read_json, write_json
 KIND = "cimloc.device.DeviceCard"
 FORMAT_VERSION = 1
 
-__all__ = ["DeviceCard", "load_default_card", "default_card_path", "KIND", "FORMAT_VERSION"]
+__all__ = ["DeviceCard", "load_card", "load_default_card", "default_card_path", "KIND", "FORMAT_VERSION"]
 
 
 @dataclass(frozen=True)
@@ -316,3 +316,19 @@ def load_default_card(corner: str = "nom", pdk: str = "freepdk45") -> DeviceCard
             f"no shipped device card {path.name!r}; shipped: {', '.join(shipped) or 'none'}", field="corner"
         )
     return DeviceCard.load(path)
+
+
+def load_card(spec: str | os.PathLike) -> DeviceCard:
+    """The device card a spec names: ``"default:<corner>"`` or a bare shipped corner (``"nom"``) or a card JSON path.
+
+    This is the one parser of card specs: a :class:`cimloc.cim.CimConfig`'s ``device_card``
+    and ``cimloc fit --device-card`` both go through it.  A spec with a path separator, a
+    ``.json`` suffix or naming an existing file is read as a card file; any other bare word
+    is a shipped corner of the FreePDK45 cards.
+    """
+    s = os.fspath(spec)
+    if s.lower().startswith("default:"):
+        return load_default_card(s.split(":", 1)[1])
+    if "/" in s or os.sep in s or s.lower().endswith(".json") or Path(s).exists():
+        return DeviceCard.load(s)
+    return load_default_card(s)

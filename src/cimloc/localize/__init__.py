@@ -9,8 +9,8 @@
 - :mod:`.config` -- the filter's grouped settings; :mod:`.filter` -- :class:`ParticleFilter`;
   :mod:`.estimates` -- mean, best, bounds, covariance;
 - :mod:`.run` -- runs over sequences and their output files; :mod:`.metrics`, :mod:`.plots`;
-- :mod:`.pipeline` -- map fitting and backends for the paper's and the banked CIM mode;
-  :mod:`.accuracy` -- the scene 03 study.
+- :mod:`.pipeline` -- backends over a fitted map (the array in the map's CIM mode,
+  :mod:`cimloc.cim.modes`) and reading maps back.
 """
 
 from cimloc.localize.backends import CimLikelihood, LikelihoodBackend, MapLikelihood, RobustLikelihood

@@ -24,14 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
+from cimloc.datasets.layouts import detect_layout, layout
 from cimloc.studies.errors import StudyError
 
 #: Where this process reads a scene's files instead of its spec's path: copies shipped to a
 #: Dask worker that does not share the client's files (:mod:`cimloc.studies.shipping`).
 LOCAL_COPIES: dict[str, Path] = {}
-
-#: Gravity direction in the map frame of RGB-D Scenes v2 (the first camera's, y down).
-GRAVITY_RGBD_SCENES = (0.0, 1.0, 0.0)
 
 
 @dataclass
@@ -96,42 +94,68 @@ def load_scene(
         )
         seq = scene.sequence(sl, noise=_noise(noise), seed=noise_seed)
         pts = np.asarray(scene.cloud.points, dtype=np.float64)
-        gravity = tuple(float(g) for g in getattr(scene, "gravity_world", (0.0, 0.0, -1.0)))
+        gravity = layout("synthetic").gravity_world
         return SceneData(spec, seq, pts, np.asarray(scene.bounds, dtype=np.float64), gravity, odometry=True)
     m = re.fullmatch(r"scene(\d\d)", spec)
     if m:
-        from cimloc.paths import shared_data_dir
-
-        ply = LOCAL_COPIES.get(spec) or shared_data_dir() / "rgbd-scenes-v2" / f"{m.group(1)}_ascii.ply"
-        if not ply.is_file():
+        ply = LOCAL_COPIES.get(spec)
+        if ply is None:
+            ply = rgbd_scenes_cloud(m.group(1))
+        elif not ply.is_file():
             raise StudyError("scene cloud not found", path=ply, field="scenes")
-        return _cloud_scene(spec, ply, frames, image_scale, noise, noise_seed)
+        return cloud_scene(ply, frames, image_scale, noise, noise_seed, name=spec)
     p = LOCAL_COPIES.get(spec) or Path(spec)
     if p.suffix.lower() == ".ply" and p.is_file():
-        return _cloud_scene(spec, p, frames, image_scale, noise, noise_seed)
+        return cloud_scene(p, frames, image_scale, noise, noise_seed, name=spec)
     if p.is_dir():
         seq = ds.open_sequence(p)
         cloud = ds.fuse_frames(seq, voxel_m=0.02)
         pts = np.asarray(cloud.points, dtype=np.float64)
-        return SceneData(spec, _Prefix(seq, frames), pts, _bounds(pts), GRAVITY_RGBD_SCENES)
+        return SceneData(spec, _Prefix(seq, frames), pts, _bounds(pts), layout(detect_layout(p)).gravity_world)
     raise StudyError(
         f"scene {spec!r} is neither 'synthetic[:SEED]', 'sceneNN', a .ply file nor a dataset folder", field="scenes"
     )
 
 
-def _cloud_scene(name: str, ply: Path, frames: int, image_scale: float, noise: str, noise_seed: int) -> SceneData:
+def rgbd_scenes_cloud(scene: str | int, data_dir: str | Path | None = None) -> Path:
+    """``NN_ascii.ply`` of RGB-D Scenes v2 scene ``scene`` in ``data_dir`` (default: the shared data's)."""
+    from cimloc.paths import shared_data_dir
+
+    d = Path(data_dir) if data_dir is not None else shared_data_dir() / "rgbd-scenes-v2"
+    ply = d / f"{int(scene):02d}_ascii.ply"
+    if not ply.is_file():
+        raise StudyError("scene cloud not found", path=ply, field="scenes")
+    return ply
+
+
+def cloud_scene(
+    ply: str | Path,
+    frames: int | None = None,
+    image_scale: float = 0.25,
+    noise: str = "kinect",
+    noise_seed: int = 0,
+    *,
+    name: str | None = None,
+) -> SceneData:
+    """A reconstructed cloud (``NN*.ply`` with its ``NN.pose``) rendered along its trajectory.
+
+    Depth is splatted from the cloud (:class:`cimloc.datasets.SurfelSplatter`) for the
+    first ``frames`` poses (all without it) with the RGB-D Scenes v2 Kinect scaled by
+    ``image_scale`` (0.25: 160x120), with Kinect-like noise seeded by ``noise_seed``.
+    """
     from cimloc import datasets as ds
     from cimloc.geometry import PinholeCamera
 
+    ply = Path(ply)
     cloud, poses = ds.read_scene_pair(ply)
-    F = min(frames, len(poses))
+    F = len(poses) if frames is None else min(int(frames), len(poses))
     cam = PinholeCamera.rgbd_scenes_v2().scaled(image_scale)
     splat = ds.SurfelSplatter(cloud, cam)
     seq = ds.RenderedSequence(
         cam, ds.frame_timestamps(F), poses[:F], splat.render, noise=_noise(noise), seed=noise_seed
     )
     pts = np.asarray(cloud.points, dtype=np.float64)
-    return SceneData(name, seq, pts, _bounds(pts), GRAVITY_RGBD_SCENES)
+    return SceneData(name or ply.stem, seq, pts, _bounds(pts), layout("rgbd-scenes").gravity_world)
 
 
 class _Prefix:

@@ -17,14 +17,13 @@ base seed.  The same cell therefore gives the same numbers in any process.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import functools
-import math
 import time
 from typing import Any
 
 import numpy as np
 
+from cimloc.cim.modes import BANK_TILE_M, CIM_MODES, fit_map, mode_config
 from cimloc.studies.errors import StudyError
 from cimloc.studies.kinds import SweepKind, parse_list, register_kind
 from cimloc.studies.scenes import load_scene
@@ -52,9 +51,6 @@ DEFAULTS: dict[str, Any] = {
     "cim_mode": "paper",  # precision, variability: "paper" (widths in metres) or "banked"
 }
 
-#: The two named ways to put a map on the array (cimloc.localize.pipeline, README).
-CIM_MODES = ("paper", "banked")
-
 
 def setting(cell: Cell, name: str):
     return cell.settings.get(name, DEFAULTS[name])
@@ -74,75 +70,23 @@ def fitted_map(
     map_iter: int,
     map_seed: int,
 ):
-    """The scene's map, fitted once per process: ``(model, fit seconds)``.
+    """The scene's map, fitted once per process by :func:`cimloc.cim.modes.fit_map`: ``(model, fit seconds)``.
 
-    ``widths`` is ``("metres", sigma_m, alpha_m)`` (the paper's mode) or ``("device",
-    tile_m)`` (physically consistent: the card's widths over the DAC scale of one tile,
-    ``tile_m = 0`` for one tile over the whole map).
+    ``widths`` is ``("metres", sigma_m, alpha_m)`` (the paper's mode), ``("device", tile_m,
+    preset)`` (the banked mode: the card's widths over the DAC scale of one tile of
+    ``preset``'s array, ``tile_m = None`` for one tile over the whole map) or ``("full",)``
+    for the GMM.
     """
-    from cimloc.maps.hmgm import HMGM
-
     sd = load_scene(scene, frames, image_scale, noise, noise_seed)
+    common = dict(n_components=components, max_iter=map_iter, seed=map_seed)
     t0 = time.perf_counter()
     if model == "gmm":
-        from cimloc.localize.pipeline import GMM_REG_COVAR_M2
-        from cimloc.maps import GMM
-
-        # the localize layer's 1 cm covariance floor, so a sweep's GMM is the GMM of cimloc localize
-        m = GMM(
-            components, covariance_type="full", max_iter=map_iter, reg_covar=GMM_REG_COVAR_M2, random_state=map_seed
-        )
+        m = fit_map(sd.map_points, "gmm", **common)
     elif widths[0] == "metres":
-        m = HMGM(components, sigma=widths[1], alpha=widths[2], max_iter=map_iter, random_state=map_seed)
+        m = fit_map(sd.map_points, "hmgm", cim_mode="paper", sigma_m=widths[1], alpha_m=widths[2], **common)
     else:
-        from cimloc.cim import device_scale_V_per_m, load_card
-
-        cfg = cim_config("fgcim45", tile_m=widths[1], bounds=sd.bounds, columns=components)
-        card = load_card(cfg.device_card)
-        scale = device_scale_V_per_m(sd.bounds, cfg)
-        m = HMGM.from_device_card(card, scale, n_components=components, max_iter=map_iter, random_state=map_seed)
-    m.fit(sd.map_points)
+        m = fit_map(sd.map_points, "hmgm", cim_mode="banked", tile_m=widths[1], preset=widths[2], **common)
     return m, time.perf_counter() - t0
-
-
-def cim_config(
-    preset: str,
-    *,
-    dac_bits=None,
-    adc_bits=None,
-    mean_bits=None,
-    sigma_vth_V=None,
-    tile_m=None,
-    bounds=None,
-    columns=None,
-    width_mode=None,
-):
-    """The preset with the swept fields replaced (``tile_m``: banked tiles of that size, 0 = one)."""
-    from cimloc.cim import load_preset
-
-    cfg = load_preset(preset)
-    rep = dataclasses.replace
-    if dac_bits is not None:
-        cfg = rep(cfg, dac=rep(cfg.dac, bits=int(dac_bits)))
-    if adc_bits is not None:
-        cfg = rep(cfg, adc=rep(cfg.adc, bits=int(adc_bits)))
-    if mean_bits is not None:
-        cfg = rep(cfg, programming=rep(cfg.programming, mean_bits=int(mean_bits)))
-    if sigma_vth_V is not None:
-        cfg = rep(cfg, variability=rep(cfg.variability, sigma_vth_V=float(sigma_vth_V)))
-    if columns is not None:
-        cfg = rep(cfg, columns=int(columns))
-    if width_mode is not None:
-        cfg = rep(cfg, width_mode=width_mode)
-    if tile_m is not None:
-        ext = np.asarray(bounds[1]) - np.asarray(bounds[0])
-        if tile_m > 0:
-            tiles = tuple(int(max(1, math.ceil(e / tile_m - 1e-9))) for e in ext)
-            overlap = tuple(0.1 * float(tile_m) for _ in range(3))  # within the +-dvth_max reach
-        else:
-            tiles, overlap = (1, 1, 1), (0.0, 0.0, 0.0)
-        cfg = rep(cfg, width_mode="device", banking=rep(cfg.banking, enabled=True, tiles=tiles, overlap_m=overlap))
-    return cfg
 
 
 def chip_numbers(array, cfg, points: np.ndarray) -> dict[str, float]:
@@ -151,8 +95,8 @@ def chip_numbers(array, cfg, points: np.ndarray) -> dict[str, float]:
     The array's current is simulated over ``points (K, N, 3)`` (the scene's depth pixels at
     the ground-truth poses: what the converged filter feeds the array).
     """
-    from cimloc.cim import load_card
     from cimloc.cim.energy import array_activity, estimate_energy
+    from cimloc.device.card import load_card
 
     card = load_card(cfg.device_card)
     rep = estimate_energy(cfg, card, array_activity(array, points), PAPER_PARTICLES, PAPER_PIXELS)
@@ -269,41 +213,44 @@ def _metres(cell: Cell) -> tuple:
     return ("metres", float(setting(cell, "sigma_m")), float(setting(cell, "alpha_m")))
 
 
-def _cim_row(cell: Cell, model, cfg, sd) -> dict[str, Any]:
-    from cimloc.cim import program_array
-    from cimloc.localize.backends import CimLikelihood
+def cim_backend(cell: Cell, model, cfg):
+    """The cell's ``cim`` backend: ``model`` programmed with ``cfg`` as ``cimloc localize`` does (trial seed)."""
+    from cimloc.localize.pipeline import build_backend
 
-    array = program_array(model, config=cfg, seed=cell.trial_seed)
-    row = localize(cell, CimLikelihood(array), sd, model.means_)
-    row["cim_mode"] = "banked" if cfg.banking.enabled else "paper"
-    row.update(chip_numbers(array, cfg, scene_points(sd, 8, PAPER_PIXELS, cell.settings.get("noise_seed", 0))))
+    return build_backend("cim", model, config=cfg, seed=cell.trial_seed)
+
+
+def _cim_row(cell: Cell, model, cfg, sd) -> dict[str, Any]:
+    backend = cim_backend(cell, model, cfg)
+    row = localize(cell, backend, sd, model.means_)
+    row["cim_mode"] = backend.cim_mode
+    row.update(chip_numbers(backend.array, cfg, scene_points(sd, 8, PAPER_PIXELS, cell.settings.get("noise_seed", 0))))
     return row
 
 
 # ------------------------------------------------------------------ cell functions
 def cim_map_and_config(cell: Cell, sd, **fields):
-    """The HMGM and the array configuration of the cell's CIM mode, with ``fields`` replaced.
+    """The HMGM and the array configuration of the cell's CIM mode, with ``fields`` set.
 
-    ``cim_mode = "paper"``: the map's widths in metres (``sigma_m``, ``alpha_m``), one DAC
-    range over the whole map, no banking.  ``"banked"`` (physically consistent): the card's
-    widths over the DAC scale of one tile of :data:`cimloc.localize.pipeline.BANK_TILE_M`,
-    one bank of columns per tile, the DAC at the banked default of
-    :data:`cimloc.localize.pipeline.BANK_DAC_BITS` bits unless ``dac_bits`` is given, and at
-    least one column per component.  Same tiling and overlap as ``cimloc localize``.
+    Both come from :mod:`cimloc.cim.modes` exactly as ``cimloc map`` / ``cimloc localize``
+    make them (same tiling, overlap, DAC bits and column rule): ``cim_mode = "paper"``, the
+    map's widths in metres (``sigma_m``, ``alpha_m``); ``"banked"``, the card's widths over
+    the DAC scale of one tile of :data:`cimloc.cim.modes.BANK_TILE_M`, with at least
+    ``components`` columns.  ``fields`` are :func:`cimloc.cim.modes.mode_config`'s swept
+    settings (``dac_bits``, ``adc_bits``, ``mean_bits``, ``vth_sigma_mV``).
     """
-    from cimloc.localize.pipeline import BANK_DAC_BITS, BANK_TILE_M
-
     mode = str(setting(cell, "cim_mode"))
+    if mode not in CIM_MODES:
+        raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field="cim_mode")
     comps = int(setting(cell, "components"))
     preset, columns = str(setting(cell, "preset")), int(setting(cell, "columns"))
     if mode == "paper":
         model, _ = _map(cell, "hmgm", comps, _metres(cell))
-        return model, cim_config(preset, columns=columns, width_mode="metres", **fields)
-    if mode != "banked":
-        raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field="cim_mode")
-    fields = {"dac_bits": BANK_DAC_BITS, **fields}
-    model, _ = _map(cell, "hmgm", comps, ("device", BANK_TILE_M))
-    return model, cim_config(preset, tile_m=BANK_TILE_M, bounds=sd.bounds, columns=max(columns, comps), **fields)
+    else:
+        model, _ = _map(cell, "hmgm", comps, ("device", BANK_TILE_M, preset))
+        columns = max(columns, comps)
+    cfg = mode_config(mode, model.bounds_, preset=preset, columns=columns, n_components=model.n_components, **fields)
+    return model, cfg
 
 
 def precision_cell(cell: Cell) -> list[dict[str, Any]]:
@@ -327,7 +274,7 @@ def precision_cell(cell: Cell) -> list[dict[str, Any]]:
 def variability_cell(cell: Cell) -> list[dict[str, Any]]:
     """Fig. 11: the preset's converters with sigma(V_TH) = ``vth_sigma_mV``, one Monte Carlo trial."""
     sd = _scene(cell)
-    model, cfg = cim_map_and_config(cell, sd, sigma_vth_V=float(cell.params["vth_sigma_mV"]) * 1e-3)
+    model, cfg = cim_map_and_config(cell, sd, vth_sigma_mV=float(cell.params["vth_sigma_mV"]))
     row = _cim_row(cell, model, cfg, sd)
     row.update(
         {
@@ -363,32 +310,32 @@ def components_cell(cell: Cell) -> list[dict[str, Any]]:
     return rows
 
 
-def _tile(value) -> float:
-    return 0.0 if str(value) == "whole" else float(value)
+def _tile(value) -> float | None:
+    return None if str(value) == "whole" else float(value)
 
 
 def banks_cell(cell: Cell) -> list[dict[str, Any]]:
     """The banked, physically consistent array with tiles of ``tile_m`` (``whole`` = one bank).
 
-    The DACs have the banked mode's :data:`cimloc.localize.pipeline.BANK_DAC_BITS` bits at
-    every tile size (8-bit tables for hundreds of 0.25 m tiles exceed the lookup-table cap).
+    The DACs have the banked mode's :data:`cimloc.cim.modes.BANK_DAC_BITS` bits at every
+    tile size (8-bit tables for hundreds of 0.25 m tiles exceed the lookup-table cap).
     """
-    from cimloc.localize.pipeline import BANK_DAC_BITS
-
     sd = _scene(cell)
     tile = _tile(cell.params["tile_m"])
     comps = int(setting(cell, "components"))
-    model, _ = _map(cell, "hmgm", comps, ("device", tile))
-    cfg = cim_config(
-        str(setting(cell, "preset")),
+    preset = str(setting(cell, "preset"))
+    model, _ = _map(cell, "hmgm", comps, ("device", tile, preset))
+    cfg = mode_config(
+        "banked",
+        model.bounds_,
+        preset=preset,
         tile_m=tile,
-        bounds=sd.bounds,
         columns=max(int(setting(cell, "columns")), comps),
-        dac_bits=BANK_DAC_BITS,
+        n_components=model.n_components,
     )
     row = _cim_row(cell, model, cfg, sd)
     row["dac_bits"] = float(cfg.dac.bits)
-    row["tile_size_m"] = tile if tile > 0 else float(np.max(sd.bounds[1] - sd.bounds[0]))
+    row["tile_size_m"] = tile if tile is not None else float(np.max(sd.bounds[1] - sd.bounds[0]))
     return [row]
 
 

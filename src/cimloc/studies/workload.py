@@ -1,12 +1,13 @@
-"""The inputs of a localization step, for measuring what the array does (energy, activity).
+"""The energy study's scene: the inputs of one localization step, for measuring what the array does.
 
 :func:`localization_workload` builds, from a seed and nothing else, what one
 particle-filter update on the chip sees: cimloc's procedural room, an HMGM fitted to its
-cloud (physically consistent widths from the device card, or widths chosen in metres),
-programmed onto the array, and one depth frame of the flight ray-cast at a ground-truth
+cloud by :func:`cimloc.cim.modes.fit_map` (physically consistent widths from the device
+card at the configuration's DAC scale, or the paper's widths in metres), programmed onto
+the array, and one depth frame of the flight ray-cast at a ground-truth
 pose, ``pixels`` of its non-zero pixels back-projected (eq. 5) for ``particles`` pose
 hypotheses scattered around the true pose.  The array power of :mod:`cimloc.cim.energy`
-is computed from the column currents these inputs draw.
+is computed from the column currents these inputs draw (``cimloc energy``).
 """
 
 from __future__ import annotations
@@ -15,12 +16,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cimloc.cim.array import ProgrammedArray, load_card, program_array
-from cimloc.cim.config import CimConfig
-from cimloc.cim.errors import CimError
-from cimloc.cim.mapping import device_scale_V_per_m
+from cimloc.cim import CimConfig, CimError, ProgrammedArray, program_array
+from cimloc.cim.modes import fit_map
+from cimloc.device.card import load_card
 
-__all__ = ["Workload", "localization_workload", "perturbed_poses", "fit_map_for"]
+__all__ = ["Workload", "localization_workload", "perturbed_poses", "workload_map"]
+
+#: EM iterations and most points of the workload's map (a seeded subset that keeps the
+#: extreme points, so the bounding box is the cloud's): a cheap map, enough for currents.
+WORKLOAD_MAP_ITER = 8
+WORKLOAD_MAX_POINTS = 3000
 
 
 @dataclass
@@ -60,42 +65,34 @@ def perturbed_poses(
     return T
 
 
-def fit_map_for(
+def workload_map(
     points,
     config: CimConfig,
     card,
     n_components: int,
     width_mode: str,
     seed: int,
-    sigma_m: float = 0.05,
-    alpha_m: float = 0.1,
-    max_iter: int = 8,
-    max_points: int = 3000,
+    max_iter: int = WORKLOAD_MAP_ITER,
+    max_points: int = WORKLOAD_MAX_POINTS,
 ):
-    """Fit an HMGM to ``points`` with the widths the width mode asks for.
+    """The workload's map: :func:`cimloc.cim.modes.fit_map` on at most ``max_points`` of ``points``.
 
-    ``"device"``: ``HMGM.from_device_card(card, s)`` with the DAC scale ``s`` the array will
-    use for these points' bounding box; ``"metres"``: the paper's mode with ``sigma_m``,
-    ``alpha_m``.  At most ``max_points`` points (a seeded subset that keeps the extreme
-    points, so the bounding box is the cloud's) and ``max_iter`` EM iterations.
+    ``width_mode = "device"``: the card's widths over ``config``'s DAC scale for the
+    subset's bounding box (the banked mode's widths, with ``config``'s tiling);
+    ``"metres"``: the paper's mode with its default widths.  The subset is seeded and keeps
+    the extreme points, so the bounding box is the cloud's.
     """
-    from cimloc.maps.hmgm import HMGM
-
+    if width_mode not in ("device", "metres"):
+        raise CimError(f"width mode must be 'device' or 'metres', got {width_mode!r}", field="width_mode")
     pts = np.asarray(points, dtype=np.float64)
     if pts.shape[0] > max_points:
         keep = np.unique(np.concatenate([pts.argmin(axis=0), pts.argmax(axis=0)]))
         rest = np.random.default_rng(seed).choice(pts.shape[0], max_points - keep.size, replace=False)
         pts = pts[np.unique(np.concatenate([keep, rest]))]
-    if width_mode == "device":
-        bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
-        model = HMGM.from_device_card(
-            card, device_scale_V_per_m(bounds, config), n_components=n_components, max_iter=max_iter, random_state=seed
-        )
-    elif width_mode == "metres":
-        model = HMGM(n_components, sigma=sigma_m, alpha=alpha_m, max_iter=max_iter, random_state=seed)
-    else:
-        raise CimError(f"width mode must be 'device' or 'metres', got {width_mode!r}", field="width_mode")
-    return model.fit(pts)
+    mode = "banked" if width_mode == "device" else "paper"
+    return fit_map(
+        pts, "hmgm", n_components=n_components, cim_mode=mode, config=config, card=card, max_iter=max_iter, seed=seed
+    )
 
 
 def localization_workload(
@@ -144,7 +141,7 @@ def localization_workload(
     rng = np.random.default_rng(seed)
     scene = procedural_scene(seed, n_frames=max(frame + 1, 2))
     if hmgm is None:
-        hmgm = fit_map_for(scene.cloud.points, config, card, n_components or config.columns, mode, seed)
+        hmgm = workload_map(scene.cloud.points, config, card, n_components or config.columns, mode, seed)
     array = program_array(hmgm, card, config, seed=seed, width_mode=mode)
     T_true = scene.poses[frame]
     depth = render_mesh_depth(scene.mesh, scene.camera, T_true[None])[0]

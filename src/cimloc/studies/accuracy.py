@@ -1,17 +1,17 @@
 """Accuracy studies on real geometry: the scene 03 cloud along its real 861-frame trajectory.
 
 RGB-D Scenes v2 ships the reconstructed cloud and the camera trajectory; the depth frames
-are rendered from the cloud by surfel splatting (:func:`cimloc.datasets.render_cloud_depth`)
-with Kinect-like noise (:func:`cimloc.datasets.kinect_noise`).  :func:`scene03_sequence`
-builds that sequence, :func:`scene03_run` runs one configuration (backend, CIM mode, local
-or global, seed) and returns its metrics; the studies layer and
-``benchmarks/bench_localize.py`` call them.  Runs take minutes (861 frames), so they are
-not unit tests.
+are rendered from the cloud by surfel splatting with Kinect-like noise
+(:func:`cimloc.studies.scenes.cloud_scene`, the sweeps' ``scene03``).
+:func:`scene03_sequence` builds that sequence, :func:`scene03_run` runs one configuration
+(backend, CIM mode, local or global, seed) and returns its metrics, and
+``python -m cimloc.studies.accuracy`` runs the study.  Runs take minutes (861 frames), so
+they are not unit tests.
 
 Measured (local, 100 particles, 256 pixels, 512 components, all 861 frames; seeds 0/1/2):
 
 - gmm: ATE 0.040 / 0.041 / 0.041 m with the 1 cm covariance floor
-  (:data:`~cimloc.localize.pipeline.GMM_REG_COVAR_M2`; 0.062 m with 1 mm); hmgm: 0.048 m.
+  (:data:`~cimloc.cim.modes.GMM_REG_COVAR_M2`; 0.062 m with 1 mm, 0.041 m with 4e-4); hmgm: 0.048 m.
 - cim, paper's mode, sigma(V_TH) = 20 mV (the V_TH draw and the filter share the seed):
   2 columns per component 0.183 / 0.093 / 0.267 m, 4: 0.111 m (seed 0), 8: 0.089 / 0.098 /
   0.088 m, 16: 0.088 / 0.116 m (seeds 0, 1); at 0 mV 0.048 m with 2 or 16 columns; a
@@ -28,43 +28,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cimloc.cim.modes import fit_map
+from cimloc.datasets.layouts import layout
 from cimloc.localize.filter import FilterConfig
 from cimloc.localize.initialization import FreeSpace
-from cimloc.localize.pipeline import build_backend, fit_map
+from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import RunSettings, localize_sequence
-
-#: Gravity in scene 03's frame (its first camera's: y down).
-SCENE03_GRAVITY = (0.0, 1.0, 0.0)
+from cimloc.studies.scenes import cloud_scene, rgbd_scenes_cloud
 
 
 def scene03_sequence(
     data_dir: str | Path | None = None, *, scale: float = 0.25, frames: int | None = None, noise_seed: int = 0
 ):
-    """Scene 03 rendered along its trajectory with Kinect noise, and its cloud.
+    """Scene 03 rendered along its trajectory with Kinect noise, and its cloud's points.
 
-    Returns ``(sequence, cloud)``; the camera is the RGB-D Scenes v2 Kinect scaled by
-    ``scale`` (0.25: 160x120).
+    Returns ``(sequence, points (P, 3))``; the camera is the RGB-D Scenes v2 Kinect scaled
+    by ``scale`` (0.25: 160x120).
     """
-    from cimloc.datasets import (
-        RenderedSequence,
-        SurfelSplatter,
-        frame_timestamps,
-        kinect_noise,
-        read_point_cloud,
-        read_rgbd_scenes_poses,
-    )
-    from cimloc.geometry import PinholeCamera
-    from cimloc.paths import shared_data_dir
-
-    d = Path(data_dir) if data_dir is not None else shared_data_dir() / "rgbd-scenes-v2"
-    cloud = read_point_cloud(d / "03_ascii.ply")
-    T = read_rgbd_scenes_poses(d / "03.pose")
-    if frames is not None:
-        T = T[:frames]
-    cam = PinholeCamera.rgbd_scenes_v2().scaled(scale)
-    splat = SurfelSplatter(cloud, cam)
-    seq = RenderedSequence(cam, frame_timestamps(len(T)), T, splat.render, noise=kinect_noise, seed=noise_seed)
-    return seq, cloud
+    sd = cloud_scene(rgbd_scenes_cloud(3, data_dir), frames, scale, "kinect", noise_seed, name="scene03")
+    return sd.sequence, sd.map_points
 
 
 def scene03_run(
@@ -105,7 +87,7 @@ def scene03_run(
     run = localize_sequence(
         seq,
         be,
-        settings=RunSettings(mode=mode, n_particles=K, gravity_world=SCENE03_GRAVITY),
+        settings=RunSettings(mode=mode, n_particles=K, gravity_world=layout("rgbd-scenes").gravity_world),
         config=cfg,
         seed=seed,
         free_space=free,
@@ -134,16 +116,13 @@ def scene03_map(
 ):
     """The map of scene 03 fitted on its cloud (the mapping phase of the study)."""
     from cimloc.datasets import read_point_cloud
-    from cimloc.paths import shared_data_dir
 
-    d = Path(data_dir) if data_dir is not None else shared_data_dir() / "rgbd-scenes-v2"
-    return fit_map(
-        read_point_cloud(d / "03_ascii.ply").points, model, n_components=n_components, cim_mode=cim_mode, seed=seed
-    )
+    points = read_point_cloud(rgbd_scenes_cloud(3, data_dir)).points
+    return fit_map(points, model, n_components=n_components, cim_mode=cim_mode, seed=seed)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m cimloc.localize.accuracy local|global OUT [--frames F] [--seeds S]``: the scene 03 study.
+    """``python -m cimloc.studies.accuracy local|global OUT [--frames F] [--seeds S]``: the scene 03 study.
 
     ``local``: 100 particles along all 861 frames for gmm, hmgm, cim (paper's mode) and cim
     (banked mode), both cim at sigma(V_TH) = 20 mV.  ``global``: hmgm, seeds 0..S-1, 60 frames.
@@ -154,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from cimloc.fileio import write_json
 
-    ap = argparse.ArgumentParser(prog="python -m cimloc.localize.accuracy")
+    ap = argparse.ArgumentParser(prog="python -m cimloc.studies.accuracy")
     ap.add_argument("study", choices=["local", "global"])
     ap.add_argument("out", type=Path)
     ap.add_argument("--frames", type=int, default=None)
@@ -245,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["SCENE03_GRAVITY", "scene03_sequence", "scene03_run", "scene03_map", "main"]
+__all__ = ["scene03_sequence", "scene03_run", "scene03_map", "main"]
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())

@@ -1,0 +1,53 @@
+"""cimloc.datasets.layouts: the one table of dataset layouts (recognition, reader, gravity, intrinsics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cimloc.datasets import DatasetError, MemorySequence, open_sequence, write_tum_sequence
+from cimloc.datasets.layouts import FOLDER_LAYOUTS, LAYOUTS, detect_layout, layout, open_open3d, open_tum
+from cimloc.geometry import PinholeCamera
+
+
+def _tum_folder(path):
+    cam = PinholeCamera(60.0, 60.0, 31.5, 23.5, 64, 48, 5000.0)
+    seq = MemorySequence(cam, np.arange(2) / 30.0, np.repeat(np.eye(4)[None], 2, 0), np.full((2, 48, 64), 2.0))
+    return write_tum_sequence(path, seq)
+
+
+def test_each_folder_is_recognised_by_its_files(tmp_path):
+    tum = _tum_folder(tmp_path / "tum")
+    assert detect_layout(tum) == "tum" and len(open_sequence(tum)) == 2
+    o3d = tmp_path / "o3d"
+    o3d.mkdir()
+    (o3d / "trajectory.log").write_text("")
+    assert detect_layout(o3d) == "open3d"
+    rgbd = tmp_path / "rgbd"
+    (rgbd / "pc").mkdir(parents=True)
+    (rgbd / "imgs").mkdir()
+    assert detect_layout(rgbd) == "rgbd-scenes"
+    with pytest.raises(DatasetError, match="needs scene") as e:
+        open_sequence(rgbd)
+    assert e.value.field == "scene"
+    with pytest.raises(DatasetError, match="cannot tell the layout"):
+        detect_layout(tmp_path)
+
+
+def test_the_table_holds_reader_gravity_and_intrinsics_of_every_layout(tmp_path):
+    assert FOLDER_LAYOUTS == ("tum", "open3d", "rgbd-scenes")
+    assert layout("tum").open is open_tum and layout("open3d").open is open_open3d
+    for row in LAYOUTS.values():
+        assert np.linalg.norm(row.gravity_world) == pytest.approx(1.0) and row.intrinsics
+    # the recorded RGB-D Scenes v2 frame is its first camera's (y down); the others z up
+    assert layout("rgbd-scenes").gravity_world == (0.0, 1.0, 0.0)
+    assert layout("tum").gravity_world == layout("synthetic").gravity_world == (0.0, 0.0, -1.0)
+    # the procedural scene is no folder: no reader
+    assert layout("synthetic").open is None and "synthetic" not in FOLDER_LAYOUTS
+    tum = _tum_folder(tmp_path / "tum")
+    for bad in ("synthetic", "rosbag"):
+        with pytest.raises(DatasetError, match="unknown format") as e:
+            open_sequence(tum, format=bad)
+        assert e.value.field == "format"
+    with pytest.raises(DatasetError, match="unknown format"):
+        layout("rosbag")
