@@ -19,7 +19,7 @@ BACKENDS = ("gmm", "hmgm", "cim")
 
 
 class PipelineError(InputError):
-    """Unknown backend, model or CIM mode, or a map that does not fit the backend asked for."""
+    """Unknown backend, or a map that does not fit the backend asked for."""
 
 
 def _check(value: str, allowed: tuple, field: str) -> str:
