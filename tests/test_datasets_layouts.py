@@ -30,24 +30,32 @@ def test_each_folder_is_recognised_by_its_files(tmp_path):
     with pytest.raises(DatasetError, match="needs scene") as e:
         open_sequence(rgbd)
     assert e.value.field == "scene"
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("")  # a ROS 2 bag folder; a ROS 1 bag is one file
+    assert detect_layout(bag) == "rosbag" and detect_layout(tmp_path / "x.bag") == "rosbag"
+    assert layout("rosbag").single_file and not layout("tum").single_file
     with pytest.raises(DatasetError, match="cannot tell the layout"):
         detect_layout(tmp_path)
+    with pytest.raises(DatasetError, match="folder not found"):
+        open_sequence(tmp_path / "nothing-here")
 
 
 def test_the_table_holds_reader_gravity_and_intrinsics_of_every_layout(tmp_path):
-    assert FOLDER_LAYOUTS == ("tum", "open3d", "rgbd-scenes")
+    assert FOLDER_LAYOUTS == ("rosbag", "tum", "open3d", "rgbd-scenes")
     assert layout("tum").open is open_tum and layout("open3d").open is open_open3d
     for row in LAYOUTS.values():
         assert np.linalg.norm(row.gravity_world) == pytest.approx(1.0) and row.intrinsics
-    # the recorded RGB-D Scenes v2 frame is its first camera's (y down); the others z up
+    # the recorded RGB-D Scenes v2 frame is its first camera's (y down); the others z up (REP 103 for bags)
     assert layout("rgbd-scenes").gravity_world == (0.0, 1.0, 0.0)
-    assert layout("tum").gravity_world == layout("synthetic").gravity_world == (0.0, 0.0, -1.0)
+    for name in ("tum", "open3d", "rosbag", "synthetic"):
+        assert layout(name).gravity_world == (0.0, 0.0, -1.0)
     # the procedural scene is no folder: no reader
     assert layout("synthetic").open is None and "synthetic" not in FOLDER_LAYOUTS
     tum = _tum_folder(tmp_path / "tum")
-    for bad in ("synthetic", "rosbag"):
+    for bad in ("synthetic", "kinect-dump"):
         with pytest.raises(DatasetError, match="unknown format") as e:
             open_sequence(tum, format=bad)
         assert e.value.field == "format"
     with pytest.raises(DatasetError, match="unknown format"):
-        layout("rosbag")
+        layout("kinect-dump")
