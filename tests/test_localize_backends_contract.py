@@ -10,6 +10,7 @@ of non-finite points) and against the numbers of what it wraps, recomputed here.
 import numpy as np
 import pytest
 
+from cimloc.cim.modes import fit_map
 from cimloc.errors import CimlocError
 from cimloc.localize.backends import (
     CimLikelihood,
@@ -19,7 +20,7 @@ from cimloc.localize.backends import (
     RobustLikelihood,
 )
 from cimloc.localize.filter import FilterError, ParticleFilter
-from cimloc.localize.pipeline import build_backend, fit_map
+from cimloc.localize.pipeline import build_backend
 
 ROOM = np.array([[0.0, 0.0, 0.0], [2.0, 1.5, 1.2]])
 LIFTS_M = np.array([0.0, 0.03, 0.06, 0.1, 0.2])  # the nearest wall is 0.5 m from every probe

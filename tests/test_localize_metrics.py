@@ -14,6 +14,7 @@ from evo.core import metrics as evo_metrics
 from evo.core import sync
 from evo.tools import file_interface
 
+from cimloc.cim.modes import fit_map
 from cimloc.datasets import kinect_noise, procedural_scene, read_tum_trajectory
 from cimloc.geometry import PinholeCamera, euler_to_rotmat
 from cimloc.localize.metrics import (
@@ -25,7 +26,7 @@ from cimloc.localize.metrics import (
     time_to_converge,
     trajectory_metrics,
 )
-from cimloc.localize.pipeline import build_backend, fit_map
+from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import COVARIANCE_AXES, RunSettings, localize_sequence, write_run
 
 TOL = 1e-9
