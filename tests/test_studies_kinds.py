@@ -153,3 +153,13 @@ def test_sweeps_and_cimloc_localize_build_the_same_array(cim_mode):
         np.testing.assert_array_equal(getattr(cli.array, name), getattr(study.array, name), err_msg=name)
     pts = np.asarray(sd.map_points[:60], dtype=np.float32).reshape(3, 20, 3)
     np.testing.assert_array_equal(cli.log_likelihood(pts), study.log_likelihood(pts))
+
+
+def test_sweep_cim_mode_flag_is_checked_against_the_modes():
+    from cimloc.cim.modes import CIM_MODES
+
+    for mode in CIM_MODES:
+        assert _parse("variability", ["--cim-mode", mode])[1]["cim_mode"] == mode
+    with pytest.raises(StudyError, match="digital") as e:
+        _parse("precision", ["--cim-mode", "digital"])
+    assert e.value.field == "--cim-mode"

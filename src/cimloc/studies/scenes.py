@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cimloc.datasets.layouts import detect_layout, layout
 from cimloc.studies.errors import StudyError
 
 #: Where this process reads a scene's files instead of its spec's path: copies shipped to a
@@ -81,6 +80,7 @@ def load_scene(
 ) -> SceneData:
     """Resolve a scene spec (see the module docstring) to its first ``frames`` frames."""
     from cimloc import datasets as ds
+    from cimloc.datasets.layouts import detect_layout, layout
     from cimloc.geometry import PinholeCamera
 
     frames = int(frames)
@@ -144,6 +144,7 @@ def cloud_scene(
     ``image_scale`` (0.25: 160x120), with Kinect-like noise seeded by ``noise_seed``.
     """
     from cimloc import datasets as ds
+    from cimloc.datasets.layouts import layout
     from cimloc.geometry import PinholeCamera
 
     ply = Path(ply)

@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from cimloc.cim.modes import BANK_TILE_M, CIM_MODES, fit_map, mode_config
 from cimloc.studies.errors import StudyError
 from cimloc.studies.kinds import SweepKind, parse_list, register_kind
 from cimloc.studies.scenes import load_scene
@@ -77,6 +76,8 @@ def fitted_map(
     ``preset``'s array, ``tile_m = None`` for one tile over the whole map) or ``("full",)``
     for the GMM.
     """
+    from cimloc.cim.modes import fit_map
+
     sd = load_scene(scene, frames, image_scale, noise, noise_seed)
     common = dict(n_components=components, max_iter=map_iter, seed=map_seed)
     t0 = time.perf_counter()
@@ -239,9 +240,9 @@ def cim_map_and_config(cell: Cell, sd, **fields):
     ``components`` columns.  ``fields`` are :func:`cimloc.cim.modes.mode_config`'s swept
     settings (``dac_bits``, ``adc_bits``, ``mean_bits``, ``vth_sigma_mV``).
     """
-    mode = str(setting(cell, "cim_mode"))
-    if mode not in CIM_MODES:
-        raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field="cim_mode")
+    from cimloc.cim.modes import BANK_TILE_M, mode_config
+
+    mode = _check_cim_mode(str(setting(cell, "cim_mode")), "cim_mode")
     comps = int(setting(cell, "components"))
     preset, columns = str(setting(cell, "preset")), int(setting(cell, "columns"))
     if mode == "paper":
@@ -320,6 +321,8 @@ def banks_cell(cell: Cell) -> list[dict[str, Any]]:
     The DACs have the banked mode's :data:`cimloc.cim.modes.BANK_DAC_BITS` bits at every
     tile size (8-bit tables for hundreds of 0.25 m tiles exceed the lookup-table cap).
     """
+    from cimloc.cim.modes import mode_config
+
     sd = _scene(cell)
     tile = _tile(cell.params["tile_m"])
     comps = int(setting(cell, "components"))
@@ -384,20 +387,29 @@ def _settings(args) -> dict[str, Any]:
     }
 
 
+def _check_cim_mode(mode: str, field: str) -> str:
+    """``mode`` if it is one of :data:`cimloc.cim.modes.CIM_MODES`, else a :class:`StudyError` naming ``field``."""
+    from cimloc.cim.modes import CIM_MODES
+
+    if mode not in CIM_MODES:
+        raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field=field)
+    return mode
+
+
 def _cim_mode_arg(p):
+    # checked in _cim_settings: the modes' home imports numba, which a parser must not
     p.add_argument(
         "--cim-mode",
         default=DEFAULTS["cim_mode"],
-        choices=CIM_MODES,
         dest="cim_mode",
-        help="paper's mode (widths in metres, one DAC range) or banked (physically "
+        help="paper (the paper's mode: widths in metres, one DAC range) or banked (physically "
         "consistent, tiles of 0.5 m) (default: %(default)s)",
     )
 
 
 def _cim_settings(args) -> dict[str, Any]:
     s = _settings(args)
-    s["cim_mode"] = args.cim_mode
+    s["cim_mode"] = _check_cim_mode(args.cim_mode, "--cim-mode")
     return s
 
 
