@@ -186,32 +186,46 @@ def test_write_errors_are_one_line_before_any_work(tmp_path):
 
 _ENOSPC = r"""
 import os, sys, tempfile
+full = sys.argv[1]
 real = tempfile.mkstemp
-def mkstemp(*a, **k):  # every temporary output file is /dev/full: each write gets the kernel's ENOSPC
+def mkstemp(*a, **k):  # every temporary output file is a full device: each write gets the kernel's ENOSPC
     fd, name = real(*a, **k)
     os.close(fd)
     os.unlink(name)
-    os.symlink("/dev/full", name)
+    os.symlink(full, name)
     return os.open(name, os.O_WRONLY), name
 tempfile.mkstemp = mkstemp
 from cimloc.cli import main
-sys.exit(main(sys.argv[1:]))
+sys.exit(main(sys.argv[2:]))
 """
 
 
+def _full_device(folder: Path) -> Path:
+    """A private node of the kernel's full device (/dev/full, 1:7), so that cimloc's chmod of its
+    temporary file changes this node's mode and not the system's /dev/full."""
+    node = folder / "full"
+    os.mknod(node, stat.S_IFCHR | 0o666, os.makedev(1, 7))
+    return node
+
+
 def test_a_full_disk_is_one_line_naming_the_file_and_leaves_nothing(tmp_path):
-    cloud = tmp_path / "cloud.ply"
+    dev = tmp_path / "dev"
+    dev.mkdir()
+    full = _full_device(dev)
+    work = tmp_path / "work"
+    work.mkdir()
+    cloud = work / "cloud.ply"
     _write_cloud(cloud, 300)
-    out = tmp_path / "m.npz"
+    out = work / "m.npz"
     r = subprocess.run(
-        [sys.executable, "-c", _ENOSPC, "fit", str(cloud), "--model", "gmm", "-m", "4", "--max-iter", "3", "-o", out],
+        [sys.executable, "-c", _ENOSPC, full, "fit", cloud, "--model", "gmm", "-m", "4", "--max-iter", "3", "-o", out],
         capture_output=True,
         text=True,
         env={**os.environ, "PYTHONPATH": SRC, "CIMLOC_NO_PROGRESS": "1"},
         timeout=300,
     )
     one_line_error(r, f"{out}: cannot write (No space left on device)")
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cloud.ply"]
+    assert sorted(p.name for p in work.iterdir()) == ["cloud.ply"]
 
 
 @pytest.mark.parametrize("mask", [0o022, 0o077])

@@ -77,8 +77,8 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         raise WriteError(path, f"{exc.path}: {exc.reason}") from None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix or ".tmp", dir=path.parent)
-        os.fchmod(fd, 0o666 & ~umask())
         os.close(fd)
+        os.chmod(tmp, 0o666 & ~umask())
     except OSError as exc:
         raise write_error(exc, path) from None
     tmp_path = Path(tmp)

@@ -1,6 +1,6 @@
 """Exclusive locks between processes: one writer per output folder and per results folder.
 
-A lock is an ``fcntl.flock`` on a small file, held for as long as the writer runs; the
+A lock is an ``fcntl.flock`` on a small file (``msvcrt.locking`` on Windows), held for as long as the writer runs; the
 kernel releases it when the process ends in any way (a crash or ``kill -9`` included), so
 a lock never outlives its holder.  The file holds a JSON line naming the holder (process
 id, host, command, start time), which the refusal message quotes.
@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import fcntl
 import json
 import os
 import platform
@@ -19,6 +18,23 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from cimloc.errors import InputError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: a byte-range lock through msvcrt instead
+    fcntl = None
+    import msvcrt
+
+
+def _try_lock(fd: int, shared: bool = False) -> None:
+    """Lock ``fd`` without waiting; ``BlockingIOError`` if another process holds it."""
+    if fcntl is not None:
+        fcntl.flock(fd, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
+        return
+    try:  # pragma: no cover - Windows
+        msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+    except OSError:  # pragma: no cover
+        raise BlockingIOError from None
 
 
 class LockedError(InputError):
@@ -64,7 +80,7 @@ def exclusive_lock(path: str | os.PathLike, *, what: str, remove: bool = False) 
     while True:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            _try_lock(fd)
         except BlockingIOError:
             holder = _holder(fd)
             os.close(fd)
@@ -97,7 +113,7 @@ def is_locked(path: str | os.PathLike) -> bool:
     except OSError:
         return False
     try:
-        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        _try_lock(fd, shared=True)
         return False
     except BlockingIOError:
         return True

@@ -241,8 +241,8 @@ class ResultStore:
         make_dirs(self.path)
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{MANIFEST}.", dir=self.path)
+            os.chmod(tmp, 0o666 & ~umask())
             with os.fdopen(fd, "w") as fh:
-                os.fchmod(fh.fileno(), 0o666 & ~umask())
                 json.dump(m, fh, indent=2)
                 fh.write("\n")
             try:
