@@ -163,3 +163,12 @@ def test_sweep_cim_mode_flag_is_checked_against_the_modes():
     with pytest.raises(StudyError, match="digital") as e:
         _parse("precision", ["--cim-mode", "digital"])
     assert e.value.field == "--cim-mode"
+
+
+def test_sweep_defaults_are_the_modes_defaults():
+    """The sweeps' paper's-mode widths are those of cimloc map / localize (kept as literals: no numba at parse)."""
+    from cimloc.cim import modes
+    from cimloc.studies.kinds.localization import DEFAULTS
+
+    assert (DEFAULTS["sigma_m"], DEFAULTS["alpha_m"]) == (modes.PAPER_SIGMA_M, modes.PAPER_ALPHA_M)
+    assert DEFAULTS["cim_mode"] in modes.CIM_MODES
