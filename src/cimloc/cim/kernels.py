@@ -38,6 +38,8 @@ __all__ = [
     "direct_kernel",
     "build_table_kernel",
     "lookup_kernel",
+    "lookup_particle_nb",
+    "lookup_log_likelihood_nb",
     "touched_banks_kernel",
     "floor_outside_kernel",
     "morton_spread",
@@ -221,6 +223,84 @@ def touched_banks_kernel(points, lo, inv_tile, ntiles, max_code, n_banks):
     return out
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def lookup_particle_nb(
+    pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, idx, codes_row
+):
+    """One particle's pass of the table path: quantize, index, gather, floor, sum.
+
+    ``pf`` holds the particle's N points interleaved (``3 N``, float32 or float64),
+    ``idx (N,)`` is scratch for the table offsets and ``codes_row`` receives the per-pixel
+    codes when it has N entries (length 0: not kept).  With ``floor`` the code of a point
+    outside the box ``[box_lo, box_hi]`` (in the points' precision) is 0, the out-of-range
+    floor of :mod:`cimloc.cim.evaluation` applied in the same pass.  Returns
+    ``(code sum, clipped, low rail, high rail, non-finite)`` (see :func:`lookup_kernel`).
+    """
+    N = idx.shape[0]
+    nclip = 0
+    nbad = 0
+    if ntiles[0] == 1 and ntiles[1] == 1 and ntiles[2] == 1:
+        b0 = base_of_bank[0]
+        for n in range(N):
+            x = np.float64(pf[3 * n])
+            y = np.float64(pf[3 * n + 1])
+            z = np.float64(pf[3 * n + 2])
+            c0, k0 = dac_code_nb(x, lo[0], inv_tile[0], max_code)
+            c1, k1 = dac_code_nb(y, lo[1], inv_tile[1], max_code)
+            c2, k2 = dac_code_nb(z, lo[2], inv_tile[2], max_code)
+            idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
+            nclip += k0 | k1 | k2
+            nbad += nonfinite3_nb(x, y, z)
+    else:
+        for n in range(N):
+            x = np.float64(pf[3 * n])
+            y = np.float64(pf[3 * n + 1])
+            z = np.float64(pf[3 * n + 2])
+            t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
+            t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
+            t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
+            idx[n] = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
+                (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2)
+            )
+            nclip += k0 | k1 | k2
+            nbad += nonfinite3_nb(x, y, z)
+    keep = codes_row.shape[0] == N
+    s = 0
+    nlow = 0
+    nhigh = 0
+    for n in range(N):
+        q = np.int64(flat[idx[n]])
+        if floor:
+            x = pf[3 * n]
+            y = pf[3 * n + 1]
+            z = pf[3 * n + 2]
+            if x < box_lo[0] or x > box_hi[0] or y < box_lo[1] or y > box_hi[1] or z < box_lo[2] or z > box_hi[2]:
+                q = 0
+        if keep:
+            codes_row[n] = q
+        s += q
+        nlow += q == 0
+        nhigh += q == top_code
+    return s, nclip, nlow, nhigh, nbad
+
+
+@njit(cache=True, error_model="numpy")
+def lookup_log_likelihood_nb(
+    pf, idx, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, a, b
+):
+    """One particle's log-likelihood by the table path (the compiled entry point of the CIM backend).
+
+    ``pf`` holds its N points interleaved, ``idx (N,)`` is scratch; the arguments after it are
+    those of :func:`lookup_particle_nb` and the affine map of the summed codes to nats
+    (``a`` per code, ``b`` per pixel: ``ProgrammedArray.log_likelihood``).  Returns
+    ``(a * code sum + N * b, points with a non-finite coordinate)``.
+    """
+    s, nclip, nlow, nhigh, nbad = lookup_particle_nb(
+        pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, idx, idx[:0]
+    )
+    return s * a + idx.shape[0] * b, nbad
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def lookup_kernel(
     points,
@@ -231,6 +311,9 @@ def lookup_kernel(
     flat,
     base_of_bank,
     top_code,
+    floor,
+    box_lo,
+    box_hi,
     want_codes,
     n_chunks,
     codes,
@@ -248,60 +331,39 @@ def lookup_kernel(
     counts of codes on the ADC's rails per particle (``low_rail``: 0, ``high_rail``:
     ``top_code``), the points with a non-finite coordinate per particle (``nonfinite``,
     :func:`nonfinite3_nb`) and, when ``want_codes``, the per-pixel ``codes (K, N)``.
+    With ``floor``, points outside ``[box_lo, box_hi]`` read code 0 (sums and rails
+    counted after the floor).
 
     Takes the particle filter's ``(K, N, 3)`` C-contiguous points (float32 or float64) as
     they are.  Threaded over chunks of particles, each with its own index row (reused
-    across its particles); per particle, one pass quantizes the coordinates straight from
-    the interleaved row and forms the table offsets (this loop vectorizes; measured 8%
-    faster than first de-interleaving into three rows), one gathers and sums.  With one
-    tile per axis the bank arithmetic is skipped (same codes: the tile index is then
-    always 0).
+    across its particles); per particle (:func:`lookup_particle_nb`), one pass quantizes
+    the coordinates straight from the interleaved row and forms the table offsets (this
+    loop vectorizes; measured 8% faster than first de-interleaving into three rows), one
+    gathers, floors and sums.  With one tile per axis the bank arithmetic is skipped (same
+    codes: the tile index is then always 0).
     """
     K = points.shape[0]
     N = points.shape[1]
-    single = ntiles[0] == 1 and ntiles[1] == 1 and ntiles[2] == 1
     for ch in prange(n_chunks):
         idx = np.empty(N, dtype=np.int64)
+        none = np.empty(0, dtype=np.uint16)
         for k in range(ch * K // n_chunks, (ch + 1) * K // n_chunks):
-            pf = points[k].reshape(3 * N)
-            nclip = 0
-            nbad = 0
-            if single:
-                b0 = base_of_bank[0]
-                for n in range(N):
-                    x = np.float64(pf[3 * n])
-                    y = np.float64(pf[3 * n + 1])
-                    z = np.float64(pf[3 * n + 2])
-                    c0, k0 = dac_code_nb(x, lo[0], inv_tile[0], max_code)
-                    c1, k1 = dac_code_nb(y, lo[1], inv_tile[1], max_code)
-                    c2, k2 = dac_code_nb(z, lo[2], inv_tile[2], max_code)
-                    idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
-                    nclip += k0 | k1 | k2
-                    nbad += nonfinite3_nb(x, y, z)
-            else:
-                for n in range(N):
-                    x = np.float64(pf[3 * n])
-                    y = np.float64(pf[3 * n + 1])
-                    z = np.float64(pf[3 * n + 2])
-                    t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
-                    t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
-                    t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
-                    idx[n] = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
-                        (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2)
-                    )
-                    nclip += k0 | k1 | k2
-                    nbad += nonfinite3_nb(x, y, z)
-            if want_codes:
-                for n in range(N):
-                    codes[k, n] = flat[idx[n]]
-            s = 0
-            nlow = 0
-            nhigh = 0
-            for n in range(N):
-                q = np.int64(flat[idx[n]])
-                s += q
-                nlow += q == 0
-                nhigh += q == top_code
+            row = codes[k] if want_codes else none
+            s, nclip, nlow, nhigh, nbad = lookup_particle_nb(
+                points[k].reshape(3 * N),
+                lo,
+                inv_tile,
+                ntiles,
+                max_code,
+                flat,
+                base_of_bank,
+                top_code,
+                floor,
+                box_lo,
+                box_hi,
+                idx,
+                row,
+            )
             code_sum[k] = s
             dac_clipped[k] = nclip
             nonfinite[k] = nbad

@@ -135,10 +135,16 @@ class LookupTables:
         j = kernels.morton_index(c[:, None, None], c[None, :, None], c[None, None, :])
         return self._tables[self._slot_of_bank[bank]][j]
 
-    def evaluate(self, points: np.ndarray, return_codes: bool) -> Evaluation:
+    def box(self, dtype) -> tuple[np.ndarray, np.ndarray]:
+        """The mapped box ``(lo, hi)`` in the points' precision ``dtype``, as the out-of-range floor compares."""
+        return self.mapping.lo_m.astype(dtype), self.mapping.hi_m.astype(dtype)
+
+    def evaluate(self, points: np.ndarray, return_codes: bool, floor: bool = False) -> Evaluation:
         """Codes of ``points`` (from :func:`~cimloc.cim.evaluation.as_points`) read from the tables.
 
-        Builds the tables of the banks the points select first.
+        Builds the tables of the banks the points select first.  With ``floor`` the points
+        outside the mapped box read code 0 (the ``"floor"`` policy of
+        :mod:`cimloc.cim.evaluation`, applied in the lookup's own pass).
         """
         K, N = points.shape[:2]
         q = quantizer_args(self.mapping)
@@ -159,6 +165,8 @@ class LookupTables:
                 self._tables.reshape(-1),
                 self._base_of_bank(),
                 self.readout.top_code,
+                bool(floor),
+                *self.box(points.dtype),
                 bool(return_codes),
                 max(1, min(K, 4 * numba.get_num_threads())),
                 codes,
@@ -177,4 +185,24 @@ class LookupTables:
             adc_low=low,
             adc_high=high,
             path="lut",
+        )
+
+    def kernel_params(self, floor: bool) -> tuple | None:
+        """The arguments of :func:`cimloc.cim.kernels.lookup_particle_nb` after the points, or None.
+
+        ``(lo, 1 / tile, tiles, max code, tables, offset of each bank, top code, floor, box lo,
+        box hi)`` for float32 points, with every bank's table built; None when the tables of
+        all banks do not fit in the memory cap (the caller then goes through :meth:`evaluate`,
+        which builds only the banks the points touch).
+        """
+        if self.mapping.bits > MAX_TABLE_BITS or self.n_banks * self.bytes_per_bank > self.max_MiB * 2**20:
+            return None
+        self.build()
+        return (
+            *quantizer_args(self.mapping),
+            self._tables.reshape(-1),
+            self._base_of_bank(),
+            self.readout.top_code,
+            bool(floor),
+            *self.box(np.float32),
         )

@@ -197,8 +197,8 @@ class ProgrammedArray:
             path = "lut" if self.mapping.bits <= MAX_TABLE_BITS else "direct"
         if path == "direct":
             ev = evaluate_direct(p, self.mapping, self.columns, self.readout)
-        elif path == "lut":
-            ev = self.lookup.evaluate(p, return_codes or out_of_range == "floor")
+        elif path == "lut":  # the table path applies the floor in its own pass
+            return self.lookup.evaluate(p, return_codes, floor=out_of_range == "floor")
         else:
             raise CimError(f"path must be 'auto', 'direct' or 'lut', got {path!r}", field="path")
         return apply_out_of_range(ev, p, self.mapping, out_of_range, self.readout.top_code, return_codes)

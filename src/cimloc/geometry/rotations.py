@@ -343,3 +343,27 @@ def quat_to_euler_nb(w, x, y, z):  # pragma: no cover - compiled
         return 0.0, pitch, np.arctan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
     pitch = np.arcsin(min(max(-r20, -1.0), 1.0))
     return np.arctan2(r21, r22), pitch, np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+@nb.njit(cache=True, inline="always")
+def quat_to_rotmat_nb(w, x, y, z):  # pragma: no cover - compiled
+    """Rows ``(r00, r01, r02, r10, .., r22)`` of the rotation of a quaternion, as :func:`quat_to_rotmat`.
+
+    Normalized first as :func:`quat_normalize` does (norm summed w, x, y, z in order, sign
+    made ``w >= 0``), so the result equals the NumPy form bit for bit.
+    """
+    n = np.sqrt(((w * w + x * x) + y * y) + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    return (
+        1 - 2 * (y * y + z * z),
+        2 * (x * y - w * z),
+        2 * (x * z + w * y),
+        2 * (x * y + w * z),
+        1 - 2 * (x * x + z * z),
+        2 * (y * z - w * x),
+        2 * (x * z - w * y),
+        2 * (y * z + w * x),
+        1 - 2 * (x * x + y * y),
+    )

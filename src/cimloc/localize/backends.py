@@ -67,6 +67,20 @@ class PixelBackend(LikelihoodBackend, Protocol):
         ...
 
 
+@runtime_checkable
+class CompiledBackend(LikelihoodBackend, Protocol):
+    """A backend whose per-particle likelihood the filter can call from compiled code.
+
+    ``compiled_log_likelihood()`` returns ``(like, params)`` or ``None`` (not available now:
+    the filter then calls :meth:`log_likelihood`).  ``like`` is a numba function
+    ``like(points (3N,) float32, scratch (N,) int64, *params) -> (loglik, non-finite points)``
+    that gives one particle's entry of :meth:`log_likelihood` bit for bit, its N world points
+    interleaved (:func:`cimloc.localize.measure.project_log_likelihood`).
+    """
+
+    def compiled_log_likelihood(self) -> tuple | None: ...
+
+
 def _check_points(points_world: np.ndarray) -> np.ndarray:
     p = np.asarray(points_world)
     if p.ndim != 3 or p.shape[2] != 3:
@@ -157,6 +171,7 @@ class CimLikelihood:
         self.eq15_log_unit = -float(array.ln_density_offset)
         self._activity = None
         self._reports: dict = {}
+        self._compiled: tuple | bool | None = None
 
     def _record_activity(self, p: np.ndarray) -> None:
         if self._activity is None:
@@ -175,6 +190,26 @@ class CimLikelihood:
         p = _check_points(points_world)
         self._record_activity(p)
         return self.array.log_likelihood(p, path="auto", out_of_range=self.out_of_range)
+
+    def compiled_log_likelihood(self) -> tuple | None:
+        """The table path's per-particle kernel and its parameters (:class:`CompiledBackend`).
+
+        ``None`` before the first frame (the chip's activity is simulated on it through
+        :meth:`log_likelihood`), for DACs beyond the tables' resolution and when the tables of
+        all banks do not fit in the memory cap.
+        """
+        if self._activity is None:
+            return None
+        if self._compiled is None:
+            from cimloc.cim.kernels import lookup_log_likelihood_nb
+
+            params = self.array.lookup.kernel_params(floor=self.out_of_range == "floor")
+            if params is None:
+                self._compiled = False
+            else:
+                a, b = self.array.nats_per_code, self.array.nats_offset
+                self._compiled = (lookup_log_likelihood_nb, (*params, float(a), float(b)))
+        return self._compiled or None
 
     def energy_report(self, n_particles: int, n_pixels: int) -> EnergyReport:
         """:class:`cimloc.cim.energy.EnergyReport` of one frame of ``n_particles x n_pixels``."""

@@ -17,8 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from cimloc.geometry.poses import pose_from_quat_trans
-from cimloc.geometry.rotations import quat_multiply_nb, quat_to_euler_nb, quat_to_rotvec_nb, quat_weighted_mean
+from cimloc.geometry.rotations import (
+    quat_multiply_nb,
+    quat_to_euler_nb,
+    quat_to_rotmat_nb,
+    quat_to_rotvec_nb,
+    quat_weighted_mean,
+)
 from cimloc.localize.particles import ParticleSet
 
 BOUND_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -126,6 +131,19 @@ def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no co
             states[k, 3 + a] = eul_m[a] + np.arctan2(np.sin(d), np.cos(d))
 
 
+@njit(cache=True)
+def _pose_kernel(q, t):  # pragma: no cover - compiled
+    """``pose_from_quat_trans(q, t)`` of one pose ``(4, 4)``, bit for bit (:func:`quat_to_rotmat_nb`)."""
+    T = np.zeros((4, 4))
+    R = quat_to_rotmat_nb(q[0], q[1], q[2], q[3])
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = R[3 * i + j]
+        T[i, 3] = t[i]
+    T[3, 3] = 1.0
+    return T
+
+
 def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:
     """Weighted mean, best particle, Fig. 8c bounds and covariance of ``particles``.
 
@@ -141,9 +159,9 @@ def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:
     cov = np.empty((6, 6))
     states = np.empty((K, 6))
     _tangent_kernel(particles.positions, particles.quaternions, w, q_mean, p_mean, cov, states)
-    T_mean = pose_from_quat_trans(q_mean, p_mean)
+    T_mean = _pose_kernel(q_mean, p_mean)
     best = int(np.argmax(particles.log_weights))
-    T_best = pose_from_quat_trans(particles.quaternions[best], particles.positions[best])
+    T_best = _pose_kernel(particles.quaternions[best], particles.positions[best])
     lo, hi = weighted_quantile(states, w, (0.025, 0.975))
     return PoseEstimate(
         T_mean=T_mean,

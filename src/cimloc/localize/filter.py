@@ -30,9 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cimloc.geometry import PinholeCamera, backproject, transform_points
-from cimloc.localize.backends import LikelihoodBackend
+from cimloc.localize.backends import BackendError, CompiledBackend, LikelihoodBackend
 from cimloc.localize.config import FilterConfig, FilterError
 from cimloc.localize.estimates import PoseEstimate, estimate_pose
+from cimloc.localize.measure import project_log_likelihood, select_valid_pixels, valid_pixel_offsets
 from cimloc.localize.motion import MotionModel, RandomWalk
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.recovery import InjectionMonitor
@@ -50,15 +51,19 @@ def draw_pixels(depth_m: np.ndarray, n_pixels: int, rng: np.random.Generator) ->
     """``n_pixels`` i.i.d. uniform draws among the non-zero, finite depth pixels: rows and columns.
 
     Independent draws (with replacement) are what the product of per-pixel likelihoods
-    of eq. 12 assumes, and they cost O(N) after the O(H W) mask instead of the O(H W)
-    permutation of a draw without replacement (0.5 ms instead of 3 ms at 640x480).  An
-    image without a valid pixel gives empty arrays.
+    of eq. 12 assumes, and they cost O(N) after one O(H W) counting pass
+    (:func:`~cimloc.localize.measure.valid_pixel_offsets`), without the O(H W) permutation
+    of a draw without replacement or an index of every valid pixel.  Draw ``j`` is valid
+    pixel number ``rng.integers(0, n_valid)`` in image order.  An image without a valid
+    pixel gives empty arrays.
     """
-    flat = np.flatnonzero(np.isfinite(depth_m) & (depth_m > 0))
-    if flat.size == 0:
+    depth = np.asarray(depth_m)
+    flat, offsets = valid_pixel_offsets(depth)
+    n_valid = int(offsets[-1])
+    if n_valid == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    idx = flat[rng.integers(0, flat.size, int(n_pixels))]
-    return np.divmod(idx, depth_m.shape[1])
+    idx = select_valid_pixels(flat, offsets, rng.integers(0, n_valid, int(n_pixels)))
+    return np.divmod(idx, depth.shape[1])
 
 
 def frame_points(
@@ -93,6 +98,7 @@ class StepInfo:
     seconds: float = 0.0
     timings_s: dict = field(default_factory=dict)
     weighted: ParticleSet | None = None  # the particles with this frame's weights, before resampling
+    path: str = ""  # "fused" (one compiled projection and likelihood pass) or "general"
 
 
 class ParticleFilter:
@@ -111,6 +117,11 @@ class ParticleFilter:
         Random source or seed (pixel draws, motion noise, resampling, injection).
     injector : callable ``(n, rng) -> ParticleSet``, optional
         Draws fresh particles for recovery (usually the global initializer).
+    fused : bool
+        With a :class:`~cimloc.localize.backends.CompiledBackend` (the CIM lookup tables),
+        project and score the pixels in one compiled pass
+        (:func:`~cimloc.localize.measure.project_log_likelihood`) instead of writing the
+        ``(K, N, 3)`` world points and calling ``log_likelihood``; same numbers either way.
     """
 
     def __init__(
@@ -122,6 +133,7 @@ class ParticleFilter:
         config: FilterConfig | None = None,
         rng: np.random.Generator | int | None = 0,
         injector: Callable[[int, np.random.Generator], ParticleSet] | None = None,
+        fused: bool = True,
     ):
         if not isinstance(backend, LikelihoodBackend):
             raise FilterError(
@@ -129,6 +141,7 @@ class ParticleFilter:
                 field="backend",
             )
         self.backend = backend
+        self._compiled_backend = fused and isinstance(backend, CompiledBackend)
         self.camera = camera
         self.motion = motion or RandomWalk()
         self.config = config or FilterConfig()
@@ -156,6 +169,18 @@ class ParticleFilter:
             self._buf = np.empty(shape, dtype=np.float32)
         with threads_for(shape[0] * shape[1], PARALLEL_POINTS):
             return transform_points(self.particles.poses(), pts_cam, out=self._buf)
+
+    def _log_likelihood(self, pts_cam: np.ndarray) -> tuple[np.ndarray, str]:
+        """Eq. 5b and the backend's log-likelihood ``(K,)``, fused where the backend allows; with the path taken."""
+        entry = self.backend.compiled_log_likelihood() if self._compiled_backend else None
+        if entry is None:
+            pw = self._world_points(pts_cam)
+            return np.asarray(self.backend.log_likelihood(pw), dtype=np.float64), "general"
+        p = self.particles
+        loglik, nonfinite = project_log_likelihood(p.quaternions, p.positions, pts_cam, *entry)
+        if nonfinite:
+            raise BackendError(f"points contain {nonfinite} points with non-finite coordinates", field="points")
+        return loglik, "fused"
 
     def weigh(self, loglik: np.ndarray, n_pixels: int) -> None:
         """Eq. 4b: multiply the weights by this frame's likelihood (eq. 15 or Bayesian)."""
@@ -233,12 +258,9 @@ class ParticleFilter:
         self.info = info
         updated = pts_cam is not None
         if updated:
-            pw = self._world_points(pts_cam)
-            t2 = time.perf_counter()
-            loglik = np.asarray(self.backend.log_likelihood(pw), dtype=np.float64)
+            loglik, info.path = self._log_likelihood(pts_cam)
             t3 = time.perf_counter()
-            timings["project"] = t2 - t1
-            timings["likelihood"] = t3 - t2
+            timings["project_likelihood"] = t3 - t1
             fraction = 0.0
             if self.monitor is not None:
                 fraction = self.monitor.update(loglik, pts_cam.shape[0], self.particles.log_weights)

@@ -11,10 +11,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from cimloc.errors import InputError
 from cimloc.geometry.poses import pose_from_quat_trans, pose_to_quat_trans
-from cimloc.geometry.rotations import quat_from_rotvec, quat_multiply, quat_normalize, quat_to_rotmat, rotmat_to_euler
+from cimloc.geometry.rotations import quat_multiply_nb, quat_normalize, quat_to_rotmat, rotmat_to_euler
+
+#: Smallest quaternion norm accepted (that of :func:`cimloc.geometry.rotations.quat_validate`).
+_EPS_NORM = 1e-12
 
 
 def logsumexp(x: np.ndarray) -> float:
@@ -23,6 +27,57 @@ def logsumexp(x: np.ndarray) -> float:
     if not np.isfinite(m):
         return float(m)
     return float(m + np.log(np.sum(np.exp(x - m))))
+
+
+@njit(cache=True)
+def normalize_quats_kernel(q, out):  # pragma: no cover - compiled
+    """:func:`~cimloc.geometry.rotations.quat_normalize` of ``q (K, 4)`` into ``out``, bit for bit.
+
+    Same arithmetic as the NumPy form (the norm summed w, x, y, z in order, one division
+    per component, the sign flipped where ``w < 0``) without its temporaries.  Returns False
+    (``out`` undefined) when a row is non-finite or has a norm below ``_EPS_NORM``; the
+    caller then lets the NumPy form raise its error.
+    """
+    for k in range(q.shape[0]):
+        w, x, y, z = q[k, 0], q[k, 1], q[k, 2], q[k, 3]
+        if not (np.isfinite(w) and np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+            return False
+        n = np.sqrt(((w * w + x * x) + y * y) + z * z)
+        if n < _EPS_NORM:
+            return False
+        w, x, y, z = w / n, x / n, y / n, z / n
+        if w < 0:
+            w, x, y, z = -w, -x, -y, -z
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = w, x, y, z
+    return True
+
+
+@njit(cache=True)
+def rotate_body_kernel(q, rotvec, out):  # pragma: no cover - compiled
+    """``q * exp(rotvec)`` per row, unnormalized: :func:`~cimloc.geometry.rotations.quat_from_rotvec`
+    then :func:`~cimloc.geometry.rotations.quat_multiply`, bit for bit (same operations in the
+    same order, the Taylor form of ``sin(a/2)/a`` below ``a = 1e-8``)."""
+    for k in range(q.shape[0]):
+        rx, ry, rz = rotvec[k, 0], rotvec[k, 1], rotvec[k, 2]
+        angle = np.sqrt((rx * rx + ry * ry) + rz * rz)
+        half = 0.5 * angle
+        if angle < 1e-8:
+            f = 0.5 - angle * angle / 48.0
+        else:
+            f = np.sin(half) / angle
+        out[k, 0], out[k, 1], out[k, 2], out[k, 3] = quat_multiply_nb(
+            q[k, 0], q[k, 1], q[k, 2], q[k, 3], np.cos(half), f * rx, f * ry, f * rz
+        )
+
+
+def normalized_quaternions(q, where: str) -> np.ndarray:
+    """Unit, sign-canonical quaternions ``(K, 4)``: :func:`~cimloc.geometry.rotations.quat_normalize`, compiled."""
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    if q.ndim == 2 and q.shape[1] == 4:
+        out = np.empty_like(q)
+        if normalize_quats_kernel(q, out):
+            return out
+    return quat_normalize(q, where=where)  # other shapes, and the error of a bad row
 
 
 class ParticleError(InputError):
@@ -49,7 +104,7 @@ class ParticleSet:
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float64)
-        self.quaternions = quat_normalize(np.asarray(self.quaternions, dtype=np.float64), where="particle quaternions")
+        self.quaternions = normalized_quaternions(self.quaternions, where="particle quaternions")
         self.log_weights = np.asarray(self.log_weights, dtype=np.float64)
         K = self.positions.shape[0] if self.positions.ndim == 2 else -1
         if (
@@ -124,5 +179,11 @@ class ParticleSet:
     def perturbed(self, d_pos: np.ndarray, d_rotvec_body: np.ndarray) -> ParticleSet:
         """Each particle moved by ``d_pos`` (K, 3) (world frame, m) and rotated by ``d_rotvec_body``
         (K, 3) (camera frame, rad): ``q <- q * exp(d_rotvec)``; weights kept."""
-        q = quat_multiply(self.quaternions, quat_from_rotvec(d_rotvec_body))
+        rv = np.ascontiguousarray(d_rotvec_body, dtype=np.float64)
+        if rv.shape != self.positions.shape:
+            raise ParticleError(
+                f"rotation steps must be (K, 3) = {self.positions.shape}, got {rv.shape}", field="d_rotvec"
+            )
+        q = np.empty_like(self.quaternions)
+        rotate_body_kernel(self.quaternions, rv, q)
         return ParticleSet(self.positions + d_pos, q, self.log_weights.copy())

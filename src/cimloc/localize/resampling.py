@@ -13,9 +13,12 @@ KLD-sampling", IJRR 22(12), 2003.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
+from numba import njit
 from scipy import stats
 
 from cimloc.errors import InputError
@@ -101,6 +104,23 @@ def effective_sample_size(w: np.ndarray) -> float:
     return float(1.0 / np.sum(w * w))
 
 
+@lru_cache(maxsize=32)
+def _upper_quantile(delta: float) -> float:
+    """``z``: the upper ``1 - delta`` quantile of the standard normal."""
+    return float(stats.norm.ppf(1.0 - delta))
+
+
+@njit(cache=True)
+def _kld_count_nb(k, epsilon, z, n_min, n_max):  # pragma: no cover - compiled
+    """Fox's bound (:func:`kld_particle_count`) for ``k`` bins, ``z`` the normal quantile; the same
+    arithmetic (``math.pow`` is the C library's, as NumPy's scalar power)."""
+    if k <= 1:
+        return n_min
+    a = 2.0 / (9.0 * (k - 1))
+    n = (k - 1) / (2.0 * epsilon) * math.pow(1.0 - a + np.sqrt(a) * z, 3.0)
+    return int(min(max(np.ceil(n), n_min), n_max))
+
+
 def kld_particle_count(
     n_bins: int, epsilon: float = 0.05, delta: float = 0.01, n_min: int = 50, n_max: int = 5000
 ) -> int:
@@ -111,21 +131,76 @@ def kld_particle_count(
     (Fox 2003, eq. 11), ``z`` the upper ``1 - delta`` quantile of the standard normal.
     The result is clipped to ``[n_min, n_max]``.
     """
+    _check_kld(epsilon, delta)
+    return int(_kld_count_nb(int(n_bins), float(epsilon), _upper_quantile(float(delta)), int(n_min), int(n_max)))
+
+
+def _check_kld(epsilon: float, delta: float) -> None:
     if not (0 < epsilon and 0 < delta < 1):
         raise ResamplingError(f"need epsilon > 0 and 0 < delta < 1, got {epsilon}, {delta}", field="kld")
-    k = int(n_bins)
-    if k <= 1:
-        return int(n_min)
-    z = stats.norm.ppf(1.0 - delta)
-    a = 2.0 / (9.0 * (k - 1))
-    n = (k - 1) / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3
-    return int(np.clip(np.ceil(n), n_min, n_max))
 
 
 def occupied_bins(states: np.ndarray, bin_size: np.ndarray) -> int:
     """Number of distinct histogram bins occupied by ``states`` (K, D) with per-dimension ``bin_size`` (D,)."""
     keys = np.floor(np.asarray(states) / np.asarray(bin_size)).astype(np.int64)
     return int(np.unique(keys, axis=0).shape[0])
+
+
+@njit(cache=True, inline="always")
+def _bin_insert_nb(table, used, key):  # pragma: no cover - compiled
+    """Add the bin ``key (D,)`` to the open-addressing set ``table (cap, D)`` / ``used (cap,)``;
+    returns 1 if it was new, 0 if already there (``cap`` a power of two above the entries)."""
+    D = key.shape[0]
+    h = np.uint64(1469598103934665603)
+    for a in range(D):
+        h = (h ^ np.uint64(key[a] & 0xFFFFFFFFFFFF)) * np.uint64(1099511628211)
+    mask = table.shape[0] - 1
+    i = np.int64(h >> np.uint64(17)) & mask
+    while used[i]:
+        same = True
+        for a in range(D):
+            if table[i, a] != key[a]:
+                same = False
+                break
+        if same:
+            return 0
+        i = (i + 1) & mask
+    used[i] = True
+    for a in range(D):
+        table[i, a] = key[a]
+    return 1
+
+
+@njit(cache=True)
+def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  # pragma: no cover - compiled
+    """The batches of :func:`kld_resample` (states ``(K, D)``): parents into ``chosen``; returns how many to keep.
+
+    Each batch is :func:`systematic`'s comb (one ``rng.random()``, pointers ``(u + i) / n``,
+    ``searchsorted(cdf, ., "right")``); the bins of the drawn parents go into a hash set.
+    """
+    batch = max(n_min, 1)
+    cap = 16
+    while cap < 2 * chosen.shape[0]:
+        cap *= 2
+    D = states.shape[1]
+    table = np.empty((cap, D), dtype=np.int64)
+    used = np.zeros(cap, dtype=np.bool_)
+    key = np.empty(D, dtype=np.int64)
+    n_bins = 0
+    total = 0
+    needed = n_min
+    while total < needed and total < n_max:
+        take = min(batch, n_max - total)
+        u = rng.random()
+        for i in range(take):
+            j = np.searchsorted(cdf, (u + i) / take, side="right")
+            chosen[total + i] = j
+            for a in range(D):
+                key[a] = np.int64(np.floor(states[j, a] / bin_size[a]))
+            n_bins += _bin_insert_nb(table, used, key)
+        total += take
+        needed = _kld_count_nb(n_bins, epsilon, z, n_min, n_max)
+    return min(max(needed, n_min), total)
 
 
 def kld_resample(
@@ -146,23 +221,22 @@ def kld_resample(
     with the low-variance comb in growing batches; after each batch the bins occupied by
     the drawn parents give Fox's bound, and drawing stops once the count reaches it.  Each
     batch is a systematic pass over the same weights, so every batch (and hence the
-    result) keeps the expected counts ``n w_i``.
+    result) keeps the expected counts ``n w_i``.  Compiled: one pass over the batches, the
+    occupied bins in a hash set.
     """
     w, _ = _check(w, None)
-    states = np.asarray(states, dtype=np.float64)
-    bin_size = np.asarray(bin_size, dtype=np.float64)
-    batch = max(int(n_min), 1)
-    chosen: list[np.ndarray] = []
-    keys: set[tuple[int, ...]] = set()
-    total = 0
-    needed = int(n_min)
-    while total < needed and total < n_max:
-        take = min(batch, n_max - total)
-        idx = systematic(w, rng, take)
-        chosen.append(idx)
-        total += take
-        for key in map(tuple, np.floor(states[idx] / bin_size).astype(np.int64)):
-            keys.add(key)
-        needed = kld_particle_count(len(keys), epsilon, delta, n_min, n_max)
-    idx = np.concatenate(chosen)[: max(needed, int(n_min))]
-    return np.sort(idx)
+    _check_kld(epsilon, delta)
+    states = np.ascontiguousarray(states, dtype=np.float64)
+    bin_size = np.ascontiguousarray(bin_size, dtype=np.float64)
+    if states.ndim != 2 or bin_size.shape != states.shape[1:] or states.shape[0] != w.size:
+        raise ResamplingError(
+            f"states must be (K, D) with K = {w.size} and bin_size (D,), got {states.shape} and {bin_size.shape}",
+            field="states",
+        )
+    w, _ = _check(w, None)  # systematic()'s own normalization of each batch
+    cdf = np.cumsum(w)
+    cdf[-1] = 1.0
+    chosen = np.empty(max(int(n_max), int(n_min)), dtype=np.int64)
+    z = _upper_quantile(float(delta))
+    keep = _kld_kernel(cdf, states, bin_size, rng, float(epsilon), z, int(n_min), int(n_max), chosen)
+    return np.sort(chosen[:keep])
