@@ -100,6 +100,10 @@ def test_demo_small_run(tmp_path, capsys):
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 3
     assert "cim-banked-local" in html
+    # its power, frame-time and energy rows come from the demo's own cim runs (their last frames)
+    cim = [m["chip"]["last_frame"] for k, m in metrics.items() if k.startswith("cim-")]
+    assert "energy model is not available" not in html and "last frame of 3 CIM localization run(s)" in html
+    assert f"{1e6 * np.mean([f['power_W'] for f in cim]):.3g} uW" in html
 
 
 def test_demo_rejects_bad_frame_count(tmp_path, capsys):

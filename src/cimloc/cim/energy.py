@@ -36,6 +36,8 @@ paper neglects them).
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -65,6 +67,7 @@ __all__ = [
     "gate_line_F",
     "card_output_swing_V",
     "paper_inputs",
+    "paper_calibrated_counterpart",
     "PAPER_REFERENCE",
 ]
 
@@ -141,6 +144,46 @@ def array_activity(array, points) -> ArrayActivity:
         n_banks=array.n_banks,
         n_components=int(array.allocation.counts.size),
         dac_rise_V=_dac_rises(array, points),
+    )
+
+
+@functools.lru_cache(maxsize=1)
+def _paper_calibrated() -> CimConfig:
+    from cimloc.cim.config import load_preset
+
+    return load_preset("paper-calibrated")
+
+
+#: The fields the ``paper-calibrated`` preset solves from the paper or turns off.
+CALIBRATED_FIELDS = (
+    "array_load_F",
+    "array_settle_ns",
+    "output_toggle_rate",
+    "dac.latency_ns",
+    "dac.energy_fom_J_per_step",
+    "adc.latency_ns",
+    "adc.energy_fom_J_per_step",
+    "tia.bias_A",
+)
+
+
+def paper_calibrated_counterpart(config: CimConfig) -> CimConfig:
+    """``config`` with the ``paper-calibrated`` preset's :data:`CALIBRATED_FIELDS` (the earlier operating point).
+
+    The same array, converter resolutions and workload, so a report can show the
+    calibrated numbers beside the computed ones for the same inputs.
+    """
+    cal = _paper_calibrated()
+    rep = dataclasses.replace
+    return rep(
+        config,
+        array_load_F=cal.array_load_F,
+        array_settle_ns=cal.array_settle_ns,
+        output_toggle_rate=cal.output_toggle_rate,
+        dac=rep(config.dac, latency_ns=cal.dac.latency_ns, energy_fom_J_per_step=cal.dac.energy_fom_J_per_step),
+        adc=rep(config.adc, latency_ns=cal.adc.latency_ns, energy_fom_J_per_step=cal.adc.energy_fom_J_per_step),
+        tia=rep(config.tia, bias_A=cal.tia.bias_A),
+        sources=config.sources | {k: cal.source_of(k) for k in CALIBRATED_FIELDS if k in cal.sources},
     )
 
 
@@ -233,6 +276,16 @@ class EnergyReport:
         return any(
             k in self.from_paper for k in ("dac.latency_ns", "adc.latency_ns", "array_load_F", "array_settle_ns")
         )
+
+    def brief(self) -> dict:
+        """Frame time (s), power (W), energy (J) in total and by part, and the latency parts (ns)."""
+        return {
+            "frame_time_s": float(self.frame_time_s),
+            "power_W": float(self.total_power_W),
+            "energy_J": float(self.total_energy_J),
+            "energy_J_by_part": {k: float(v) for k, v in self.energy_J.items()},
+            "latency_ns": {k: float(v) for k, v in self.latency_ns.items()},
+        }
 
     def to_dict(self) -> dict:
         return {

@@ -224,14 +224,22 @@ class CimLikelihood:
 
     def chip_report(self, n_particles: int, n_pixels: int) -> dict:
         """Frame time (s), power (W) and energy (J) of the emulated chip for one frame."""
+        from cimloc.cim.energy import estimate_energy, paper_calibrated_counterpart
+
         r = self.energy_report(n_particles, n_pixels)
+        cal = estimate_energy(
+            paper_calibrated_counterpart(self.array.config), self.array.card, self._activity, n_particles, n_pixels
+        )
         return {
-            "frame_time_s": float(r.frame_time_s),
-            "power_W": float(r.total_power_W),
-            "energy_J": float(r.total_energy_J),
+            **r.brief(),
             "particles": int(n_particles),
             "pixels": int(n_pixels),
             "cim_mode": self.cim_mode,
+            "ratio_vs_digital": float(r.ratio_vs_digital),
+            "ratio_vs_digital_arith": float(r.ratio_vs_digital_arith),
+            "preset": self.array.config.name,
+            "from_paper": sorted(r.from_paper),
+            "paper_calibrated": cal.brief(),
         }
 
 

@@ -2,8 +2,8 @@
 table of the paper's numbers beside ours.
 
 :func:`build_report` finds the inputs (sweep folders, localization runs), draws each
-section (Fig. 3b-e, 4a-c, 7, 8, 9, 10, 11, 12 and the banked-array study), computes the
-chip's numbers from the shipped device card and the energy model, and writes the page
+section (Fig. 3b-e, 4a-c, 7, 8, 9, 10, 11, 12 and the banked-array study), takes the
+chip's numbers from the sweeps or the CIM runs among the inputs, and writes the page
 atomically.  A section whose data is missing says so on the page.
 """
 
@@ -15,6 +15,7 @@ from pathlib import Path
 
 import cimloc
 from cimloc.fileio import write_text
+from cimloc.studies.report import chip as _chip
 from cimloc.studies.report import claims as _claims
 from cimloc.studies.report import html as _html
 from cimloc.studies.report import pipeline, run_figures, sweep_figures
@@ -52,7 +53,7 @@ def build_sections(inputs: Inputs) -> list[Section]:
         *pipeline.localization_sections(inputs),
         sweep_figures.precision_section(inputs),
         sweep_figures.variability_section(inputs),
-        pipeline.chip_section(inputs),
+        _chip.chip_section(inputs),
         sweep_figures.banks_section(inputs),
     ]
     known = ("precision", "variability", "components", "banks")
@@ -74,7 +75,7 @@ def build_report(
     inputs = discover(paths)
     with vector_figures(figure_format) as vectors:
         sections = build_sections(inputs)
-    chip = pipeline.chip_numbers(inputs)
+    chip = _chip.chip_numbers(inputs)
     claims = _claims.build_claims(inputs, chip)
     page = _html.render_page(
         title,

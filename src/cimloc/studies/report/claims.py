@@ -212,12 +212,51 @@ def _sigma_claim(inputs: Inputs) -> Claim:
     )
 
 
+def _computed(ours: float, paper: float, tol: float) -> str:
+    """``agrees`` for a computed quantity within ``tol`` (relative) of the paper's, else ``computed``."""
+    return "agrees" if _rel(ours, paper) <= tol else "computed"
+
+
+def _changes(chip: dict) -> dict[str, tuple[str, str]]:
+    """For each energy row, the paper-calibrated preset's number on the same inputs and why ours differs."""
+    old = chip.get("paper_calibrated")
+    if not old or chip.get("from_paper"):
+        return {}
+    new_e, old_e = chip["per_eval_fJ"], old["per_eval_fJ"]
+    lat, olat = chip.get("latency_ns", {}), old.get("latency_ns", {})
+
+    def fj(d, *parts):
+        return sum(d.get(p, 0.0) for p in parts)
+
+    energy_why = (
+        f"per pixel evaluation the DACs take {fj(new_e, 'dac'):.3g} fJ (calibrated {fj(old_e, 'dac'):.3g}), "
+        f"the log-ADC and TIA {fj(new_e, 'log_adc', 'tia'):.3g} fJ (calibrated {fj(old_e, 'log_adc', 'tia'):.3g}), "
+        f"the array {fj(new_e, 'array'):.3g} fJ (calibrated {fj(old_e, 'array'):.3g}: the same static current over "
+        "a longer pixel, no output-node term)"
+    )
+    time_why = "per pixel " + ", ".join(
+        f"{k} {lat.get(k, 0.0):.3g} ns (calibrated {olat.get(k, 0.0):.3g})"
+        for k in ("dac", "array_settle", "tia", "log_adc")
+    )
+    osh = old["shares"]
+    ratio_old = chip["ratio_vs_digital_arith"] * chip["energy_nJ"] / old["energy_nJ"]
+    return {
+        "power": (f"{old['power_uW']:.3g} uW", energy_why),
+        "time": (f"{old['frame_ms']:.3g} ms ({old['pixel_ns']:.3g} ns per pixel)", time_why),
+        "split": (f"{osh['adc']:.0f}% / {osh['dac']:.0f}% / {osh['array']:.1f}%", energy_why),
+        "ratio": (f"{ratio_old:.3g}x arithmetic only", f"the CIM's energy per frame changed: {energy_why}"),
+    }
+
+
 def energy_claims(chip: dict | None) -> list[Claim]:
     """Power, frame time, breakdown and the digital ratio from the CIM energy model.
 
-    ``chip`` (see :func:`cimloc.studies.report.pipeline.chip_numbers`) holds ``power_uW``,
-    ``frame_ms``, ``shares`` (``adc``, ``dac``, ``array`` in %), ``ratio_vs_digital`` and
-    ``from_paper`` (which parameters the preset took from the paper).
+    ``chip`` (see :func:`cimloc.studies.report.chip.chip_numbers`) holds ``power_uW``,
+    ``frame_ms``, ``pixel_ns``, ``workload``, ``energy_nJ``, ``shares`` (``adc`` with the
+    TIA, ``dac``, ``array`` in %), ``ratio_vs_digital(_arith)``, ``source`` and
+    ``from_paper`` (the preset fields solved from the paper's results).  A quantity the
+    preset took from the paper is ``calibrated``; a computed one ``agrees`` within the
+    tolerance, else it is ``computed`` and the row says why it differs.
     """
     names = [
         "power while processing a frame",
@@ -227,71 +266,112 @@ def energy_claims(chip: dict | None) -> list[Claim]:
     ]
     paper = [
         f"~{PAPER['power_uW']:g} uW",
-        f"{PAPER['frame_ms']} ms",
+        f"{PAPER['frame_ms']} ms (72 ns per pixel)",
         "74% / 19% / 7%",
         f"~{PAPER['ratio_vs_digital']:g}x",
     ]
     if chip is None:
         return [
-            Claim(n, p, "-", "not measured", "the CIM energy model is not available in this install")
+            Claim(
+                n,
+                p,
+                "-",
+                "not measured",
+                "no CIM sweep cells and no CIM localization run with the chip's energy among the inputs "
+                "(cimloc sweep variability, cimloc localize --backend cim or cimloc demo)",
+            )
             for n, p in zip(names, paper)
         ]
-    src = chip.get("from_paper", "")
+    fp = chip.get("from_paper") or []
+    e_cal = [k for k in fp if k.endswith("energy_fom_J_per_step")]
+    t_cal = [k for k in fp if k in ("dac.latency_ns", "adc.latency_ns", "array_load_F", "array_settle_ns")]
+    src = f"from {chip['source']}"
+    paper_nJ = PAPER["power_uW"] * PAPER["frame_ms"]
+    e = chip.get("energy_nJ")
     out = []
     v = chip["power_uW"]
-    out.append(
-        Claim(
-            names[0],
-            paper[0],
-            f"{v:.3g} uW",
-            "agrees" if _rel(v, PAPER["power_uW"]) <= AGREE else "gap",
-            f"converter energies per conversion are calibrated to the paper ({src}); the array's "
-            f"power is computed from the card's column currents, so the total agrees to the "
-            f"extent the computed array share matches",
+    if e_cal:
+        status, why = (
+            "calibrated",
+            (
+                f"the preset solved {', '.join(e_cal)} from the paper's 74% / 19% of 17 uW, so most of the "
+                "total is the paper's by construction; the array's share is computed"
+            ),
         )
-    )
-    v = chip["frame_ms"]
+    else:
+        status = _computed(v, PAPER["power_uW"], AGREE)
+        why = (
+            "every term computed from circuit parameters (cimloc energy lists each with its source); power is "
+            f"energy over frame time: {e:.3g} nJ per frame against the paper's {paper_nJ:.3g} nJ, in "
+            f"{chip['pixel_ns']:.3g} ns per pixel against its 72 ns"
+            if e is not None
+            else "every term computed from circuit parameters"
+        )
+    out.append(Claim(names[0], paper[0], f"{v:.3g} uW ({chip['workload']})", status, f"{why}; {src}"))
+    v = chip["pixel_ns"]
+    if t_cal:
+        status, why = "calibrated", f"the preset took {', '.join(t_cal)} from the paper's 15 + 11 + 46 ns"
+    else:
+        status = _computed(v, 72.0, AGREE)
+        why = (
+            "per pixel: DAC buffer slewing and settling into the gate lines of every column, the card's ngspice "
+            "settling at each column's output load, the TIA and the 1.5-bit pipeline stages, from their bias "
+            "currents and capacitors; the paper gives no circuit parameters for its 15 ns DAC and 46 ns log-ADC"
+        )
     out.append(
         Claim(
             names[1],
             paper[1],
-            f"{v:.3g} ms",
-            "agrees" if _rel(v, PAPER["frame_ms"]) <= 0.05 else "gap",
-            "per-pixel latency = DAC + array settling (from our ngspice card) + log-ADC, at the "
-            f"paper's ~185 non-zero pixels; {chip.get('latency_note', '')}".strip(),
+            f"{chip['frame_ms']:.3g} ms at {chip['workload']} ({v:.3g} ns per pixel)",
+            status,
+            f"{why}; the paper's ~185 pixels are themselves implied by its 1.33 ms at 72 ns; {src}",
         )
     )
     sh = chip["shares"]
-    arr_ok = abs(sh["array"] - PAPER["split"][2]) <= 3.5
+    if e_cal:
+        status, why = "calibrated", "the log-ADC / DAC ratio is the calibration's; the array share is computed"
+    else:
+        status = (
+            "agrees"
+            if all(abs(sh[k] - p) <= 5.0 for k, p in zip(("adc", "dac", "array"), PAPER["split"]))
+            else ("computed")
+        )
+        why = (
+            "computed term by term; ours counts the TIA's bias with the log-ADC as the paper does, gives the "
+            "DACs the gate-line load of every column they drive, and the array its static current (the card's "
+            "column currents over the run's inputs) and the switching of every column output node"
+        )
     out.append(
         Claim(
             names[2],
             paper[2],
             f"{sh['adc']:.0f}% / {sh['dac']:.0f}% / {sh['array']:.1f}%",
-            "agrees" if arr_ok else "gap",
-            "the ADC/DAC ratio follows from the calibration; the array share is ours, from "
-            "simulated currents x VDD over a localization's actual inputs"
-            + (
-                ""
-                if arr_ok
-                else " and differs from 7% because our card's peak current and "
-                "the inputs' distance to the components set it"
-            ),
+            status,
+            f"{why}; {src}",
         )
     )
     v = chip["ratio_vs_digital"]
+    va = chip.get("ratio_vs_digital_arith", float("nan"))
+    status = "calibrated" if e_cal else _computed(va, PAPER["ratio_vs_digital"], 0.5)
     out.append(
         Claim(
             names[3],
             paper[3],
-            f"{v:.3g}x",
-            "agrees" if _rel(v, PAPER["ratio_vs_digital"]) <= 0.5 else "gap",
-            chip.get(
-                "digital_note",
-                "the digital pipeline of Fig. 13 at 45 nm per-operation energies for the same workload and frame rate",
-            ),
+            f"{va:.3g}x arithmetic only, {v:.3g}x with memory reads",
+            status,
+            "the digital pipeline of Fig. 13 at Horowitz's 45 nm per-operation energies (ISSCC 2014) for the "
+            "same K x N x M tuples at the same frame rate, M the map's components; the paper neglects memory "
+            "reads and states neither its tuple count nor its per-operation energies"
+            + ("; the CIM side is calibrated" if e_cal else "")
+            + f"; {src}",
         )
     )
+    changes = _changes(chip)
+    for c, key in zip(out, ("power", "time", "split", "ratio")):
+        ch = changes.get(key)
+        if ch:
+            c.ours += f"; paper-calibrated preset on the same inputs: {ch[0]}"
+            c.explanation += f". Against the paper-calibrated preset on the same inputs: {ch[1]}"
     return out
 
 

@@ -25,6 +25,7 @@ table{border-collapse:collapse;margin:.6em 0;font-size:.88em} th,td{border:1px s
 text-align:left;vertical-align:top} th{background:#f2f2f2}
 td.num{text-align:right;font-variant-numeric:tabular-nums}
 .agrees{background:#e7f6e7} .gap{background:#fff3d6} .not-measured{background:#eee}
+.computed{background:#e8f0fb} .calibrated{background:#f3e8fb}
 .missing{color:#8a4b00;background:#fff7e6;border-left:4px solid #e0a040;padding:.4em .7em}
 figure{margin:1em 0} figure img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:.85em;color:#555} .paper{font-style:italic;color:#444} .meta{color:#666;font-size:.85em}

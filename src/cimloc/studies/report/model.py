@@ -46,7 +46,7 @@ class Claim:
     quantity: str
     paper: str
     ours: str
-    status: str  # "agrees", "gap", "not measured"
+    status: str  # "agrees" (computed, within tolerance), "computed", "calibrated" (an input), "gap", "not measured"
     explanation: str
 
 

@@ -1,5 +1,6 @@
 """Report sections drawn from the pipeline's own layers: the device (Fig. 3b-e, 12a), the
-maps (Fig. 4b), the localization runs (Fig. 8, 9) and the chip's energy (Fig. 12b).
+maps (Fig. 4b) and the localization runs (Fig. 8, 9); the chip's energy (Fig. 12b) is
+:mod:`cimloc.studies.report.chip`.
 
 Each section is computed from the package's shipped data (the default device card, the
 ``fgcim45`` preset) or from the input folders; where a layer is not part of this install
@@ -181,98 +182,3 @@ def localization_sections(inputs: Inputs) -> list[Section]:
             sec.tables.append(("Runs", pd.DataFrame(rows)))
         out.append(sec)
     return out
-
-
-def _design_point_rows(inputs: Inputs):
-    """CIM rows at the preset's design point: variability at sigma = 0, else banks with one bank."""
-    # (precision cells hold the non-swept converters at 16 bits: not the design point)
-    for kind, sel in (
-        ("variability", lambda d: d[d["vth_sigma_mV"] == 0]),
-        ("banks", lambda d: d[d["tile_m"].astype(str) == "whole"]),
-    ):
-        df = inputs.kind(kind)
-        if not df.empty and "share_log_adc" in df.columns:
-            rows = sel(df)
-            if len(rows):
-                return kind, rows
-    return None, None
-
-
-def chip_section(inputs: Inputs) -> Section:
-    """Fig. 12(b): power breakdown of the CIM peripherals at the paper's workload."""
-    sec = Section(
-        "fig12",
-        "Fig. 12(b) - power breakdown",
-        paper="74% log-ADC, 19% DAC, 7% array of about 17 uW at 100 particles x ~185 pixels per 1.33 ms frame.",
-    )
-    kind, rows = _design_point_rows(inputs)
-    if rows is None:
-        sec.missing.append(
-            "no CIM sweep cells among the inputs (a variability sweep at sigma = 0 carries the design point's energy)"
-        )
-        return sec
-    shares = {k[6:]: float(rows[k].mean()) for k in rows.columns if k.startswith("share_")}
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
-    names = list(shares)
-    paper = {"log_adc": 74, "dac": 19, "array": 7}
-    axes[0].bar(np.arange(len(names)) - 0.2, [100 * shares[n] for n in names], 0.4, label="ours")
-    axes[0].bar(np.arange(len(names)) + 0.2, [paper.get(n, 0) for n in names], 0.4, label="paper")
-    axes[0].set_xticks(range(len(names)), names)
-    axes[0].set_ylabel("share of power (%)")
-    axes[0].legend()
-    axes[0].grid(alpha=0.3)
-    power = {n: shares[n] * float(rows["power_uW"].mean()) for n in names}
-    axes[1].pie([max(v, 1e-12) for v in power.values()], labels=[f"{n} {v:.3g} uW" for n, v in power.items()])
-    axes[1].set_title(f"total {rows['power_uW'].mean():.3g} uW")
-    fig.tight_layout()
-    sec.figures.append(
-        Figure(
-            "power breakdown at the design point",
-            figure_png(fig),
-            f"From the {kind} sweep's cells ({len(rows)}): converter energies per the "
-            "preset, array current simulated over the scene's depth points.",
-        )
-    )
-    return sec
-
-
-def _latency_note(kind: str, rows) -> str:
-    try:
-        from cimloc.cim.config import load_preset
-        from cimloc.cim.energy import array_settling
-        from cimloc.device.card import load_default_card
-
-        st = array_settling(load_preset("fgcim45"), load_default_card())
-        settle = (
-            f"the array settles in {st['settle_ns']:.3g} ns at {st['load_F'] * 1e15:.3g} fF "
-            f"(source: {st['source']}; the paper's ~11 ns)"
-        )
-    except (ImportError, CimlocError, OSError):
-        settle = "settling from the device card"
-    return f"{settle}; from the {kind} sweep, {int(rows['physical_columns'].iloc[0])} columns"
-
-
-def chip_numbers(inputs: Inputs) -> dict | None:
-    """The chip's power, frame time, breakdown and digital ratio for the claims table."""
-    kind, rows = _design_point_rows(inputs)
-    if rows is None:
-        return None
-    from cimloc.cim import load_preset
-
-    src = load_preset("fgcim45").sources
-    return {
-        "power_uW": float(rows["power_uW"].mean()),
-        "frame_ms": float(rows["frame_time_ms"].mean()),
-        "shares": {
-            "adc": 100 * float(rows["share_log_adc"].mean()),
-            "dac": 100 * float(rows["share_dac"].mean()),
-            "array": 100 * float(rows["share_array"].mean()),
-        },
-        "ratio_vs_digital": float(rows["ratio_vs_digital"].mean()),
-        "from_paper": "; ".join(f"{k}: {v}" for k, v in src.items() if str(v).startswith("paper (calibrated)")),
-        "latency_note": _latency_note(kind, rows),
-        "digital_note": f"digital/CIM with memory reads {rows['ratio_vs_digital'].mean():.3g}x, arithmetic "
-        f"only (as the paper counts) {rows['ratio_vs_digital_arith'].mean():.3g}x; "
-        "Horowitz ISSCC 2014 45 nm energies, Fig. 13 pipeline, same workload and frame rate",
-    }
