@@ -224,6 +224,24 @@ def test_energy_cli_table_and_json(capsys):
     assert sum(t["energy_nJ"] for t in d["terms"]) == pytest.approx(d["total_energy_nJ"])
 
 
+def test_energy_cli_cim_modes_and_bits(capsys):
+    args = ["energy", "--particles", "10", "--pixels", "30", "--components", "20", "--json"]
+    assert main([*args, "--cim-mode", "banked", "--adc-bits", "6"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["array"]["banks"] > 1 and d["array"]["width_mode"] == "device" and "banking" in d["shares"]
+    terms = {(t["part"], t["name"]): t["energy_nJ"] for t in d["terms"]}
+    # a 6-bit pipeline: 4 stages of 2 comparators and a 2-bit flash, 10 fF at 1 V each
+    assert terms[("log_adc", "comparators")] == pytest.approx(10 * 30 * (2 * 4 + 3) * 10e-15 * 1e9)
+    assert terms[("log_adc", "sampling capacitors")] == pytest.approx(10 * 30 * 4 * 20e-15 * 1e9)
+    # the banked mode's 6-bit DACs: 1 fF x (64^2 - 1) / (6 x 64) per conversion
+    assert terms[("dac", "capacitor arrays")] == pytest.approx(10 * 30 * 3 * 1e-15 * (64**2 - 1) / (6 * 64) * 1e9)
+    assert main([*args, "--cim-mode", "paper"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["array"]["banks"] == 1 and d["array"]["width_mode"] == "metres"
+    assert main(["energy", "--dac-bits", "0"]) == 2
+    assert "dac.bits" in capsys.readouterr().err
+
+
 def test_energy_cli_bad_input(capsys):
     assert main(["energy", "--particles", "0"]) == 2
     err = capsys.readouterr().err

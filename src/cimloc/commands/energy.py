@@ -46,6 +46,15 @@ def register(subparsers) -> None:
         default=None,
         help="physically consistent widths from the card, or the paper's widths in metres (default: the preset's)",
     )
+    p.add_argument(
+        "--cim-mode",
+        choices=("paper", "banked"),
+        default=None,
+        help="configure the array for one of the two CIM modes (cimloc.cim.modes: the paper's widths in metres "
+        "on one array, or the card's widths on banks of 0.5 m tiles with 6-bit DACs); default: the preset as it is",
+    )
+    p.add_argument("--dac-bits", type=int, default=None, help="DAC resolution (default: the preset's or the mode's)")
+    p.add_argument("--adc-bits", type=int, default=None, help="log-ADC resolution (default: the preset's)")
     p.add_argument("--map", default=None, help="a fitted HMGM .npz of the procedural scene to use instead of fitting")
     p.add_argument("--seed", type=int, default=0, help="scene, fit, pixels, particles and programming seed")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of a table")
@@ -65,6 +74,17 @@ def run(args) -> int:
     config = load_preset(args.preset)
     if args.columns is not None:
         config = config.with_overrides({"columns": args.columns})
+    if args.cim_mode is not None:
+        import numpy as np
+
+        from cimloc.cim.modes import mode_config
+        from cimloc.datasets import procedural_scene
+
+        pts = procedural_scene(args.seed, n_frames=2).cloud.points
+        config = mode_config(args.cim_mode, np.stack([pts.min(axis=0), pts.max(axis=0)]), preset=config)
+    for name in ("dac", "adc"):
+        if getattr(args, f"{name}_bits") is not None:
+            config = config.with_overrides({f"{name}.bits": getattr(args, f"{name}_bits")})
     card = load_card(config.device_card)
     hmgm = None
     if args.map is not None:
@@ -93,7 +113,8 @@ def run(args) -> int:
         print(
             f"preset {config.name}: {config.columns} columns, {s['allocation']['components']} map components "
             f"({s['allocation']['components_with_columns']} with columns), width mode {s['width_mode']}, "
-            f"DAC {config.dac.bits} b, log-ADC {config.adc.bits} b"
+            f"DAC {config.dac.bits} b, log-ADC {config.adc.bits} b, {s['banks']} bank(s) of "
+            f"{s['physical_columns']} physical columns"
         )
         print(report.table())
     return 0
