@@ -189,6 +189,8 @@ def test_a_sweep_without_workers_says_so_and_exits_4(tmp_path, scheduler):
 
 def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_path, scheduler):
     """Workers started by hand in another folder; the client finds them through $DASK_SCHEDULER_ADDRESS."""
+    from distributed import Client
+
     from cimloc.datasets import procedural_scene, write_tum_sequence
     from cimloc.geometry import PinholeCamera
     from cimloc.studies.scenes import load_scene
@@ -222,13 +224,30 @@ def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_p
         here = load_scene(str(client_dir / "seq"), 3)
         address = json.loads(scheduler.read_text())["address"]
         with ExitStack() as stack:
-            from distributed import Client
-
             cl = stack.enter_context(Client(address))
             cl.wait_for_workers(2, timeout=120)
             # the worker processes run elsewhere and cannot see the relative path
             assert cl.run(os.getcwd) == {a: str(elsewhere) for a in cl.nthreads()}
             assert set(cl.run(lambda: os.path.exists("seq")).values()) == {False}
+        out = client_dir / "out"
+        # a sweep over the relative scene, its cluster found through DASK_SCHEDULER_ADDRESS: the scene is shipped
+        r = cimloc(*sweep_args(out)[:-4], "--scenes", "seq", "-o", out, cwd=client_dir,
+                   env={"DASK_SCHEDULER_ADDRESS": address})  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        df, m = read_results(out, require_complete=True)
+        sw = Sweep(kind="kmeans-check", grid={"k": (2, 4)}, scenes=("seq",), settings=SETTINGS)
+        ref = {c.id: execute_cell(c)[0]["distortion_m2"] for c in sw.cells()}
+        assert dict(zip(df["cell_id"], df["distortion_m2"])) == ref
+
+        def local_copy_of_seq():  # nested: shipped to the workers by value
+            from cimloc.studies import scenes
+
+            p = scenes.LOCAL_COPIES.get("seq")
+            return None if p is None else str(p)
+
+        with Client(address) as cl:
+            copies = cl.run(local_copy_of_seq)
+        assert any(v and "cimloc-shipped-" in v for v in copies.values()), copies
         r = subprocess.run(
             [sys.executable, "-c", _SHIP_CHECK, address],
             capture_output=True, text=True, env={**ENV, "DASK_SCHEDULER_ADDRESS": address}, cwd=client_dir,
@@ -242,12 +261,6 @@ def test_two_workers_elsewhere_get_the_inputs_shipped_and_the_same_numbers(tmp_p
         # the scene the workers loaded from the relative path is the one loaded here, frame and map points alike
         assert got["frames"] == [3, 3] and got["points"] == [len(here.map_points)] * 2
         assert got["depth_sum"] == [float(here.sequence[2].depth_m.sum())] * 2
-        out = client_dir / "out"
-        r = cimloc(*sweep_args(out)[:-4], "-o", out, cwd=client_dir, env={"DASK_SCHEDULER_ADDRESS": address})
-        assert r.returncode == 0, r.stderr
-        df, m = read_results(out, require_complete=True)
-        ref = {c.id: execute_cell(c)[0]["distortion_m2"] for c in _sweep(0).cells()}
-        assert dict(zip(df["cell_id"], df["distortion_m2"])) == ref
     finally:
         for w in workers:
             w.terminate()

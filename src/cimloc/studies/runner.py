@@ -294,7 +294,16 @@ def run_sweep(
             from cimloc.studies.shipping import pack_scenes
 
             packed = pack_scenes(sweep.scenes)
-            shipped = {k: client.scatter(v, broadcast=True, hash=False) for k, v in packed.items()} or None
+            if packed and not client.nthreads():  # scatter would wait for a worker for ever
+                try:
+                    client.wait_for_workers(1, timeout=worker_timeout)
+                except TimeoutError:
+                    raise NoWorkers(
+                        f"no Dask workers for {worker_timeout:g} s at {run.scheduler} to ship the scenes to",
+                        path=out_dir,
+                    ) from None
+            # one future per scene (a list, so that Dask does not split the scene's dict into futures)
+            shipped = {k: client.scatter([v], broadcast=True, hash=False)[0] for k, v in packed.items()} or None
         expect = dict(worker_versions()) if remote else None  # also checked on workers that join later
         by_key = {}
         futures = []
