@@ -213,8 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException as exc:  # noqa: BLE001 (every ending becomes one line and an exit status)
         return _report(name, exc)
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        if not _signalled:  # after a signal ours stay: a late second one then ends the process with 128 + N too
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
     return int(rc or 0)
 
 
