@@ -72,9 +72,9 @@ def test_dac_terms_by_hand(card):
     cfg = load_preset("fgcim45")
     rep = estimate_energy(cfg, card, _activity(), K, N)
     n = K * N
-    # gate line: 100 columns x (0.2588 fF of gates + 1 um x 0.2 fF/um of wire) = 45.88 fF
-    c_line = 100 * (0.2588e-15 + 1e-6 * 0.2e-9)
-    # latency: slew 45.88 fF x 1 V / 20 uA, then settle tau = C / (15/V x 20 uA) over 9 ln 2
+    # gate line: 100 columns x (0.2567 fF of gates + 1 um x 0.2 fF/um of wire) = 45.67 fF
+    c_line = 100 * (0.2567e-15 + 1e-6 * 0.2e-9)
+    # latency: slew 45.67 fF x 1 V / 20 uA, then settle tau = C / (15/V x 20 uA) over 9 ln 2
     t_dac = c_line * 1.0 / 20e-6 + c_line / (15 * 20e-6) * 9 * math.log(2)
     assert rep.latency_ns["dac"] == pytest.approx(t_dac * 1e9, rel=1e-9)
     assert 3.0 < rep.latency_ns["dac"] < 3.5
@@ -129,7 +129,7 @@ def test_dac_load_grows_with_the_columns_driven(card):
     # the gate lines are 11 times the load, the capacitor arrays do not change
     assert _term(r11, "dac", "gate lines") == pytest.approx(11 * _term(r1, "dac", "gate lines"))
     assert _term(r11, "dac", "capacitor arrays") == _term(r1, "dac", "capacitor arrays")
-    c11 = 1100 * (0.2588e-15 + 0.2e-15)
+    c11 = 1100 * (0.2567e-15 + 0.2e-15)
     t11 = c11 / 20e-6 + c11 / 300e-6 * 9 * math.log(2)
     assert r11.latency_ns["dac"] == pytest.approx(t11 * 1e9)
     assert pixel_latency_ns(cfg, card, 1100)["dac"] == pytest.approx(t11 * 1e9)

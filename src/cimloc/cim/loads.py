@@ -6,10 +6,10 @@ measure, and a test re-measures them.  Both use the card's design point (FreePDK
 W = 90 nm, L = 50 nm, VDD = 1 V) with no added output load.
 
 - :func:`gate_charge_capacitance`: a transient in which input ``inp`` steps from 0 to VDD
-  (and back) while the other two sit at a fixed voltage; the charge through the input's
-  source over the rising half, divided by VDD, is the capacitance one column's two gates
-  of that input present to a DAC for a full step, Miller charge of the swinging output
-  included.
+  while the other two sit at a fixed voltage; the charge through the input's source, less
+  the gates' DC tunnelling current before and after the step, divided by VDD, is the
+  capacitance one column's two gates of that input present to a DAC for a full step,
+  Miller charge of the swinging output included.
 - :func:`output_node_capacitance`: an AC analysis at a high frequency with a 1 A AC current
   into the output node at a DC operating point; ``C = Im(Y) / omega`` of the node
   admittance, which the stack's conductance does not enter.
@@ -54,7 +54,10 @@ def gate_charge_capacitance(inp: str = "X", others_V: float = 0.5, corner: str =
     control = [f"tran 1p 10n 0 {r}", f"wrdata q.txt i(v{inp.lower()})"]
     tab = run_ngspice(inverter_netlist(spec, control, src), outputs=["q"])["q"]
     t, i_in = tab[:, 0], -tab[:, 1]  # ngspice's branch current flows into the + node
-    return float(np.trapezoid(i_in, t)) / vdd
+    # the gates' DC tunnelling current before and after the step is not charge the DAC moves
+    t_mid = 1e-9 + rise_s / 2
+    leak = i_in[0] * t_mid + i_in[-1] * (t[-1] - t_mid)
+    return (float(np.trapezoid(i_in, t)) - leak) / vdd
 
 
 def output_node_capacitance(inputs_V: float = 0.5, corner: str = "nom", freq_Hz: float = 1e11) -> float:
