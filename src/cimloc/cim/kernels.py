@@ -223,9 +223,18 @@ def touched_banks_kernel(points, lo, inv_tile, ntiles, max_code, n_banks):
     return out
 
 
+@njit(cache=True, inline="always")
+def outside_box_nb(pf, n, box_lo, box_hi):
+    """Whether point ``n`` of the interleaved row ``pf`` lies outside ``[box_lo, box_hi]`` (the floor's test)."""
+    x = pf[3 * n]
+    y = pf[3 * n + 1]
+    z = pf[3 * n + 2]
+    return (x < box_lo[0]) | (x > box_hi[0]) | (y < box_lo[1]) | (y > box_hi[1]) | (z < box_lo[2]) | (z > box_hi[2])
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def lookup_particle_nb(
-    pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, idx, codes_row
+    pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, sentinel, idx, codes_row
 ):
     """One particle's pass of the table path: quantize, index, gather, floor, sum.
 
@@ -233,7 +242,9 @@ def lookup_particle_nb(
     ``idx (N,)`` is scratch for the table offsets and ``codes_row`` receives the per-pixel
     codes when it has N entries (length 0: not kept).  With ``floor`` the code of a point
     outside the box ``[box_lo, box_hi]`` (in the points' precision) is 0, the out-of-range
-    floor of :mod:`cimloc.cim.evaluation` applied in the same pass.  Returns
+    floor of :mod:`cimloc.cim.evaluation` applied in the same pass: the point's offset is
+    replaced by ``sentinel``, the offset of a 0 after the tables in ``flat``, so the
+    gathering loop stays a plain gather.  Returns
     ``(code sum, clipped, low rail, high rail, non-finite)`` (see :func:`lookup_kernel`).
     """
     N = idx.shape[0]
@@ -248,7 +259,8 @@ def lookup_particle_nb(
             c0, k0 = dac_code_nb(x, lo[0], inv_tile[0], max_code)
             c1, k1 = dac_code_nb(y, lo[1], inv_tile[1], max_code)
             c2, k2 = dac_code_nb(z, lo[2], inv_tile[2], max_code)
-            idx[n] = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
+            j = b0 + ((morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2))
+            idx[n] = sentinel if floor and outside_box_nb(pf, n, box_lo, box_hi) else j
             nclip += k0 | k1 | k2
             nbad += nonfinite3_nb(x, y, z)
     else:
@@ -259,9 +271,10 @@ def lookup_particle_nb(
             t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
             t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
             t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
-            idx[n] = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
+            j = base_of_bank[(t0 * ntiles[1] + t1) * ntiles[2] + t2] + (
                 (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2)
             )
+            idx[n] = sentinel if floor and outside_box_nb(pf, n, box_lo, box_hi) else j
             nclip += k0 | k1 | k2
             nbad += nonfinite3_nb(x, y, z)
     keep = codes_row.shape[0] == N
@@ -270,12 +283,6 @@ def lookup_particle_nb(
     nhigh = 0
     for n in range(N):
         q = np.int64(flat[idx[n]])
-        if floor:
-            x = pf[3 * n]
-            y = pf[3 * n + 1]
-            z = pf[3 * n + 2]
-            if x < box_lo[0] or x > box_hi[0] or y < box_lo[1] or y > box_hi[1] or z < box_lo[2] or z > box_hi[2]:
-                q = 0
         if keep:
             codes_row[n] = q
         s += q
@@ -286,7 +293,7 @@ def lookup_particle_nb(
 
 @njit(cache=True, error_model="numpy")
 def lookup_log_likelihood_nb(
-    pf, idx, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, a, b
+    pf, idx, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, sentinel, a, b
 ):
     """One particle's log-likelihood by the table path (the compiled entry point of the CIM backend).
 
@@ -296,7 +303,7 @@ def lookup_log_likelihood_nb(
     ``(a * code sum + N * b, points with a non-finite coordinate)``.
     """
     s, nclip, nlow, nhigh, nbad = lookup_particle_nb(
-        pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, idx, idx[:0]
+        pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, sentinel, idx, idx[:0]
     )
     return s * a + idx.shape[0] * b, nbad
 
@@ -314,6 +321,7 @@ def lookup_kernel(
     floor,
     box_lo,
     box_hi,
+    sentinel,
     want_codes,
     n_chunks,
     codes,
@@ -332,7 +340,7 @@ def lookup_kernel(
     ``top_code``), the points with a non-finite coordinate per particle (``nonfinite``,
     :func:`nonfinite3_nb`) and, when ``want_codes``, the per-pixel ``codes (K, N)``.
     With ``floor``, points outside ``[box_lo, box_hi]`` read code 0 (sums and rails
-    counted after the floor).
+    counted after the floor) from ``flat[sentinel]``.
 
     Takes the particle filter's ``(K, N, 3)`` C-contiguous points (float32 or float64) as
     they are.  Threaded over chunks of particles, each with its own index row (reused
@@ -361,6 +369,7 @@ def lookup_kernel(
                 floor,
                 box_lo,
                 box_hi,
+                sentinel,
                 idx,
                 row,
             )

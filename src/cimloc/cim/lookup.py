@@ -52,6 +52,7 @@ class LookupTables:
         self.max_MiB = max_MiB
         self.n_banks = len(columns.bank_start) - 1
         self._tables: np.ndarray | None = None
+        self._flat: np.ndarray | None = None
         self._slot_of_bank: np.ndarray | None = None
 
     @property
@@ -67,6 +68,7 @@ class LookupTables:
     def clear(self) -> None:
         """Drop every built table (they are rebuilt on the next lookup)."""
         self._tables = None
+        self._flat = None
         self._slot_of_bank = None
 
     def _ensure_store(self) -> None:
@@ -86,7 +88,10 @@ class LookupTables:
                 field="lut.max_MiB",
             )
         L = 1 << self.mapping.bits
-        self._tables = np.empty((slots, L**3), dtype=self.dtype)
+        # the tables end to end and one 0 after them: the out-of-range floor's code (the sentinel)
+        self._flat = np.empty(slots * L**3 + 1, dtype=self.dtype)
+        self._flat[-1] = 0
+        self._tables = self._flat[:-1].reshape(slots, L**3)
         self._slot_of_bank = np.full(self.n_banks, -1, dtype=np.int64)
 
     def _base_of_bank(self) -> np.ndarray:
@@ -162,11 +167,12 @@ class LookupTables:
             kernels.lookup_kernel(
                 points,
                 *q,
-                self._tables.reshape(-1),
+                self._flat,
                 self._base_of_bank(),
                 self.readout.top_code,
                 bool(floor),
                 *self.box(points.dtype),
+                self._flat.size - 1,
                 bool(return_codes),
                 max(1, min(K, 4 * numba.get_num_threads())),
                 codes,
@@ -191,7 +197,7 @@ class LookupTables:
         """The arguments of :func:`cimloc.cim.kernels.lookup_particle_nb` after the points, or None.
 
         ``(lo, 1 / tile, tiles, max code, tables, offset of each bank, top code, floor, box lo,
-        box hi)`` for float32 points, with every bank's table built; None when the tables of
+        box hi, offset of the floor's 0)`` for float32 points, with every bank's table built; None when the tables of
         all banks do not fit in the memory cap (the caller then goes through :meth:`evaluate`,
         which builds only the banks the points touch).
         """
@@ -200,9 +206,10 @@ class LookupTables:
         self.build()
         return (
             *quantizer_args(self.mapping),
-            self._tables.reshape(-1),
+            self._flat,
             self._base_of_bank(),
             self.readout.top_code,
             bool(floor),
             *self.box(np.float32),
+            self._flat.size - 1,
         )

@@ -113,8 +113,7 @@ def select_valid_pixels(flat: np.ndarray, offsets: np.ndarray, r: np.ndarray) ->
     return out
 
 
-@njit(cache=True, parallel=True)
-def _project_loglik_kernel(quats, pos, pts, n_chunks, like, params, loglik, nonfinite):  # pragma: no cover
+def _project_loglik(quats, pos, pts, n_chunks, like, params, loglik, nonfinite):  # pragma: no cover
     """Per particle: its rotation matrix (``quat_to_rotmat``), eq. 5b in float32 as
     ``transform_points`` computes it, then ``like(points (3N,), scratch (N,), *params)``."""
     K = quats.shape[0]
@@ -142,6 +141,10 @@ def _project_loglik_kernel(quats, pos, pts, n_chunks, like, params, loglik, nonf
             nonfinite[k] = bad
 
 
+_project_loglik_parallel = njit(cache=True, parallel=True)(_project_loglik)
+_project_loglik_serial = njit(cache=True)(_project_loglik)
+
+
 def project_log_likelihood(
     quaternions: np.ndarray, positions: np.ndarray, pts_cam: np.ndarray, like, params: tuple
 ) -> tuple[np.ndarray, int]:
@@ -154,7 +157,10 @@ def project_log_likelihood(
     N = pts_cam.shape[0]
     loglik = np.empty(K)
     nonfinite = np.empty(K, dtype=np.int64)
-    with threads_for(K * N, PARALLEL_POINTS):
-        n_chunks = max(1, min(K, 4 * numba.get_num_threads()))
-        _project_loglik_kernel(quaternions, positions, pts_cam, n_chunks, like, params, loglik, nonfinite)
+    if K * N < PARALLEL_POINTS:  # one thread: the serial build, no thread pool to wake or set
+        _project_loglik_serial(quaternions, positions, pts_cam, 1, like, params, loglik, nonfinite)
+    else:
+        with threads_for(K * N, PARALLEL_POINTS):
+            n_chunks = max(1, min(K, 4 * numba.get_num_threads()))
+            _project_loglik_parallel(quaternions, positions, pts_cam, n_chunks, like, params, loglik, nonfinite)
     return loglik, int(nonfinite.sum())
