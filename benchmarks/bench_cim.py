@@ -12,6 +12,13 @@ Rows:
   table, against the direct path in the same run (the two are checked equal).  Target:
   at most 1.33 ms (the chip's own frame time for ~185 pixels) and at least 100x the direct
   path.
+- ``cim_lut_physical_limit``: the same lookup on one thread against the table reads alone (a
+  kernel gathering the same table offsets, :mod:`benchmarks.memory`): the physical limit of
+  this access pattern on this machine; ``ratio`` (limit / ours) says how close the kernel
+  is.  The params carry the estimate from first principles: per point 12 bytes of
+  coordinates streamed (float32 x, y, z) and one table byte gathered from a 16 MiB table
+  (a 64-byte line when it misses), against the measured read bandwidth, the load-to-use
+  latency of a chase through 16 MiB and the cost of independent random gathers.
 - ``cim_lut_build``: building the table (2^24 ADC codes) for the 256-component map.
   Target: at most 10 s.  Baseline: the direct path over all 2^24 DAC code triples, timed on
   one x-code plane (65,536 triples) and scaled by 256.
@@ -22,8 +29,10 @@ from __future__ import annotations
 import os
 import time
 
+import numba
 import numpy as np
 
+from benchmarks import memory
 from benchmarks.harness import compare, median_time, row
 
 N_PARTICLES, N_PIXELS, N_COMPONENTS, N_COLUMNS = 100, 3072, 256, 512
@@ -65,6 +74,78 @@ def _cpu_s(fn, repeats: int) -> float:
     return (time.process_time() - c) / repeats
 
 
+def _thread_times(fn, repeats: int = 41) -> dict:
+    """Median and minimum of ``fn`` with one thread and with all threads forced."""
+    from cimloc import threads
+
+    out = {}
+    for n, label in ((1, "one_thread"), (numba.config.NUMBA_NUM_THREADS, "all_threads")):
+        with threads.forced_threads(n):
+            fn()
+            t = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                fn()
+                t.append(time.perf_counter() - t0)
+        out[f"{label}_s"] = float(np.median(t))
+        out[f"{label}_min_s"] = float(np.min(t))
+    return out
+
+
+def _table_offsets(arr, pts) -> np.ndarray:
+    """The table offsets the lookup reads for ``pts`` (NumPy: DAC codes, bank, Morton index)."""
+    from cimloc.cim.converters import dac_locate
+    from cimloc.cim.kernels import morton_index
+
+    m = arr.mapping
+    p = pts.reshape(-1, 3).astype(np.float64)
+    loc = [dac_locate(p[:, a], m.lo_m[a], m.tile_m[a], int(m.tiles[a]), m.bits) for a in range(3)]
+    bank = m.bank_index(np.stack([t for t, _, _ in loc], axis=-1))
+    base = np.asarray(arr.lookup._base_of_bank())[bank]
+    return np.ascontiguousarray(base + morton_index(*(c for _, c, _ in loc)), dtype=np.int64)
+
+
+def _limit_row(arr, pts) -> dict:
+    from cimloc import threads
+
+    idx = _table_offsets(arr, pts)
+    table = arr.lookup._tables.reshape(-1)
+    n = idx.size
+    with threads.forced_threads(1):
+        t = []
+        for _ in range(51):
+            t0 = time.perf_counter()
+            arr.log_likelihood(pts, path="lut")
+            t.append(time.perf_counter() - t0)
+    ours = float(np.min(t))
+    gather = memory.gather_ns(table, idx, 1) * 1e-9 * n
+    rand = memory.gather_ns(table, np.random.default_rng(0).integers(0, table.size, n), 1)
+    bw = memory.stream_GBps(pts.nbytes, 1)
+    chase = memory.chase_ns(table.nbytes)
+    stream_s = pts.nbytes / (bw * 1e9)
+    return row(
+        "cim_lut_physical_limit",
+        ours,
+        "table reads alone: the same offsets gathered by a bare kernel (1 thread, best of 51)",
+        gather,
+        lookups=n,
+        bytes_streamed_per_point=12,
+        bytes_gathered_per_point=1,
+        table_MiB=table.nbytes / 2**20,
+        read_bandwidth_GBps_1thread=bw,
+        chase_latency_ns_16MiB=chase,
+        random_gather_ns_16MiB=rand,
+        workload_gather_ns=gather / n * 1e9,
+        stream_limit_s=stream_s,
+        latency_bound_s_if_serial=chase * 1e-9 * n,
+        limit_s=max(gather, stream_s),
+        ours_ns_per_point=ours / n * 1e9,
+        timing="minimum of 51 calls, one thread",
+        load_average_1min=os.getloadavg()[0],
+        target="ratio close to 1 (the kernel as fast as its table reads)",
+    )
+
+
 def rows() -> list[dict]:
     arr, pts = _setup()
     arr.build_tables()
@@ -90,8 +171,10 @@ def rows() -> list[dict]:
             cpu_s_per_call=_cpu_s(lambda: arr.log_likelihood(pts, path="lut"), 21),
             load_average_1min=os.getloadavg()[0],
             cpus=os.cpu_count(),
-            target="ours_s <= 1.33e-3 and ratio >= 100",
-        )
+            target="ours_s <= 0.5e-3 on 2 idle cores (one_thread_s <= 1.33e-3) and ratio >= 100",
+            **_thread_times(lambda: arr.log_likelihood(pts, path="lut")),
+        ),
+        _limit_row(arr, pts),
     ]
 
     def build():

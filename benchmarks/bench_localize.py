@@ -1,28 +1,73 @@
-"""The whole particle-filter step, 100 particles x 3072 pixels: CIM lookup-table likelihood vs float HMGM.
+"""The whole particle-filter step: the paper's workload against the chip, 100 x 3072 pixels, global mode.
 
-One step = predict (random walk), draw 3072 non-zero pixels of the frame and back-project
-them (eq. 5a), move them into the world for every particle (eq. 5b), the likelihood,
-the Bayesian weights, the estimate (mean, bounds, covariance) and systematic resampling.
-Ours uses the emulated FG-CIM array (``fgcim45``, paper's mode, 8-bit DACs and ADC) by its
-lookup-table path; the baseline is the same step with the direct float HMGM likelihood
+One step = predict (random walk), draw the frame's non-zero pixels and back-project them
+(eq. 5a), move them into the world for every particle (eq. 5b), the likelihood, the
+Bayesian weights, the estimate (mean, bounds, covariance) and resampling.  The CIM backend
+is the emulated FG-CIM array (``fgcim45``, paper's mode, 8-bit DACs and ADC) by its
+lookup-table path, through the filter's fused step (projection and table lookups in one
+compiled pass); the float baseline is the same step with the float HMGM likelihood
 (``HMGM.log_likelihood_sum``, compiled, with spatial culling).  Map: a 256-component HMGM
-of the real scene 03 cloud; frame: scene 03's first pose rendered at 640x480.
-Target: 200 frames/s or more (a step of at most 5 ms).
+of the real scene 03 cloud; frames: scene 03's first poses rendered at 640x480.
+
+Rows:
+
+- ``filter_step_paper_workload``: 100 particles x 185 pixels (the chip's workload), resampled
+  every frame as the paper does, against the chip's 1.33 ms frame time -- a number taken
+  from the paper, not measured here.  Target: at most 0.33 ms (4x faster than the chip).
+  The general path (world points written out, ``backend.log_likelihood``; same numbers)
+  and the per-piece times are in the params.
+- ``filter_step_100x3072``: the same at 3072 pixels against the float HMGM step.  Target:
+  at most 2 ms (500 frames/s).
+- ``global_first_frames_{cim,hmgm}``: global localization's first frames (20,000 particles
+  over the map's free space with a simulated IMU gravity prior, ``FilterConfig.for_global``
+  with its default pixel budget: 32 pixels per particle, KLD-adaptive count, adaptive
+  tempering, roughening), the mean time per frame over the first 4 frames from the same
+  start, against the float HMGM's.  Targets: >= 30 frames/s for the CIM path, >= 10 for
+  the float HMGM.
+
+Every row carries the one-minute load average measured right after it: on a shared
+machine the medians move with the load, the minima much less.
 """
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 
-from benchmarks.harness import compare
+from benchmarks.harness import row
+
+#: The chip's frame time at its own workload (100 particles x ~185 pixels): a number from
+#: the paper (Sec. V), used as the baseline of the paper-workload row, never measured here.
+PAPER_CHIP_FRAME_S = 1.33e-3
+
+GLOBAL_PARTICLES = 20_000
+GLOBAL_FRAMES = 4
+
+
+def _load() -> float:
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return float("nan")
+
+
+def _times(fn, repeats: int, warmup: int = 3) -> np.ndarray:
+    for _ in range(warmup):
+        fn()
+    out = np.empty(repeats)
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - t0
+    return out
 
 
 def _setup():
     from cimloc.cim.modes import fit_map
     from cimloc.datasets import read_point_cloud, read_rgbd_scenes_poses, render_cloud_depth
     from cimloc.geometry import PinholeCamera
-    from cimloc.localize.filter import FilterConfig, ParticleFilter
-    from cimloc.localize.initialization import local_particles
     from cimloc.localize.pipeline import build_backend
     from cimloc.paths import shared_data_dir
 
@@ -30,49 +75,132 @@ def _setup():
     cloud = read_point_cloud(d / "03_ascii.ply")
     T = read_rgbd_scenes_poses(d / "03.pose")
     cam = PinholeCamera.rgbd_scenes_v2()
-    depth = render_cloud_depth(cloud, cam, T[:1])[0]
+    depth = render_cloud_depth(cloud, cam, T[:GLOBAL_FRAMES])
     hmgm = fit_map(cloud.points, "hmgm", n_components=256, max_iter=20, seed=0)
-    # resample every step, as the paper does
-    cfg = FilterConfig.local(3072).with_overrides({"resampling.ess_fraction": 1.0})
+    backends = {name: build_backend(name, hmgm, seed=0) for name in ("cim", "hmgm")}
+    return cloud, T, cam, depth, hmgm, backends
 
-    def make(name):
-        be = build_backend(name, hmgm, seed=0)
-        pf = ParticleFilter(be, cam, config=cfg, rng=0)
-        pf.initialize(local_particles(100, np.random.default_rng(0), T[0]))
-        pf.step(depth)  # first step: compile, build the lookup table
-        return pf
 
-    return make("cim"), make("hmgm"), depth
+def _local_filter(backend, cam, T0, n_pixels: int, fused: bool = True):
+    from cimloc.localize.filter import FilterConfig, ParticleFilter
+    from cimloc.localize.initialization import local_particles
+
+    cfg = FilterConfig.local(n_pixels).with_overrides({"resampling.ess_fraction": 1.0})  # every frame, as the paper
+    pf = ParticleFilter(backend, cam, config=cfg, rng=0, fused=fused)
+    pf.initialize(local_particles(100, np.random.default_rng(0), T0))
+    return pf
+
+
+def _step_rows(T, cam, depth, backends) -> list[dict]:
+    out = []
+    frame = depth[0]
+    for n_pixels, name, target_s in (
+        (185, "filter_step_paper_workload", 0.33e-3),
+        (3072, "filter_step_100x3072", 2e-3),
+    ):
+        fused = _local_filter(backends["cim"], cam, T[0], n_pixels)
+        general = _local_filter(backends["cim"], cam, T[0], n_pixels, fused=False)
+        hmgm = _local_filter(backends["hmgm"], cam, T[0], n_pixels)
+        t_fused = _times(lambda pf=fused: pf.step(frame), 200)
+        parts = {}
+        for _ in range(50):
+            fused.step(frame)
+            for k, v in fused.info.timings_s.items():
+                parts.setdefault(k, []).append(v)
+        t_general = _times(lambda pf=general: pf.step(frame), 100)
+        t_hmgm = _times(lambda pf=hmgm: pf.step(frame), 30)
+        ours = float(np.median(t_fused))
+        common = dict(
+            particles=100,
+            pixels=n_pixels,
+            components=256,
+            image="640x480",
+            path=fused.info.path,
+            min_s=float(t_fused.min()),
+            frames_per_s=1.0 / ours,
+            general_path_s=float(np.median(t_general)),
+            general_path_min_s=float(t_general.min()),
+            float_hmgm_step_s=float(np.median(t_hmgm)),
+            piece_median_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
+            load_average_1min=_load(),
+            cpus=os.cpu_count(),
+        )
+        if n_pixels == 185:
+            r = row(
+                name,
+                ours,
+                "the chip's frame time at this workload, 1.33 ms (number from the paper, not measured)",
+                PAPER_CHIP_FRAME_S,
+                **common,
+                target="ours_s <= 0.33e-3 (4x faster than the chip)",
+            )
+        else:
+            r = row(
+                name,
+                ours,
+                "same step, float HMGM likelihood",
+                common["float_hmgm_step_s"],
+                **common,
+                target=f"ours_s <= {target_s:g} (500 frames/s)",
+            )
+        out.append(r)
+    return out
+
+
+def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
+    from cimloc.localize.filter import FilterConfig, ParticleFilter
+    from cimloc.localize.initialization import FreeSpace, global_particles, simulate_imu_gravity
+
+    cfg = FilterConfig.for_global(GLOBAL_PARTICLES)
+    bounds = np.stack([cloud.points.min(0), cloud.points.max(0)])
+    rng = np.random.default_rng(0)
+    g = simulate_imu_gravity(T[0], np.array([0.0, 1.0, 0.0]), 0.02, rng)
+    start = global_particles(GLOBAL_PARTICLES, rng, FreeSpace(bounds, hmgm.means_), gravity_camera=g)
+
+    def run(backend):
+        pf = ParticleFilter(backend, cam, config=cfg, rng=1)
+        pf.initialize(start)
+        per = np.empty(GLOBAL_FRAMES)
+        kept = []
+        for i in range(GLOBAL_FRAMES):
+            t0 = time.perf_counter()
+            pf.step(depth[i])
+            per[i] = time.perf_counter() - t0
+            kept.append(len(pf.particles))
+        return per, kept, pf.info.path
+
+    res = {}
+    for name in ("cim", "hmgm"):
+        run(backends[name])  # compile, build the tables
+        runs = [run(backends[name]) for _ in range(3 if name == "cim" else 2)]
+        per = np.array([r[0] for r in runs])
+        res[name] = (per, runs[0][1], runs[0][2])
+    out = []
+    base = float(np.median(res["hmgm"][0].mean(axis=1)))
+    for name, fps in (("cim", 30), ("hmgm", 10)):
+        per, kept, path = res[name]
+        mean = float(np.median(per.mean(axis=1)))
+        out.append(
+            row(
+                f"global_first_frames_{name}",
+                mean,
+                "same frames, float HMGM likelihood",
+                base,
+                particles=GLOBAL_PARTICLES,
+                pixels_first_frame=cfg.pixels.for_particles(GLOBAL_PARTICLES),
+                frames=GLOBAL_FRAMES,
+                particles_after_each_frame=kept,
+                per_frame_median_s=np.median(per, axis=0).tolist(),
+                frames_per_s=1.0 / mean,
+                path=path,
+                load_average_1min=_load(),
+                cpus=os.cpu_count(),
+                target=f"frames_per_s >= {fps}",
+            )
+        )
+    return out
 
 
 def rows() -> list[dict]:
-    import numba
-
-    cim, hmgm, depth = _setup()
-    out = []
-    threads = numba.get_num_threads()
-    # all threads, then one: on a shared 2-core machine a parallel kernel waits for a
-    # descheduled worker, so the single-threaded step can be the faster one
-    for n in sorted({threads, 1}, reverse=True):
-        numba.set_num_threads(n)
-        try:
-            r = compare(
-                f"filter step 100 particles x 3072 pixels (cim LUT), {n} thread(s)",
-                lambda: cim.step(depth),
-                "same step, float HMGM likelihood",
-                lambda: hmgm.step(depth),
-                repeats=30,
-                baseline_repeats=5,
-                particles=100,
-                pixels=3072,
-                components=256,
-                image="640x480",
-                numba_threads=n,
-                target="ours_s <= 0.005 (200 frames/s)",
-            )
-        finally:
-            numba.set_num_threads(threads)
-        r["params"]["frames_per_s"] = 1.0 / r["ours_s"]
-        r["params"]["timings_ms_last_step"] = {k: v * 1e3 for k, v in cim.info.timings_s.items()}
-        out.append(r)
-    return out
+    cloud, T, cam, depth, hmgm, backends = _setup()
+    return _step_rows(T, cam, depth, backends) + _global_rows(cloud, T, cam, depth, hmgm, backends)
