@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from cimloc.datasets import DatasetError, MemorySequence, open_sequence, write_tum_sequence
-from cimloc.datasets.layouts import FOLDER_LAYOUTS, LAYOUTS, detect_layout, layout, open_open3d, open_tum
+from cimloc.datasets.folders import open_open3d, open_tum
+from cimloc.datasets.layouts import FOLDER_LAYOUTS, LAYOUTS, detect_layout, layout
 from cimloc.geometry import PinholeCamera
 
 
@@ -43,7 +44,17 @@ def test_each_folder_is_recognised_by_its_files(tmp_path):
 
 def test_the_table_holds_reader_gravity_and_intrinsics_of_every_layout(tmp_path):
     assert FOLDER_LAYOUTS == ("rosbag", "tum", "open3d", "rgbd-scenes")
-    assert layout("tum").open is open_tum and layout("open3d").open is open_open3d
+    # each row's reader is its layout's (imported when first opened)
+    tum = _tum_folder(tmp_path / "tum")
+    a, b = layout("tum").open(tum), open_tum(tum)
+    assert np.array_equal(a.timestamps, b.timestamps) and np.array_equal(a.poses, b.poses) and a.camera == b.camera
+    (tmp_path / "o3d").mkdir()
+    errors = []
+    for reader in (layout("open3d").open, open_open3d):
+        with pytest.raises(DatasetError) as e:
+            reader(tmp_path / "o3d")
+        errors.append((str(e.value), e.value.path))
+    assert errors[0] == errors[1] and "trajectory.log" in errors[0][0]
     for row in LAYOUTS.values():
         assert np.linalg.norm(row.gravity_world) == pytest.approx(1.0) and row.intrinsics
     # the recorded RGB-D Scenes v2 frame is its first camera's (y down); the others z up (REP 103 for bags)
@@ -52,7 +63,6 @@ def test_the_table_holds_reader_gravity_and_intrinsics_of_every_layout(tmp_path)
         assert layout(name).gravity_world == (0.0, 0.0, -1.0)
     # the procedural scene is no folder: no reader
     assert layout("synthetic").open is None and "synthetic" not in FOLDER_LAYOUTS
-    tum = _tum_folder(tmp_path / "tum")
     for bad in ("synthetic", "kinect-dump"):
         with pytest.raises(DatasetError, match="unknown format") as e:
             open_sequence(tum, format=bad)

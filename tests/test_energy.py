@@ -21,6 +21,7 @@ from cimloc.cim.energy import (
     frame_time_s,
     pixel_latency_ns,
 )
+from cimloc.cim.energy_table import report_table
 from cimloc.cim.loads import gate_charge_capacitance, output_node_capacitance
 from cimloc.cli import main
 from cimloc.device.card import load_card
@@ -184,7 +185,7 @@ def test_paper_calibrated_preset_is_labelled_as_such(card):
     assert [t.name for t in rep.terms if t.part in ("dac", "log_adc")] == ["conversions", "conversions"]
     assert rep.latency_ns["dac"] == cal.dac.latency_ns and rep.latency_ns["tia"] == 0.0
     assert _term(rep, "dac", "conversions") == pytest.approx(K * N * 3 * cal.dac.energy_fom_J_per_step * 256)
-    assert "calibrated" in rep.table()
+    assert "calibrated" in report_table(rep)
     # the physical default takes nothing from the paper
     phys = estimate_energy(load_preset("fgcim45"), card, _activity(), K, N)
     assert phys.from_paper == {} and not phys.energy_calibrated and not phys.latency_calibrated

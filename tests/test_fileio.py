@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from cimloc.errors import FormatError, InputError
-from cimloc.fileio import atomic_dir, load_npz, read_json, save_npz, write_json
+from cimloc.fileio import load_npz, read_json, save_npz, write_json
+from cimloc.outdirs import atomic_dir
 
 
 def test_npz_round_trip_exact(tmp_path):

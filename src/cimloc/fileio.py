@@ -6,7 +6,7 @@ Every write goes to a temporary file in the target folder and is renamed into pl
 so an interrupted run never leaves a half-written file; a write that fails raises
 :class:`~cimloc.errors.WriteError` naming the target and the system's reason.  Files get
 the permissions the umask allows (``0666 & ~umask``), like any other program's.
-Output folders (:func:`atomic_dir`) live in :mod:`cimloc.outdirs`.
+Output folders (:func:`cimloc.outdirs.atomic_dir`) live in :mod:`cimloc.outdirs`.
 """
 
 from __future__ import annotations
@@ -124,13 +124,6 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f"cannot serialise {type(o).__name__} to JSON")
-
-
-def atomic_dir(path: str | os.PathLike, overwrite: bool = False):
-    """Build an output folder aside and move it into place at the end (see :func:`cimloc.outdirs.atomic_dir`)."""
-    from cimloc.outdirs import atomic_dir as _atomic_dir
-
-    return _atomic_dir(path, overwrite=overwrite)
 
 
 def save_npz(

@@ -18,50 +18,23 @@
 - :mod:`~cimloc.cim.energy` -- latency, power, energy, the digital baseline of Fig. 13.
 """
 
-from cimloc.cim.array import load_card, program_array
-from cimloc.cim.banking import bank_members, truncation_bound
-from cimloc.cim.columns import ColumnAllocation, allocate_columns
-from cimloc.cim.config import CimConfig, list_presets, load_preset
-from cimloc.cim.converters import dac_locate, dac_voltage, log_adc_code, log_adc_level, tia_voltage
-from cimloc.cim.energy import ArrayActivity, EnergyReport, array_activity, estimate_energy, frame_time_s
-from cimloc.cim.errors import CimError
-from cimloc.cim.evaluation import OUT_OF_RANGE, Evaluation
-from cimloc.cim.mapping import DacMapping, dac_mapping, device_scale_V_per_m, device_widths_m
-from cimloc.cim.programmed import ProgrammedArray
-from cimloc.cim.programming import ProgramResult, ispp_program, quantize_shifts
-from cimloc.cim.variability import perturb_columns, sample_vth_offsets
+from cimloc.lazy import lazy_exports
 
-__all__ = [
-    "CimError",
-    "CimConfig",
-    "list_presets",
-    "load_preset",
-    "ColumnAllocation",
-    "allocate_columns",
-    "dac_locate",
-    "dac_voltage",
-    "log_adc_code",
-    "log_adc_level",
-    "tia_voltage",
-    "ProgramResult",
-    "ispp_program",
-    "quantize_shifts",
-    "perturb_columns",
-    "sample_vth_offsets",
-    "DacMapping",
-    "dac_mapping",
-    "device_scale_V_per_m",
-    "device_widths_m",
-    "bank_members",
-    "truncation_bound",
-    "Evaluation",
-    "OUT_OF_RANGE",
-    "ProgrammedArray",
-    "load_card",
-    "program_array",
-    "ArrayActivity",
-    "EnergyReport",
-    "array_activity",
-    "estimate_energy",
-    "frame_time_s",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "cimloc.cim.errors": ("CimError",),
+        "cimloc.cim.config": ("CimConfig", "list_presets", "load_preset"),
+        "cimloc.cim.columns": ("ColumnAllocation", "allocate_columns"),
+        "cimloc.cim.converters": ("dac_locate", "dac_voltage", "log_adc_code", "log_adc_level", "tia_voltage"),
+        "cimloc.cim.programming": ("ProgramResult", "ispp_program", "quantize_shifts"),
+        "cimloc.cim.variability": ("perturb_columns", "sample_vth_offsets"),
+        "cimloc.cim.mapping": ("DacMapping", "dac_mapping", "device_scale_V_per_m", "device_widths_m"),
+        "cimloc.cim.banking": ("bank_members", "truncation_bound"),
+        "cimloc.cim.evaluation": ("Evaluation", "OUT_OF_RANGE"),
+        "cimloc.cim.programmed": ("ProgrammedArray",),
+        "cimloc.device.card": ("load_card",),
+        "cimloc.cim.array": ("program_array",),
+        "cimloc.cim.energy": ("ArrayActivity", "EnergyReport", "array_activity", "estimate_energy", "frame_time_s"),
+    },
+)

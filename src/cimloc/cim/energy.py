@@ -314,12 +314,6 @@ class EnergyReport:
             "sources": self.sources,
         }
 
-    def table(self) -> str:
-        """Plain text: every energy term with its formula and source, then totals beside the paper."""
-        from cimloc.cim.energy_table import report_table
-
-        return report_table(self)
-
 
 def estimate_energy(
     config: CimConfig, card, activity: ArrayActivity, particles: int, pixels: int, n_components: int | None = None

@@ -70,7 +70,7 @@ def run(args: argparse.Namespace) -> int:
     card = characterize(spec, mc_trials=args.mc_trials, seed=args.seed, command=_command_line(args), **kw)
     if args.plots is not None:
         from cimloc.device.plots import draw_figures
-        from cimloc.fileio import atomic_dir
+        from cimloc.outdirs import atomic_dir
 
         with atomic_dir(args.plots, overwrite=args.overwrite) as tmp:
             draw_figures(card, tmp)

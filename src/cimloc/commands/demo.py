@@ -197,7 +197,7 @@ def stage_localize(ctx: dict) -> list:
     """
     from cimloc.datasets.layouts import layout
     from cimloc.fileio import write_json
-    from cimloc.localize.filter import FilterConfig
+    from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.pipeline import build_backend
     from cimloc.localize.run import RunSettings, localize_sequence, write_run

@@ -64,6 +64,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from cimloc.cim import CimError, load_preset
     from cimloc.cim.energy import array_activity, estimate_energy
+    from cimloc.cim.energy_table import report_table
     from cimloc.device.card import load_card
     from cimloc.studies.workload import localization_workload
 
@@ -116,7 +117,7 @@ def run(args) -> int:
             f"DAC {config.dac.bits} b, log-ADC {config.adc.bits} b, {s['banks']} bank(s) of "
             f"{s['physical_columns']} physical columns"
         )
-        print(report.table())
+        print(report_table(report))
     return 0
 
 

@@ -12,18 +12,13 @@
 Importing this package does not need ngspice; only running analyses does.
 """
 
-from cimloc.device.card import DeviceCard, load_default_card
-from cimloc.device.errors import DeviceInputError, ModelFileNotFound, NgspiceNotFound, SpiceError
-from cimloc.device.spice import INPUTS, TRANSISTORS, InverterSpec
+from cimloc.lazy import lazy_exports
 
-__all__ = [
-    "DeviceCard",
-    "load_default_card",
-    "InverterSpec",
-    "TRANSISTORS",
-    "INPUTS",
-    "SpiceError",
-    "NgspiceNotFound",
-    "ModelFileNotFound",
-    "DeviceInputError",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "cimloc.device.card": ("DeviceCard", "load_default_card"),
+        "cimloc.device.spice": ("InverterSpec", "TRANSISTORS", "INPUTS"),
+        "cimloc.device.errors": ("SpiceError", "NgspiceNotFound", "ModelFileNotFound", "DeviceInputError"),
+    },
+)

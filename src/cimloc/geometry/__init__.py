@@ -7,62 +7,38 @@ algebra, eq. 5b), :mod:`~cimloc.geometry.camera` (the pinhole camera, eq. 5a) an
 here, so ``from cimloc.geometry import X`` works for all of them.
 """
 
-from cimloc.geometry.camera import PinholeCamera, backproject, depth_to_world, project_points, select_pixels
-from cimloc.geometry.errors import GeometryError
-from cimloc.geometry.poses import (
-    pose_compose,
-    pose_from_quat_trans,
-    pose_from_rotmat_trans,
-    pose_interpolate,
-    pose_inverse,
-    pose_to_quat_trans,
-    pose_to_xyz_rpy,
-    pose_validate,
-    transform_points,
-)
-from cimloc.geometry.rotations import (
-    euler_to_rotmat,
-    quat_align_vectors,
-    quat_conjugate,
-    quat_from_rotvec,
-    quat_multiply,
-    quat_normalize,
-    quat_slerp,
-    quat_to_rotmat,
-    quat_to_rotvec,
-    quat_validate,
-    quat_weighted_mean,
-    rotmat_to_euler,
-    rotmat_to_quat,
-)
+from cimloc.lazy import lazy_exports
 
-__all__ = [
-    "GeometryError",
-    "quat_validate",
-    "quat_normalize",
-    "quat_to_rotmat",
-    "rotmat_to_quat",
-    "quat_multiply",
-    "quat_conjugate",
-    "quat_weighted_mean",
-    "quat_slerp",
-    "quat_from_rotvec",
-    "quat_to_rotvec",
-    "quat_align_vectors",
-    "euler_to_rotmat",
-    "rotmat_to_euler",
-    "pose_validate",
-    "pose_from_rotmat_trans",
-    "pose_from_quat_trans",
-    "pose_to_quat_trans",
-    "pose_to_xyz_rpy",
-    "pose_inverse",
-    "pose_compose",
-    "pose_interpolate",
-    "transform_points",
-    "PinholeCamera",
-    "select_pixels",
-    "backproject",
-    "project_points",
-    "depth_to_world",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "cimloc.geometry.errors": ("GeometryError",),
+        "cimloc.geometry.rotations": (
+            "quat_validate",
+            "quat_normalize",
+            "quat_to_rotmat",
+            "rotmat_to_quat",
+            "quat_multiply",
+            "quat_conjugate",
+            "quat_weighted_mean",
+            "quat_slerp",
+            "quat_from_rotvec",
+            "quat_to_rotvec",
+            "quat_align_vectors",
+            "euler_to_rotmat",
+            "rotmat_to_euler",
+        ),
+        "cimloc.geometry.poses": (
+            "pose_validate",
+            "pose_from_rotmat_trans",
+            "pose_from_quat_trans",
+            "pose_to_quat_trans",
+            "pose_to_xyz_rpy",
+            "pose_inverse",
+            "pose_compose",
+            "pose_interpolate",
+            "transform_points",
+        ),
+        "cimloc.geometry.camera": ("PinholeCamera", "select_pixels", "backproject", "project_points", "depth_to_world"),
+    },
+)

@@ -13,60 +13,31 @@
   :mod:`cimloc.cim.modes`) and reading maps back.
 """
 
-from cimloc.localize.backends import CimLikelihood, LikelihoodBackend, MapLikelihood, RobustLikelihood
-from cimloc.localize.config import FilterConfig
-from cimloc.localize.estimates import PoseEstimate, estimate_pose
-from cimloc.localize.filter import ParticleFilter
-from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
-from cimloc.localize.metrics import ate_rmse, convergence_frame, trajectory_metrics
-from cimloc.localize.motion import NoisyOdometry, RandomWalk
-from cimloc.localize.particles import ParticleSet
-from cimloc.localize.resampling import (
-    RESAMPLERS,
-    effective_sample_size,
-    get_resampler,
-    kld_particle_count,
-    kld_resample,
-    multinomial,
-    residual,
-    stratified,
-    systematic,
-)
-from cimloc.localize.run import LocalizationRun, RunSettings, localize_sequence, write_run
-from cimloc.localize.weighting import bayesian_weights, inverse_model_score_weights
+from cimloc.lazy import lazy_exports
 
-__all__ = [
-    "RESAMPLERS",
-    "effective_sample_size",
-    "get_resampler",
-    "kld_particle_count",
-    "kld_resample",
-    "multinomial",
-    "residual",
-    "stratified",
-    "systematic",
-    "bayesian_weights",
-    "inverse_model_score_weights",
-    "CimLikelihood",
-    "LikelihoodBackend",
-    "MapLikelihood",
-    "RobustLikelihood",
-    "PoseEstimate",
-    "estimate_pose",
-    "FilterConfig",
-    "ParticleFilter",
-    "FreeSpace",
-    "global_particles",
-    "local_particles",
-    "simulate_imu_gravity",
-    "ate_rmse",
-    "convergence_frame",
-    "trajectory_metrics",
-    "NoisyOdometry",
-    "RandomWalk",
-    "ParticleSet",
-    "LocalizationRun",
-    "RunSettings",
-    "localize_sequence",
-    "write_run",
-]
+__getattr__, __dir__, __all__ = lazy_exports(
+    __name__,
+    {
+        "cimloc.localize.resampling": (
+            "RESAMPLERS",
+            "effective_sample_size",
+            "get_resampler",
+            "kld_particle_count",
+            "kld_resample",
+            "multinomial",
+            "residual",
+            "stratified",
+            "systematic",
+        ),
+        "cimloc.localize.weighting": ("bayesian_weights", "inverse_model_score_weights"),
+        "cimloc.localize.backends": ("CimLikelihood", "LikelihoodBackend", "MapLikelihood", "RobustLikelihood"),
+        "cimloc.localize.estimates": ("PoseEstimate", "estimate_pose"),
+        "cimloc.localize.config": ("FilterConfig",),
+        "cimloc.localize.filter": ("ParticleFilter",),
+        "cimloc.localize.initialization": ("FreeSpace", "global_particles", "local_particles", "simulate_imu_gravity"),
+        "cimloc.localize.metrics": ("ate_rmse", "convergence_frame", "trajectory_metrics"),
+        "cimloc.localize.motion": ("NoisyOdometry", "RandomWalk"),
+        "cimloc.localize.particles": ("ParticleSet",),
+        "cimloc.localize.run": ("LocalizationRun", "RunSettings", "localize_sequence", "write_run"),
+    },
+)

@@ -19,13 +19,15 @@ from typing import Any
 import numpy as np
 
 from cimloc.errors import InputError
-from cimloc.fileio import atomic_dir, write_json, write_text
+from cimloc.fileio import write_json, write_text
 from cimloc.localize.backends import LikelihoodBackend, PixelBackend
+from cimloc.localize.config import FilterConfig
 from cimloc.localize.estimates import BOUND_AXES
-from cimloc.localize.filter import FilterConfig, ParticleFilter
+from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
 from cimloc.localize.metrics import position_errors, rotation_errors_deg, trajectory_metrics
 from cimloc.localize.motion import NoisyOdometry, RandomWalk, odometry_increments
+from cimloc.outdirs import atomic_dir
 from cimloc.progress import progress
 
 MODES = ("local", "global")

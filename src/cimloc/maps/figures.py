@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cimloc.fileio import atomic_dir, write_json, write_text
+from cimloc.fileio import write_json, write_text
 from cimloc.maps.gmm import GMM
 from cimloc.maps.hmgm import HMGM
+from cimloc.outdirs import atomic_dir
 from cimloc.progress import progress
 
 __all__ = ["fig4", "plot_fig4"]

@@ -30,7 +30,7 @@ from pathlib import Path
 
 from cimloc.cim.modes import fit_map
 from cimloc.datasets.layouts import layout
-from cimloc.localize.filter import FilterConfig
+from cimloc.localize.config import FilterConfig
 from cimloc.localize.initialization import FreeSpace
 from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import RunSettings, localize_sequence

@@ -1,45 +1,15 @@
-"""The registry of sweep kinds: what each cell computes and how its grid is given on the CLI.
+"""The sweep kinds: what each cell computes and how its grid is given on the CLI.
 
-A kind is a :class:`SweepKind`: a name, a one-line summary, the cell function (a
-module-level function ``cell(cell: Cell) -> list[dict]`` so that Dask workers import it
-by name), and the two CLI hooks ``add_arguments(parser)`` / ``build(args) -> (grid,
-settings)``.  Kind modules register themselves on import; :func:`get_kind` looks one up.
+:mod:`~cimloc.studies.kinds.registry` holds :class:`SweepKind` and the registry; the kind
+modules (:mod:`~cimloc.studies.kinds.kmeans_check`, :mod:`~cimloc.studies.kinds.localization`)
+register their kinds when imported; :func:`all_kinds` and :func:`get_kind` import them and
+look kinds up.
 """
 
 from __future__ import annotations
 
-import argparse
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
-
 from cimloc.studies.errors import StudyError
-from cimloc.studies.spec import Cell
-
-CellFn = Callable[[Cell], list[dict[str, Any]]]
-
-
-@dataclass(frozen=True)
-class SweepKind:
-    """One kind of sweep (see the module docstring)."""
-
-    name: str
-    summary: str
-    cell: CellFn
-    add_arguments: Callable[[argparse.ArgumentParser], None]
-    build: Callable[[argparse.Namespace], tuple[dict[str, tuple], dict[str, Any]]]
-    default_scenes: tuple[str, ...] = ("synthetic",)
-    default_trials: int = 1
-
-
-KINDS: dict[str, SweepKind] = {}
-
-
-def register_kind(kind: SweepKind) -> SweepKind:
-    if kind.name in KINDS and KINDS[kind.name] is not kind:
-        raise ValueError(f"sweep kind {kind.name!r} registered twice")
-    KINDS[kind.name] = kind
-    return kind
+from cimloc.studies.kinds.registry import KINDS, CellFn, SweepKind, parse_list, register_kind
 
 
 def _load_all() -> None:
@@ -70,21 +40,4 @@ def get_kind(name: str) -> SweepKind:
     return kinds[name]
 
 
-def parse_list(text: str, *, field: str, convert: Callable[[str], Any] = str, allowed: tuple[str, ...] = ()) -> tuple:
-    """Parse a comma-separated CLI list (``"2,4,8,fp"``); words in ``allowed`` stay strings."""
-    items = [t.strip() for t in str(text).split(",") if t.strip()]
-    if not items:
-        raise StudyError(f"empty list {text!r}", field=field)
-    out = []
-    for t in items:
-        if t in allowed:
-            out.append(t)
-            continue
-        try:
-            out.append(convert(t))
-        except ValueError:
-            extra = f" or one of {list(allowed)}" if allowed else ""
-            raise StudyError(f"{t!r} in {text!r} is not a valid {convert.__name__}{extra}", field=field) from None
-    if len(set(out)) != len(out):
-        raise StudyError(f"repeated values in {text!r}", field=field)
-    return tuple(out)
+__all__ = ["SweepKind", "CellFn", "KINDS", "register_kind", "parse_list", "all_kinds", "get_kind"]

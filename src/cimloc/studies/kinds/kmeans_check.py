@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from cimloc.studies.kinds import SweepKind, parse_list, register_kind
+from cimloc.studies.kinds.registry import SweepKind, parse_list, register_kind
 from cimloc.studies.spec import Cell
 
 

@@ -92,7 +92,7 @@ def vector_figures(fmt: str | None) -> Iterator[dict]:
 
 def write_vector_figures(folder: Path, sections: list[Section], store: dict, fmt: str) -> list[Path]:
     """Write the vector form of every figure in ``store`` as ``folder/<section>-<n>.<fmt>`` (atomically)."""
-    from cimloc.fileio import atomic_dir
+    from cimloc.outdirs import atomic_dir
 
     written = []
     with atomic_dir(folder) as tmp:

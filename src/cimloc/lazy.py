@@ -1,0 +1,43 @@
+"""Lazy re-exports for the package ``__init__`` files (PEP 562).
+
+A package lists the public names of its modules in one table, ``{module: (names...)}``;
+:func:`lazy_exports` turns the table into the package's ``__getattr__``, ``__dir__`` and
+``__all__``.  A name's module is imported the first time the name is asked for, so that
+importing one module of a package (``cimloc.localize.config``) runs a light ``__init__``
+and not every sibling module with its numba kernels, and ``from cimloc.cim import
+program_array`` still works.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+
+
+def lazy_exports(
+    package: str, table: Mapping[str, tuple[str, ...]]
+) -> tuple[Callable[[str], object], Callable[[], list[str]], list[str]]:
+    """``(__getattr__, __dir__, __all__)`` of ``package`` re-exporting ``table``'s names.
+
+    ``table`` maps a full module name (``"cimloc.cim.array"``) to the names taken from it.
+    ``__getattr__`` imports the module, stores the value in the package's namespace (so it is
+    looked up once) and returns it; a name not in the table raises :class:`AttributeError`,
+    as a plain module does.
+    """
+    where = {name: module for module, names in table.items() for name in names}
+    if len(where) != sum(len(names) for names in table.values()):
+        raise ValueError(f"{package}: a name re-exported from two modules")
+    namespace = importlib.import_module(package).__dict__
+
+    def __getattr__(name: str):
+        module = where.get(name)
+        if module is None:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(module), name)
+        namespace[name] = value
+        return value
+
+    def __dir__() -> list[str]:
+        return sorted({*namespace, *where})
+
+    return __getattr__, __dir__, list(where)
