@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass, field
+from functools import partial
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from cimloc.cim.errors import CimError
+from cimloc.fields import check_choice, check_flag, check_int, check_number, field_name
 from cimloc.fileio import read_json, write_json
 
 WIDTH_MODES = ("device", "metres")
@@ -51,26 +53,11 @@ __all__ = [
 
 
 def _err(section: str, name: str, msg: str) -> CimError:
-    return CimError(msg, field=f"{section}.{name}" if section else name)
+    return CimError(msg, field=field_name(section, name))
 
 
-def _int(section, name, value, lo, hi):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise _err(section, name, f"expected an integer in [{lo}, {hi}], got {value!r}")
-    if not lo <= int(value) <= hi:
-        raise _err(section, name, f"expected an integer in [{lo}, {hi}], got {value}")
-
-
-def _num(section, name, value, lo=None, hi=None, lo_open=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise _err(section, name, f"expected a number, got {value!r}")
-    v = float(value)
-    if not np.isfinite(v):
-        raise _err(section, name, f"expected a finite number, got {v}")
-    if lo is not None and (v <= lo if lo_open else v < lo):
-        raise _err(section, name, f"expected a value {'>' if lo_open else '>='} {lo}, got {v}")
-    if hi is not None and v > hi:
-        raise _err(section, name, f"expected a value <= {hi}, got {v}")
+_int = partial(check_int, CimError)
+_num = partial(check_number, CimError)
 
 
 @dataclass(frozen=True)
@@ -358,7 +345,7 @@ class VariabilityConfig:
 
 @dataclass(frozen=True)
 class BankingConfig:
-    """Banked mapping of maps larger than one DAC range holds (ours; see DESIGN.md).
+    """Banked mapping of maps larger than one DAC range holds (ours; see docs/cim-modes.md).
 
     The map's bounding box is cut into ``tiles`` equal tiles per axis; the coarse part of
     each coordinate (the tile index) selects a bank of columns holding the components
@@ -388,8 +375,7 @@ class BankingConfig:
 
     def __post_init__(self):
         s = "banking"
-        if not isinstance(self.enabled, bool):
-            raise _err(s, "enabled", f"expected true or false, got {self.enabled!r}")
+        check_flag(CimError, s, "enabled", self.enabled)
         tiles = self.tiles
         if np.ndim(tiles) == 0:
             tiles = (tiles,) * 3
@@ -564,8 +550,7 @@ class CimConfig:
         _int("", "technology_nm", self.technology_nm, 1, 10000)
         _int("", "columns", self.columns, 1, 10**7)
         _int("", "min_columns_per_component", self.min_columns_per_component, 0, 1)
-        if self.width_mode not in WIDTH_MODES:
-            raise _err("", "width_mode", f"expected one of {WIDTH_MODES}, got {self.width_mode!r}")
+        check_choice(CimError, "", "width_mode", self.width_mode, WIDTH_MODES)
         _num("", "array_load_F", self.array_load_F, 0.0, 1e-9, lo_open=True)
         if self.array_settle_ns is not None:
             _num("", "array_settle_ns", self.array_settle_ns, 0.0)

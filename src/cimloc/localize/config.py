@@ -13,49 +13,29 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
 
 from cimloc.errors import InputError
-from cimloc.localize.resampling import RESAMPLERS
+from cimloc.fields import check_choice, check_flag, check_int, check_number
 
+#: Weight update rules (:mod:`cimloc.localize.weighting`).
 WEIGHTINGS = ("bayesian", "eq15")
+#: Resampling schemes, the keys of :data:`cimloc.localize.resampling.RESAMPLERS` (here so that
+#: the settings and the CLI's choices do not import the resamplers' compiled kernels).
+RESAMPLING_METHODS = ("systematic", "stratified", "multinomial", "residual")
 
 
 class FilterError(InputError):
     """Bad filter configuration or a filter used before it was initialized."""
 
 
-def _int(section: str, name: str, value, lo: int, hi: int | None = None) -> None:
-    top = "inf" if hi is None else hi
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise FilterError(f"expected an integer in [{lo}, {top}], got {value!r}", field=f"{section}.{name}")
-    if int(value) < lo or (hi is not None and int(value) > hi):
-        raise FilterError(f"expected an integer in [{lo}, {top}], got {value}", field=f"{section}.{name}")
-
-
-def _num(section: str, name: str, value, lo: float, hi: float | None = None, *, lo_open: bool = False) -> None:
-    where = f"{section}.{name}"
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise FilterError(f"expected a number, got {value!r}", field=where)
-    v = float(value)
-    if not np.isfinite(v):
-        raise FilterError(f"expected a finite number, got {v}", field=where)
-    if v <= lo if lo_open else v < lo:
-        raise FilterError(f"expected a value {'>' if lo_open else '>='} {lo}, got {v}", field=where)
-    if hi is not None and v > hi:
-        raise FilterError(f"expected a value <= {hi}, got {v}", field=where)
-
-
-def _flag(section: str, name: str, value) -> None:
-    if not isinstance(value, (bool, np.bool_)):
-        raise FilterError(f"expected true or false, got {value!r}", field=f"{section}.{name}")
-
-
-def _choice(section: str, name: str, value, choices) -> None:
-    if value not in choices:
-        raise FilterError(f"expected one of {sorted(choices)}, got {value!r}", field=f"{section}.{name}")
+_int = partial(check_int, FilterError)
+_num = partial(check_number, FilterError)
+_flag = partial(check_flag, FilterError)
+_choice = partial(check_choice, FilterError)
 
 
 @dataclass(frozen=True)
@@ -150,7 +130,7 @@ class ResamplingConfig:
 
     def __post_init__(self):
         s = "resampling"
-        _choice(s, "method", self.method, RESAMPLERS)
+        _choice(s, "method", self.method, RESAMPLING_METHODS)
         _num(s, "ess_fraction", self.ess_fraction, 0.0, 1.0, lo_open=True)
         _num(s, "roughening", self.roughening, 0.0)
 
@@ -358,6 +338,7 @@ class FilterConfig:
 
 __all__ = [
     "WEIGHTINGS",
+    "RESAMPLING_METHODS",
     "FilterError",
     "PixelConfig",
     "WeightingConfig",
