@@ -115,27 +115,37 @@ def test_description_paragraphs_refilled_and_examples_kept():
     assert "Examples:\n\n    x --a 1 \\\n        --b 2" in text
 
 
+def _options(parser: argparse.ArgumentParser) -> dict[str, argparse.Action]:
+    return {o: a for a in parser._actions for o in a.option_strings}
+
+
 def test_parser_choices_and_defaults_are_the_librarys():
-    """The copies in cimloc.commands._choices (read by the parsers) equal the library's own."""
+    """The map and localize parsers show the library's own choices and defaults, read from their homes."""
     from cimloc.cim import modes
-    from cimloc.commands import _choices as c
     from cimloc.datasets import layouts
     from cimloc.localize import config, pipeline, resampling
 
-    assert c.BACKENDS == pipeline.BACKENDS
-    assert c.CIM_MODES == modes.CIM_MODES
-    assert c.MODELS == modes.MODELS
-    assert c.DEFAULT_COMPONENTS == modes.DEFAULT_COMPONENTS
-    assert (c.PAPER_SIGMA_M, c.PAPER_ALPHA_M, c.BANK_TILE_M) == (
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)).choices
+    loc, mp = _options(sub["localize"]), _options(sub["map"])
+    assert loc["--backend"].choices == list(pipeline.BACKENDS)
+    assert loc["--cim-mode"].choices == mp["--cim-mode"].choices == list(modes.CIM_MODES)
+    assert mp["--model"].choices == list(modes.MODELS)
+    assert loc["--components"].default == mp["--components"].default == modes.DEFAULT_COMPONENTS
+    assert (mp["--sigma-m"].default, mp["--alpha-m"].default, mp["--tile-m"].default) == (
         modes.PAPER_SIGMA_M,
         modes.PAPER_ALPHA_M,
         modes.BANK_TILE_M,
     )
-    assert sorted(c.FORMATS) == sorted(layouts.FOLDER_LAYOUTS)
-    assert c.RESAMPLERS == tuple(sorted(resampling.RESAMPLERS))
-    assert c.WEIGHTINGS == config.WEIGHTINGS
+    assert loc["--format"].choices == mp["--format"].choices == list(layouts.FOLDER_LAYOUTS)
+    assert loc["--weighting"].choices == list(config.WEIGHTINGS)
+    # the settings' resampling names (light) are the resamplers' (compiled) table
+    assert loc["--resampler"].choices == list(config.RESAMPLING_METHODS) == list(resampling.RESAMPLERS)
     d = config.FilterConfig()
-    assert c.FILTER_DEFAULTS == {k: getattr(getattr(d, k.split(".")[0]), k.split(".")[1]) for k in c.FILTER_DEFAULTS}
+    assert (loc["--pixels"].default, loc["--weighting"].default, loc["--resampler"].default) == (
+        d.pixels.per_frame,
+        d.weighting.rule,
+        d.resampling.method,
+    )
 
 
 def test_sweep_kinds_complete_only_when_chosen():

@@ -26,8 +26,6 @@ import numpy as np
 
 from cimloc.cim.config import CimConfig, load_preset
 from cimloc.cim.errors import CimError
-from cimloc.cim.mapping import device_scale_V_per_m
-from cimloc.device.card import load_card
 
 __all__ = [
     "CIM_MODES",
@@ -208,24 +206,29 @@ def fit_map(
     (any configuration, banked or not).  ``card`` defaults to the configuration's.  At most
     one component per 4 points.
     """
-    from cimloc import maps
+    # Imported here: the mode's constants and configuration (the CLI's choices and defaults)
+    # need no compiled kernels.
+    from cimloc.cim.mapping import device_scale_V_per_m
+    from cimloc.device.card import load_card
+    from cimloc.maps.gmm import GMM
+    from cimloc.maps.hmgm import HMGM
 
     _check(model, MODELS, "model")
     pts = np.asarray(points, dtype=np.float64)
     n = int(min(n_components, max(1, pts.shape[0] // 4)))
     if model == "gmm":
-        gmm = maps.GMM(
+        gmm = GMM(
             n_components=n, covariance_type="full", max_iter=max_iter, reg_covar=GMM_REG_COVAR_M2, random_state=seed
         )
         return gmm.fit(pts, desc=desc)
     _check(cim_mode, CIM_MODES, "cim_mode")
     if cim_mode == "paper":
-        return maps.HMGM(n, sigma_m, alpha_m, max_iter=max_iter, random_state=seed).fit(pts, desc=desc)
+        return HMGM(n, sigma_m, alpha_m, max_iter=max_iter, random_state=seed).fit(pts, desc=desc)
     bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
     cfg = mode_config("banked", bounds, preset=preset, tile_m=tile_m) if config is None else config
     card = load_card(cfg.device_card) if card is None else card
     scale = device_scale_V_per_m(bounds, cfg)
-    hm = maps.HMGM.from_device_card(card, scale, n_components=n, max_iter=max_iter, random_state=seed)
+    hm = HMGM.from_device_card(card, scale, n_components=n, max_iter=max_iter, random_state=seed)
     return hm.fit(pts, desc=desc)
 
 

@@ -21,16 +21,11 @@ from cimloc.errors import InputError
 
 
 def register(subparsers) -> None:
+    from cimloc.cim.modes import CIM_MODES, DEFAULT_COMPONENTS
     from cimloc.commands._bag_options import add_bag_options
-    from cimloc.commands._choices import (
-        BACKENDS,
-        CIM_MODES,
-        DEFAULT_COMPONENTS,
-        FILTER_DEFAULTS,
-        FORMATS,
-        RESAMPLERS,
-        WEIGHTINGS,
-    )
+    from cimloc.datasets.layouts import FOLDER_LAYOUTS
+    from cimloc.localize.config import RESAMPLING_METHODS, WEIGHTINGS, FilterConfig
+    from cimloc.localize.pipeline import BACKENDS
     from cimloc.runconfig import ConfigSpec, add_config_option
 
     p = subparsers.add_parser(
@@ -41,7 +36,7 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--format",
-        choices=list(FORMATS),
+        choices=list(FOLDER_LAYOUTS),
         default=None,
         help="dataset layout (default: recognised from its files)",
     )
@@ -71,15 +66,16 @@ def register(subparsers) -> None:
     p.add_argument(
         "--particles", type=int, default=None, help="particles at the start (default 100 local, 20000 global)"
     )
-    p.add_argument("--pixels", type=int, default=FILTER_DEFAULTS["pixels.per_frame"], help="depth pixels per frame")
+    p.add_argument("--pixels", type=int, default=FilterConfig().pixels.per_frame, help="depth pixels per frame")
     p.add_argument(
         "--frames", type=int, default=None, help="only the first FRAMES frames (default: all; 300 for synthetic)"
     )
+    p.add_argument("--weighting", choices=list(WEIGHTINGS), default=FilterConfig().weighting.rule, help="weight update")
     p.add_argument(
-        "--weighting", choices=list(WEIGHTINGS), default=FILTER_DEFAULTS["weighting.rule"], help="weight update"
-    )
-    p.add_argument(
-        "--resampler", choices=list(RESAMPLERS), default=FILTER_DEFAULTS["resampling.method"], help="resampling scheme"
+        "--resampler",
+        choices=list(RESAMPLING_METHODS),
+        default=FilterConfig().resampling.method,
+        help="resampling scheme",
     )
     p.add_argument("--kld", action="store_true", help="KLD-adaptive particle count (default in global mode)")
     p.add_argument("--recovery", action="store_true", help="random particle injection when lost")
@@ -188,7 +184,7 @@ def run(args) -> int:
     from cimloc.cim.modes import fit_map
     from cimloc.datasets.layouts import layout
     from cimloc.localize.backends import RobustLikelihood
-    from cimloc.localize.filter import FilterConfig
+    from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.pipeline import build_backend, load_map
     from cimloc.localize.run import RunSettings, localize_sequence, write_run

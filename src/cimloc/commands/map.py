@@ -14,16 +14,9 @@ from cimloc.errors import InputError
 
 
 def register(subparsers) -> None:
+    from cimloc.cim.modes import BANK_TILE_M, CIM_MODES, DEFAULT_COMPONENTS, MODELS, PAPER_ALPHA_M, PAPER_SIGMA_M
     from cimloc.commands._bag_options import add_bag_options
-    from cimloc.commands._choices import (
-        BANK_TILE_M,
-        CIM_MODES,
-        DEFAULT_COMPONENTS,
-        FORMATS,
-        MODELS,
-        PAPER_ALPHA_M,
-        PAPER_SIGMA_M,
-    )
+    from cimloc.datasets.layouts import FOLDER_LAYOUTS
     from cimloc.runconfig import ConfigSpec, add_config_option
 
     p = subparsers.add_parser(
@@ -35,7 +28,7 @@ def register(subparsers) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="dataset folder or ROS bag")
     p.add_argument(
         "--format",
-        choices=list(FORMATS),
+        choices=list(FOLDER_LAYOUTS),
         default=None,
         help="dataset layout (default: recognised from its files)",
     )

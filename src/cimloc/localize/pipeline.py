@@ -13,8 +13,8 @@ from typing import Any
 
 from cimloc.cim.modes import BANK_TILE_M, cim_mode_of, mode_config
 from cimloc.errors import InputError
-from cimloc.localize.backends import CimLikelihood, MapLikelihood
 
+#: The likelihood backends a map can be given to.
 BACKENDS = ("gmm", "hmgm", "cim")
 
 
@@ -30,11 +30,12 @@ def _check(value: str, allowed: tuple, field: str) -> str:
 
 def load_map(path) -> Any:
     """Read a map written by ``cimloc map`` / ``cimloc fit``: an HMGM or a GMM, told apart by its kind."""
-    from cimloc import maps
     from cimloc.errors import FormatError
+    from cimloc.maps.gmm import GMM
+    from cimloc.maps.hmgm import HMGM
 
     errors = []
-    for cls in (maps.HMGM, maps.GMM):
+    for cls in (HMGM, GMM):
         try:
             return cls.load(path)
         except FormatError as exc:
@@ -46,9 +47,9 @@ def load_map(path) -> Any:
 
 def map_kind(model: Any) -> str:
     """``"hmgm"`` or ``"gmm"`` for a fitted map."""
-    from cimloc import maps
+    from cimloc.maps.hmgm import HMGM
 
-    return "hmgm" if isinstance(model, maps.HMGM) else "gmm"
+    return "hmgm" if isinstance(model, HMGM) else "gmm"
 
 
 def build_backend(
@@ -73,6 +74,9 @@ def build_backend(
     further settings (the sweeps' bit widths); it replaces ``preset``, ``vth_sigma_mV``,
     ``tile_m`` and ``columns``.
     """
+    # Imported here: the backends' names (the CLI's choices) need no compiled kernels.
+    from cimloc.localize.backends import CimLikelihood, MapLikelihood
+
     _check(name, BACKENDS, "backend")
     kind = map_kind(model)
     if name == "gmm":
@@ -87,7 +91,7 @@ def build_backend(
         )
     if name == "hmgm":
         return MapLikelihood(model, "hmgm")
-    from cimloc.cim import program_array
+    from cimloc.cim.array import program_array
 
     mode = cim_mode_of(model)
     if config is None:

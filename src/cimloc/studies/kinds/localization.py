@@ -23,8 +23,9 @@ from typing import Any
 
 import numpy as np
 
+from cimloc.cim.modes import CIM_MODES, PAPER_ALPHA_M, PAPER_SIGMA_M
 from cimloc.studies.errors import StudyError
-from cimloc.studies.kinds import SweepKind, parse_list, register_kind
+from cimloc.studies.kinds.registry import SweepKind, parse_list, register_kind
 from cimloc.studies.scenes import load_scene
 from cimloc.studies.spec import Cell
 
@@ -42,8 +43,8 @@ DEFAULTS: dict[str, Any] = {
     "pixels": 185,  # depth pixels per frame (the paper's ~185 non-zero pixels)
     "components": 128,
     "columns": 256,
-    "sigma_m": 0.01,  # the paper's mode: widths chosen in metres
-    "alpha_m": 0.05,
+    "sigma_m": PAPER_SIGMA_M,  # the paper's mode: widths chosen in metres
+    "alpha_m": PAPER_ALPHA_M,
     "map_iter": 30,
     "map_seed": 0,
     "preset": "fgcim45",
@@ -137,7 +138,7 @@ def scene_points(sd, n_frames: int, n_pixels: int, seed: int) -> np.ndarray:
 
 def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
     """Run the filter for the cell; accuracy and timing metrics."""
-    from cimloc.localize.filter import FilterConfig
+    from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.run import RunSettings, localize_sequence
 
@@ -389,15 +390,13 @@ def _settings(args) -> dict[str, Any]:
 
 def _check_cim_mode(mode: str, field: str) -> str:
     """``mode`` if it is one of :data:`cimloc.cim.modes.CIM_MODES`, else a :class:`StudyError` naming ``field``."""
-    from cimloc.cim.modes import CIM_MODES
-
     if mode not in CIM_MODES:
         raise StudyError(f"cim_mode {mode!r}; expected one of {list(CIM_MODES)}", field=field)
     return mode
 
 
 def _cim_mode_arg(p):
-    # checked in _cim_settings: the modes' home imports numba, which a parser must not
+    # checked in _cim_settings, so that a bad mode names the option
     p.add_argument(
         "--cim-mode",
         default=DEFAULTS["cim_mode"],
