@@ -1,6 +1,6 @@
 """cimloc: probabilistic localization on floating-gate compute-in-memory inverter arrays.
 
-Layers (see ``DESIGN.md`` in the shared folder and the README):
+Layers, bottom first (docs/architecture.md gives the rule and the home of each concept):
 
 - :mod:`cimloc.geometry`  SE(3) poses, quaternions (w, x, y, z), pinhole camera, eq. 5
 - :mod:`cimloc.datasets`  readers/writers, the procedural default scene, depth rendering

@@ -2,7 +2,9 @@
 
 A column's peak along input ``a`` moves by ``D_a`` times the card's ``dmu_dD`` when the
 pair driven by that input is programmed ``V_TH,n -> V_TH,n + D``, ``V_TH,p -> V_TH,p - D``
-(in BSIM4 terms ``delvto = +D`` on both transistors; see DESIGN.md).  Three steps:
+(``V_TH,p`` a magnitude).  In BSIM4 terms that is ``delvto = +D`` on both transistors:
+``delvto`` adds to the signed ``vth0``, which is negative for the PMOS, so ``+D`` lowers
+its magnitude by ``D``.  Three steps:
 
 1. the shift ``D`` that puts each peak on its target voltage, from the device card
    (``DeviceCard.programming_for``, the inverse of the measured ``mu(D)`` of Fig. 3c);
