@@ -22,34 +22,18 @@ if TYPE_CHECKING:
     from cimloc.datasets.sequence import Sequence
 
 
-def _open_rgbd_scenes(path: Path, **kw) -> Sequence:
-    from cimloc.datasets.folders import open_rgbd_scenes
+def _folders():
+    """The folder layouts' readers (imported on first use)."""
+    from cimloc.datasets import folders
 
-    return open_rgbd_scenes(path, **kw)
-
-
-def _open_tum(path: Path, **kw) -> Sequence:
-    from cimloc.datasets.folders import open_tum
-
-    return open_tum(path, **kw)
+    return folders
 
 
-def _open_open3d(path: Path, **kw) -> Sequence:
-    from cimloc.datasets.folders import open_open3d
+def _rosbag():
+    """The ROS bag reader (imported on first use: it needs the ``rosbags`` library)."""
+    from cimloc.datasets import rosbag
 
-    return open_open3d(path, **kw)
-
-
-def _is_rosbag(path: Path) -> bool:
-    from cimloc.datasets.rosbag import is_rosbag
-
-    return is_rosbag(path)
-
-
-def _open_rosbag(path: Path, **kw) -> Sequence:
-    from cimloc.datasets.rosbag import open_rosbag
-
-    return open_rosbag(path, **kw)
+    return rosbag
 
 
 @dataclass(frozen=True)
@@ -92,8 +76,8 @@ LAYOUTS: dict[str, Layout] = {
             "rosbag",
             (0.0, 0.0, -1.0),  # REP 103: world frames are z up
             "the bag's sensor_msgs/CameraInfo topic",
-            recognise=_is_rosbag,
-            open=_open_rosbag,
+            recognise=lambda p: _rosbag().is_rosbag(p),
+            open=lambda p, **kw: _rosbag().open_rosbag(p, **kw),
             single_file=True,
         ),
         Layout(
@@ -101,21 +85,21 @@ LAYOUTS: dict[str, Layout] = {
             (0.0, 0.0, -1.0),  # z up
             "intrinsics.json in the folder when present, else TUM's default (f = 525 px, 5000 units/m)",
             recognise=lambda p: (p / "depth.txt").is_file(),
-            open=_open_tum,
+            open=lambda p, **kw: _folders().open_tum(p, **kw),
         ),
         Layout(
             "open3d",
             (0.0, 0.0, -1.0),  # z up
             "the Open3D intrinsics JSON in the folder (1000 units/m)",
             recognise=lambda p: (p / "trajectory.log").is_file(),
-            open=_open_open3d,
+            open=lambda p, **kw: _folders().open_open3d(p, **kw),
         ),
         Layout(
             "rgbd-scenes",
             (0.0, 1.0, 0.0),  # the first camera's frame: y down
             "the RGB-D Scenes v2 Kinect (f = 570.3 px, 1000 units/m)",
             recognise=lambda p: (p / "pc").is_dir() and (p / "imgs").is_dir(),
-            open=_open_rgbd_scenes,
+            open=lambda p, **kw: _folders().open_rgbd_scenes(p, **kw),
             needs=("scene",),
         ),
         Layout(
