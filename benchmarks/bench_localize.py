@@ -162,23 +162,27 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
         pf.initialize(start)
         per = np.empty(GLOBAL_FRAMES)
         kept = []
+        pieces = {}
         for i in range(GLOBAL_FRAMES):
             t0 = time.perf_counter()
             pf.step(depth[i])
             per[i] = time.perf_counter() - t0
             kept.append(len(pf.particles))
-        return per, kept, pf.info.path
+            for k, v in pf.info.timings_s.items():
+                pieces.setdefault(k, []).append(v)
+        return per, kept, pf.info.path, pieces
 
     res = {}
     for name in ("cim", "hmgm"):
         run(backends[name])  # compile, build the tables
         runs = [run(backends[name]) for _ in range(3 if name == "cim" else 2)]
         per = np.array([r[0] for r in runs])
-        res[name] = (per, runs[0][1], runs[0][2])
+        pieces = {k: float(np.median([v for r in runs for v in r[3][k]])) * 1e3 for k in runs[0][3]}
+        res[name] = (per, runs[0][1], runs[0][2], pieces)
     out = []
     base = float(np.median(res["hmgm"][0].mean(axis=1)))
     for name, fps in (("cim", 30), ("hmgm", 10)):
-        per, kept, path = res[name]
+        per, kept, path, pieces = res[name]
         mean = float(np.median(per.mean(axis=1)))
         out.append(
             row(
@@ -191,6 +195,7 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
                 frames=GLOBAL_FRAMES,
                 particles_after_each_frame=kept,
                 per_frame_median_s=np.median(per, axis=0).tolist(),
+                piece_median_ms=pieces,
                 frames_per_s=1.0 / mean,
                 path=path,
                 load_average_1min=_load(),

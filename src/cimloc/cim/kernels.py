@@ -38,6 +38,7 @@ __all__ = [
     "direct_kernel",
     "build_table_kernel",
     "lookup_kernel",
+    "lookup_kernel_serial",
     "lookup_particle_nb",
     "lookup_log_likelihood_nb",
     "touched_banks_kernel",
@@ -291,6 +292,13 @@ def lookup_particle_nb(
     return s, nclip, nlow, nhigh, nbad
 
 
+#: :func:`lookup_particle_nb` compiled as a function of its own (not inlined), for the threaded
+#: kernel: the body of a numba parallel region is compiled with fewer guarantees about its
+#: arrays, which costs the quantizing loop (measured at 100 x 3072: 1.39 -> 1.29 ms min on one
+#: thread).
+lookup_particle_call_nb = njit(cache=True, error_model="numpy")(lookup_particle_nb.py_func)
+
+
 @njit(cache=True, error_model="numpy")
 def lookup_log_likelihood_nb(
     pf, idx, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, sentinel, a, b
@@ -357,7 +365,7 @@ def lookup_kernel(
         none = np.empty(0, dtype=np.uint16)
         for k in range(ch * K // n_chunks, (ch + 1) * K // n_chunks):
             row = codes[k] if want_codes else none
-            s, nclip, nlow, nhigh, nbad = lookup_particle_nb(
+            s, nclip, nlow, nhigh, nbad = lookup_particle_call_nb(
                 points[k].reshape(3 * N),
                 lo,
                 inv_tile,
@@ -378,6 +386,11 @@ def lookup_kernel(
             nonfinite[k] = nbad
             low_rail[k] = nlow
             high_rail[k] = nhigh
+
+
+#: :func:`lookup_kernel` built without threads, for calls run on one thread (no thread pool to
+#: wake; 1.29 -> 1.15 ms min at 100 x 3072 on one thread).
+lookup_kernel_serial = njit(cache=True, error_model="numpy")(lookup_kernel.py_func)
 
 
 @njit(cache=True, parallel=True)

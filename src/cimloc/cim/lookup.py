@@ -163,8 +163,9 @@ class LookupTables:
                 self.build(need)
         codes = np.empty((K, N) if return_codes else (0, 0), dtype=np.uint16)
         code_sum, clipped, low, high, nonfinite = (np.empty(K, dtype=np.int64) for _ in range(5))
-        with threads_for(K * N, PARALLEL_LOOKUPS):
-            kernels.lookup_kernel(
+        with threads_for(K * N, PARALLEL_LOOKUPS) as n_threads:
+            kernel = kernels.lookup_kernel if n_threads > 1 else kernels.lookup_kernel_serial
+            kernel(
                 points,
                 *q,
                 self._flat,
