@@ -294,8 +294,7 @@ def lookup_particle_nb(
 
 #: :func:`lookup_particle_nb` compiled as a function of its own (not inlined), for the threaded
 #: kernel: the body of a numba parallel region is compiled with fewer guarantees about its
-#: arrays, which costs the quantizing loop (measured at 100 x 3072: 1.39 -> 1.29 ms min on one
-#: thread).
+#: arrays, which costs the quantizing loop (timings in the commit log and ``bench_cim``).
 lookup_particle_call_nb = njit(cache=True, error_model="numpy")(lookup_particle_nb.py_func)
 
 
@@ -388,8 +387,7 @@ def lookup_kernel(
             high_rail[k] = nhigh
 
 
-#: :func:`lookup_kernel` built without threads, for calls run on one thread (no thread pool to
-#: wake; 1.29 -> 1.15 ms min at 100 x 3072 on one thread).
+#: :func:`lookup_kernel` built without threads, for calls run on one thread (no thread pool to wake).
 lookup_kernel_serial = njit(cache=True, error_model="numpy")(lookup_kernel.py_func)
 
 

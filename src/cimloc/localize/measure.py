@@ -4,8 +4,8 @@ the projection of the pixels by every particle and their likelihood in one pass.
 - :func:`valid_pixel_offsets` counts the non-zero, finite depth pixels in blocks of
   :data:`BLOCK` (one pass over the image, no mask or index array), and
   :func:`select_valid_pixels` finds the ``r``-th valid pixel of each draw from those counts:
-  together they are ``np.flatnonzero(valid)[r]`` without building the index of every valid
-  pixel (0.5 ms at 640x480 in NumPy);
+  together they are ``np.flatnonzero(valid)[r]`` without building the mask and the index of
+  every valid pixel;
 - :func:`project_log_likelihood` moves the camera-frame points into the world frame for each
   particle (eq. 5b, the arithmetic of :func:`cimloc.geometry.transform_points` on the
   rotation matrices of :func:`cimloc.geometry.rotations.quat_to_rotmat`, bit for bit) and
@@ -42,7 +42,7 @@ def _valid_offsets_kernel(flat, offsets):  # pragma: no cover - compiled
     """``offsets[b]``: valid pixels (:func:`_valid_nb`) before block ``b``; ``offsets[-1]`` the total.
 
     The full blocks are counted first into an int32 row by a loop of fixed trip count,
-    which vectorizes (4x faster than counting into the running total), then summed up.
+    which vectorizes (counting into the running total does not), then summed up.
     """
     n = flat.shape[0]
     full = n // BLOCK
