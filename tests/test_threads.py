@@ -9,9 +9,13 @@ from cimloc import threads
 
 @pytest.fixture(autouse=True)
 def _fresh_choices():
+    """Fresh measurements and the full thread count, whatever an earlier test left on this thread."""
+    before = numba.get_num_threads()
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
     threads.reset_choices()
     yield
     threads.reset_choices()
+    numba.set_num_threads(before)
 
 
 class _Clock:

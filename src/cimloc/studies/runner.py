@@ -68,12 +68,25 @@ def execute_cell(
         diff = [f"{k} {mine.get(k)!r} (the sweep runs {v!r})" for k, v in expect.items() if mine.get(k) != v]
         if diff:
             raise StudyError(f"this worker runs {', '.join(diff)}; install the same versions on every worker")
-    apply_worker_env(threads)
-    if shipped:
-        from cimloc.studies.shipping import install
+    import numba
 
-        install(shipped)
-    rows = get_kind(cell.kind).cell(cell)
+    saved_env = {k: os.environ.get(k) for k in ("CIMLOC_NO_PROGRESS", "TQDM_DISABLE")}
+    saved_threads = numba.get_num_threads()
+    apply_worker_env(threads)
+    try:
+        if shipped:
+            from cimloc.studies.shipping import install
+
+            install(shipped)
+        rows = get_kind(cell.kind).cell(cell)
+    finally:
+        # a cell run in the caller's own thread (no cluster) leaves its thread count and environment as they were
+        numba.set_num_threads(saved_threads)
+        for k, v in saved_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     if isinstance(rows, dict):
         rows = [rows]
     return [dict(r) for r in rows]
