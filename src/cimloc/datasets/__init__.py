@@ -8,8 +8,9 @@ Modules: :mod:`~cimloc.datasets.pointcloud` (PointCloud, TriangleMesh, voxel gri
 :mod:`~cimloc.datasets.sequence` (Frame, Sequence), :mod:`~cimloc.datasets.layouts`
 (the table of layouts), :mod:`~cimloc.datasets.folders` (RGB-D Scenes v2, TUM, Open3D
 folders), :mod:`~cimloc.datasets.fusion`,
-:mod:`~cimloc.datasets.rosbag` (ROS bags), :mod:`~cimloc.datasets.procedural`, :mod:`~cimloc.datasets.rendering`,
-:mod:`~cimloc.datasets.raycast` (the compiled mesh ray caster), :mod:`~cimloc.datasets.noise`.
+:mod:`~cimloc.datasets.rosbag` (ROS bags), :mod:`~cimloc.datasets.procedural`,
+:mod:`~cimloc.datasets.rendering` (meshes, rendered sequences), :mod:`~cimloc.datasets.splatting`
+(clouds), :mod:`~cimloc.datasets.raycast` (the compiled mesh ray caster), :mod:`~cimloc.datasets.noise`.
 """
 
 from cimloc.lazy import lazy_exports
@@ -34,14 +35,8 @@ __getattr__, __dir__, __all__ = lazy_exports(
         "cimloc.datasets.depth_png": ("read_depth_png", "write_depth_png"),
         "cimloc.datasets.intrinsics": ("read_open3d_intrinsics", "write_open3d_intrinsics"),
         "cimloc.datasets.sequence": ("Frame", "Sequence", "FileSequence", "MemorySequence"),
-        "cimloc.datasets.rendering": (
-            "RenderedSequence",
-            "MeshRaycaster",
-            "SurfelSplatter",
-            "render_mesh_depth",
-            "render_cloud_depth",
-            "surfel_radii",
-        ),
+        "cimloc.datasets.rendering": ("RenderedSequence", "MeshRaycaster", "render_mesh_depth"),
+        "cimloc.datasets.splatting": ("SurfelSplatter", "render_cloud_depth", "surfel_radii"),
         "cimloc.datasets.layouts": ("open_sequence",),
         "cimloc.datasets.folders": (
             "open_rgbd_scenes",
