@@ -7,6 +7,8 @@ and for ``cim`` the emulated chip's frame time, power and energy), ``bounds.csv`
 ``covariance.csv`` (6x6 pose covariance per frame), ``error.png`` and ``trajectory.png``
 (Fig. 8-9); docs/localization-outputs.md lists every field.  ``--dataset synthetic`` uses the procedural scene
 (no files needed; the map is fitted on the fly unless ``--map`` is given).
+The map's frame and gravity (estimated by ``cimloc map``) come with the map file;
+``--gravity X,Y,Z`` (the dataset's world frame) overrides the gravity of global mode's IMU prior.
 ``--rerun FILE.rrd`` records the run for the rerun viewer (``rerun FILE.rrd``: the map, each
 frame's depth points, the weighted particles, the estimate with its covariance and the ground
 truth); ``--rerun-spawn`` starts a viewer and streams to it live (needs ``cimloc[viz]``).
@@ -92,6 +94,12 @@ def register(subparsers) -> None:
         help="noisy odometry motion model (u_t from a bag's --odometry-topic, else simulated)",
     )
     p.add_argument("--scale", type=float, default=0.25, help="image scale of the synthetic camera")
+    p.add_argument(
+        "--gravity",
+        default=None,
+        metavar="X,Y,Z",
+        help="gravity direction in the dataset's world frame (default: the map's, estimated by cimloc map)",
+    )
     p.add_argument("--seed", type=int, default=0, help="filter seed")
     p.add_argument("-o", "--output", required=True, type=Path, help="output folder")
     p.add_argument(
@@ -147,7 +155,7 @@ def open_input(args):
         frames = args.frames or 300
         scene = procedural_scene(seed, n_frames=max(frames, 2))
         scene = _with_camera(scene, scene.camera.scaled(args.scale))
-        return scene.sequence(noise=kinect_noise, seed=seed), "synthetic", scene.cloud.points
+        return scene.sequence(noise=kinect_noise, seed=seed), "synthetic", scene.cloud
     from cimloc.commands._bag_options import bag_options
 
     kw = {} if args.scene is None else {"scene": args.scene}
@@ -155,6 +163,25 @@ def open_input(args):
     seq = open_sequence(args.dataset, args.format, **kw)
     fmt = args.format or detect_layout(args.dataset)
     return seq, fmt, None
+
+
+def _fit_synthetic_map(args, seq, cloud, gravity):
+    """The map of the procedural scene, fitted on its cloud in the scene's own frame (as cimloc map does)."""
+    from cimloc.cim.modes import fit_map
+    from cimloc.datasets.scene_frame import estimate_scene_frame
+
+    frame = estimate_scene_frame(cloud.points, seq.poses, gravity=gravity, normals=cloud.normals)
+    R, t = frame.T_map_world[:3, :3], frame.T_map_world[:3, 3]
+    kind = "gmm" if args.backend == "gmm" else "hmgm"
+    model = fit_map(
+        cloud.points @ R.T + t,
+        kind,
+        n_components=args.components,
+        cim_mode=args.cim_mode,
+        seed=0,
+        desc="fitting the map",
+    )
+    return model.set_frame(frame.T_map_world, frame.gravity_world, frame.note)
 
 
 def _with_camera(scene, camera):
@@ -171,7 +198,9 @@ def _rerun_view(args, seq, model, settings):
         return contextlib.nullcontext()
     from cimloc.localize.rerun_log import RerunLog
 
-    view = RerunLog(args.rerun, spawn=args.rerun_spawn, camera=seq.camera, gravity_world=settings.gravity_world)
+    g = settings.gravity_world
+    g_map = None if g is None else model.T_map_world_[:3, :3] @ g  # the run is logged in the map frame
+    view = RerunLog(args.rerun, spawn=args.rerun_spawn, camera=seq.camera, gravity_world=g_map)
     try:
         view.log_map(model, seed=args.seed)
     except BaseException:
@@ -181,8 +210,6 @@ def _rerun_view(args, seq, model, settings):
 
 
 def run(args) -> int:
-    from cimloc.cim.modes import fit_map
-    from cimloc.datasets.layouts import layout
     from cimloc.localize.backends import RobustLikelihood
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
@@ -204,19 +231,30 @@ def run(args) -> int:
         f"{K} particles x {config.pixels.for_particles(K)} pixels",
         field="--particles",
     )
+    from cimloc.datasets.scene_frame import parse_gravity
+
+    gravity = None if args.gravity is None else parse_gravity(args.gravity)
     model = None if args.map is None else load_map(args.map)  # fail on a bad map before any work
     seq, fmt, cloud = open_input(args)
     if model is None:
-        kind = "gmm" if args.backend == "gmm" else "hmgm"
-        model = fit_map(
-            cloud, kind, n_components=args.components, cim_mode=args.cim_mode, seed=0, desc="fitting the map"
-        )
+        model = _fit_synthetic_map(args, seq, cloud, gravity)
+    if gravity is None:
+        gravity = model.gravity_world_
     backend = build_backend(args.backend, model, preset=args.preset, vth_sigma_mV=args.vth_sigma_mv, seed=args.seed)
     free = FreeSpace(model.bounds_, model.means_)
     if args.robust is not None:
         backend = RobustLikelihood(backend, args.robust, free.volume_m3)
+    if gravity is None and (global_mode or args.recovery):
+        raise InputError(
+            "the map holds no gravity direction (it was not made by cimloc map); pass --gravity X,Y,Z",
+            path=args.map,
+            field="--gravity",
+        )
     settings = RunSettings(
-        mode=args.mode, n_particles=K, gravity_world=layout(fmt).gravity_world, odometry=args.odometry
+        mode=args.mode,
+        n_particles=K,
+        gravity_world=None if gravity is None else tuple(float(v) for v in gravity),
+        odometry=args.odometry,
     )
     with _rerun_view(args, seq, model, settings) as view:
         run_ = localize_sequence(
@@ -229,6 +267,7 @@ def run(args) -> int:
             frames=args.frames,
             desc=f"localize ({args.backend})",
             on_frame=None if view is None else view.on_frame,
+            T_map_world=model.T_map_world_,
         )
     extra = {"dataset": str(args.dataset), "format": fmt, "map": None if args.map is None else str(args.map)}
     if getattr(backend, "cim_mode", None):

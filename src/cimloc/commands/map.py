@@ -2,15 +2,21 @@
 
 A user runs it once per space; ``cimloc localize --map`` then reads the file.  The map is
 an HMGM (for the ``hmgm`` and ``cim`` backends, fitted for the paper's mode or the banked,
-physically consistent mode) or a GMM (the ``gmm`` backend).
+physically consistent mode) or a GMM (the ``gmm`` backend).  It is fitted in the scene's own
+frame (gravity from the fused cloud's horizontal planes, checked against the camera's mean
+down axis, and the dominant vertical planes; :mod:`cimloc.datasets.scene_frame`), which the
+file stores with the gravity; ``--gravity X,Y,Z`` gives the gravity instead.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
 from cimloc.errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
@@ -51,6 +57,12 @@ def register(subparsers) -> None:
     p.add_argument("--max-frames", type=int, default=None, help="fuse at most this many frames (default: all)")
     p.add_argument("--max-iter", type=int, default=50, help="EM iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
+    p.add_argument(
+        "--gravity",
+        default=None,
+        metavar="X,Y,Z",
+        help="gravity direction in the dataset's world frame (default: estimated from the data)",
+    )
     add_bag_options(p)
     add_config_option(p, run, ConfigSpec("map", output=lambda a: a.output.with_suffix(".config.toml")))
 
@@ -58,7 +70,9 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from cimloc.cim.modes import fit_map
     from cimloc.commands._bag_options import bag_options
-    from cimloc.datasets import fuse_frames, open_sequence
+    from cimloc.datasets import open_sequence
+    from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.datasets.scene_frame import parse_gravity
 
     if args.components < 1:
         raise InputError(f"{args.components}; expected a positive number of components", field="--components")
@@ -66,6 +80,7 @@ def run(args) -> int:
         raise InputError(f"{args.voxel_m}; expected a positive voxel size in metres", field="--voxel-m")
     if args.output.suffix != ".npz":
         raise InputError("expected a .npz map file name", path=args.output, field="-o")
+    gravity = None if args.gravity is None else parse_gravity(args.gravity)
     from cimloc.outdirs import check_output_file
 
     check_output_file(args.output)  # before fusing and fitting, not after
@@ -73,7 +88,10 @@ def run(args) -> int:
     kw.update(bag_options(args, args.dataset))
     t0 = time.perf_counter()
     seq = open_sequence(args.dataset, args.format, **kw)
-    cloud = fuse_frames(seq, voxel_m=args.voxel_m, stride=args.stride, max_frames=args.max_frames)
+    cloud = fuse_map_cloud(seq, voxel_m=args.voxel_m, stride=args.stride, max_frames=args.max_frames, gravity=gravity)
+    frame = cloud.frame
+    g = ", ".join(f"{v:.3f}" for v in frame.gravity_world)
+    (log.info if frame.gravity_source != "trajectory" else log.warning)(f"map frame: gravity ({g}): {frame.note}")
     if len(cloud) < args.components:
         raise InputError(
             f"the fused cloud has {len(cloud)} points, fewer than the {args.components} components "
@@ -93,6 +111,7 @@ def run(args) -> int:
         seed=args.seed,
         desc="fitting the map",
     )
+    model.set_frame(frame.T_map_world, frame.gravity_world, frame.note)
     model.save(args.output)
     mode = f", {args.cim_mode} mode" if args.model == "hmgm" else ""
     print(

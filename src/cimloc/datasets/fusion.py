@@ -1,11 +1,20 @@
-"""Map building from a depth sequence: ground-truth-pose fusion with voxel downsampling."""
+"""Map building from a depth sequence: ground-truth-pose fusion with voxel downsampling, in the scene's own frame.
+
+:func:`fuse_frames` gives the fused cloud in the dataset's world frame; :func:`fuse_map_cloud`
+also estimates the scene's frame (:mod:`cimloc.datasets.scene_frame`: gravity and the
+dominant vertical planes) from that cloud and the trajectory, and voxelizes the fused points
+in that frame, so the cloud a map is fitted on does not depend on how the world is rotated.
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from cimloc.datasets.errors import DatasetError
 from cimloc.datasets.pointcloud import PointCloud, voxel_downsample
+from cimloc.datasets.scene_frame import SceneFrame, estimate_scene_frame
 from cimloc.datasets.sequence import Sequence
 from cimloc.geometry import backproject, select_pixels, transform_points
 from cimloc.progress import progress
@@ -37,12 +46,22 @@ def fuse_frames(
     PointCloud
         Voxel centroids, without normals.
     """
+    idx = _frames_used(sequence, frame_step, max_frames)
+    return voxel_downsample(_fused_points(sequence, idx, stride), voxel_m)
+
+
+def _frames_used(sequence: Sequence, frame_step: int, max_frames: int | None) -> np.ndarray:
     idx = np.arange(0, len(sequence), max(int(frame_step), 1))
     if max_frames is not None:
         if max_frames < 1:
             raise DatasetError(f"max_frames = {max_frames!r}; expected a positive integer", field="max_frames")
         if idx.size > max_frames:
             idx = idx[np.linspace(0, idx.size - 1, int(max_frames)).round().astype(int)]
+    return idx
+
+
+def _fused_points(sequence: Sequence, idx: np.ndarray, stride: int) -> np.ndarray:
+    """The world points ``(P, 3)`` of frames ``idx``: valid pixels on a ``stride`` grid (eq. 5a, 5b)."""
     chunks = []
     for i in progress(idx, desc="fusing frames", total=idx.size):
         fr = sequence[int(i)]
@@ -51,4 +70,44 @@ def fuse_frames(
             chunks.append(transform_points(fr.T_wc, backproject(fr.depth_m, sequence.camera, v, u)))
     if not chunks:
         raise DatasetError(f"no valid depth pixel in the {idx.size} frames used; cannot fuse a map", field="depth")
-    return voxel_downsample(np.concatenate(chunks).astype(np.float64), voxel_m)
+    return np.concatenate(chunks).astype(np.float64)
+
+
+#: Fused points (at most) from which the scene's frame is estimated.
+FRAME_POINTS = 200_000
+
+
+@dataclass(frozen=True)
+class MapCloud:
+    """A fused cloud in the scene's own frame: ``points (P, 3)`` in the map frame and the ``frame``."""
+
+    points: np.ndarray
+    frame: SceneFrame
+
+    def __len__(self) -> int:
+        return self.points.shape[0]
+
+
+def fuse_map_cloud(
+    sequence: Sequence,
+    *,
+    voxel_m: float = 0.02,
+    stride: int = 4,
+    frame_step: int = 1,
+    max_frames: int | None = None,
+    gravity=None,
+) -> MapCloud:
+    """Fuse depth frames as :func:`fuse_frames` and move the cloud into the scene's own frame.
+
+    The frame is estimated from at most :data:`FRAME_POINTS` of the fused points (evenly
+    strided by index, not by a world-aligned voxel grid, so that the estimate turns with the
+    world) and the fused frames' poses (:func:`~cimloc.datasets.scene_frame.estimate_scene_frame`;
+    ``gravity``, a world direction, overrides its gravity), with the origin at the centroid
+    of all fused points; the fused points are then moved into that frame and voxelized there.
+    """
+    idx = _frames_used(sequence, frame_step, max_frames)
+    raw = _fused_points(sequence, idx, stride)
+    sample = raw[np.linspace(0, raw.shape[0] - 1, min(raw.shape[0], FRAME_POINTS)).round().astype(np.int64)]
+    frame = estimate_scene_frame(sample, sequence.poses[idx], gravity=gravity, origin=raw.mean(axis=0))
+    R, t = frame.T_map_world[:3, :3], frame.T_map_world[:3, 3]
+    return MapCloud(voxel_downsample(raw @ R.T + t, voxel_m).points, frame)

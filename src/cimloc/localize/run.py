@@ -4,7 +4,12 @@
 share: a sequence (anything with ``camera``, ``len()``, ``seq[i] -> Frame(timestamp,
 depth_m, T_wc)``), a likelihood backend, a mode (``"local"`` around the first
 ground-truth pose, or ``"global"`` over the map's free space with a simulated IMU gravity
-prior), and a seed.  :func:`write_run` writes ``trajectory.tum``, ``groundtruth.tum``,
+prior), and a seed.  A map fitted in the scene's own frame (``T_map_world``, see
+:mod:`cimloc.maps.frame`) is localized in that frame: the ground truth that starts the
+filter is left-multiplied by ``T_map_world`` once, the filter's particles live in the map
+frame (so its motion noise, roughening and KLD bins do not depend on the dataset's world
+frame either), and each frame's estimate is taken from the particles moved back to the
+world frame; the per-pixel hot path is unchanged.  :func:`write_run` writes ``trajectory.tum``, ``groundtruth.tum``,
 ``metrics.json``, ``bounds.csv``, ``covariance.csv``, ``error.png`` and ``trajectory.png``
 into a folder, atomically.
 """
@@ -20,13 +25,16 @@ import numpy as np
 
 from cimloc.errors import InputError
 from cimloc.fileio import write_json, write_text
+from cimloc.geometry.poses import pose_inverse
+from cimloc.geometry.rotations import quat_multiply, rotmat_to_quat
 from cimloc.localize.backends import LikelihoodBackend, PixelBackend
 from cimloc.localize.config import FilterConfig
-from cimloc.localize.estimates import BOUND_AXES
+from cimloc.localize.estimates import BOUND_AXES, estimate_pose
 from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
 from cimloc.localize.metrics import position_errors, rotation_errors_deg, trajectory_metrics
 from cimloc.localize.motion import NoisyOdometry, RandomWalk, odometry_increments
+from cimloc.localize.particles import ParticleSet
 from cimloc.outdirs import atomic_dir
 from cimloc.progress import progress
 
@@ -49,8 +57,9 @@ class RunSettings:
     init_sigma_pos_m, init_sigma_rot_rad : float
         Spread of the local initialization around the first ground-truth pose.
     gravity_world : (3,) tuple
-        Gravity direction in the map frame (``+y`` for RGB-D Scenes v2, whose frame is the
-        first camera's, y down).
+        Gravity direction in the dataset's world frame (``cimloc map`` estimates it and
+        stores it in the map; the map frame's is ``R_map_world @ gravity_world``); ``None``
+        when unknown (then only local mode without the IMU prior runs).
     imu_tilt_sigma_rad : float
         Tilt error of the simulated IMU gravity (global mode); ``None`` = no IMU, fully
         uniform 6-DoF initialization.
@@ -67,7 +76,7 @@ class RunSettings:
     n_particles: int = 100
     init_sigma_pos_m: float = 0.03
     init_sigma_rot_rad: float = 0.03
-    gravity_world: tuple = (0.0, 1.0, 0.0)
+    gravity_world: tuple | None = (0.0, 1.0, 0.0)
     imu_tilt_sigma_rad: float | None = 0.02
     clearance_m: float = 0.25
     odometry: bool = False
@@ -163,6 +172,7 @@ def localize_sequence(
     frames: int | None = None,
     desc: str = "localize",
     on_frame: Callable | None = None,
+    T_map_world: np.ndarray | None = None,
 ) -> LocalizationRun:
     """Run the particle filter along ``sequence`` and collect the per-frame estimates.
 
@@ -184,7 +194,11 @@ def localize_sequence(
     on_frame : callable, optional
         Called after each frame's step as ``on_frame(i, frame, filter, estimate)`` (e.g.
         :meth:`cimloc.localize.rerun_log.RerunLog.on_frame`); ``filter.info.weighted`` holds the
-        particles weighted by the frame, before resampling.
+        particles weighted by the frame, before resampling.  All four are in the map frame
+        (the frame's ``T_wc`` is ``T_map_world @ T_wc``), as the map is.
+    T_map_world : (4, 4) array, optional
+        The rigid transform from the sequence's world frame to the map's (the map's
+        ``T_map_world_``); default identity.  Trajectories and metrics stay in the world frame.
     """
     settings = settings or RunSettings()
     config = config or FilterConfig()
@@ -192,18 +206,20 @@ def localize_sequence(
     if F < 1:
         raise RunError("the sequence has no frames", field="dataset")
     rng_init = np.random.default_rng([int(seed), 1])
+    frame = _MapFrame(T_map_world)
     first = sequence[0]
-    gt0 = None if first.T_wc is None else np.asarray(first.T_wc, dtype=np.float64)
+    gt0 = None if first.T_wc is None else frame.to_map(first.T_wc)
+    gravity_map = frame.direction_to_map(settings.gravity_world)
     gravity_c = None
     if settings.mode == "global" or config.recovery.enabled:
         if free_space is None:
             raise RunError("global localization and recovery need the map's free space", field="free_space")
         if settings.imu_tilt_sigma_rad is not None:
+            if gravity_map is None:
+                raise RunError("the simulated IMU gravity prior needs the gravity direction", field="gravity_world")
             if gt0 is None:
                 raise RunError("the simulated IMU gravity prior needs the first ground-truth pose", field="imu")
-            gravity_c = simulate_imu_gravity(
-                gt0, np.asarray(settings.gravity_world), settings.imu_tilt_sigma_rad, rng_init
-            )
+            gravity_c = simulate_imu_gravity(gt0, gravity_map, settings.imu_tilt_sigma_rad, rng_init)
 
     def injector(n, rng):
         return global_particles(
@@ -211,7 +227,7 @@ def localize_sequence(
             rng,
             free_space,
             gravity_camera=gravity_c,
-            gravity_world=np.asarray(settings.gravity_world),
+            gravity_world=gravity_map,
             tilt_sigma_rad=settings.imu_tilt_sigma_rad or 0.0,
         )
 
@@ -255,6 +271,9 @@ def localize_sequence(
         fr = first if i == 0 else sequence[i]
         K = len(pf.particles)
         est = pf.step(fr.depth_m, None if controls is None else controls[i])
+        if on_frame is not None:
+            on_frame(i, frame.frame_to_map(fr), pf, est)
+        est = frame.estimate_to_world(est, pf.info.weighted)
         out["t"].append(fr.timestamp)
         out["T_est"].append(est.T_mean)
         out["T_best"].append(est.T_best)
@@ -265,8 +284,6 @@ def localize_sequence(
         out["K"].append(K)
         out["N"].append(pf.info.n_pixels)
         out["sec"].append(pf.info.seconds)
-        if on_frame is not None:
-            on_frame(i, fr, pf, est)
         if have_gt:
             T_gt.append(fr.T_wc)
     K = np.array(out["K"])
@@ -290,6 +307,39 @@ def localize_sequence(
         chip=chip_summary(backend, K, N),
         extra={"odometry_source": odometry_source},
     )
+
+
+class _MapFrame:
+    """Moves poses, directions, frames and estimates between the world frame and a map's frame."""
+
+    def __init__(self, T_map_world):
+        self.T_mw = np.eye(4) if T_map_world is None else np.asarray(T_map_world, dtype=np.float64)
+        self.identity = bool(np.array_equal(self.T_mw, np.eye(4)))
+        self.T_wm = pose_inverse(self.T_mw)
+        self.q_wm = rotmat_to_quat(self.T_wm[:3, :3])
+
+    def to_map(self, T_wc) -> np.ndarray:
+        T = np.asarray(T_wc, dtype=np.float64)
+        return T if self.identity else self.T_mw @ T
+
+    def direction_to_map(self, v) -> np.ndarray | None:
+        return None if v is None else self.T_mw[:3, :3] @ np.asarray(v, dtype=np.float64)
+
+    def frame_to_map(self, fr):
+        if self.identity or fr.T_wc is None:
+            return fr
+        from dataclasses import replace
+
+        return replace(fr, T_wc=self.T_mw @ fr.T_wc)
+
+    def estimate_to_world(self, est, particles: ParticleSet):
+        """The estimate of ``particles`` (map frame) moved to the world frame: mean, best, bounds, covariance."""
+        if self.identity:
+            return est
+        R, t = self.T_wm[:3, :3], self.T_wm[:3, 3]
+        q = quat_multiply(self.q_wm[None, :], particles.quaternions)
+        world = ParticleSet(particles.positions @ R.T + t, q, particles.log_weights)
+        return estimate_pose(world, updated=est.updated)
 
 
 def _simulated_odometry(sequence, F: int, model: NoisyOdometry, rng: np.random.Generator) -> np.ndarray:

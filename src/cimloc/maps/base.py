@@ -16,6 +16,12 @@ Convergence: EM stops when the model score changes by at most
 because the model score, a mean log-density in log(1/m^3), can be close to zero).
 Empty or collapsed components are re-seeded at points the model explains worst;
 an iteration that re-seeds never counts as converged.
+
+Map frame.  A map fitted in a scene's own frame (``cimloc map``) carries
+``T_map_world_``, the rigid transform from the dataset's world frame to the frame its
+points are in, and ``gravity_world_``, gravity in the world frame (``None`` when unknown);
+:meth:`MixtureModel.set_frame` sets them and the file's metadata holds them
+(``map_frame``); a map without them is in the world frame (identity).
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from cimloc.errors import FormatError
 from cimloc.fileio import load_npz, save_npz
 from cimloc.maps.culling import ComponentGrid, cull_threshold
 from cimloc.maps.errors import MapError
+from cimloc.maps.frame import check_direction, check_rigid, frame_meta, read_frame_meta
 from cimloc.maps.init import kmeans_pp_means
 from cimloc.maps.kernels import threads_for
 from cimloc.progress import progress
@@ -164,6 +171,17 @@ class MixtureModel(ABC):
         self.random_state = random_state
         self.cull_tol = float(cull_tol)
         self._grid: ComponentGrid | None = None
+        self.T_map_world_ = np.eye(4)
+        self.gravity_world_: np.ndarray | None = None
+        self.frame_note_ = ""
+
+    # ---------------------------------------------------------------- the map frame
+    def set_frame(self, T_map_world, gravity_world=None, note: str = "") -> MixtureModel:
+        """Record the frame the map's points are in: world-to-map ``T_map_world (4, 4)``, world gravity, a note."""
+        self.T_map_world_ = check_rigid(T_map_world, "T_map_world")
+        self.gravity_world_ = None if gravity_world is None else check_direction(gravity_world, "gravity_world")
+        self.frame_note_ = str(note)
+        return self
 
     # ---------------------------------------------------------------- the hooks of a mixture
     @abstractmethod
@@ -360,6 +378,7 @@ class MixtureModel(ABC):
             converged=bool(getattr(self, "converged_", False)),
             n_iter=int(getattr(self, "n_iter_", 0)),
             random_state=self.random_state if isinstance(self.random_state, (int, type(None))) else None,
+            map_frame=frame_meta(self.T_map_world_, self.gravity_world_, self.frame_note_),
         )
         save_npz(path, arrays, kind=self._kind, version=self._version, meta=meta)
 
@@ -395,6 +414,10 @@ class MixtureModel(ABC):
         model.converged_ = bool(meta.get("converged", False))
         model.n_iter_ = int(meta.get("n_iter", 0))
         model._tau = cull_threshold(model.cull_tol, model.bounds_)
+        try:
+            model.set_frame(*read_frame_meta(meta))
+        except MapError as exc:
+            raise FormatError(str(exc), path=path) from None
         try:
             model._after_load(data, path)
         except MapError as exc:

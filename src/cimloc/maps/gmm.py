@@ -115,7 +115,7 @@ class GMM(MixtureModel):
     """
 
     _kind = "cimloc.maps.GMM"
-    _version = 1
+    _version = 2  # 2: the map frame (map_frame metadata)
 
     def __init__(
         self,

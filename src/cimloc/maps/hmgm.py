@@ -99,7 +99,7 @@ class HMGM(MixtureModel):
     """
 
     _kind = "cimloc.maps.HMGM"
-    _version = 1
+    _version = 2  # 2: the map frame (map_frame metadata)
     # The linear tails of eq. 10 make the culling boxes wide (tens of widths): cells of a
     # quarter box list about a third as many components per point as cells of a whole one.
     _cell_fraction = 0.25
