@@ -198,9 +198,7 @@ def _rerun_view(args, seq, model, settings):
         return contextlib.nullcontext()
     from cimloc.localize.rerun_log import RerunLog
 
-    g = settings.gravity_world
-    g_map = None if g is None else model.T_map_world_[:3, :3] @ g  # the run is logged in the map frame
-    view = RerunLog(args.rerun, spawn=args.rerun_spawn, camera=seq.camera, gravity_world=g_map)
+    view = RerunLog(args.rerun, spawn=args.rerun_spawn, camera=seq.camera, gravity_world=settings.gravity_world)
     try:
         view.log_map(model, seed=args.seed)
     except BaseException:

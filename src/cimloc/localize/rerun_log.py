@@ -186,9 +186,14 @@ class RerunLog:
             self.rec.log("world", views[key], static=True)
 
     def log_map(self, model, seed: int = 0) -> None:
-        """The map's means, component ellipsoids and samples (static)."""
+        """The map's means, component ellipsoids and samples (static), moved from the map's frame to the world."""
         rr = _rr()
         centers, half, R = map_ellipsoids(model)
+        self._T_wm = np.linalg.inv(
+            getattr(model, "T_map_world_", np.eye(4))
+        )  # the filter's particles live in the map frame
+        Rw, tw = self._T_wm[:3, :3], self._T_wm[:3, 3]
+        centers, R = centers @ Rw.T + tw, Rw @ R
         w = np.asarray(model.weights_, dtype=np.float64)
         self.rec.log("world/map/means", rr.Points3D(centers, radii=0.01, colors=[200, 200, 200]), static=True)
         self.rec.log(
@@ -200,7 +205,7 @@ class RerunLog:
             static=True,
         )
         if self.map_points > 0:
-            pts = map_samples(model, self.map_points, seed)
+            pts = map_samples(model, self.map_points, seed) @ Rw.T + tw
             self.rec.log("world/map/samples", rr.Points3D(pts, radii=0.005, colors=[150, 150, 150]), static=True)
 
     def on_frame(self, i: int, frame, pf, est) -> None:
@@ -221,9 +226,14 @@ class RerunLog:
         parts = pf.info.weighted if pf.info.weighted is not None else pf.particles
         w = np.exp(parts.log_weights - parts.log_weights.max())
         w /= w.sum()
+        T_wm = getattr(self, "_T_wm", np.eye(4))
         rec.log(
             "world/particles",
-            rr.Points3D(parts.positions, radii=0.004 + 0.02 * np.sqrt(w / w.max()), colors=_weight_colors(w)),
+            rr.Points3D(
+                parts.positions @ T_wm[:3, :3].T + T_wm[:3, 3],
+                radii=0.004 + 0.02 * np.sqrt(w / w.max()),
+                colors=_weight_colors(w),
+            ),
             rr.AnyValues(weight=w),
         )
         rec.log("world/estimate/pose", rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]))

@@ -194,8 +194,8 @@ def localize_sequence(
     on_frame : callable, optional
         Called after each frame's step as ``on_frame(i, frame, filter, estimate)`` (e.g.
         :meth:`cimloc.localize.rerun_log.RerunLog.on_frame`); ``filter.info.weighted`` holds the
-        particles weighted by the frame, before resampling.  All four are in the map frame
-        (the frame's ``T_wc`` is ``T_map_world @ T_wc``), as the map is.
+        particles weighted by the frame, before resampling.  The frame and the estimate are
+        in the world frame, the filter's particles in the map's (``T_map_world``).
     T_map_world : (4, 4) array, optional
         The rigid transform from the sequence's world frame to the map's (the map's
         ``T_map_world_``); default identity.  Trajectories and metrics stay in the world frame.
@@ -270,10 +270,9 @@ def localize_sequence(
     for i in progress(range(F), desc=desc, total=F):
         fr = first if i == 0 else sequence[i]
         K = len(pf.particles)
-        est = pf.step(fr.depth_m, None if controls is None else controls[i])
+        est = frame.estimate_to_world(pf.step(fr.depth_m, None if controls is None else controls[i]), pf.info.weighted)
         if on_frame is not None:
-            on_frame(i, frame.frame_to_map(fr), pf, est)
-        est = frame.estimate_to_world(est, pf.info.weighted)
+            on_frame(i, fr, pf, est)
         out["t"].append(fr.timestamp)
         out["T_est"].append(est.T_mean)
         out["T_best"].append(est.T_best)
@@ -324,13 +323,6 @@ class _MapFrame:
 
     def direction_to_map(self, v) -> np.ndarray | None:
         return None if v is None else self.T_mw[:3, :3] @ np.asarray(v, dtype=np.float64)
-
-    def frame_to_map(self, fr):
-        if self.identity or fr.T_wc is None:
-            return fr
-        from dataclasses import replace
-
-        return replace(fr, T_wc=self.T_mw @ fr.T_wc)
 
     def estimate_to_world(self, est, particles: ParticleSet):
         """The estimate of ``particles`` (map frame) moved to the world frame: mean, best, bounds, covariance."""
