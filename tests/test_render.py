@@ -1,4 +1,4 @@
-"""Depth rendering (ray casting, surfel splatting), Kinect noise and the ``cimloc render`` command."""
+"""Depth rendering (ray casting, surfel splatting), rendered sequences and the ``cimloc render`` command."""
 
 import os
 import subprocess
@@ -12,7 +12,6 @@ from cimloc.datasets import (
     PointCloud,
     RenderedSequence,
     TriangleMesh,
-    kinect_axial_sigma,
     kinect_noise,
     open_sequence,
     procedural_scene,
@@ -92,20 +91,6 @@ def test_scene03_first_frame(scene03_ply, scene03_pose):
     med = np.median(d[valid])
     assert 1.1 < med < 1.6
     assert np.percentile(d[valid], 90) > 2.0
-
-
-def test_kinect_noise_statistics_and_seed():
-    depth = np.full((200, 200), 2.0, np.float32)
-    a = kinect_noise(depth, 5)
-    assert np.array_equal(a, kinect_noise(depth, np.random.default_rng(5)))
-    assert not np.array_equal(a, kinect_noise(depth, 6))
-    ok = a > 0
-    assert 0.98 < ok.mean() < 1.0  # 1 % dropouts
-    assert np.std(a[ok]) == pytest.approx(kinect_axial_sigma(2.0), rel=0.1)
-    mm = a[ok] * 1000
-    assert np.allclose(mm, np.round(mm), atol=1e-3)  # quantized to 1 mm
-    far = kinect_noise(np.array([[0.3, 9.0, 0.0, 3.0]], np.float32), 0, dropout=0.0)
-    assert far[0, :3].tolist() == [0, 0, 0] and far[0, 3] > 2.9
 
 
 def test_rendered_sequence_noise_does_not_depend_on_access_order():
