@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb
+from cimloc.compiled import build_as
 from cimloc.maps.hmg import gaussian_like_exponent_nb
 
 __all__ = [
@@ -295,7 +296,7 @@ def lookup_particle_nb(
 #: :func:`lookup_particle_nb` compiled as a function of its own (not inlined), for the threaded
 #: kernel: the body of a numba parallel region is compiled with fewer guarantees about its
 #: arrays, which costs the quantizing loop (timings in the commit log and ``bench_cim``).
-lookup_particle_call_nb = njit(cache=True, error_model="numpy")(lookup_particle_nb.py_func)
+lookup_particle_call_nb = build_as(lookup_particle_nb, "lookup_particle_call_nb", error_model="numpy")
 
 
 @njit(cache=True, error_model="numpy")
@@ -388,7 +389,7 @@ def lookup_kernel(
 
 
 #: :func:`lookup_kernel` built without threads, for calls run on one thread (no thread pool to wake).
-lookup_kernel_serial = njit(cache=True, error_model="numpy")(lookup_kernel.py_func)
+lookup_kernel_serial = build_as(lookup_kernel, "lookup_kernel_serial", error_model="numpy")
 
 
 @njit(cache=True, parallel=True)

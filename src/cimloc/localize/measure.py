@@ -20,6 +20,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from cimloc.compiled import build_as
 from cimloc.geometry.rotations import quat_to_rotmat_nb
 from cimloc.threads import threads_for
 
@@ -141,8 +142,8 @@ def _project_loglik(quats, pos, pts, n_chunks, like, params, loglik, nonfinite):
             nonfinite[k] = bad
 
 
-_project_loglik_parallel = njit(cache=True, parallel=True)(_project_loglik)
-_project_loglik_serial = njit(cache=True)(_project_loglik)
+_project_loglik_parallel = build_as(_project_loglik, "_project_loglik_parallel", parallel=True)
+_project_loglik_serial = build_as(_project_loglik, "_project_loglik_serial")
 
 
 def project_log_likelihood(
