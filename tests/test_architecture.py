@@ -30,6 +30,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "cimloc",
         "errors",
         "paths",
+        "compiled",
         "fields",
         "fileio",
         "lazy",
