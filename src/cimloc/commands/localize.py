@@ -90,8 +90,26 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--odometry",
-        action="store_true",
-        help="noisy odometry motion model (u_t from a bag's --odometry-topic, else simulated)",
+        nargs="?",
+        const="auto",
+        default="none",
+        metavar="SOURCE",
+        help="control input u_t: none (default: the motion model alone), FILE (a TUM odometry "
+        "trajectory, associated by timestamp), icp (from the depth, needs cimloc[open3d]), recorded "
+        "(a bag's --odometry-topic), simulated (ground truth plus noise); bare: recorded, else simulated",
+    )
+    p.add_argument(
+        "--odometry-max-gap",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="largest time between a depth frame and the odometry samples of FILE (default 0.02)",
+    )
+    p.add_argument(
+        "--motion",
+        choices=["adaptive", "random-walk"],
+        default="adaptive",
+        help="motion model: adaptive constant velocity (default) or the paper's fixed-noise random walk",
     )
     p.add_argument("--scale", type=float, default=0.25, help="image scale of the synthetic camera")
     p.add_argument(
@@ -140,9 +158,26 @@ def _check_args(args) -> None:
         raise InputError("expected an .rrd file name", path=args.rerun, field="--rerun")
     if not args.scale > 0:
         raise InputError(f"{args.scale}; expected a positive image scale", field="--scale")
+    _check_odometry(args)
     from cimloc.outdirs import check_output_dir
 
     check_output_dir(args.output, overwrite=args.overwrite)  # before the run, not after it
+
+
+def _check_odometry(args) -> None:
+    from cimloc.localize.odometry import SOURCES
+
+    if args.odometry not in SOURCES and not Path(args.odometry).is_file():
+        raise InputError(
+            f"odometry file not found (or one of {', '.join(SOURCES)})", path=args.odometry, field="--odometry"
+        )
+    if args.odometry_max_gap is not None and not args.odometry_max_gap > 0:
+        raise InputError(f"{args.odometry_max_gap}; expected a positive time in seconds", field="--odometry-max-gap")
+    if args.odometry == "icp":
+        from cimloc.datasets.rendering import open3d_available
+
+        if not open3d_available():
+            raise InputError("--odometry icp needs Open3D: pip install 'cimloc[open3d]'", field="--odometry")
 
 
 def open_input(args):
@@ -248,11 +283,14 @@ def run(args) -> int:
             path=args.map,
             field="--gravity",
         )
+    odo = {} if args.odometry_max_gap is None else {"odometry_max_gap_s": args.odometry_max_gap}
     settings = RunSettings(
         mode=args.mode,
         n_particles=K,
         gravity_world=None if gravity is None else tuple(float(v) for v in gravity),
         odometry=args.odometry,
+        motion=args.motion,
+        **odo,
     )
     with _rerun_view(args, seq, model, settings) as view:
         run_ = localize_sequence(
@@ -275,7 +313,8 @@ def run(args) -> int:
     conv = m.get("converged_frame")
     ate = m.get("ate_rmse_m")
     print(
-        f"localize: {args.backend}, {args.mode}, {len(run_.timestamps)} frames, ATE "
+        f"localize: {args.backend}, {args.mode}, {args.motion} motion, odometry {m['odometry_source']}, "
+        f"{len(run_.timestamps)} frames, ATE "
         f"{'n/a' if ate is None else f'{ate:.3f} m'}, converged at frame {conv}, "
         f"{m['ms_per_frame']:.1f} ms/frame, {time.perf_counter() - t0:.1f} s -> {args.output}"
     )

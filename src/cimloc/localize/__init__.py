@@ -36,7 +36,7 @@ __getattr__, __dir__, __all__ = lazy_exports(
         "cimloc.localize.filter": ("ParticleFilter",),
         "cimloc.localize.initialization": ("FreeSpace", "global_particles", "local_particles", "simulate_imu_gravity"),
         "cimloc.localize.metrics": ("ate_rmse", "convergence_frame", "trajectory_metrics"),
-        "cimloc.localize.motion": ("NoisyOdometry", "RandomWalk"),
+        "cimloc.localize.motion": ("MOTIONS", "AdaptiveMotion", "NoisyOdometry", "RandomWalk", "make_motion"),
         "cimloc.localize.particles": ("ParticleSet",),
         "cimloc.localize.run": ("LocalizationRun", "RunSettings", "localize_sequence", "write_run"),
     },

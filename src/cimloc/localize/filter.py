@@ -9,7 +9,8 @@ One frame (:meth:`ParticleFilter.step`):
 3. weight (eq. 4b, 12, 15): the backend's log-likelihood per particle, turned into weights
    by eq. 15 (``weighting.rule="eq15"``) or by the tempered Bayesian rule (``"bayesian"``);
    a frame with no valid pixel skips this step and the filter keeps predicting;
-4. estimate: weighted mean, best particle, bounds, covariance (:mod:`.estimates`);
+4. estimate: weighted mean, best particle, bounds, covariance (:mod:`.estimates`), handed to
+   the motion model's ``observe`` where it has one (the adaptive model's velocity and noise);
 5. resample when the effective sample size falls below ``resampling.ess_fraction * K``: one of the
    four resamplers, or the KLD-adaptive count with low-variance resampling; then, with
    recovery on, replace a fraction of particles by global draws (:mod:`.recovery`).
@@ -162,6 +163,9 @@ class ParticleFilter:
         """Start from ``particles`` (see :mod:`cimloc.localize.initialization`)."""
         self.particles = particles
         self.t = 0
+        reset = getattr(self.motion, "reset", None)  # a motion model with state (AdaptiveMotion)
+        if reset is not None:
+            reset(particles)
 
     def _world_points(self, pts_cam: np.ndarray) -> np.ndarray:
         shape = (len(self.particles), pts_cam.shape[0], 3)
@@ -271,6 +275,9 @@ class ParticleFilter:
         t_w = time.perf_counter()
         est = estimate_pose(self.particles, updated=updated)
         info.weighted = self.particles
+        observe = getattr(self.motion, "observe", None)  # the motion model learns from the estimate
+        if observe is not None:
+            observe(est)
         t4 = time.perf_counter()
         timings["estimate"] = t4 - t_w
         if updated:

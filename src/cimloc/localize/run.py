@@ -33,7 +33,8 @@ from cimloc.localize.estimates import BOUND_AXES, estimate_pose
 from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
 from cimloc.localize.metrics import position_errors, rotation_errors_deg, trajectory_metrics
-from cimloc.localize.motion import NoisyOdometry, RandomWalk, odometry_increments
+from cimloc.localize.motion import MOTIONS, NoisyOdometry, RandomWalk
+from cimloc.localize.odometry import MAX_GAP_S, SOURCES, odometry_controls
 from cimloc.localize.particles import ParticleSet
 from cimloc.outdirs import atomic_dir
 from cimloc.progress import progress
@@ -65,11 +66,19 @@ class RunSettings:
         uniform 6-DoF initialization.
     clearance_m : float
         Free-space clearance of global particles from the map.
-    odometry : bool
-        Use the noisy odometry motion model instead of the random walk, with the control
-        input ``u_t`` from the sequence's own odometry (``sequence.odometry``, e.g. a ROS
-        bag's odometry topic) where it has one, else from the ground-truth increments,
-        corrupted once by the model's noise (simulated).
+    odometry : str
+        Where the control inputs ``u_t`` come from (:mod:`cimloc.localize.odometry`):
+        ``"none"`` (default: the motion model alone), ``"icp"`` (from the depth),
+        ``"recorded"`` (``sequence.odometry``, e.g. a ROS bag's odometry topic),
+        ``"simulated"`` (the ground-truth increments corrupted once by noise), ``"auto"``
+        (recorded where the sequence has it, else simulated) or a TUM file path.  ``True`` /
+        ``False`` stand for ``"auto"`` / ``"none"``.
+    motion : {"adaptive", "random-walk"}
+        The motion model (:func:`cimloc.localize.motion.make_motion`): the adaptive constant
+        velocity (default), or the paper's fixed-noise random walk (Thrun's noisy odometry
+        model when there is a control input) with the spreads below.
+    odometry_max_gap_s : float
+        Largest time between a depth frame and the odometry samples of a file.
     """
 
     mode: str = "local"
@@ -79,11 +88,19 @@ class RunSettings:
     gravity_world: tuple | None = (0.0, 1.0, 0.0)
     imu_tilt_sigma_rad: float | None = 0.02
     clearance_m: float = 0.25
-    odometry: bool = False
+    odometry: str = "none"
     random_walk_sigma_pos_m: float = 0.015
     random_walk_sigma_rot_rad: float = 0.015
+    motion: str = "adaptive"
+    odometry_max_gap_s: float = MAX_GAP_S
 
     def __post_init__(self):
+        if isinstance(self.odometry, (bool, np.bool_)):
+            object.__setattr__(self, "odometry", "auto" if self.odometry else "none")
+        if not isinstance(self.odometry, str) or not self.odometry:
+            raise RunError(f"odometry = {self.odometry!r}; expected one of {SOURCES} or a file", field="odometry")
+        if self.motion not in MOTIONS:
+            raise RunError(f"motion = {self.motion!r}; expected one of {MOTIONS}", field="motion")
         if self.mode not in MODES:
             raise RunError(f"mode = {self.mode!r}; expected one of {MODES}", field="mode")
         if int(self.n_particles) != self.n_particles or self.n_particles < 1:
@@ -243,18 +260,10 @@ def localize_sequence(
         )
     else:
         particles = injector(settings.n_particles, rng_init)
-    recorded = getattr(sequence, "odometry", None)  # a sequence's own odometry poses (a ROS bag's topic)
-    odometry_source = "none"
-    if settings.odometry:
-        motion = NoisyOdometry()
-        if recorded is not None:
-            controls, odometry_source = odometry_increments(np.asarray(recorded, dtype=np.float64)[:F]), "recorded"
-        else:
-            controls = _simulated_odometry(sequence, F, motion, np.random.default_rng([int(seed), 2]))
-            odometry_source = "simulated"
-    else:
-        motion = RandomWalk(settings.random_walk_sigma_pos_m, settings.random_walk_sigma_rot_rad)
-        controls = None
+    controls, odometry_source = odometry_controls(
+        settings.odometry, sequence, F, seed=seed, max_gap_s=settings.odometry_max_gap_s
+    )
+    motion = _motion_model(settings, controls is not None)
     pf = ParticleFilter(
         backend,
         sequence.camera,
@@ -270,7 +279,10 @@ def localize_sequence(
     for i in progress(range(F), desc=desc, total=F):
         fr = first if i == 0 else sequence[i]
         K = len(pf.particles)
-        est = frame.estimate_to_world(pf.step(fr.depth_m, None if controls is None else controls[i]), pf.info.weighted)
+        u = None if controls is None else controls[i]
+        if u is None and i > 0 and isinstance(motion, NoisyOdometry):
+            u = np.eye(4)  # a frame the odometry missed: the fixed-noise model adds only its floor noise
+        est = frame.estimate_to_world(pf.step(fr.depth_m, u), pf.info.weighted)
         if on_frame is not None:
             on_frame(i, fr, pf, est)
         out["t"].append(fr.timestamp)
@@ -304,7 +316,7 @@ def localize_sequence(
         config=config.to_dict(),
         seed=int(seed),
         chip=chip_summary(backend, K, N),
-        extra={"odometry_source": odometry_source},
+        extra={"odometry_source": odometry_source, "motion": settings.motion},
     )
 
 
@@ -334,18 +346,13 @@ class _MapFrame:
         return estimate_pose(world, updated=est.updated)
 
 
-def _simulated_odometry(sequence, F: int, model: NoisyOdometry, rng: np.random.Generator) -> np.ndarray:
-    """Control inputs ``u_t``: the ground-truth increments corrupted once by ``model``'s own noise."""
-    from cimloc.localize.particles import ParticleSet
+def _motion_model(settings: RunSettings, odometry: bool):
+    """The run's motion model: :class:`AdaptiveMotion`, or the fixed-noise random walk / noisy odometry."""
+    from cimloc.localize.motion import make_motion
 
-    T = np.asarray(sequence.poses[:F], dtype=np.float64)
-    u = odometry_increments(T)
-    noisy = np.empty_like(u)
-    noisy[0] = u[0]
-    for t in range(1, F):
-        one = ParticleSet.from_poses(np.eye(4)[None])
-        noisy[t] = model.predict(one, rng, u[t]).poses()[0]
-    return noisy
+    if settings.motion == "random-walk" and not odometry:
+        return RandomWalk(settings.random_walk_sigma_pos_m, settings.random_walk_sigma_rot_rad)
+    return make_motion(settings.motion, odometry=odometry)
 
 
 def _jsonable(d: dict) -> dict:

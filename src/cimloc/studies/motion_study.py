@@ -1,0 +1,192 @@
+"""Motion-model study: local tracking with defaults and without ground-truth odometry, slow to fast.
+
+Two families of sequences, each localized with 100 particles in local mode by gmm, hmgm and
+cim (banked mode, sigma(V_TH) = 20 mV), the default motion model (or ``--motion``) and no
+odometry:
+
+- scene 03 of RGB-D Scenes v2 at trajectory strides 1-4 (every ``stride``-th pose: 0.7 cm and
+  0.5 deg per frame at stride 1, about 3 cm and 2 deg at stride 4).  Depth is splatted from
+  the dataset's cloud with Kinect noise; the map is fitted on a cloud *fused from those
+  rendered frames* (every 4th frame, 2 cm voxels), as ``cimloc map`` does, not on the cloud
+  the frames come from;
+- procedural drone flights (:func:`cimloc.datasets.procedural_scene`, mean speed 0.6 m/s at
+  30 frames/s) replayed at a lower frame rate so that the mean speed per 30 Hz-equivalent is
+  0.3-2 m/s (``fps = 30 * 0.6 / speed``); depth ray cast from the room's mesh, map fused from
+  the frames.
+
+``python -m cimloc.studies.motion_study OUT [--frames F] [--strides 1,2,3,4] [--speeds ...]``
+writes ``summary.json`` (one row per run: sequence, stride or speed, backend, ATE, target, met)
+and prints the table.  Runs take minutes; they are not unit tests.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+#: The issue's local-mode targets (ATE RMSE, m) per backend.
+TARGETS_M = {"gmm": 0.05, "hmgm": 0.05, "cim": 0.08}
+#: Mean speed of the procedural flights at 30 frames/s (m/s), :func:`cimloc.datasets.procedural_scene`.
+FLIGHT_MEAN_SPEED = 0.6
+
+
+def scene03_strided(stride: int, frames: int | None, *, scale: float = 0.25, noise_seed: int = 0, data_dir=None):
+    """Scene 03 rendered along every ``stride``-th pose of its trajectory (first ``frames``)."""
+    from cimloc import datasets as ds
+    from cimloc.geometry import PinholeCamera
+    from cimloc.studies.scenes import rgbd_scenes_cloud
+
+    cloud, poses = ds.read_scene_pair(rgbd_scenes_cloud(3, data_dir))
+    poses = poses[:: int(stride)]
+    F = len(poses) if frames is None else min(int(frames), len(poses))
+    cam = PinholeCamera.rgbd_scenes_v2().scaled(scale)
+    splat = ds.SurfelSplatter(cloud, cam)
+    return ds.RenderedSequence(
+        cam,
+        ds.frame_timestamps(F),
+        poses[:F],
+        splat.render,
+        noise=ds.kinect_noise,
+        seed=noise_seed,
+    )
+
+
+def flight(speed: float, frames: int, *, seed: int = 0, scale: float = 0.25, noise_seed: int = 0):
+    """The procedural flight of ``seed`` sampled so that its mean speed per 1/30 s frame step is ``speed`` m/s."""
+    from cimloc import datasets as ds
+    from cimloc.geometry import PinholeCamera
+
+    fps = 30.0 * FLIGHT_MEAN_SPEED / float(speed)
+    scene = ds.procedural_scene(
+        seed, n_frames=max(int(frames), 2), fps=fps, camera=PinholeCamera.rgbd_scenes_v2().scaled(scale)
+    )
+    return scene.sequence(noise=ds.kinect_noise, seed=noise_seed)
+
+
+def fused_maps(sequence, n_components: int, *, seed: int = 0) -> dict:
+    """The maps of one scene fitted on the cloud fused from ``sequence``: gmm, hmgm (paper) and hmgm (banked)."""
+    from cimloc.cim.modes import fit_map
+    from cimloc.datasets import fuse_frames
+
+    pts = np.asarray(fuse_frames(sequence, voxel_m=0.02, frame_step=4).points, dtype=np.float64)
+    return {
+        "gmm": fit_map(pts, "gmm", n_components=n_components, seed=seed),
+        "hmgm": fit_map(pts, "hmgm", n_components=n_components, cim_mode="paper", seed=seed),
+        "cim": fit_map(pts, "hmgm", n_components=n_components, cim_mode="banked", seed=seed),
+    }
+
+
+def run_one(sequence, model, backend: str, *, seed: int = 0, motion: str = "adaptive", frames=None) -> dict:
+    """One local run with the defaults (100 particles, no odometry); returns the metrics."""
+    from cimloc.localize.filter import FilterConfig
+    from cimloc.localize.initialization import FreeSpace
+    from cimloc.localize.pipeline import build_backend
+    from cimloc.localize.run import RunSettings, localize_sequence
+
+    be = build_backend(backend, model, vth_sigma_mV=20.0 if backend == "cim" else 0.0, seed=seed)
+    run = localize_sequence(
+        sequence,
+        be,
+        settings=RunSettings(mode="local", n_particles=100, motion=motion, odometry="none"),
+        config=FilterConfig.local(),
+        seed=seed,
+        free_space=FreeSpace(model.bounds_, model.means_),
+        frames=frames,
+        desc=f"{backend}",
+    )
+    return run.metrics()
+
+
+def motion_study(
+    out: str | Path,
+    *,
+    frames: int = 200,
+    strides=(1, 2, 3, 4),
+    speeds=(0.3, 1.0, 2.0),
+    backends=("gmm", "hmgm", "cim"),
+    n_components: int = 512,
+    motion: str = "adaptive",
+    seed: int = 0,
+    data_dir=None,
+) -> list[dict]:
+    """Run the study (see the module docstring); writes ``OUT/summary.json`` and returns its rows."""
+    from cimloc.fileio import write_json
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows: list[dict] = []
+
+    def record(seq_name, knob, seq, maps):
+        steps = np.asarray(seq.poses, dtype=np.float64)
+        step_m = float(np.mean(np.linalg.norm(np.diff(steps[:, :3, 3], axis=0), axis=1))) if len(steps) > 1 else 0.0
+        for b in backends:
+            m = run_one(seq, maps[b], b, seed=seed, motion=motion)
+            ate = m.get("ate_rmse_m")
+            row = {
+                "sequence": seq_name,
+                **knob,
+                "frames": len(seq),
+                "step_cm_mean": 100 * step_m,
+                "backend": b if b != "cim" else "cim (banked, 20 mV)",
+                "motion": motion,
+                "odometry_source": m.get("odometry_source"),
+                "ate_m": ate,
+                "target_m": TARGETS_M[b],
+                "met": bool(ate is not None and ate <= TARGETS_M[b]),
+            }
+            rows.append(row)
+            write_json(out / "summary.json", rows)
+            print(_row_text(row), flush=True)
+
+    if strides:
+        full = scene03_strided(1, None, data_dir=data_dir)
+        maps = fused_maps(full, n_components, seed=seed)
+        for s in strides:
+            seq = full if s == 1 and frames is None else scene03_strided(s, frames, data_dir=data_dir)
+            record("scene03", {"stride": int(s)}, seq, maps)
+    for v in speeds:
+        seq = flight(v, frames or 300, seed=seed)
+        maps = fused_maps(seq, n_components, seed=seed)
+        record("procedural", {"speed_m_s": float(v)}, seq, maps)
+    return rows
+
+
+def _row_text(r: dict) -> str:
+    knob = f"stride {r['stride']}" if "stride" in r else f"{r['speed_m_s']:.1f} m/s"
+    ate = "n/a" if r["ate_m"] is None else f"{r['ate_m']:.3f}"
+    return (
+        f"| {r['sequence']} | {knob} ({r['step_cm_mean']:.1f} cm/frame) | {r['backend']} | {ate} | "
+        f"<= {r['target_m']:.2f} | {'yes' if r['met'] else 'no'} |"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m cimloc.studies.motion_study OUT [options]``: run the study and print its table."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m cimloc.studies.motion_study")
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--frames", type=int, default=200, help="frames per run (0: scene 03's whole trajectory)")
+    ap.add_argument("--strides", default="1,2,3,4")
+    ap.add_argument("--speeds", default="0.3,1.0,2.0")
+    ap.add_argument("--backends", default="gmm,hmgm,cim")
+    ap.add_argument("--components", type=int, default=512)
+    ap.add_argument("--motion", default="adaptive", choices=["adaptive", "random-walk"])
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    motion_study(
+        a.out,
+        frames=a.frames or None,
+        strides=tuple(int(s) for s in a.strides.split(",") if s),
+        speeds=tuple(float(v) for v in a.speeds.split(",") if v),
+        backends=tuple(a.backends.split(",")),
+        n_components=a.components,
+        motion=a.motion,
+        seed=a.seed,
+    )
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,104 @@
+"""Odometry sources: TUM association by timestamp, ICP from the depth, and ``cimloc localize --odometry``."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cimloc.cli import main
+from cimloc.datasets import procedural_scene, write_tum_trajectory
+from cimloc.geometry import PinholeCamera, pose_from_quat_trans, quat_from_rotvec, quat_to_rotvec
+from cimloc.geometry.poses import pose_inverse, pose_to_quat_trans
+from cimloc.localize.odometry import OdometryError, associate_odometry, increments, tum_controls
+
+FRAMES = 6
+
+
+def _pose(rotvec, t):
+    return pose_from_quat_trans(quat_from_rotvec(np.asarray(rotvec, float)), np.asarray(t, float))
+
+
+def test_association_interpolates_between_samples_and_takes_the_nearest_at_the_ends():
+    t_odo = np.array([0.0, 0.1, 0.2])
+    poses = np.stack([_pose([0, 0, 0.0], [0, 0, 0]), _pose([0, 0, 0.2], [1, 0, 0]), _pose([0, 0, 0.4], [2, 0, 0])])
+    frames = np.array([0.05, 0.21, 0.5, 0.1])
+    P, found = associate_odometry(frames, t_odo, poses, max_gap_s=0.06)
+    assert found.tolist() == [True, True, False, True]
+    # 0.05 s: halfway between the first two samples: x = 0.5 m, yaw = 0.1 rad
+    np.testing.assert_allclose(P[0][:3, 3], [0.5, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(quat_to_rotvec(pose_to_quat_trans(P[0])[0]), [0, 0, 0.1], atol=1e-12)
+    # 0.21 s: past the last sample, 10 ms from it: that sample
+    np.testing.assert_allclose(P[1], poses[2], atol=1e-12)
+    np.testing.assert_allclose(P[3], poses[1], atol=1e-12)  # on a sample
+    assert np.isnan(P[2]).all()
+    # a gap wider than max_gap: only the nearest sample within it
+    P2, found2 = associate_odometry(np.array([0.05]), t_odo, poses, max_gap_s=0.04)
+    assert not found2[0]
+    u = increments(P, found)
+    assert u[0] is None and u[2] is None and u[3] is None  # no pose at frame 2
+    np.testing.assert_allclose(u[1], pose_inverse(P[0]) @ P[1], atol=1e-12)
+
+
+def test_tum_file_controls_and_their_errors(tmp_path):
+    T = np.stack([_pose([0, 0, 0.05 * i], [0.1 * i, 0, 0]) for i in range(5)])
+    path = write_tum_trajectory(tmp_path / "odo.tum", 100.0 + 0.1 * np.arange(5), T)
+    u = tum_controls(path, 100.0 + 0.1 * np.arange(5) + 0.001)
+    # frames 1 ms after the samples, the next sample 99 ms away (beyond the 20 ms gap): each frame
+    # takes its nearest sample, O_k = (Rz(0.05 k), (0.1 k, 0, 0)), so u_3 = (Rz(0.05), Rz(-0.1) (0.1, 0, 0))
+    a = 0.1
+    np.testing.assert_allclose(u[3], _pose([0, 0, 0.05], [0.1 * np.cos(a), -0.1 * np.sin(a), 0]), atol=1e-9)
+    with pytest.raises(OdometryError, match="no depth frame") as e:
+        tum_controls(path, np.arange(5) * 0.1)
+    assert str(path) in str(e.value)
+    with pytest.raises(OdometryError, match="not found"):
+        tum_controls(tmp_path / "missing.tum", np.arange(3.0))
+
+
+def test_icp_recovers_the_relative_pose_of_two_rendered_frames():
+    pytest.importorskip("open3d", reason="ICP odometry needs the cimloc[open3d] extra")
+    from cimloc.localize.odometry import icp_odometry
+
+    scene = procedural_scene(0, n_frames=8, camera=PinholeCamera.rgbd_scenes_v2().scaled(0.5))
+    seq = scene.sequence(slice(0, 8, 6))  # frames 0 and 6: about 10 cm apart
+    u = icp_odometry(seq, 2)[1]
+    truth = pose_inverse(seq.poses[0]) @ seq.poses[1]
+    assert np.linalg.norm(truth[:3, 3]) > 0.05
+    err = pose_inverse(truth) @ u
+    assert np.linalg.norm(err[:3, 3]) < 0.005
+    assert np.rad2deg(np.linalg.norm(quat_to_rotvec(pose_to_quat_trans(err)[0]))) < 0.5
+
+
+@pytest.fixture(scope="module")
+def synthetic_truth(tmp_path_factory):
+    """The synthetic sequence's ground truth as a TUM file (an odometry stream in the map frame)."""
+    scene = procedural_scene(0, n_frames=FRAMES)
+    path = tmp_path_factory.mktemp("odo") / "odometry.tum"
+    write_tum_trajectory(path, scene.timestamps, scene.poses)
+    return path
+
+
+ARGV = ["localize", "--dataset", "synthetic", "--frames", str(FRAMES), "--components", "24", "--pixels", "32"]
+
+
+@pytest.mark.parametrize("source", ["none", "simulated", "icp", "file"])
+def test_cli_runs_with_each_odometry_source(tmp_path, capsys, synthetic_truth, source):
+    if source == "icp":
+        pytest.importorskip("open3d", reason="ICP odometry needs the cimloc[open3d] extra")
+    value = str(synthetic_truth) if source == "file" else source
+    rc = main(ARGV + ["--particles", "20", "--odometry", value, "-o", str(tmp_path / "run")])
+    assert rc == 0, capsys.readouterr().err
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["odometry_source"] == (f"file:{synthetic_truth}" if source == "file" else source)
+    assert m["motion"] == "adaptive" and m["settings"]["odometry"] == value
+    assert f"odometry {m['odometry_source']}" in capsys.readouterr().out
+
+
+def test_cli_bad_odometry_exits_2_with_one_line(tmp_path, capsys):
+    rc = main(ARGV + ["--odometry", str(tmp_path / "nope.tum"), "-o", str(tmp_path / "r1")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--odometry" in err[0] and "nope.tum" in err[0]
+    far = write_tum_trajectory(tmp_path / "far.tum", [1000.0, 1001.0], np.stack([np.eye(4)] * 2))
+    rc = main(ARGV + ["--odometry", str(far), "-o", str(tmp_path / "r2")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "far.tum" in err[0] and "no depth frame" in err[0]
+    assert not (tmp_path / "r1").exists() and not (tmp_path / "r2").exists()
