@@ -301,19 +301,53 @@ lookup_particle_call_nb = build_as(lookup_particle_nb, "lookup_particle_call_nb"
 
 @njit(cache=True, error_model="numpy")
 def lookup_log_likelihood_nb(
-    pf, idx, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, sentinel, a, b
+    rows,
+    idx,
+    loglik,
+    nonfinite,
+    lo,
+    inv_tile,
+    ntiles,
+    max_code,
+    flat,
+    base_of_bank,
+    top_code,
+    floor,
+    box_lo,
+    box_hi,
+    sentinel,
+    a,
+    b,
 ):
-    """One particle's log-likelihood by the table path (the compiled entry point of the CIM backend).
+    """Log-likelihoods of a group of particles by the table path (the CIM backend's compiled entry point).
 
-    ``pf`` holds its N points interleaved, ``idx (N,)`` is scratch; the arguments after it are
-    those of :func:`lookup_particle_nb` and the affine map of the summed codes to nats
-    (``a`` per code, ``b`` per pixel: ``ProgrammedArray.log_likelihood``).  Returns
-    ``(a * code sum + N * b, points with a non-finite coordinate)``.
+    ``rows (G, 3N)`` holds each particle's N points interleaved, ``idx (N,)`` is scratch;
+    writes ``loglik (G,)``: ``a * code sum + N * b`` (``a`` per code, ``b`` per pixel, as
+    ``ProgrammedArray.log_likelihood``) and ``nonfinite (G,)``: points with a non-finite
+    coordinate.  The arguments after ``nonfinite`` are those of :func:`lookup_particle_nb`
+    and the affine map.  A group per call keeps the call's own cost (the arrays' reference
+    counts) off each particle.
     """
-    s, nclip, nlow, nhigh, nbad = lookup_particle_nb(
-        pf, lo, inv_tile, ntiles, max_code, flat, base_of_bank, top_code, floor, box_lo, box_hi, sentinel, idx, idx[:0]
-    )
-    return s * a + idx.shape[0] * b, nbad
+    N = idx.shape[0]
+    for g in range(rows.shape[0]):
+        s, nclip, nlow, nhigh, nbad = lookup_particle_nb(
+            rows[g],
+            lo,
+            inv_tile,
+            ntiles,
+            max_code,
+            flat,
+            base_of_bank,
+            top_code,
+            floor,
+            box_lo,
+            box_hi,
+            sentinel,
+            idx,
+            idx[:0],
+        )
+        loglik[g] = s * a + N * b
+        nonfinite[g] = nbad
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

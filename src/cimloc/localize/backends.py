@@ -73,9 +73,10 @@ class CompiledBackend(LikelihoodBackend, Protocol):
 
     ``compiled_log_likelihood()`` returns ``(like, params)`` or ``None`` (not available now:
     the filter then calls :meth:`log_likelihood`).  ``like`` is a numba function
-    ``like(points (3N,) float32, scratch (N,) int64, *params) -> (loglik, non-finite points)``
-    that gives one particle's entry of :meth:`log_likelihood` bit for bit, its N world points
-    interleaved (:func:`cimloc.localize.measure.project_log_likelihood`).
+    ``like(rows (G, 3N) float32, scratch (N,) int64, loglik (G,), nonfinite (G,), *params)``
+    that writes the entries of :meth:`log_likelihood` of G particles bit for bit (each row a
+    particle's N world points interleaved) and their counts of non-finite points
+    (:func:`cimloc.localize.measure.project_log_likelihood`).
     """
 
     def compiled_log_likelihood(self) -> tuple | None: ...

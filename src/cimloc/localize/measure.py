@@ -27,6 +27,9 @@ from cimloc.threads import threads_for
 #: Pixels per block of the valid-pixel counts.
 BLOCK = 64
 
+#: Points per call of the backend's compiled likelihood (a group of particles, at least one).
+GROUP_POINTS = 4096
+
 #: Points (particles x pixels) below which the fused projection and likelihood run on one
 #: thread; from there the thread count is the one measured fastest.
 PARALLEL_POINTS = 1 << 15
@@ -116,30 +119,35 @@ def select_valid_pixels(flat: np.ndarray, offsets: np.ndarray, r: np.ndarray) ->
 
 def _project_loglik(quats, pos, pts, n_chunks, like, params, loglik, nonfinite):  # pragma: no cover
     """Per particle: its rotation matrix (``quat_to_rotmat``), eq. 5b in float32 as
-    ``transform_points`` computes it, then ``like(points (3N,), scratch (N,), *params)``."""
+    ``transform_points`` computes it; per group of particles (about :data:`GROUP_POINTS`
+    points), ``like(rows (G, 3N), scratch (N,), loglik (G,), nonfinite (G,), *params)``."""
     K = quats.shape[0]
     N = pts.shape[0]
+    G = max(1, GROUP_POINTS // max(N, 1))
     for ch in prange(n_chunks):
-        buf = np.empty(3 * N, dtype=np.float32)
+        buf = np.empty((G, 3 * N), dtype=np.float32)
         scratch = np.empty(N, dtype=np.int64)
-        for k in range(ch * K // n_chunks, (ch + 1) * K // n_chunks):
-            R = quat_to_rotmat_nb(quats[k, 0], quats[k, 1], quats[k, 2], quats[k, 3])
-            r00, r01, r02 = np.float32(R[0]), np.float32(R[1]), np.float32(R[2])
-            r10, r11, r12 = np.float32(R[3]), np.float32(R[4]), np.float32(R[5])
-            r20, r21, r22 = np.float32(R[6]), np.float32(R[7]), np.float32(R[8])
-            t0 = np.float32(pos[k, 0])
-            t1 = np.float32(pos[k, 1])
-            t2 = np.float32(pos[k, 2])
-            for i in range(N):
-                px = pts[i, 0]
-                py = pts[i, 1]
-                pz = pts[i, 2]
-                buf[3 * i] = r00 * px + r01 * py + r02 * pz + t0
-                buf[3 * i + 1] = r10 * px + r11 * py + r12 * pz + t1
-                buf[3 * i + 2] = r20 * px + r21 * py + r22 * pz + t2
-            ll, bad = like(buf, scratch, *params)
-            loglik[k] = ll
-            nonfinite[k] = bad
+        k1 = (ch + 1) * K // n_chunks
+        for k0 in range(ch * K // n_chunks, k1, G):
+            g1 = min(G, k1 - k0)
+            for g in range(g1):
+                k = k0 + g
+                R = quat_to_rotmat_nb(quats[k, 0], quats[k, 1], quats[k, 2], quats[k, 3])
+                r00, r01, r02 = np.float32(R[0]), np.float32(R[1]), np.float32(R[2])
+                r10, r11, r12 = np.float32(R[3]), np.float32(R[4]), np.float32(R[5])
+                r20, r21, r22 = np.float32(R[6]), np.float32(R[7]), np.float32(R[8])
+                t0 = np.float32(pos[k, 0])
+                t1 = np.float32(pos[k, 1])
+                t2 = np.float32(pos[k, 2])
+                row = buf[g]
+                for i in range(N):
+                    px = pts[i, 0]
+                    py = pts[i, 1]
+                    pz = pts[i, 2]
+                    row[3 * i] = r00 * px + r01 * py + r02 * pz + t0
+                    row[3 * i + 1] = r10 * px + r11 * py + r12 * pz + t1
+                    row[3 * i + 2] = r20 * px + r21 * py + r22 * pz + t2
+            like(buf[:g1], scratch, loglik[k0 : k0 + g1], nonfinite[k0 : k0 + g1], *params)
 
 
 _project_loglik_parallel = build_as(_project_loglik, "_project_loglik_parallel", parallel=True)
