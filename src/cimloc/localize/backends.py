@@ -13,9 +13,11 @@ Contracts (:class:`typing.Protocol`, checked with ``isinstance`` where a backend
 
 ``eq15_log_unit`` is the log of the unit in which eq. 15's model score is measured
 relative to the backend's own (see :func:`cimloc.localize.weighting.inverse_model_score_weights`):
-the paper measures the likelihood as the array's summed current in amperes, so the float
-maps report their density in "amperes of a chip whose peak column current is
-``PEAK_CURRENT_A``", which keeps every model score positive as in the paper.
+the paper measures the likelihood as the array's summed column current in amperes, so the
+float maps report their density in amperes of a chip whose peak column current is the
+device card's ``i0_A`` (:func:`cimloc.localize.weighting.float_map_log_unit`), which keeps
+every model score positive as in the paper; the CIM backend's unit is its array's own
+(TIA and the columns' reference current).
 """
 
 from __future__ import annotations
@@ -25,15 +27,12 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 from cimloc.errors import InputError
+from cimloc.localize.weighting import float_map_log_unit
 from cimloc.maps.base import DensityMap
 
 if TYPE_CHECKING:
     from cimloc.cim.energy import EnergyReport
     from cimloc.cim.programmed import ProgrammedArray
-
-#: Peak column current used to express float densities in the paper's unit for eq. 15
-#: (the FreePDK45 three-input stack at VDD = 1 V: 2.5 uA).
-PEAK_CURRENT_A = 2.5e-6
 
 
 class BackendError(InputError):
@@ -116,7 +115,7 @@ class MapLikelihood:
         self.model = model
         self.name = name
         peak = float(np.max(model.score_samples(np.asarray(model.means_, dtype=np.float64))))
-        self.eq15_log_unit = float(np.log(PEAK_CURRENT_A) - peak)
+        self.eq15_log_unit = float_map_log_unit(peak)
 
     def log_likelihood_pixels(self, points_world: np.ndarray) -> np.ndarray:
         """Per-pixel log-density ``(K, N)`` (1/m^3) of eq. 12's inner sum."""

@@ -56,6 +56,21 @@ def inverse_model_score_weights(loglik: np.ndarray, n_pixels: int, log_unit: flo
     return inv / inv.sum()
 
 
+def float_map_log_unit(peak_log_density: float, device_card: str = "default:nom") -> float:
+    """Eq. 15's unit for a float map: its density read as the current of a chip with the card's peak current.
+
+    The paper's model score is measured in the array's summed column current (amperes); a
+    float map with the peak log-density ``peak_log_density`` (its highest ``log p`` at a
+    component mean, in log 1/m^3) is read as a chip whose peak column current is the device
+    card's ``i0_A`` (eq. 11's ``I0``, :func:`cimloc.device.card.load_card` of
+    ``device_card``): ``I = i0_A * p / p_peak``, so the ``log_unit`` of
+    :func:`inverse_model_score_weights` is ``ln i0_A - peak_log_density``.
+    """
+    from cimloc.device.card import load_card
+
+    return float(np.log(load_card(device_card).i0_A) - float(peak_log_density))
+
+
 def bayesian_weights(loglik: np.ndarray, temperature: float = 1.0, log_prior: np.ndarray | None = None) -> np.ndarray:
     """Bayesian weights: ``w_j ∝ prior_j * exp(loglik_j / T)``, normalized by log-sum-exp.
 

@@ -2,13 +2,18 @@
 
 RGB-D Scenes v2 ships the reconstructed cloud and the camera trajectory; the depth frames
 are rendered from the cloud by surfel splatting with Kinect-like noise
-(:func:`cimloc.studies.scenes.cloud_scene`, the sweeps' ``scene03``).
+(:func:`cimloc.studies.scenes.cloud_scene`, the sweeps' ``scene03``).  The map is fitted on
+points fused from a mapping pass with its own sensor noise (``map_source="fused-frames"``,
+the default, as ``cimloc map`` makes a map); ``map_source="cloud"`` is the old behaviour,
+the map fitted on the very cloud the depth is rendered from (an inverse crime).  Every
+run's metrics carry its ``map_source``.
 :func:`scene03_sequence` builds that sequence, :func:`scene03_run` runs one configuration
 (backend, CIM mode, local or global, seed) and returns its metrics, and
 ``python -m cimloc.studies.accuracy`` runs the study.  Runs take minutes (861 frames), so
 they are not unit tests.
 
-Measured (local, 100 particles, 256 pixels, 512 components, all 861 frames; seeds 0/1/2):
+Measured with ``map_source="cloud"`` (the inverse crime; local, 100 particles, 256 pixels,
+512 components, all 861 frames; seeds 0/1/2):
 
 - gmm: ATE 0.040 / 0.041 / 0.041 m with the 1 cm covariance floor
   (:data:`~cimloc.cim.modes.GMM_REG_COVAR_M2`; 0.062 m with 1 mm, 0.041 m with 4e-4); hmgm: 0.048 m.
@@ -34,18 +39,26 @@ from cimloc.localize.config import FilterConfig
 from cimloc.localize.initialization import FreeSpace
 from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import RunSettings, localize_sequence
-from cimloc.studies.scenes import cloud_scene, rgbd_scenes_cloud
+from cimloc.studies.scenes import MAP_SOURCES, check_map_source, cloud_scene, rgbd_scenes_cloud
 
 
 def scene03_sequence(
-    data_dir: str | Path | None = None, *, scale: float = 0.25, frames: int | None = None, noise_seed: int = 0
+    data_dir: str | Path | None = None,
+    *,
+    scale: float = 0.25,
+    frames: int | None = None,
+    noise_seed: int = 0,
+    map_source: str = MAP_SOURCES[0],
 ):
-    """Scene 03 rendered along its trajectory with Kinect noise, and its cloud's points.
+    """Scene 03 rendered along its trajectory with Kinect noise, and the points its map is fitted on.
 
     Returns ``(sequence, points (P, 3))``; the camera is the RGB-D Scenes v2 Kinect scaled
-    by ``scale`` (0.25: 160x120).
+    by ``scale`` (0.25: 160x120); ``points`` come from ``map_source``
+    (:mod:`cimloc.studies.scenes`: a fused mapping pass, or the cloud itself).
     """
-    sd = cloud_scene(rgbd_scenes_cloud(3, data_dir), frames, scale, "kinect", noise_seed, name="scene03")
+    sd = cloud_scene(
+        rgbd_scenes_cloud(3, data_dir), frames, scale, "kinect", noise_seed, name="scene03", map_source=map_source
+    )
     return sd.sequence, sd.map_points
 
 
@@ -64,6 +77,7 @@ def scene03_run(
     out_dir: str | Path | None = None,
     columns_per_component: int | None = None,
     config_overrides: dict | None = None,
+    map_source: str | None = None,
 ) -> dict:
     """One localization run on scene 03; returns the metrics (and writes the run's files to ``out_dir``).
 
@@ -71,6 +85,7 @@ def scene03_run(
     programs it in the mode it was fitted for (paper's or banked), with
     ``columns_per_component * n_components`` columns when given (else the pipeline's
     default budget): identical columns of one component average their V_TH offsets.
+    ``map_source`` says how ``model`` was made (recorded in the metrics; see :func:`scene03_map`).
     """
     from cimloc.localize.run import write_run
 
@@ -96,6 +111,7 @@ def scene03_run(
     )
     extra = {
         "scene": "rgbd-scenes-v2/03",
+        "map_source": None if map_source is None else check_map_source(map_source),
         "cim_mode": getattr(be, "cim_mode", None),
         "vth_sigma_mV": vth_sigma_mV,
         "cim_columns": getattr(getattr(be, "array", None), "n_columns", None),
@@ -113,11 +129,14 @@ def scene03_map(
     n_components: int = 512,
     seed: int = 0,
     data_dir: str | Path | None = None,
+    map_source: str = MAP_SOURCES[0],
 ):
-    """The map of scene 03 fitted on its cloud (the mapping phase of the study)."""
-    from cimloc.datasets import read_point_cloud
+    """The map of scene 03 (the mapping phase of the study), fitted on the points of ``map_source``.
 
-    points = read_point_cloud(rgbd_scenes_cloud(3, data_dir)).points
+    ``"fused-frames"``: a mapping pass over the trajectory fused (:func:`scene03_sequence`'s
+    points); ``"cloud"``: the cloud the depth is rendered from (the old behaviour).
+    """
+    points = scene03_sequence(data_dir, map_source=map_source)[1]
     return fit_map(points, model, n_components=n_components, cim_mode=cim_mode, seed=seed)
 
 
@@ -142,6 +161,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--components", type=int, default=512)
     ap.add_argument("--runs", default="gmm,hmgm,cim-paper,cim-banked")
     ap.add_argument(
+        "--map-source",
+        choices=MAP_SOURCES,
+        default=MAP_SOURCES[0],
+        help="fused-frames (a mapping pass fused) or cloud (the old behaviour: the cloud the depth is rendered from)",
+    )
+    ap.add_argument(
         "--columns-per-component",
         type=int,
         default=None,
@@ -155,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     def get_map(kind, cim_mode):
         key = (kind, cim_mode)
         if key not in maps:
-            maps[key] = scene03_map(kind, cim_mode, n_components=a.components)
+            maps[key] = scene03_map(kind, cim_mode, n_components=a.components, map_source=a.map_source)
         return maps[key]
 
     if a.study == "local":
@@ -173,6 +198,7 @@ def main(argv: list[str] | None = None) -> int:
                 vth_sigma_mV=20.0 if backend == "cim" else 0.0,
                 out_dir=a.out / f"local-{name}",
                 columns_per_component=a.columns_per_component,
+                map_source=a.map_source,
             )
             summary[f"local-{name}"] = {
                 k: m.get(k)
@@ -185,6 +211,7 @@ def main(argv: list[str] | None = None) -> int:
                     "chip",
                     "cim_mode",
                     "cim_columns",
+                    "map_source",
                 )
             }
             write_json(summary_path, summary)
@@ -206,6 +233,7 @@ def main(argv: list[str] | None = None) -> int:
                     n_particles=a.particles,
                     vth_sigma_mV=20.0 if backend == "cim" else 0.0,
                     columns_per_component=a.columns_per_component,
+                    map_source=a.map_source,
                 )
                 summary[f"global-{name}-{seed}"] = {
                     k: m.get(k)
@@ -217,6 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                         "ms_per_frame",
                         "chip",
                         "cim_mode",
+                        "map_source",
                     )
                 }
                 write_json(summary_path, summary)

@@ -13,6 +13,18 @@ A scene spec is a string:
 Rendered depth gets Kinect-like noise (:func:`cimloc.datasets.kinect_noise`) seeded by the
 sweep's base seed, so every cell of a sweep sees the same sensor data.  Scenes are cached
 per process (each Dask worker loads a scene once for all its cells).
+
+Where the map's points come from (``map_source``, :data:`MAP_SOURCES`), for rendered scenes:
+
+- ``"fused-frames"`` (the default) -- as ``cimloc map`` makes a map: a mapping pass renders
+  depth along the trajectory with its own, independent sensor noise (seed
+  ``noise_seed + MAP_NOISE_SEED_OFFSET``), back-projects it with the poses and fuses it
+  (:func:`cimloc.datasets.fuse_frames`).  The map never sees the surface the localization
+  frames are rendered from, only noisy depth of it;
+- ``"cloud"`` -- the old behaviour, the inverse crime: the map is fitted on the very points
+  (the reconstructed cloud, or the procedural mesh's samples) the depth is rendered from.
+
+A dataset folder's map is always fused from its own frames (``"fused-frames"``).
 """
 
 from __future__ import annotations
@@ -25,6 +37,13 @@ from pathlib import Path
 import numpy as np
 
 from cimloc.studies.errors import StudyError
+
+#: Where a rendered scene's map points come from (see the module docstring); the first is the default.
+MAP_SOURCES = ("fused-frames", "cloud")
+#: Offset of the mapping pass's sensor-noise seed from the localization frames' (independent noise).
+MAP_NOISE_SEED_OFFSET = 1_000_003
+#: Frames of the mapping pass (evenly spread over the trajectory), its pixel grid step and voxel side (m).
+MAP_FRAMES, MAP_PIXEL_STRIDE, MAP_VOXEL_M = 120, 4, 0.02
 
 #: Where this process reads a scene's files instead of its spec's path: copies shipped to a
 #: Dask worker that does not share the client's files (:mod:`cimloc.studies.shipping`).
@@ -50,6 +69,8 @@ class SceneData:
         from the ground-truth increments): on for the procedural drone flight (up to about
         1 m/s, faster than a random walk follows, as in the localize layer's procedural
         tests), off for the recorded hand-held trajectories.
+    map_source : str
+        How ``map_points`` were made: ``"fused-frames"`` or ``"cloud"`` (:data:`MAP_SOURCES`).
     """
 
     name: str
@@ -58,6 +79,26 @@ class SceneData:
     bounds: np.ndarray
     gravity_world: tuple
     odometry: bool = False
+    map_source: str = "fused-frames"
+
+
+def check_map_source(map_source: str, field: str = "map_source") -> str:
+    """``map_source`` if it is one of :data:`MAP_SOURCES`, else a :class:`StudyError` naming ``field``."""
+    if map_source not in MAP_SOURCES:
+        raise StudyError(f"map source {map_source!r}; expected one of {list(MAP_SOURCES)}", field=field)
+    return map_source
+
+
+def mapping_pass_points(sequence, noise_seed: int = 0) -> np.ndarray:
+    """The map points of a mapping pass: ``sequence``'s frames fused with their poses, ``(P, 3)`` metres.
+
+    At most :data:`MAP_FRAMES` frames, evenly spread; ``sequence`` is rendered with the
+    mapping pass's own noise seed by the callers.
+    """
+    from cimloc.datasets import fuse_frames
+
+    cloud = fuse_frames(sequence, voxel_m=MAP_VOXEL_M, stride=MAP_PIXEL_STRIDE, max_frames=MAP_FRAMES)
+    return np.asarray(cloud.points, dtype=np.float64)
 
 
 def _bounds(points: np.ndarray) -> np.ndarray:
@@ -76,13 +117,19 @@ def _noise(kind: str):
 
 @functools.lru_cache(maxsize=4)
 def load_scene(
-    spec: str, frames: int, image_scale: float = 0.25, noise: str = "kinect", noise_seed: int = 0
+    spec: str,
+    frames: int,
+    image_scale: float = 0.25,
+    noise: str = "kinect",
+    noise_seed: int = 0,
+    map_source: str = MAP_SOURCES[0],
 ) -> SceneData:
-    """Resolve a scene spec (see the module docstring) to its first ``frames`` frames."""
+    """Resolve a scene spec (see the module docstring) to its first ``frames`` frames, map from ``map_source``."""
     from cimloc import datasets as ds
     from cimloc.datasets.layouts import detect_layout, layout
     from cimloc.geometry import PinholeCamera
 
+    check_map_source(map_source)
     frames = int(frames)
     if frames < 1:
         raise StudyError(f"{frames} frames; expected at least 1", field="frames")
@@ -93,9 +140,14 @@ def load_scene(
             int(m.group(1) or 0), n_frames=max(frames, 2), camera=PinholeCamera.rgbd_scenes_v2().scaled(image_scale)
         )
         seq = scene.sequence(sl, noise=_noise(noise), seed=noise_seed)
-        pts = np.asarray(scene.cloud.points, dtype=np.float64)
+        if map_source == "cloud":
+            pts = np.asarray(scene.cloud.points, dtype=np.float64)
+        else:
+            mapping = scene.sequence(sl, noise=_noise(noise), seed=noise_seed + MAP_NOISE_SEED_OFFSET)
+            pts = mapping_pass_points(mapping)
         gravity = layout("synthetic").gravity_world
-        return SceneData(spec, seq, pts, np.asarray(scene.bounds, dtype=np.float64), gravity, odometry=True)
+        bounds = np.asarray(scene.bounds, dtype=np.float64)
+        return SceneData(spec, seq, pts, bounds, gravity, odometry=True, map_source=map_source)
     m = re.fullmatch(r"scene(\d\d)", spec)
     if m:
         ply = LOCAL_COPIES.get(spec)
@@ -103,10 +155,10 @@ def load_scene(
             ply = rgbd_scenes_cloud(m.group(1))
         elif not ply.is_file():
             raise StudyError("scene cloud not found", path=ply, field="scenes")
-        return cloud_scene(ply, frames, image_scale, noise, noise_seed, name=spec)
+        return cloud_scene(ply, frames, image_scale, noise, noise_seed, name=spec, map_source=map_source)
     p = LOCAL_COPIES.get(spec) or Path(spec)
     if p.suffix.lower() == ".ply" and p.is_file():
-        return cloud_scene(p, frames, image_scale, noise, noise_seed, name=spec)
+        return cloud_scene(p, frames, image_scale, noise, noise_seed, name=spec, map_source=map_source)
     if p.is_dir():
         seq = ds.open_sequence(p)
         cloud = ds.fuse_frames(seq, voxel_m=0.02)
@@ -136,12 +188,15 @@ def cloud_scene(
     noise_seed: int = 0,
     *,
     name: str | None = None,
+    map_source: str = MAP_SOURCES[0],
 ) -> SceneData:
     """A reconstructed cloud (``NN*.ply`` with its ``NN.pose``) rendered along its trajectory.
 
     Depth is splatted from the cloud (:class:`cimloc.datasets.SurfelSplatter`) for the
     first ``frames`` poses (all without it) with the RGB-D Scenes v2 Kinect scaled by
     ``image_scale`` (0.25: 160x120), with Kinect-like noise seeded by ``noise_seed``.
+    The map points are fused from a mapping pass over the whole trajectory
+    (``map_source="fused-frames"``) or are the cloud itself (``"cloud"``, the inverse crime).
     """
     from cimloc import datasets as ds
     from cimloc.datasets.layouts import layout
@@ -155,8 +210,21 @@ def cloud_scene(
     seq = ds.RenderedSequence(
         cam, ds.frame_timestamps(F), poses[:F], splat.render, noise=_noise(noise), seed=noise_seed
     )
-    pts = np.asarray(cloud.points, dtype=np.float64)
-    return SceneData(name or ply.stem, seq, pts, _bounds(pts), layout("rgbd-scenes").gravity_world)
+    check_map_source(map_source)
+    if map_source == "cloud":
+        pts = np.asarray(cloud.points, dtype=np.float64)
+    else:
+        mapping = ds.RenderedSequence(
+            cam,
+            ds.frame_timestamps(len(poses)),
+            poses,
+            splat.render,
+            noise=_noise(noise),
+            seed=noise_seed + MAP_NOISE_SEED_OFFSET,
+        )
+        pts = mapping_pass_points(mapping)
+    gravity = layout("rgbd-scenes").gravity_world
+    return SceneData(name or ply.stem, seq, pts, _bounds(pts), gravity, map_source=map_source)
 
 
 class _Prefix:

@@ -1,7 +1,8 @@
 """The sweep kinds: what each cell computes and how its grid is given on the CLI.
 
 :mod:`~cimloc.studies.kinds.registry` holds :class:`SweepKind` and the registry; the kind
-modules (:mod:`~cimloc.studies.kinds.kmeans_check`, :mod:`~cimloc.studies.kinds.localization`)
+modules (:mod:`~cimloc.studies.kinds.kmeans_check`, :mod:`~cimloc.studies.kinds.localization`,
+:mod:`~cimloc.studies.kinds.weighting`)
 register their kinds when imported; :func:`all_kinds` and :func:`get_kind` import them and
 look kinds up.
 """
@@ -17,7 +18,7 @@ def _load_all() -> None:
     from cimloc.studies.kinds import kmeans_check  # noqa: F401
 
     try:
-        from cimloc.studies.kinds import localization  # noqa: F401
+        from cimloc.studies.kinds import localization, weighting  # noqa: F401
     except ImportError as exc:  # a dependency layer missing from this install
         _load_errors["localization"] = str(exc)
 

@@ -26,7 +26,7 @@ import numpy as np
 from cimloc.cim.modes import CIM_MODES, PAPER_ALPHA_M, PAPER_SIGMA_M
 from cimloc.studies.errors import StudyError
 from cimloc.studies.kinds.registry import SweepKind, parse_list, register_kind
-from cimloc.studies.scenes import load_scene
+from cimloc.studies.scenes import MAP_SOURCES, check_map_source, load_scene
 from cimloc.studies.spec import Cell
 
 #: Bit width standing for "fp" in the emulator (its converters and programming go up to 16 bits).
@@ -49,6 +49,7 @@ DEFAULTS: dict[str, Any] = {
     "map_seed": 0,
     "preset": "fgcim45",
     "cim_mode": "paper",  # precision, variability: "paper" (widths in metres) or "banked"
+    "map_source": MAP_SOURCES[0],  # "fused-frames" (a mapping pass fused) or "cloud" (the old inverse crime)
 }
 
 
@@ -69,17 +70,18 @@ def fitted_map(
     widths: tuple,
     map_iter: int,
     map_seed: int,
+    map_source: str = MAP_SOURCES[0],
 ):
     """The scene's map, fitted once per process by :func:`cimloc.cim.modes.fit_map`: ``(model, fit seconds)``.
 
     ``widths`` is ``("metres", sigma_m, alpha_m)`` (the paper's mode), ``("device", tile_m,
     preset)`` (the banked mode: the card's widths over the DAC scale of one tile of
     ``preset``'s array, ``tile_m = None`` for one tile over the whole map) or ``("full",)``
-    for the GMM.
+    for the GMM.  ``map_source`` says which points it is fitted on (:mod:`cimloc.studies.scenes`).
     """
     from cimloc.cim.modes import fit_map
 
-    sd = load_scene(scene, frames, image_scale, noise, noise_seed)
+    sd = load_scene(scene, frames, image_scale, noise, noise_seed, map_source)
     common = dict(n_components=components, max_iter=map_iter, seed=map_seed)
     t0 = time.perf_counter()
     if model == "gmm":
@@ -136,8 +138,8 @@ def scene_points(sd, n_frames: int, n_pixels: int, seed: int) -> np.ndarray:
     return np.stack([o[:n] for o in out])
 
 
-def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
-    """Run the filter for the cell; accuracy and timing metrics."""
+def localize(cell: Cell, backend, sd, map_points, weighting: str = "bayesian") -> dict[str, Any]:
+    """Run the filter for the cell with the weight rule ``weighting``; accuracy and timing metrics."""
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.run import RunSettings, localize_sequence
@@ -149,13 +151,13 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
             gravity_world=sd.gravity_world,
             odometry=sd.odometry,
         )
-        config = FilterConfig.local(int(setting(cell, "pixels")))
+        config = FilterConfig.local(int(setting(cell, "pixels")), weighting=weighting)
     else:
         # the localize layer's global settings (KLD-adaptive count, pixel budget, adaptive
         # tempering, roughening): without the last two the set does not survive its first frames
         k = int(setting(cell, "global_particles"))
         settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world, odometry=sd.odometry)
-        config = FilterConfig.for_global(k, int(setting(cell, "pixels")))
+        config = FilterConfig.for_global(k, int(setting(cell, "pixels")), weighting=weighting)
     free = FreeSpace(sd.bounds, map_points)
     t0 = time.perf_counter()
     run = localize_sequence(
@@ -183,6 +185,7 @@ def localize(cell: Cell, backend, sd, map_points) -> dict[str, Any]:
     out["run_s"] = time.perf_counter() - t0
     out["backend"] = run.backend
     out["odometry"] = float(sd.odometry)
+    out["map_source"] = sd.map_source
     return out
 
 
@@ -193,6 +196,7 @@ def _scene(cell: Cell):
         float(setting(cell, "image_scale")),
         str(setting(cell, "noise")),
         int(cell.settings.get("noise_seed", 0)),
+        check_map_source(str(setting(cell, "map_source"))),
     )
 
 
@@ -208,6 +212,7 @@ def _map(cell: Cell, model: str, components: int, widths: tuple):
         widths,
         int(setting(cell, "map_iter")),
         int(setting(cell, "map_seed")),
+        check_map_source(str(setting(cell, "map_source"))),
     )
 
 
@@ -367,6 +372,13 @@ def _common_settings(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--columns", type=int, default=DEFAULTS["columns"], help="inverter columns of the array")
     g.add_argument("--preset", default=DEFAULTS["preset"], help="CIM preset (default: %(default)s)")
+    g.add_argument(
+        "--map-source",
+        default=DEFAULTS["map_source"],
+        dest="map_source",
+        help="rendered scenes' map points: fused-frames (a mapping pass's noisy depth fused, as `cimloc map` "
+        "does) or cloud (the old behaviour: the cloud the depth is rendered from) (default: %(default)s)",
+    )
 
 
 def _settings(args) -> dict[str, Any]:
@@ -385,6 +397,7 @@ def _settings(args) -> dict[str, Any]:
         "map_iter": DEFAULTS["map_iter"],
         "map_seed": DEFAULTS["map_seed"],
         "noise_seed": args.seed,
+        "map_source": check_map_source(args.map_source, "--map-source"),
     }
 
 

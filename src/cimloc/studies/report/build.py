@@ -10,6 +10,7 @@ import cimloc
 from cimloc.fileio import write_text
 from cimloc.studies.report import chip as _chip
 from cimloc.studies.report import claims as _claims
+from cimloc.studies.report import evaluation as _evaluation
 from cimloc.studies.report import html as _html
 from cimloc.studies.report import pipeline, run_figures, sweep_figures
 from cimloc.studies.report.inputs import Inputs, discover
@@ -48,8 +49,9 @@ def build_sections(inputs: Inputs) -> list[Section]:
         sweep_figures.variability_section(inputs),
         _chip.chip_section(inputs),
         sweep_figures.banks_section(inputs),
+        _evaluation.weighting_section(inputs),
     ]
-    known = ("precision", "variability", "components", "banks")
+    known = ("precision", "variability", "components", "banks", "weighting")
     return sections + sweep_figures.other_sweeps_sections(inputs, known)
 
 

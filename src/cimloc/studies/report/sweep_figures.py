@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 
 from cimloc.studies import analysis
+from cimloc.studies.report.evaluation import map_source_note
 from cimloc.studies.report.inputs import Inputs
 from cimloc.studies.report.model import Figure, Section, figure_png
 from cimloc.studies.summary import summarize
@@ -85,7 +86,7 @@ def precision_section(inputs: Inputs) -> Section:
             "RMSE against bit width",
             figure_png(fig),
             "Mean +- standard deviation over trials; the other two converters "
-            "at the sweep's base setting. fp = floating point.",
+            "at the sweep's base setting. fp = floating point." + map_source_note(df),
         )
     )
     comp = analysis.competitive_summary(df)
@@ -123,7 +124,8 @@ def variability_section(inputs: Inputs) -> Section:
         Figure(
             "RMSE distribution per sigma(V_TH)",
             figure_png(fig),
-            "Box: quartiles over the Monte Carlo trials (each trial its own threshold-voltage draw); whiskers 1.5 IQR.",
+            "Box: quartiles over the Monte Carlo trials (each trial its own threshold-voltage draw); whiskers 1.5 IQR."
+            + map_source_note(df),
         )
     )
     sec.tables.append(
@@ -175,7 +177,7 @@ def components_section(inputs: Inputs) -> Section:
             figure_png(fig),
             "Model score as eq. 13 read as the paper's text and Fig. 4b do (mean "
             "log-density of the map's points, higher is better; cimloc.maps.model_score); "
-            "accuracy of the particle filter with that map.",
+            "accuracy of the particle filter with that map." + map_source_note(df),
         )
     )
     sec.tables.append(("Means over trials", summarize(df, ["components"], extra_keys=("model",))))
@@ -221,7 +223,7 @@ def banks_section(inputs: Inputs) -> Section:
             "Accuracy and energy against tile size",
             figure_png(fig),
             "Physically consistent widths (card sigma, alpha over the DAC scale of "
-            "one tile); 'whole' = one bank over the whole map.",
+            "one tile); 'whole' = one bank over the whole map." + map_source_note(df),
         )
     )
     sec.tables.append(("Means over trials", summarize(df, ["tile_m"])))
@@ -274,7 +276,9 @@ def _generic_figure(table: pd.DataFrame, grid: list[str], df: pd.DataFrame) -> F
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
     fig.tight_layout()
-    return Figure(f"metrics against {x}", figure_png(fig), "Mean +- standard deviation over trials.")
+    return Figure(
+        f"metrics against {x}", figure_png(fig), "Mean +- standard deviation over trials." + map_source_note(df)
+    )
 
 
 def inputs_table(inputs: Inputs) -> pd.DataFrame:
