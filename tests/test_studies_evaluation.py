@@ -96,16 +96,20 @@ def test_map_source_is_checked():
 def test_weighting_cells_share_map_and_seeds_and_say_their_map_source():
     from cimloc.localize.weighting import float_map_log_unit
     from cimloc.studies.kinds.localization import _scene, cim_map_and_config
+    from cimloc.studies.store import cell_frame
 
     settings = dict(TINY, cim_mode="banked", vth_sigma_mV=20.0)
-    cells = Sweep(
+    sweep = Sweep(
         kind="weighting",
-        grid={"weighting": ("bayesian", "eq15"), "backend": ("hmgm",)},
+        grid={"weighting": ("bayesian", "eq15"), "likelihood": ("hmgm",)},
         scenes=("synthetic",),
         settings=settings,
-    ).cells()
+    )
+    cells = sweep.cells()
     assert len(cells) == 2 and cells[0].trial_seed == cells[1].trial_seed  # common random numbers
     rows = [execute_cell(c)[0] for c in cells]
+    frame = cell_frame(sweep, cells[1], [rows[1]])  # the rows fit the store's schema
+    assert frame.loc[0, "weighting"] == "eq15" and frame.loc[0, "map_source"] == "fused-frames"
     for r in rows:
         assert r["map_source"] == "fused-frames" and r["backend"] == "hmgm" and np.isfinite(r["ate_rmse_m"])
     model, _ = cim_map_and_config(cells[0], _scene(cells[0]), vth_sigma_mV=20.0)

@@ -1,6 +1,6 @@
 """The ``weighting`` sweep kind: the paper's eq. 15 against the Bayesian weight rule, end to end.
 
-Every cell runs one backend (``hmgm``, the float map, or ``cim``, the emulated array at
+Every cell runs one backend (grid parameter ``likelihood``: ``hmgm``, the float map, or ``cim``, the array at
 ``vth_sigma_mV``) with one weight rule (``bayesian`` or ``eq15``,
 :mod:`cimloc.localize.weighting`).  The cells of one scene share one map (an HMGM fitted in
 the sweep's ``cim_mode``, so the float backend and the array evaluate the same mixture),
@@ -40,7 +40,7 @@ def weighting_cell(cell: Cell) -> list[dict[str, Any]]:
     """One backend with one weight rule on the scene's shared map; accuracy metrics."""
     from cimloc.localize.backends import MapLikelihood
 
-    rule, backend_name = str(cell.params["weighting"]), str(cell.params["backend"])
+    rule, backend_name = str(cell.params["weighting"]), str(cell.params["likelihood"])
     sd = _scene(cell)
     vth = float(cell.settings.get("vth_sigma_mV", 20.0))
     model, cfg = cim_map_and_config(cell, sd, vth_sigma_mV=vth)
@@ -86,7 +86,7 @@ def _build(args):
     s = _settings(args)
     s["cim_mode"] = _check_cim_mode(args.cim_mode, "--cim-mode")
     s["vth_sigma_mV"] = float(args.vth_sigma_mv)
-    return {"weighting": rules, "backend": backends}, s
+    return {"weighting": rules, "likelihood": backends}, s
 
 
 register_kind(
