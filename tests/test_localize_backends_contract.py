@@ -121,9 +121,11 @@ def test_float_maps_give_the_models_numbers(name, maps):
     np.testing.assert_array_equal(
         be.log_likelihood_pixels(p), model.score_samples(p.reshape(-1, 3)).reshape(p.shape[:2])
     )
-    # eq. 15's unit: the map's peak density expressed as the paper's peak column current
+    # eq. 15's unit: the map's peak density expressed as the device card's peak column current
+    from cimloc.device.card import load_card
+
     peak = model.score_samples(model.means_).max()
-    assert be.eq15_log_unit == pytest.approx(np.log(2.5e-6) - peak, rel=1e-12)
+    assert be.eq15_log_unit == pytest.approx(np.log(load_card("default:nom").i0_A) - peak, rel=1e-12)
     assert be.chip_report(100, 256) is None and be.cim_mode is None
 
 
