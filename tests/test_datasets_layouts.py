@@ -1,4 +1,4 @@
-"""cimloc.datasets.layouts: the one table of dataset layouts (recognition, reader, gravity, intrinsics)."""
+"""cimloc.datasets.layouts: the one table of dataset layouts (recognition, reader, intrinsics)."""
 
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ def test_each_folder_is_recognised_by_its_files(tmp_path):
         open_sequence(tmp_path / "nothing-here")
 
 
-def test_the_table_holds_reader_gravity_and_intrinsics_of_every_layout(tmp_path):
+def test_the_table_holds_reader_and_intrinsics_of_every_layout(tmp_path):
     assert FOLDER_LAYOUTS == ("rosbag", "tum", "open3d", "rgbd-scenes")
     # each row's reader is its layout's (imported when first opened)
     tum = _tum_folder(tmp_path / "tum")
@@ -55,12 +55,7 @@ def test_the_table_holds_reader_gravity_and_intrinsics_of_every_layout(tmp_path)
             reader(tmp_path / "o3d")
         errors.append((str(e.value), e.value.path))
     assert errors[0] == errors[1] and "trajectory.log" in errors[0][0]
-    for row in LAYOUTS.values():
-        assert np.linalg.norm(row.gravity_world) == pytest.approx(1.0) and row.intrinsics
-    # the recorded RGB-D Scenes v2 frame is its first camera's (y down); the others z up (REP 103 for bags)
-    assert layout("rgbd-scenes").gravity_world == (0.0, 1.0, 0.0)
-    for name in ("tum", "open3d", "rosbag", "synthetic"):
-        assert layout(name).gravity_world == (0.0, 0.0, -1.0)
+    assert all(row.intrinsics for row in LAYOUTS.values())
     # the procedural scene is no folder: no reader
     assert layout("synthetic").open is None and "synthetic" not in FOLDER_LAYOUTS
     for bad in ("synthetic", "kinect-dump"):

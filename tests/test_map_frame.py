@@ -10,7 +10,6 @@ fuses and maps it in both frames and localizes locally and globally in both.
 
 import copy
 import json
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from cimloc.cim.modes import fit_map
 from cimloc.cli import main
-from cimloc.datasets import PointCloud, TriangleMesh, kinect_noise, procedural_scene, write_tum_sequence
+from cimloc.datasets import kinect_noise, procedural_scene, write_tum_sequence
 from cimloc.datasets.fusion import fuse_map_cloud
 from cimloc.datasets.scene_frame import (
     GRAVITY_AGREEMENT_DEG,
@@ -38,6 +37,7 @@ from cimloc.localize.metrics import position_errors
 from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import RunSettings, localize_sequence
 from cimloc.maps import GMM, HMGM
+from cimloc.studies.rotated_global import rigidly_moved
 
 DOWN = np.array([0.0, 0.0, -1.0])  # gravity of the procedural room (z up) by construction
 
@@ -54,17 +54,6 @@ def _rigid(seed):
     A[:3, :3] = Rotation.from_euler("zyx", [rng.uniform(-np.pi, np.pi), rng.uniform(0.35, 0.7), -0.4]).as_matrix()
     A[:3, 3] = rng.uniform(-5, 5, 3)
     return A
-
-
-def _moved(scene, A):
-    """The procedural scene with its world moved by ``A``: mesh, cloud and flight."""
-    R, t = A[:3, :3], A[:3, 3]
-    return replace(
-        scene,
-        mesh=TriangleMesh(scene.mesh.vertices @ R.T + t, scene.mesh.triangles),
-        cloud=PointCloud(scene.cloud.points @ R.T + t, scene.cloud.normals @ R.T),
-        poses=A @ scene.poses,
-    )
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +103,7 @@ def test_normal_modes_find_three_orthogonal_families_and_their_shares():
 
 def test_gravity_from_the_planes_agrees_with_the_cameras_and_turns_with_the_world(room):
     A = _rigid(3)
-    moved = _moved(room, A)
+    moved = rigidly_moved(room, A)
     f = estimate_scene_frame(moved.cloud.points, moved.poses)  # PCA normals, not the mesh's
     assert f.gravity_source == "planes" and "agree" in f.note
     assert _angle_deg(f.gravity_world, A[:3, :3] @ DOWN) < 0.5
@@ -227,7 +216,7 @@ def test_a_bad_frame_in_a_map_file_names_the_file_and_field(tmp_path, frame, fie
 def tum_folder(tmp_path_factory):
     root = tmp_path_factory.mktemp("seq") / "tum"
     scene = procedural_scene(3, n_frames=24, n_points=4000, camera=PinholeCamera.rgbd_scenes_v2().scaled(0.1))
-    write_tum_sequence(root, _moved(scene, _rigid(9)).sequence())
+    write_tum_sequence(root, rigidly_moved(scene, _rigid(9)).sequence())
     return root
 
 
@@ -298,7 +287,7 @@ def _run(seq, hm, mode, seed):
 @pytest.fixture(scope="module")
 def two_worlds(room):
     A = _rigid(11)
-    moved = _moved(room, A)
+    moved = rigidly_moved(room, A)
     return A, _map_of(room), _map_of(moved), moved.sequence(noise=kinect_noise)
 
 

@@ -195,7 +195,7 @@ def stage_localize(ctx: dict) -> list:
     and cim in the banked mode (in the paper's mode the V_TH spread moves every component by
     ~12 cm at the room-wide DAC scale, and global runs from that map go nowhere).
     """
-    from cimloc.datasets.layouts import layout
+    from cimloc.datasets.scene_frame import estimate_scene_frame
     from cimloc.fileio import write_json
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
@@ -211,7 +211,8 @@ def stage_localize(ctx: dict) -> list:
         "cim-banked": ctx["cim-banked"],
     }
     free = FreeSpace(hmgm.bounds_, hmgm.means_)
-    gravity = layout("synthetic").gravity_world
+    scene = ctx["scene"]  # gravity from the room's planes, checked against the flight's down axis
+    gravity = tuple(estimate_scene_frame(scene.cloud.points, scene.poses, normals=scene.cloud.normals).gravity_world)
     results, rows = {}, []
     for mode in ("local", "global"):
         K = DEMO_LOCAL_PARTICLES if mode == "local" else ctx["global_particles"]

@@ -1,8 +1,9 @@
 """Dataset layouts: RGB-D Scenes v2, TUM RGB-D, Open3D/Redwood and ROS bags.
 
 :data:`LAYOUTS` is the one table of layouts: each row knows how a folder of that layout is
-recognised, its reader, the gravity direction of its world frame and where its camera
-intrinsics come from.  Adding a layout is adding one row.  The readers live in
+recognised, its reader and where its camera intrinsics come from.  Adding a layout is
+adding one row.  Gravity is no property of a layout: ``cimloc map`` estimates it from the
+data (:mod:`cimloc.datasets.scene_frame`).  The readers live in
 :mod:`cimloc.datasets.folders` and :mod:`cimloc.datasets.rosbag`; each is imported when a
 sequence is opened, so that the table (and the CLI's ``--format`` choices) loads without
 them.
@@ -44,8 +45,6 @@ class Layout:
     ----------
     name : str
         The ``format`` name (``--format`` on the CLI).
-    gravity_world : (3,) tuple
-        Direction of gravity in the layout's world frame (the global mode's IMU prior).
     intrinsics : str
         Where the camera intrinsics come from.
     recognise : callable or None
@@ -60,7 +59,6 @@ class Layout:
     """
 
     name: str
-    gravity_world: tuple[float, float, float]
     intrinsics: str
     recognise: Callable[[Path], bool] | None = None
     open: Callable[..., Sequence] | None = None
@@ -74,7 +72,6 @@ LAYOUTS: dict[str, Layout] = {
     for row in (
         Layout(
             "rosbag",
-            (0.0, 0.0, -1.0),  # REP 103: world frames are z up
             "the bag's sensor_msgs/CameraInfo topic",
             recognise=lambda p: _rosbag().is_rosbag(p),
             open=lambda p, **kw: _rosbag().open_rosbag(p, **kw),
@@ -82,21 +79,18 @@ LAYOUTS: dict[str, Layout] = {
         ),
         Layout(
             "tum",
-            (0.0, 0.0, -1.0),  # z up
             "intrinsics.json in the folder when present, else TUM's default (f = 525 px, 5000 units/m)",
             recognise=lambda p: (p / "depth.txt").is_file(),
             open=lambda p, **kw: _folders().open_tum(p, **kw),
         ),
         Layout(
             "open3d",
-            (0.0, 0.0, -1.0),  # z up
             "the Open3D intrinsics JSON in the folder (1000 units/m)",
             recognise=lambda p: (p / "trajectory.log").is_file(),
             open=lambda p, **kw: _folders().open_open3d(p, **kw),
         ),
         Layout(
             "rgbd-scenes",
-            (0.0, 1.0, 0.0),  # the first camera's frame: y down
             "the RGB-D Scenes v2 Kinect (f = 570.3 px, 1000 units/m)",
             recognise=lambda p: (p / "pc").is_dir() and (p / "imgs").is_dir(),
             open=lambda p, **kw: _folders().open_rgbd_scenes(p, **kw),
@@ -104,7 +98,6 @@ LAYOUTS: dict[str, Layout] = {
         ),
         Layout(
             "synthetic",
-            (0.0, 0.0, -1.0),  # z up
             "the procedural scene's camera (the RGB-D Scenes v2 Kinect, scaled)",
         ),
     )

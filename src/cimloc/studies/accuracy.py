@@ -31,15 +31,15 @@ Measured with ``map_source="cloud"`` (the inverse crime; local, 100 particles, 2
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 from cimloc.cim.modes import fit_map
-from cimloc.datasets.layouts import layout
 from cimloc.localize.config import FilterConfig
 from cimloc.localize.initialization import FreeSpace
 from cimloc.localize.pipeline import build_backend
 from cimloc.localize.run import RunSettings, localize_sequence
-from cimloc.studies.scenes import MAP_SOURCES, check_map_source, cloud_scene, rgbd_scenes_cloud
+from cimloc.studies.scenes import MAP_SOURCES, check_map_source, cloud_scene, rgbd_scenes_cloud, scene_gravity
 
 
 def scene03_sequence(
@@ -102,7 +102,7 @@ def scene03_run(
     run = localize_sequence(
         seq,
         be,
-        settings=RunSettings(mode=mode, n_particles=K, gravity_world=layout("rgbd-scenes").gravity_world),
+        settings=RunSettings(mode=mode, n_particles=K, gravity_world=scene03_gravity()),
         config=cfg,
         seed=seed,
         free_space=free,
@@ -121,6 +121,15 @@ def scene03_run(
     m = run.metrics()
     m.update(extra)
     return m
+
+
+@functools.lru_cache(maxsize=2)
+def scene03_gravity(data_dir: str | Path | None = None) -> tuple:
+    """Gravity of scene 03's world frame (its first camera's), estimated from its cloud and trajectory."""
+    from cimloc.datasets import read_scene_pair
+
+    cloud, poses = read_scene_pair(rgbd_scenes_cloud(3, data_dir))
+    return scene_gravity(cloud.points, poses)
 
 
 def scene03_map(
@@ -253,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["scene03_sequence", "scene03_run", "scene03_map", "main"]
+__all__ = ["scene03_gravity", "scene03_sequence", "scene03_run", "scene03_map", "main"]
 
 if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())

@@ -63,7 +63,8 @@ class SceneData:
         The cloud the map is fitted to.
     bounds : (2, 3) array, metres
     gravity_world : (3,) tuple
-        Gravity direction in the map frame (for the global mode's IMU prior).
+        Gravity direction in the map frame (for the global mode's IMU prior), estimated
+        from the map cloud and the trajectory (:func:`scene_gravity`).
     odometry : bool
         Whether the filter gets noisy odometry ``u_t`` (eq. 4a's control input, simulated
         from the ground-truth increments): on for the procedural drone flight (up to about
@@ -101,6 +102,14 @@ def mapping_pass_points(sequence, noise_seed: int = 0) -> np.ndarray:
     return np.asarray(cloud.points, dtype=np.float64)
 
 
+def scene_gravity(points: np.ndarray, poses: np.ndarray, normals: np.ndarray | None = None) -> tuple:
+    """Gravity of a scene from its cloud's planes and its cameras (:mod:`cimloc.datasets.scene_frame`)."""
+    from cimloc.datasets.scene_frame import estimate_scene_frame
+
+    g = estimate_scene_frame(points, poses, normals=normals).gravity_world
+    return tuple(float(v) for v in g)
+
+
 def _bounds(points: np.ndarray) -> np.ndarray:
     return np.stack([points.min(axis=0), points.max(axis=0)])
 
@@ -126,7 +135,6 @@ def load_scene(
 ) -> SceneData:
     """Resolve a scene spec (see the module docstring) to its first ``frames`` frames, map from ``map_source``."""
     from cimloc import datasets as ds
-    from cimloc.datasets.layouts import detect_layout, layout
     from cimloc.geometry import PinholeCamera
 
     check_map_source(map_source)
@@ -145,7 +153,7 @@ def load_scene(
         else:
             mapping = scene.sequence(sl, noise=_noise(noise), seed=noise_seed + MAP_NOISE_SEED_OFFSET)
             pts = mapping_pass_points(mapping)
-        gravity = layout("synthetic").gravity_world
+        gravity = scene_gravity(np.asarray(scene.cloud.points, dtype=np.float64), scene.poses, scene.cloud.normals)
         bounds = np.asarray(scene.bounds, dtype=np.float64)
         return SceneData(spec, seq, pts, bounds, gravity, odometry=True, map_source=map_source)
     m = re.fullmatch(r"scene(\d\d)", spec)
@@ -163,7 +171,7 @@ def load_scene(
         seq = ds.open_sequence(p)
         cloud = ds.fuse_frames(seq, voxel_m=0.02)
         pts = np.asarray(cloud.points, dtype=np.float64)
-        return SceneData(spec, _Prefix(seq, frames), pts, _bounds(pts), layout(detect_layout(p)).gravity_world)
+        return SceneData(spec, _Prefix(seq, frames), pts, _bounds(pts), scene_gravity(pts, seq.poses))
     raise StudyError(
         f"scene {spec!r} is neither 'synthetic[:SEED]', 'sceneNN', a .ply file nor a dataset folder", field="scenes"
     )
@@ -199,7 +207,6 @@ def cloud_scene(
     (``map_source="fused-frames"``) or are the cloud itself (``"cloud"``, the inverse crime).
     """
     from cimloc import datasets as ds
-    from cimloc.datasets.layouts import layout
     from cimloc.geometry import PinholeCamera
 
     ply = Path(ply)
@@ -223,7 +230,7 @@ def cloud_scene(
             seed=noise_seed + MAP_NOISE_SEED_OFFSET,
         )
         pts = mapping_pass_points(mapping)
-    gravity = layout("rgbd-scenes").gravity_world
+    gravity = scene_gravity(np.asarray(cloud.points, dtype=np.float64), poses)
     return SceneData(name or ply.stem, seq, pts, _bounds(pts), gravity, map_source=map_source)
 
 
