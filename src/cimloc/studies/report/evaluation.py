@@ -44,7 +44,7 @@ def weighting_table(df: pd.DataFrame) -> pd.DataFrame:
         wins = d.agg(lambda x: int(np.sum(x > 0)))
         diff = pd.DataFrame({"eq15_minus_bayesian_m": d.mean(), "bayesian_better_trials": wins}).reset_index()
         t = t.merge(diff, on=["scene", "mode", "backend"], how="left")
-    return t
+    return t.sort_values(keys, kind="stable").reset_index(drop=True)
 
 
 def weighting_section(inputs: Inputs) -> Section:
