@@ -6,6 +6,11 @@ Every write goes to a temporary file in the target folder and is renamed into pl
 so an interrupted run never leaves a half-written file; a write that fails raises
 :class:`~cimloc.errors.WriteError` naming the target and the system's reason.  Files get
 the permissions the umask allows (``0666 & ~umask``), like any other program's.
+
+The temporary file is named ``.NAME.XXXXXXXX.tmp`` (plus NAME's suffix, for writers that
+look at it) and held under an ``flock`` while it is written, so the kernel releases it when
+its writer dies in any way; :func:`clean_temp_files` removes the unheld ones a killed run
+left beside a file.  :func:`file_kind` says which of cimloc's own formats a file holds.
 Output folders (:func:`cimloc.outdirs.atomic_dir`) live in :mod:`cimloc.outdirs`.
 """
 
@@ -14,6 +19,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import stat
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -24,7 +31,15 @@ import numpy as np
 
 from cimloc.errors import FormatError, InputError, WriteError
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: temporary files are not locked, nor cleaned
+    fcntl = None
+
 _META_KEY = "__meta_json__"
+#: The generator ``<meta>`` tag that cimloc's HTML pages carry (:func:`file_kind` reads it).
+HTML_GENERATOR = '<meta name="generator" content="cimloc">'
+HTML_KIND = "cimloc.report"
 
 
 def umask() -> int:
@@ -59,14 +74,28 @@ def make_dirs(path: str | os.PathLike) -> Path:
     return path
 
 
+def _temp_pattern(path: Path) -> re.Pattern:
+    """The names :func:`atomic_path` gives its temporary files beside ``path`` (``mkstemp``'s 8 random characters)."""
+    return re.compile(re.escape(f".{path.name}.") + r"[a-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?")
+
+
+def _try_flock(fd: int) -> bool:
+    """Lock ``fd`` exclusively without waiting; False if another open file holds the lock."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``.
 
-    The temporary file keeps ``path``'s suffix (or ``suffix``) so writers that look at the
-    extension behave.  On an exception the temporary file is removed and ``path`` is left
-    as it was; an ``OSError`` (no space, not a folder, permission) becomes a
-    :class:`WriteError` naming ``path``.
+    The temporary file (``.NAME.XXXXXXXX.tmp`` + ``path``'s suffix, or ``suffix``) keeps the
+    extension so writers that look at it behave, and is ``flock``-ed while the block runs.
+    On an exception the temporary file is removed and ``path`` is left as it was; an
+    ``OSError`` (no space, not a folder, permission) becomes a :class:`WriteError` naming ``path``.
     """
     path = Path(path)
     if path.is_dir():
@@ -76,12 +105,9 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     except WriteError as exc:
         raise WriteError(path, f"{exc.path}: {exc.reason}") from None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix or ".tmp", dir=path.parent)
-        os.close(fd)
-        os.chmod(tmp, 0o666 & ~umask())
+        fd, tmp_path = _locked_temp(path, ".tmp" + (suffix or path.suffix))
     except OSError as exc:
         raise write_error(exc, path) from None
-    tmp_path = Path(tmp)
     try:
         yield tmp_path
         os.replace(tmp_path, path)
@@ -91,6 +117,102 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         if isinstance(exc, OSError):
             raise write_error(exc, path) from None
         raise
+    finally:
+        if fd >= 0:
+            os.close(fd)  # releases the lock
+
+
+def _locked_temp(path: Path, suffix: str) -> tuple[int, Path]:
+    """A new temporary file beside ``path``, open and locked, with the umask's permissions."""
+    while True:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+        try:
+            os.chmod(tmp, 0o666 & ~umask())
+            if fcntl is None:  # pragma: no cover - Windows: no lock, and an open file cannot be renamed
+                os.close(fd)
+                return -1, Path(tmp)
+            try:
+                locked = _try_flock(fd)
+            except OSError:  # a file system without flock: written unlocked (and never cleaned as dead)
+                locked = True
+            # a cleaner may have taken the fresh file in the moment before it was locked: then take another
+            if locked and os.stat(tmp).st_ino == os.fstat(fd).st_ino:
+                return fd, Path(tmp)
+        except BaseException:
+            os.close(fd)
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
+        os.close(fd)
+
+
+def clean_temp_files(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files that killed writers of ``path`` left beside it; return them.
+
+    Only names of :func:`atomic_path`'s pattern for ``path``, only regular files, and only
+    those no live process holds (a writer in progress keeps its lock, a dead one's lock is
+    gone).  Files that cannot be opened or removed are left alone.
+    """
+    path = Path(path)
+    if fcntl is None:  # pragma: no cover - no locks: a live writer's file could not be told apart
+        return []
+    pattern = _temp_pattern(path)
+    try:
+        names = [n for n in os.listdir(path.parent) if pattern.fullmatch(n)]
+    except OSError:
+        return []
+    removed = []
+    for name in names:
+        p = path.parent / name
+        try:
+            fd = os.open(p, os.O_RDONLY | os.O_NOFOLLOW | getattr(os, "O_NONBLOCK", 0))
+        except OSError:
+            continue
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode) or not _try_flock(fd):
+                continue
+            if os.stat(p, follow_symlinks=False).st_ino == st.st_ino:  # still the file we locked
+                os.unlink(p)
+                removed.append(p)
+        except OSError:
+            continue
+        finally:
+            os.close(fd)
+    return removed
+
+
+def file_kind(path: str | os.PathLike) -> str | None:
+    """Which of cimloc's own formats ``path`` holds, by its own metadata; None for any other file.
+
+    A ``.npz`` written by :func:`save_npz` gives its metadata's ``kind`` (``"cimloc.maps.HMGM"``),
+    a JSON object with a ``kind`` starting ``"cimloc."`` and an integer ``format_version`` gives
+    that kind (a device card), and an HTML page carrying :data:`HTML_GENERATOR` gives
+    :data:`HTML_KIND`.  Reads only the metadata (never a whole archive).
+    """
+    path = Path(path)
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return None
+    if head.startswith(b"PK"):
+        try:
+            with np.load(path, allow_pickle=False) as npz:
+                meta = json.loads(npz[_META_KEY].tobytes().decode()) if _META_KEY in npz.files else None
+        except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError, UnicodeDecodeError):
+            return None
+    elif head.lstrip().startswith(b"{"):
+        try:
+            meta = json.loads(path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            return None
+    else:
+        return HTML_KIND if HTML_GENERATOR.encode() in head else None
+    if not isinstance(meta, dict) or not isinstance(meta.get("format_version"), int):
+        return None
+    kind = meta.get("kind")
+    return kind if isinstance(kind, str) and kind.startswith("cimloc.") else None
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

@@ -17,6 +17,10 @@ entries cimloc put there.  The rules:
 * One writer at a time: a lock file ``.NAME.lock`` beside the folder is held while it is
   written.  A run that finds ``.NAME.partial-*`` or ``.NAME.old-*`` left by a killed run
   removes them (or puts a lost folder back) before it starts.
+
+Single output files (a map, a card, a report) follow the same ownership rule through
+:func:`check_output_file`: an existing file is replaced only if cimloc wrote it (its own
+metadata says so) or with ``overwrite``.
 """
 
 from __future__ import annotations
@@ -28,11 +32,11 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from cimloc.errors import InputError, WriteError
-from cimloc.fileio import make_dirs, umask, write_error, write_json
+from cimloc.fileio import clean_temp_files, file_kind, make_dirs, umask, write_error, write_json
 from cimloc.locks import exclusive_lock
 
 MARKER = ".cimloc-output.json"
@@ -40,6 +44,10 @@ MARKER = ".cimloc-output.json"
 
 class OutputFolderError(InputError):
     """An output folder holds files that cimloc did not write (and ``--overwrite`` was not given)."""
+
+
+class OutputFileError(InputError):
+    """An output file exists and is not one cimloc wrote (and ``--overwrite`` was not given)."""
 
 
 def _abs(path: str | os.PathLike) -> Path:
@@ -94,13 +102,40 @@ def check_output_dir(path: str | os.PathLike, *, overwrite: bool = False, need_b
     return path
 
 
-def check_output_file(path: str | os.PathLike, *, need_bytes: int = 1 << 20) -> Path:
-    """Check, before any work, that the file ``path`` can be written (its folder created); create nothing."""
+def check_output_file(
+    path: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    kinds: tuple[str, ...] = (),
+    owned: Callable[[Path], bool] | None = None,
+    need_bytes: int = 1 << 20,
+) -> Path:
+    """Check, before any work, that the file ``path`` can be written (its folder created); create nothing.
+
+    An existing file is refused (:class:`OutputFileError`) unless ``overwrite`` is given or
+    cimloc wrote it: its own metadata names one of ``kinds``
+    (:func:`cimloc.fileio.file_kind`; a kind ending in ``.`` matches as a prefix), or
+    ``owned(path)`` says so.  Temporary files that killed writers of ``path`` left beside it
+    are removed (:func:`cimloc.fileio.clean_temp_files`).  Returns the absolute path.
+    """
     path = _abs(path)
     if path.is_dir():
         raise WriteError(path, "is a folder")
+    if os.path.lexists(path) and not overwrite and not _owned_file(path, kinds, owned):
+        raise OutputFileError("exists; pass --overwrite to replace it", path=path)
     probe_in(_existing_ancestor(path), path, need_bytes)
+    clean_temp_files(path)
     return path
+
+
+def _owned_file(path: Path, kinds: tuple[str, ...], owned: Callable[[Path], bool] | None) -> bool:
+    """Whether the existing file ``path`` is one cimloc wrote, of the sort about to replace it."""
+    if not path.is_file():
+        return False
+    kind = file_kind(path) if kinds else None
+    if kind is not None and any(kind == k or (k.endswith(".") and kind.startswith(k)) for k in kinds):
+        return True
+    return owned is not None and bool(owned(path))
 
 
 def _existing_ancestor(path: Path) -> Path:

@@ -27,7 +27,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--overwrite",
         action="store_true",
-        help="write into a folder holding files cimloc did not write (they are kept; only cimloc's own are replaced)",
+        help="replace a card file cimloc did not write, and write into a --plots folder holding files cimloc did "
+        "not write (they are kept; only cimloc's own are replaced)",
     )
     p.add_argument("--vdd", type=float, default=None, help="supply voltage in V (default 1.0)")
     p.add_argument("--w", type=float, default=None, help="transistor width in m (default 90e-9)")
@@ -54,9 +55,11 @@ def run(args: argparse.Namespace) -> int:
         raise DeviceInputError(f"must be 0 or at least 2, got {args.mc_trials}", field="--mc-trials")
     if args.output.exists() and args.output.is_dir():
         raise DeviceInputError("is a folder; expected a JSON file name", path=args.output, field="-o")
+    from cimloc.device.card import KIND as CARD_KIND
     from cimloc.outdirs import check_output_dir, check_output_file
 
-    check_output_file(args.output)  # before the simulations, not after them
+    # before the simulations, not after them; a card cimloc wrote may be replaced
+    check_output_file(args.output, overwrite=args.overwrite, kinds=(CARD_KIND,))
     if args.plots is not None:
         check_output_dir(args.plots, overwrite=args.overwrite)
     model_library_path(args.pdk)  # without the optional `device` extra: one line naming it, before any work

@@ -13,6 +13,7 @@ are fused with their ground-truth poses and voxel-downsampled before fitting.
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -54,6 +55,11 @@ def register(subparsers) -> None:
     p.add_argument("--scene", default=None, help="scene number for the rgbd-scenes layout")
     p.add_argument("-o", "--output", required=True, help="map file to write (.npz)")
     p.add_argument("--trace", default=None, help="CSV of the model score per EM iteration")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing output file that cimloc did not write (a file cimloc wrote is replaced without it)",
+    )
     p.set_defaults(func=run)
 
 
@@ -105,6 +111,18 @@ def trace_csv(model) -> str:
     return "\n".join(rows) + "\n"
 
 
+def is_trace_csv(path: Path) -> bool:
+    """Whether ``path`` holds a trace as :func:`trace_csv` writes it (its header, then ``iteration,score`` rows)."""
+    try:
+        if Path(path).stat().st_size > 1 << 22:
+            return False
+        lines = Path(path).read_text().splitlines()
+    except (OSError, UnicodeDecodeError):
+        return False
+    row = re.compile(r"\d+,[-+]?(\d+\.?\d*([eE][-+]?\d+)?|inf|nan)")
+    return bool(lines) and lines[0] == "iteration,model_score" and all(row.fullmatch(x) for x in lines[1:])
+
+
 def run(args) -> int:
     from cimloc.fileio import write_text
     from cimloc.maps import MapError
@@ -113,9 +131,10 @@ def run(args) -> int:
         raise MapError(f"voxel size must be > 0 m, got {args.voxel}", field="--voxel")
     from cimloc.outdirs import check_output_file
 
-    for out in (args.output, args.trace):  # before fitting, not after the map is written
-        if out:
-            check_output_file(out)
+    # before fitting, not after the map is written; files cimloc wrote may be replaced
+    check_output_file(args.output, overwrite=args.overwrite, kinds=("cimloc.maps.",))
+    if args.trace:
+        check_output_file(args.trace, overwrite=args.overwrite, owned=is_trace_csv)
     points = load_points(args.input, args.voxel, args.format, args.scene)
     model = build_model(args, points)
     t0 = time.perf_counter()

@@ -40,6 +40,11 @@ def register(subparsers) -> None:
     )
     p.add_argument("--scene", type=int, default=None, help="scene number (rgbd-scenes)")
     p.add_argument("-o", "--output", required=True, type=Path, help="map file to write (.npz)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing output file that cimloc did not write (a file cimloc wrote is replaced without it)",
+    )
     p.add_argument("--model", choices=list(MODELS), default="hmgm", help="map model")
     p.add_argument(
         "--cim-mode",
@@ -83,7 +88,8 @@ def run(args) -> int:
     gravity = None if args.gravity is None else parse_gravity(args.gravity)
     from cimloc.outdirs import check_output_file
 
-    check_output_file(args.output)  # before fusing and fitting, not after
+    # before fusing and fitting, not after; a map file cimloc wrote may be replaced
+    check_output_file(args.output, overwrite=args.overwrite, kinds=("cimloc.maps.",))
     kw = {} if args.scene is None else {"scene": args.scene}
     kw.update(bag_options(args, args.dataset))
     t0 = time.perf_counter()

@@ -26,6 +26,11 @@ def register(subparsers) -> None:
         default=Path("outputs/report.html"),
         help="the HTML file to write (default: %(default)s)",
     )
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing output file that cimloc did not write (a file cimloc wrote is replaced without it)",
+    )
     p.add_argument("--title", default="cimloc: reproduction report", help="title of the report page")
     p.add_argument(
         "--figure-format",
@@ -38,10 +43,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from cimloc.fileio import HTML_KIND
     from cimloc.outdirs import check_output_file
     from cimloc.studies.report import build_report
 
-    check_output_file(args.out)  # before reading the inputs and drawing the figures
+    # before reading the inputs and drawing the figures; a report cimloc wrote may be replaced
+    check_output_file(args.out, overwrite=args.overwrite, kinds=(HTML_KIND,))
     fmt = None if args.figure_format == "png" else args.figure_format
     rep = build_report(args.inputs, args.out, title=args.title, figure_format=fmt)
     missing = ", ".join(rep.missing) or "none"

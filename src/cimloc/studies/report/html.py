@@ -15,6 +15,7 @@ import html
 import numpy as np
 import pandas as pd
 
+from cimloc.fileio import HTML_GENERATOR
 from cimloc.studies.report.model import Claim, Section
 
 _CSS = """
@@ -126,7 +127,7 @@ def render_page(
     body += ['<section id="inputs"><h2>Inputs</h2>', table_html(inputs, table_id="inputs-table"), "</section>"]
     n_fig = sum(len(s.figures) for s in sections)
     return (
-        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">{HTML_GENERATOR}'
         f'<meta name="viewport" content="width=device-width,initial-scale=1"><title>{_e(title)}</title>'
         f'<style>{_CSS}</style></head>\n<body data-figures="{n_fig}">\n'
         + "\n".join(body)
