@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from cimloc.commands.fit import is_trace_csv, trace_csv
@@ -32,7 +33,9 @@ def cimloc(*args, timeout=120):
 
 def refused(r, path: Path) -> None:
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().splitlines() == [f"cimloc {r.args[3]}: error: {path}: exists; pass --overwrite to replace it"]
+    assert r.stderr.strip().splitlines() == [
+        f"cimloc {r.args[3]}: error: {path}: exists; pass --overwrite to replace it"
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -186,3 +189,75 @@ def test_atomic_path_locks_its_temp_file_while_writing(tmp_path):
     left = tmp_path / ".t.txt.k3j2l1ab.tmp.txt"
     left.write_text("left by a killed run")  # nobody holds it
     assert clean_temp_files(target) == [left] and not left.exists()
+
+
+# --------------------------------------------------------------------- defaults the cells read are checked on resume
+def test_a_changed_default_of_the_kind_refuses_resuming_its_folder(tmp_path, monkeypatch):
+    from cimloc.studies import Sweep
+    from cimloc.studies.errors import StudyError
+    from cimloc.studies.kinds import get_kind, kmeans_check
+    from cimloc.studies.store import ResultStore
+
+    kind = get_kind("kmeans-check")
+    assert kind.defaults is kmeans_check.DEFAULTS
+    sweep = Sweep(kind="kmeans-check", grid={"k": (2,)}, scenes=("none",), settings={"true_k": 4, "n_points": 50})
+    store = ResultStore(tmp_path / "sw")
+    cells = store.open(sweep, defaults=kind.defaults)
+    # what the cells take from the code, and only that, is recorded
+    assert store.read_manifest()["defaults"] == {"rounds": 3, "spread_m": 0.15}
+    store.write_cell(pd.DataFrame({"cell_id": [cells[0].id], "seed": [cells[0].seed]}), cells[0].id)
+    assert [c.id for c in store.open(sweep, defaults=kind.defaults)] == [c.id for c in cells]  # same code: resumes
+    monkeypatch.setitem(kmeans_check.DEFAULTS, "spread_m", 0.3)  # a default changed in the code, same cell ids
+    assert [c.id for c in sweep.cells()] == [c.id for c in cells]
+    with pytest.raises(StudyError, match=r"other default settings \(spread_m: folder has 0.15, this cimloc 0.3\)"):
+        store.open(sweep, defaults=kind.defaults)
+    # a setting given explicitly is part of the sweep (and of the cell id), not a default
+    assert store.read_manifest()["defaults"] == {"rounds": 3, "spread_m": 0.15}
+
+
+def test_kmeans_cells_read_their_defaults_from_the_kind(monkeypatch):
+    from cimloc.studies.kinds import kmeans_check
+    from cimloc.studies.spec import make_cell
+
+    cell = make_cell("kmeans-check", {"k": 2}, "none", "local", 0, {"n_points": 200}, 0)
+    a = kmeans_check.kmeans_cell(cell)
+    monkeypatch.setitem(kmeans_check.DEFAULTS, "spread_m", 0.5)  # read from DEFAULTS, so it changes the numbers
+    b = kmeans_check.kmeans_cell(cell)
+    assert a[0]["distortion_m2"] != b[0]["distortion_m2"]
+
+
+# --------------------------------------------------------------------- memory of every kind, on any cluster
+def test_the_cell_estimate_covers_every_kind_from_its_defaults():
+    from cimloc.resources import POINT_BYTES, filter_bytes, sweep_cell_bytes
+    from cimloc.studies.kinds import all_kinds
+
+    kinds = all_kinds()
+    for name, kind in kinds.items():  # no settings at all: the defaults the cells would read
+        assert sweep_cell_bytes({}, ("local",), kind.defaults) > 0, name
+    loc = kinds["precision"].defaults
+    # 100 particles x 185 pixels x (12 + 8) bytes + 100 x 256 bytes, by hand
+    assert sweep_cell_bytes({}, ("local",), loc) == 100 * 185 * 20 + 100 * 256 == filter_bytes(100, 185)
+    assert sweep_cell_bytes({"pixels": 800}, ("global",), loc) == 2000 * 100 * 20 + 2000 * 256
+    assert sweep_cell_bytes({"n_points": 10}, ("local",), kinds["kmeans-check"].defaults) == 10 * POINT_BYTES
+
+
+def test_a_sweep_bigger_than_a_cluster_workers_memory_limit_is_refused_before_any_file(tmp_path):
+    from distributed import Client, LocalCluster
+
+    from cimloc.resources import ResourceError
+    from cimloc.studies import Sweep, run_sweep
+
+    big = Sweep(kind="kmeans-check", grid={"k": (2,)}, scenes=("none",), settings={"n_points": 10**7})
+    small = Sweep(kind="kmeans-check", grid={"k": (2,)}, scenes=("none",), settings={"n_points": 200})
+    with (
+        LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False, memory_limit="400MB", dashboard_address=None
+        ) as cluster,
+        Client(cluster) as client,
+    ):
+        assert client.scheduler_info(n_workers=-1)["workers"]  # an external cluster: the memory is the workers'
+        with pytest.raises(ResourceError, match=r"runs 2 cells at once, each needing about 720.0 MB.*limit of 400"):
+            run_sweep(big, tmp_path / "big", client=client)
+        assert not (tmp_path / "big").exists()
+        run = run_sweep(small, tmp_path / "small", client=client)
+        assert run.n_run == 1

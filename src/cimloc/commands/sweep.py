@@ -114,24 +114,17 @@ def _common(p: argparse.ArgumentParser, kind) -> None:
     j.add_argument("--print-job-script", action="store_true", help="print the SLURM job script and exit")
 
 
-def _check_memory(sweep, n_workers: int | None) -> None:
-    """Refuse a LocalCluster sweep whose workers' particle filters together exceed this machine's memory."""
+def _check_memory(sweep, kind, n_workers: int | None) -> None:
+    """Refuse a LocalCluster sweep whose workers' cells together exceed this machine's memory."""
     import os
 
-    from cimloc.resources import check_memory, filter_bytes
+    from cimloc.resources import check_memory, sweep_cell_bytes
 
-    s = sweep.settings
-    if "pixels" not in s:
-        return
-    px = int(s["pixels"])
-    need = 0
-    if "local" in sweep.modes and "particles" in s:
-        need = filter_bytes(int(s["particles"]), px)
-    if "global" in sweep.modes and "global_particles" in s:  # FilterConfig.for_global's pixel budget
-        need = max(need, filter_bytes(int(s["global_particles"]), max(16, px // 8)))
+    need = sweep_cell_bytes(sweep.settings, sweep.modes, kind.defaults)
     n = max(1, int(n_workers or os.cpu_count() or 1))
     if need:
-        check_memory(n * need, f"{n} workers, each a particle filter of {need / 1e6:.0f} MB,", field="--particles")
+        field = "--particles" if "particles" in {**kind.defaults, **sweep.settings} else "--points"
+        check_memory(n * need, f"{n} workers, each a cell of {need / 1e6:.0f} MB,", field=field)
 
 
 def _no_kind(args) -> int:
@@ -184,7 +177,7 @@ def run(args) -> int:
         raise StudyError("--print-job-script needs --cluster slurm", field="--print-job-script")
     scheduler = None if cluster is not None else resolve_scheduler(args.scheduler, args.scheduler_file)
     if cluster is None and scheduler is None:
-        _check_memory(sweep, args.workers)
+        _check_memory(sweep, kind, args.workers)
     result = run_sweep(
         sweep,
         out,

@@ -152,6 +152,15 @@ def check_workers(client) -> int:
     return len(theirs)
 
 
+def _check_worker_memory(client, sweep: Sweep, kind) -> None:
+    """Refuse a sweep whose cells need more memory than a connected worker's ``memory_limit`` (before any file)."""
+    from cimloc.resources import check_worker_memory, sweep_cell_bytes
+
+    need = sweep_cell_bytes(sweep.settings, sweep.modes, kind.defaults)
+    if need:
+        check_worker_memory(need, client.scheduler_info(n_workers=-1).get("workers", {}), field="--scheduler")
+
+
 def check_scheduler_address(scheduler: str) -> None:
     """Refuse an address that is not ``tcp://HOST:PORT`` (or another Dask protocol)."""
     if not str(scheduler).startswith(("tcp://", "tls://", "inproc://", "ucx://")):
@@ -292,8 +301,9 @@ def run_sweep(
             client = open_client(stack, scheduler=scheduler, cluster=cluster)  # unreachable: no folder is created
         if remote:
             check_workers(client)  # another cimloc on a worker: refused before the folder is touched
+            _check_worker_memory(client, sweep, kind)
         stack.enter_context(store.lock())
-        cells = store.open(sweep)
+        cells = store.open(sweep, defaults=kind.defaults)
         done, _ = store.verify_finished(cells)
         todo = [c for c in cells if c.id not in done]
         run = SweepRun(path=Path(out_dir), n_cells=len(cells), n_skipped=len(cells) - len(todo))

@@ -15,6 +15,7 @@ import dataclasses
 import hashlib
 import itertools
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -183,6 +184,19 @@ class Sweep:
                 for trial in range(self.trials):
                     out.append(make_cell(self.kind, params, scene, mode, trial, self.settings, self.base_seed))
         return out
+
+
+def resolved_defaults(settings: dict[str, Any], defaults: Mapping[str, Any]) -> dict[str, Any]:
+    """The values a kind's cells take from its ``defaults`` because ``settings`` lack them (name-sorted).
+
+    They change numbers without being part of the cell id, so a results folder records
+    them and a resumed sweep is checked against them (:meth:`cimloc.studies.store.ResultStore.open`).
+    """
+    out = {k: defaults[k] for k in sorted(defaults) if k not in settings}
+    try:
+        return json.loads(_canonical(out))
+    except TypeError as exc:
+        raise StudyError(f"defaults are not JSON-serialisable ({exc})", field="defaults") from None
 
 
 def make_cell(

@@ -28,6 +28,7 @@ import os
 import platform
 import subprocess
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,7 @@ from cimloc.fileio import atomic_path, make_dirs, read_json, umask, write_error,
 from cimloc.locks import exclusive_lock
 from cimloc.paths import REPO_ROOT
 from cimloc.studies.errors import StudyError
-from cimloc.studies.spec import Cell, Sweep
+from cimloc.studies.spec import Cell, Sweep, resolved_defaults
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +53,7 @@ LOCK = ".lock"
 CELL_META_KEY = b"cimloc.cell"
 MANIFEST_FORMAT = "cimloc.sweep"
 MANIFEST_VERSION = 1
+_NONE = object()
 
 #: Columns every result row carries, before the grid parameters and the metrics.
 CELL_COLUMNS = ("cell_id", "kind", "scene", "mode", "trial", "seed", "trial_seed")
@@ -186,16 +188,21 @@ class ResultStore:
     def sweep(self) -> Sweep:
         return Sweep.from_dict(self.read_manifest()["sweep"])
 
-    def open(self, sweep: Sweep) -> list[Cell]:
+    def open(self, sweep: Sweep, defaults: Mapping[str, Any] | None = None) -> list[Cell]:
         """Create the manifest for ``sweep`` or check that the folder holds the same sweep.
 
         Returns the sweep's cells.  A folder holding another sweep is refused with the
         fields that differ, so results of different configurations are never mixed.  The one
         change accepted is more trials: a cell's id and seeds do not depend on the number of
-        trials, so the finished trials stay valid and only the new ones run.
+        trials, so the finished trials stay valid and only the new ones run.  ``defaults``
+        (the kind's, :attr:`cimloc.studies.kinds.SweepKind.defaults`) are what the cells read
+        when the settings lack them: those in use are recorded as the manifest's
+        ``defaults``, and a folder written with other values is refused the same way (a
+        default changed in the code would otherwise mix old and new numbers under one id).
         """
         cells = sweep.cells()
         spec = sweep.to_dict()
+        used = resolved_defaults(sweep.settings, defaults or {})
         now = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
         if self.exists():
             m = self.read_manifest()
@@ -211,6 +218,19 @@ class ResultStore:
                     path=self.manifest_path,
                     field=diff[0],
                 )
+            was = m.get("defaults", used)  # a folder of a cimloc that recorded none: taken as is
+            changed = sorted(k for k in set(was) | set(used) if was.get(k, _NONE) != used.get(k, _NONE))
+            if changed:
+                details = "; ".join(
+                    f"{k}: folder has {was.get(k, 'none')!r}, this cimloc {used.get(k, 'none')!r}" for k in changed
+                )
+                raise StudyError(
+                    f"was computed with other default settings ({details}); the cells would mix them; use another "
+                    "output folder (or the cimloc that wrote this one)",
+                    path=self.manifest_path,
+                    field=changed[0],
+                )
+            m["defaults"] = used
             m["runs"] = m.get("runs", []) + [self._run_record(now)]
             write_json(self.manifest_path, m)
         else:
@@ -226,6 +246,7 @@ class ResultStore:
                 "format": MANIFEST_FORMAT,
                 "format_version": MANIFEST_VERSION,
                 "sweep": spec,
+                "defaults": used,
                 "cimloc_version": cimloc.__version__,
                 "git_revision": git_revision(),
                 "created": now,

@@ -24,16 +24,18 @@ def blob_centres(true_k: int, seed: int = 12345) -> np.ndarray:
     return np.random.default_rng(seed).uniform(0.0, 4.0, size=(true_k, 3))
 
 
+#: What a cell reads when the settings lack it (blob count, points, blob spread in m, k-means restarts).
+DEFAULTS: dict[str, Any] = {"true_k": 4, "n_points": 20000, "spread_m": 0.15, "rounds": 3}
+
+
 def kmeans_cell(cell: Cell) -> list[dict[str, Any]]:
     """Cluster seeded blob data with k-means; distortion (m^2) and centre error (m)."""
     from scipy.cluster.vq import kmeans2  # here, not at import: `cimloc sweep --help` needs no SciPy
     from scipy.optimize import linear_sum_assignment
 
     k = int(cell.params["k"])
-    true_k = int(cell.settings.get("true_k", 4))
-    n_points = int(cell.settings.get("n_points", 20000))
-    spread_m = float(cell.settings.get("spread_m", 0.15))
-    rounds = int(cell.settings.get("rounds", 3))
+    s = {**DEFAULTS, **cell.settings}
+    true_k, n_points, spread_m, rounds = int(s["true_k"]), int(s["n_points"]), float(s["spread_m"]), int(s["rounds"])
     rng = cell.rng()
     centres = blob_centres(true_k)
     labels = rng.integers(0, true_k, size=n_points)
@@ -55,8 +57,8 @@ def kmeans_cell(cell: Cell) -> list[dict[str, Any]]:
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k", default="1,2,4,8", help="numbers of clusters, comma separated")
-    p.add_argument("--points", type=int, default=20000, help="points per cell")
-    p.add_argument("--true-k", type=int, default=4, help="number of blobs in the data")
+    p.add_argument("--points", type=int, default=DEFAULTS["n_points"], help="points per cell")
+    p.add_argument("--true-k", type=int, default=DEFAULTS["true_k"], help="number of blobs in the data")
 
 
 def _build(args: argparse.Namespace):
@@ -72,5 +74,6 @@ KIND = register_kind(
         add_arguments=_add_arguments,
         build=_build,
         default_scenes=("none",),
+        defaults=DEFAULTS,
     )
 )

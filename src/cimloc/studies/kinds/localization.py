@@ -493,6 +493,7 @@ for _kind in (
         precision_cell,
         _precision_args,
         _precision_build,
+        defaults=DEFAULTS,
     ),
     SweepKind(
         "variability",
@@ -501,6 +502,7 @@ for _kind in (
         _variability_args,
         _variability_build,
         default_trials=20,
+        defaults=DEFAULTS,
     ),
     SweepKind(
         "components",
@@ -508,6 +510,7 @@ for _kind in (
         components_cell,
         _components_args,
         _components_build,
+        defaults=DEFAULTS,
     ),
     SweepKind(
         "banks",
@@ -515,6 +518,7 @@ for _kind in (
         banks_cell,
         _banks_args,
         _banks_build,
+        defaults=DEFAULTS,
     ),
 ):
     register_kind(_kind)

@@ -10,8 +10,8 @@ settings)``.  Kind modules import this module and register their kinds on import
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 from cimloc.studies.errors import StudyError
@@ -31,6 +31,8 @@ class SweepKind:
     build: Callable[[argparse.Namespace], tuple[dict[str, tuple], dict[str, Any]]]
     default_scenes: tuple[str, ...] = ("synthetic",)
     default_trials: int = 1
+    #: The values its cells read when the settings lack them (checked against a resumed folder's manifest).
+    defaults: Mapping[str, Any] = field(default_factory=dict)
 
 
 KINDS: dict[str, SweepKind] = {}
