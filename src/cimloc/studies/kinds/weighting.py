@@ -20,6 +20,7 @@ from typing import Any
 from cimloc.localize.config import WEIGHTINGS
 from cimloc.studies.errors import StudyError
 from cimloc.studies.kinds.localization import (
+    DEFAULTS,
     _check_cim_mode,
     _common_settings,
     _scene,
@@ -36,13 +37,17 @@ from cimloc.studies.spec import Cell
 BACKENDS = ("hmgm", "cim")
 
 
+#: What a cell reads when the settings lack it: the localization kinds' defaults and sigma(V_TH) in mV.
+WEIGHTING_DEFAULTS: dict[str, Any] = {**DEFAULTS, "vth_sigma_mV": 20.0}
+
+
 def weighting_cell(cell: Cell) -> list[dict[str, Any]]:
     """One backend with one weight rule on the scene's shared map; accuracy metrics."""
     from cimloc.localize.backends import MapLikelihood
 
     rule, backend_name = str(cell.params["weighting"]), str(cell.params["likelihood"])
     sd = _scene(cell)
-    vth = float(cell.settings.get("vth_sigma_mV", 20.0))
+    vth = float(cell.settings.get("vth_sigma_mV", WEIGHTING_DEFAULTS["vth_sigma_mV"]))
     model, cfg = cim_map_and_config(cell, sd, vth_sigma_mV=vth)
     if backend_name == "cim":
         backend = cim_backend(cell, model, cfg)
@@ -98,5 +103,6 @@ register_kind(
         _build,
         default_scenes=("scene03",),
         default_trials=3,
+        defaults=WEIGHTING_DEFAULTS,
     )
 )
