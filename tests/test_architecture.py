@@ -40,6 +40,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "runconfig",
         "threads",
         "progress",
+        "plotting",
     ),
     ("geometry",),
     ("datasets",),

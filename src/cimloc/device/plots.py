@@ -14,6 +14,7 @@ import numpy as np
 from cimloc.device.card import DeviceCard
 from cimloc.fileio import atomic_path
 from cimloc.maps.hmg import log_gaussian_like
+from cimloc.plotting import pyplot
 
 __all__ = ["draw_figures", "FIGURES"]
 
@@ -25,15 +26,6 @@ FIGURES = (
     "fig3e_surface.png",
     "fig12a_transient.png",
 )
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _save(fig, path: Path) -> Path:
@@ -151,7 +143,7 @@ def _fig12a(card: DeviceCard, plt):
 
 def draw_figures(card: DeviceCard, folder: str | os.PathLike) -> list[Path]:
     """Draw Fig. 3(b)-(e) and Fig. 12(a) of ``card`` into ``folder`` (names in :data:`FIGURES`)."""
-    plt = _plt()
+    plt = pyplot()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = []

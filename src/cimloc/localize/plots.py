@@ -9,15 +9,7 @@ import numpy as np
 from cimloc.fileio import atomic_path
 from cimloc.geometry.poses import pose_to_xyz_rpy
 from cimloc.localize.estimates import BOUND_AXES
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from cimloc.plotting import pyplot
 
 
 def plot_trajectory(
@@ -29,7 +21,7 @@ def plot_trajectory(
     cloud: np.ndarray | None = None,
 ) -> None:
     """Fig. 8b / 9: estimated vs ground-truth camera positions, top (x-z) and side (x-y) views."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
     p = np.asarray(T_est)[:, :3, 3]
     views = (("x", 0, "z", 2), ("x", 0, "y", 1))
@@ -69,7 +61,7 @@ def plot_errors(
     converged_frame: int | None = None,
 ) -> None:
     """Fig. 8c-d: per-axis particle bounds around the estimate and the ground truth, and the errors."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(4, 2, figsize=(11, 9), sharex=True)
     F = len(T_est)
     f = np.arange(F)

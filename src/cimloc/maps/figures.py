@@ -136,10 +136,9 @@ def fig4(
 
 def plot_fig4(result: dict, out_dir: str | os.PathLike) -> list[Path]:
     """Write ``fig4b.png`` (score vs EM iteration) and ``fig4c.png`` (score vs M) from :func:`fig4`'s dict."""
-    import matplotlib
+    from cimloc.plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     out = Path(out_dir)
     paths = []

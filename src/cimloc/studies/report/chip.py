@@ -150,7 +150,7 @@ def chip_numbers(inputs: Inputs) -> dict | None:
 
 def chip_section(inputs: Inputs) -> Section:
     """Fig. 12(b): power breakdown of the CIM peripherals, from the sweeps or the runs."""
-    from cimloc.studies.report.pipeline import _plt
+    from cimloc.plotting import pyplot
 
     sec = Section(
         "fig12",
@@ -165,7 +165,7 @@ def chip_section(inputs: Inputs) -> Section:
         )
         return sec
     shares = d["parts"]
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     names = list(shares)
     x = np.arange(len(names))

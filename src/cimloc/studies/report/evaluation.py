@@ -61,9 +61,9 @@ def weighting_section(inputs: Inputs) -> Section:
             "and pass its folder)"
         )
         return sec
-    from cimloc.studies.report.sweep_figures import _plt
+    from cimloc.plotting import pyplot
 
-    plt = _plt()
+    plt = pyplot()
     t = weighting_table(df)
     groups = list(t.groupby(["scene", "mode"], sort=False))
     fig, axes = plt.subplots(1, len(groups), figsize=(4.6 * len(groups), 3.4), squeeze=False)

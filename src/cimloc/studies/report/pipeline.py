@@ -16,17 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from cimloc.errors import CimlocError
+from cimloc.plotting import pyplot
 from cimloc.studies.report.inputs import Inputs
 from cimloc.studies.report.model import Figure, Section, figure_png
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def device_section() -> Section:
@@ -70,7 +62,7 @@ def maps_section(inputs: Inputs) -> Section:
     if df.empty or "trace_json" not in df.columns:
         sec.missing.append("no components sweep among the inputs (its cells record the EM traces)")
         return sec
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.4))
     first = df.drop_duplicates(["scene", "model", "components"])
     for _, r in first.iterrows():
@@ -121,7 +113,7 @@ def localization_sections(inputs: Inputs) -> list[Section]:
     for r in inputs.runs:
         groups.setdefault(_run_group(r), []).append(r)
     out = []
-    plt = _plt()
+    plt = pyplot()
     for i, (scene, runs) in enumerate(groups.items()):
         key = "fig8" if i == 0 else f"fig9-{i}"
         sec = Section(

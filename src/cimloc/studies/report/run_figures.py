@@ -19,21 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from cimloc.errors import CimlocError
+from cimloc.plotting import pyplot
 from cimloc.studies.report.inputs import Inputs, RunInput
 from cimloc.studies.report.model import Figure, Section, figure_png
 
 #: Frames shown in Fig. 7.
 SNAPSHOTS = 6
 _MAP_POINTS = 8000
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def recording_of(run: RunInput) -> Path | None:
@@ -70,7 +62,7 @@ def _log_weight(w: np.ndarray, decades: float = 6.0) -> np.ndarray:
 
 def map_figure(rec, title: str) -> Figure:
     """Fig. 4(a): samples of the map coloured by height, component means sized by weight."""
-    plt = _plt()
+    plt = pyplot()
     pts = _thin(rec.map_samples if len(rec.map_samples) else rec.map_means, _MAP_POINTS)
     fig = plt.figure(figsize=(7, 5))
     ax = fig.add_subplot(projection="3d")
@@ -98,7 +90,7 @@ def snapshot_frames(n_frames: int, k: int = SNAPSHOTS) -> np.ndarray:
 
 def particles_figure(rec, title: str) -> Figure:
     """Fig. 7: top views of the particles at a few frames, with the estimate and the ground truth."""
-    plt = _plt()
+    plt = pyplot()
     idx = snapshot_frames(len(rec.frames))
     fig, axes = plt.subplots(1, len(idx), figsize=(2.6 * len(idx), 2.9), squeeze=False)
     bg = _thin(rec.map_samples if len(rec.map_samples) else rec.map_means, _MAP_POINTS)
@@ -131,7 +123,7 @@ def particles_figure(rec, title: str) -> Figure:
 
 def depth_figure(rec, title: str) -> Figure:
     """Fig. 8(a): the map with the depth samples of one frame (the last with depth) placed by the estimate."""
-    plt = _plt()
+    plt = pyplot()
     with_depth = [i for i, d in enumerate(rec.depth) if len(d)]
     i = with_depth[-1] if with_depth else len(rec.frames) - 1
     bg = _thin(rec.map_samples if len(rec.map_samples) else rec.map_means, _MAP_POINTS)

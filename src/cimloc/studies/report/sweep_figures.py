@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from cimloc.plotting import pyplot
 from cimloc.studies import analysis
 from cimloc.studies.report.evaluation import map_source_note
 from cimloc.studies.report.inputs import Inputs
@@ -16,15 +17,6 @@ from cimloc.studies.summary import summarize
 
 PARAM_TITLES = {"mean": "(a) mean (threshold programming)", "adc": "(b) log-ADC", "dac": "(c) DAC"}
 _STYLE = {"local": "-", "global": "--"}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _how(kind: str, example: str) -> str:
@@ -42,7 +34,7 @@ def precision_section(inputs: Inputs) -> Section:
     if df.empty:
         sec.missing.append(_how("precision", "cimloc sweep precision --param dac,adc,mean --bits 2,4,6,8,12,16,fp"))
         return sec
-    plt = _plt()
+    plt = pyplot()
     t = analysis.precision_table(df)
     params = [p for p in ("mean", "adc", "dac") if p in set(t["param"])]
     keys = ["scene", "mode", "cim_mode"]
@@ -107,7 +99,7 @@ def variability_section(inputs: Inputs) -> Section:
     if df.empty:
         sec.missing.append(_how("variability", "cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100"))
         return sec
-    plt = _plt()
+    plt = pyplot()
     groups = list(analysis.with_cim_mode(df).groupby(["scene", "mode", "cim_mode"], sort=False))
     fig, axes = plt.subplots(1, len(groups), figsize=(4.4 * len(groups), 3.4), squeeze=False)
     for ax, ((scene, mode, cim), g) in zip(axes[0], groups):
@@ -148,7 +140,7 @@ def components_section(inputs: Inputs) -> Section:
     if df.empty:
         sec.missing.append(_how("components", "cimloc sweep components --components 16,32,64,128,256,512,1024"))
         return sec
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
     for (scene, model), g in df.groupby(["scene", "model"], sort=False):
         s = g.groupby("components")[["model_score", "ate_rmse_m"]].mean()
@@ -199,7 +191,7 @@ def banks_section(inputs: Inputs) -> Section:
     if df.empty:
         sec.missing.append(_how("banks", "cimloc sweep banks --tile-m 0.25,0.5,1,2,whole"))
         return sec
-    plt = _plt()
+    plt = pyplot()
     labels = sorted(set(df["tile_m"].astype(str)), key=_tile_value)
     xpos = {lab: i for i, lab in enumerate(labels)}
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
@@ -257,7 +249,7 @@ def _generic_figure(table: pd.DataFrame, grid: list[str], df: pd.DataFrame) -> F
     if not xs or not metrics or table.empty:
         return None
     x = xs[0]
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.2), squeeze=False)
     for ax, m in zip(axes[0], metrics):
         for (scene, mode), g in table.groupby(["scene", "mode"], sort=False):
