@@ -54,7 +54,8 @@ def _precise(cfg, bits=16):
 
 def test_16bit_emulation_matches_float_hmgm_within_1_percent():
     card = _card()
-    cfg = _precise(load_preset("fgcim45")).with_overrides({"columns": 2000})
+    # the paper's idealization: each column is exactly the map's component
+    cfg = _precise(load_preset("fgcim45")).with_overrides({"columns": 2000, "column_model": "map"})
     rng = np.random.default_rng(0)
     centers = np.array([[0.5, 0.5, 0.3], [1.5, 0.7, 0.5], [1.0, 1.5, 0.8], [0.3, 1.7, 0.2]])
     cloud = np.clip(centers[rng.integers(0, 4, 3000)] + rng.normal(0, 0.15, (3000, 3)), BOUNDS[0], BOUNDS[1])
@@ -76,25 +77,62 @@ def test_16bit_emulation_matches_float_hmgm_within_1_percent():
     np.testing.assert_allclose(arr.pixel_log_likelihood(pts[:1], path="direct"), ll[:1])
 
 
-def test_column_current_is_eq11_of_the_card():
+def test_column_current_is_the_cards_column_model():
     card = _card()
     cfg = load_preset("fgcim45").with_overrides({"variability.sigma_vth_V": 0.02})
     hm = _map(cfg, card, [[0.5, 0.5, 0.5], [1.2, 1.0, 0.2]], [0.5, 0.5])
-    arr = program_array(hm, card, cfg, seed=3)
     x = np.array([[[0.7, 0.9, 0.4]]])
-    ev = arr.evaluate(x, path="direct")
     codes = np.round((x[0, 0] - BOUNDS[0]) / (BOUNDS[1] - BOUNDS[0]) * 255)
     v = codes / 255.0
-    # the separable eq. 11 of the kernels is the card's eq. 11 model, column by column
+    # device columns: per-input widths and the leakage floor of the card's column model
+    arr = program_array(hm, card, cfg, seed=3)
+    assert arr.info["column_model"] == "device" and arr.info["leak_A"] == card.leak_A
+    np.testing.assert_array_equal(arr.sigma_V, np.broadcast_to(card.column_sigma_V, arr.sigma_V.shape))
+    ev = arr.evaluate(x, path="direct")
+    expect = sum(
+        np.exp(card.column_log_current(v, arr.mu_V[c], np.log(arr.i0_A[c] / card.column_i0_A)))
+        for c in range(arr.n_columns)
+    )
+    assert ev.currents_A[0, 0] == pytest.approx(expect, rel=1e-6, abs=0)  # float32 column sums
+    # far from every peak the array reads the floor of its columns
+    far = np.array([[[0.0, 2.0, 1.0]]])
+    assert arr.evaluate(far, path="direct").currents_A[0, 0] == pytest.approx(arr.n_columns * card.leak_A, rel=0.05)
+    # the map's columns: the separable eq. 11 of the kernels is the card's tied eq. 11 model
+    arr = program_array(hm, card, cfg.with_overrides({"column_model": "map"}), seed=3)
+    ev = arr.evaluate(x, path="direct")
     expect = sum(
         np.exp(hmg_log_current(v, arr.mu_V[c], arr.i0_A[c], card.sigma_V, card.alpha_V)) for c in range(arr.n_columns)
     )
-    assert ev.currents_A[0, 0] == pytest.approx(expect, rel=1e-6, abs=0)  # float32 column sums
-    # a nominal column is the card's own current model
-    nominal = program_array(hm, card, _precise(load_preset("fgcim45"), bits=8), seed=0, variability=False)
+    assert ev.currents_A[0, 0] == pytest.approx(expect, rel=1e-6, abs=0)
+    nominal = program_array(
+        hm, card, _precise(load_preset("fgcim45"), bits=8).with_overrides({"column_model": "map"}), variability=False
+    )
     c0 = nominal.evaluate(x, path="direct").currents_A[0, 0]
     card_I = sum(card.current(v, nominal.mu_V[c]) for c in range(nominal.n_columns))
     assert c0 == pytest.approx(card_I, rel=1e-3, abs=0)
+
+
+def test_means_are_programmed_through_the_coupled_peak_model():
+    card = _card()
+    cfg = load_preset("fgcim45")
+    rng = np.random.default_rng(6)
+    means = rng.uniform(BOUNDS[0] + 0.1, BOUNDS[1] - 0.1, (12, 3))
+    hm = _map(cfg, card, means, np.full(12, 1 / 12))
+    arr = program_array(hm, card, cfg, seed=0, variability=False)
+    target = arr.mapping.to_voltage(means[arr.component_of_column])
+    # the residual is what the columns hold minus the target, in the card's coupled model
+    res = arr.peak_residual_V
+    assert res.shape == (arr.n_columns, 3)
+    ispp = arr.program.error_V @ card.dpeak_dvth.T
+    np.testing.assert_allclose(arr.mu_V - ispp - target, res, atol=1e-12)
+    # 8 mean bits over +-0.6 V: the shift grid's half step through the 3 x 3 sensitivity
+    half_step = 0.5 * cfg.programming.mean_step_V
+    assert np.abs(res).max() <= half_step * np.abs(card.dpeak_dD).sum(axis=1).max() + 1e-9
+    s = arr.summary()["peak_residual"]
+    assert s["max_mV"] == pytest.approx(1e3 * np.abs(res).max()) and 0 < s["rms_mV"] <= s["max_mV"]
+    # at 16 mean bits the solve itself leaves nothing measurable
+    fine = program_array(hm, card, _precise(cfg), seed=0, variability=False)
+    assert fine.summary()["peak_residual"]["max_mV"] < 0.02
 
 
 def test_lut_equals_direct_bit_for_bit_on_100k_inputs():
@@ -183,7 +221,13 @@ def test_many_banks_continuous_across_tile_borders_within_the_bound():
     card = _card()
     bounds = np.array([[0.0, 0.0, 0.0], [3.0, 1.0, 1.0]])
     base = _precise(load_preset("fgcim45"), bits=12).with_overrides(
-        {"columns": 400, "banking.enabled": True, "banking.tiles": [3, 1, 1], "programming.dvth_max_V": 1.2}
+        {
+            "columns": 400,
+            "banking.enabled": True,
+            "banking.tiles": [3, 1, 1],
+            "programming.dvth_max_V": 1.2,
+            "column_model": "map",  # the banks' truncation alone (a floor would add per-bank offsets)
+        }
     )
     rng = np.random.default_rng(8)
     M = 60
@@ -280,8 +324,8 @@ def test_seed_and_variability():
     assert not np.array_equal(a.mu_V, c.mu_V)
     # peak shifts and peak currents follow the card's sensitivities
     d_mu = a.mu_V - none.mu_V
-    np.testing.assert_allclose(d_mu, a.dvth_variability_V @ card.dmu_dvth.T, atol=1e-12)
-    np.testing.assert_allclose(np.log(a.i0_A / none.i0_A), a.dvth_variability_V @ card.dlnI0_dvth, atol=1e-12)
+    np.testing.assert_allclose(d_mu, a.dvth_variability_V @ card.dpeak_dvth.T, atol=1e-12)
+    np.testing.assert_allclose(np.log(a.i0_A / none.i0_A), a.dvth_variability_V @ card.dlnIpeak_dvth, atol=1e-12)
     assert 0.02 < a.dvth_variability_V.std() < 0.04
     # programming reached every target within its tolerance
     assert a.program.all_converged

@@ -79,7 +79,59 @@ def test_card_model_reproduces_its_own_simulated_curves(cards):
     # the peak of the model is I0 / 3 at the programmed means
     mu = card.programmed_mu([0.05, -0.02, 0.0])
     assert card.current(mu, mu) == pytest.approx(card.i0_A / 3)
-    assert np.allclose(card.programming_for(mu), [0.05, -0.02, 0.0])
+    D, residual = card.programming_for(mu)
+    assert np.allclose(D, [0.05, -0.02, 0.0], atol=1e-9) and np.abs(residual).max() < 1e-9
+    # the column model (per-input widths, floor) reproduces its fit over the grid
+    assert rms_log10_error(card.column_log_current(pts, card.column_mu0_V), i) == pytest.approx(
+        card.column_fit_rms_log10, abs=1e-6
+    )
+    assert card.column_fit_rms_log10 < card.fit_rms_log10  # better than the tied eq. 11 fit
+
+
+def test_the_3d_peak_moves_with_its_own_pair_only(cards):
+    for card in cards.values():
+        g = card.curves["programming_3d"]
+        D, peak = np.asarray(g["d_V"]), np.asarray(g["peak_V"])
+        # the quadratic reproduces the ngspice grid within its stated residual
+        err_mV = 1e3 * np.abs(card.peak_at(D) - peak)
+        assert err_mV.max() <= card.peak_poly["max_mV"] + 1e-3 and card.peak_poly["max_mV"] < 5
+        J = card.dpeak_dD
+        # own pair ~1.1 V/V; the other pairs move the 3-D peak by under 5 % of that, while the
+        # 1-D peaks at VDD/2 (dmu_dvth, Fig. 3c's quantity) see 0.25-1.1 V/V from them
+        assert np.all((np.diag(J) > 1.0) & (np.diag(J) < 1.2))
+        off = J[~np.eye(3, dtype=bool)]
+        assert np.abs(off).max() < 0.05
+        pair_1d = card.dmu_dvth[:, :3] + card.dmu_dvth[:, 3:]
+        assert pair_1d[~np.eye(3, dtype=bool)].min() > 0.25
+        # the per-transistor central differences (separate ngspice runs) add up to the grid's slope;
+        # their +-10 mV steps move the peak by ~5 mV, which the peak search resolves to ~1 mV
+        own = np.array([card.dpeak_dvth[a, a] + card.dpeak_dvth[a, 3 + a] for a in range(3)])
+        np.testing.assert_allclose(own, np.diag(J), rtol=0.15)
+
+
+def test_programming_solves_the_coupled_nonlinear_peak(cards):
+    card = cards["nom"]
+    rng = np.random.default_rng(2)
+    D0 = rng.uniform(-0.4, 0.4, (50, 3))
+    target = card.programmed_mu(D0)
+    D, residual = card.programming_for(target)
+    np.testing.assert_allclose(D, D0, atol=1e-8)
+    assert np.abs(residual).max() < 1e-9
+    # the linear solve alone leaves the quadratic part (mV at these shifts)
+    _, lin_res = card.programming_for(target, iterations=0)
+    assert 5e-4 < np.abs(lin_res).max() < 0.05
+
+
+def test_an_old_card_is_one_line_naming_the_file_and_field(tmp_path, cards):
+    d = cards["nom"].to_dict()
+    old = {k: v for k, v in d.items() if k not in ("column_i0_A", "column_sigma_V", "leak_A")}
+    old["format_version"] = 1
+    p = tmp_path / "old.json"
+    p.write_text(json.dumps(old))
+    with pytest.raises(FormatError) as exc:
+        DeviceCard.load(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and "old.json" in msg and "field 'column_i0_A'" in msg and "cimloc characterize" in msg
 
 
 def test_shipped_variability_and_load_summaries(cards):

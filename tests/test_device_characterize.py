@@ -135,6 +135,14 @@ def test_matches_the_shipped_card(run):
     assert np.allclose(new.dlnI0_dvth, old.dlnI0_dvth, atol=0.1)
     assert new.settle_ns == pytest.approx(old.settle_ns, rel=0.05)
     assert new.fit_rms_log10 == pytest.approx(old.fit_rms_log10, abs=0.01)
+    # the column model and the programmed columns' 3-D peaks (format version 2)
+    np.testing.assert_allclose(new.peak0_V, old.peak0_V, atol=0.002)
+    np.testing.assert_allclose(new.dpeak_dD, old.dpeak_dD, atol=0.01)
+    np.testing.assert_allclose(new.dpeak_dvth, old.dpeak_dvth, atol=0.02)
+    np.testing.assert_allclose(new.column_mu0_V, old.column_mu0_V, atol=0.003)
+    np.testing.assert_allclose(new.column_sigma_V, old.column_sigma_V, rtol=0.05)
+    assert new.leak_A == pytest.approx(old.leak_A, rel=0.1)
+    assert new.column_fit_rms_log10 == pytest.approx(old.column_fit_rms_log10, abs=0.01)
     for a in INPUTS:
         f, g = new.fits[f"eq10_1d_{a}"], old.fits[f"eq10_1d_{a}"]
         assert f["i0_A"] == pytest.approx(g["i0_A"], rel=0.02) and f["mu_V"] == pytest.approx(g["mu_V"], abs=0.002)

@@ -108,3 +108,44 @@ def test_card_current_model_numba_equals_numpy():
     assert hmg_log_current(mu[:1], mu[:1], 8e-6, 0.04, 0.13)[0] == pytest.approx(np.log(8e-6 / 3))
     with pytest.raises(DeviceInputError):
         hmg_log_current(v, mu, -1.0, 0.04, 0.13)
+
+
+def test_column_fit_recovers_per_input_widths_and_the_floor():
+    from cimloc.device.fit import fit_column
+
+    g = np.linspace(0, 1, 11)
+    pts = np.stack([x.ravel() for x in np.meshgrid(g, g, g, indexing="ij")], axis=1)
+    mu = np.array([0.46, 0.49, 0.53])
+    sig, alp = np.array([0.025, 0.03, 0.018]), np.array([0.45, 0.25, 0.8])
+    i = 6e-6 * np.exp(log_hmg(pts, mu, sig, alp)) + 2e-9
+    f = fit_column(pts, i, peak_V=[0.47, 0.48, 0.5], rel_floor=1e-4)
+    assert f.i0_A == pytest.approx(6e-6, rel=1e-4) and f.leak_A == pytest.approx(2e-9, rel=1e-3)
+    np.testing.assert_allclose(f.mu_V, mu, atol=1e-5)
+    np.testing.assert_allclose(f.sigma_V, sig, rtol=1e-3)
+    np.testing.assert_allclose(f.alpha_V, alp, rtol=1e-3)
+    assert f.rms_log10 < 1e-5 and f.rms_log10_all < 1e-5
+    np.testing.assert_allclose(f.peak_offset_V, [0.01, -0.01, -0.03], atol=1e-5)
+    np.testing.assert_allclose(f.log_current(pts), np.log(i), atol=1e-4)
+
+
+def test_peak_polynomial_and_its_jacobian():
+    from cimloc.device.fit import fit_peak_poly, peak_poly_features, peak_poly_jacobian
+
+    rng = np.random.default_rng(1)
+    D = rng.uniform(-0.4, 0.4, (30, 3))
+    coef = rng.normal(0, 1, (3, 10))
+    lncoef = rng.normal(0, 1, 10)
+    F = peak_poly_features(D)
+    assert F.shape == (30, 10) and np.allclose(F[:, 0], 1) and np.allclose(F[:, 7], D[:, 0] * D[:, 1])
+    p = fit_peak_poly(D, F @ coef.T, F @ lncoef)
+    np.testing.assert_allclose(p["peak_coef"], coef, atol=1e-10)
+    np.testing.assert_allclose(p["ln_ipeak_coef"], lncoef, atol=1e-10)
+    assert p["rms_mV"] < 1e-9
+    # Jacobian against central differences
+    h = 1e-6
+    J = np.einsum("at,tb->ab", coef, peak_poly_jacobian(D[0]))
+    for b in range(3):
+        e = np.zeros(3)
+        e[b] = h
+        num = (peak_poly_features(D[0] + e) - peak_poly_features(D[0] - e)) @ coef.T / (2 * h)
+        np.testing.assert_allclose(J[:, b], num, rtol=1e-6, atol=1e-8)

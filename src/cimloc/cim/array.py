@@ -12,12 +12,15 @@ returns a finished :class:`~cimloc.cim.programmed.ProgrammedArray`, in named ste
    their normalizers ``Z_j`` so that the summed current is proportional to the map's density;
 4. :func:`bank_layout` -- the components each bank holds (:mod:`cimloc.cim.banking`), laid
    out bank by bank as physical columns (a component held by two banks has columns in both);
-5. :func:`program_means` -- means to pair shifts ``D`` (the card's ``programming_for``,
-   Fig. 3c), rounded to the mean precision, programmed by ISPP with verify
-   (:mod:`cimloc.cim.programming`);
+5. :func:`program_means` -- means to the three pair shifts ``D`` of each column, solved
+   together through the card's coupled model of the 3-D peak (``programming_for``: a
+   linear solve with the full 3 x 3 sensitivity, then Newton steps on the measured
+   quadratic ``peak_poly``), rounded to the mean precision, programmed by ISPP with verify
+   (:mod:`cimloc.cim.programming`); the residual peak error is kept;
 6. :func:`vary_columns` -- device-to-device variability sampled per physical transistor
-   from the seed (:mod:`cimloc.cim.variability`); programming errors and variability move
-   each column's peaks and peak current through the card's sensitivities;
+   from the seed (:mod:`cimloc.cim.variability`); the quantized shifts go through the same
+   coupled model, and the ISPP errors and variability move each column's peaks and peak
+   current through the card's 3-D peak sensitivities;
 7. :func:`tia_readout` -- the TIA gain (given, or full scale at ``headroom`` times the
    largest summed current at the component means) and the log-ADC;
 8. the lookup tables (:class:`~cimloc.cim.lookup.LookupTables`), built on demand.
@@ -174,18 +177,20 @@ def bank_layout(view: MapView, mapping: DacMapping, alloc: ColumnAllocation, con
 
 def program_means(
     view: MapView, card, config: CimConfig, mapping: DacMapping, layout: BankLayout, rng: np.random.Generator
-) -> tuple[np.ndarray, ProgramResult]:
+) -> tuple[np.ndarray, ProgramResult, np.ndarray]:
     """Step 5: each column's mean as a peak voltage in its bank's tile, pair shifts ``D``, ISPP.
 
-    Returns the quantized shifts ``D_q`` and the ISPP run; refuses shifts beyond the
-    programmable range and transistors that do not verify.
+    Returns the quantized shifts ``D_q``, the ISPP run and the residual peak error (C, 3)
+    (V) of the quantized shifts in the card's coupled model (``programmed_mu(D_q) -
+    target``: the solve's residual plus the mean-bit quantization); refuses shifts beyond
+    the programmable range and transistors that do not verify.
     """
     n_banks = len(layout.members)
     tile_lo = np.stack([mapping.tile_lo_m(b) for b in range(n_banks)]) if n_banks else np.zeros((0, 3))
     peak_V = mapping.v_lo_V + mapping.scale_V_per_m * (
         view.means[layout.component_of_column] - tile_lo[layout.bank_of_column]
     )
-    D = card.programming_for(peak_V)
+    D, _ = card.programming_for(peak_V)
     D_q, shift_clipped = quantize_shifts(D, config.programming)
     if shift_clipped.any():
         worst = float(np.abs(D).max())
@@ -205,7 +210,7 @@ def program_means(
             f"{prog.max_abs_error_V:.4g} V); raise programming.max_pulses or the step",
             field="programming.max_pulses",
         )
-    return D_q, prog
+    return D_q, prog, card.programmed_mu(D_q) - peak_V
 
 
 def vary_columns(
@@ -214,11 +219,16 @@ def vary_columns(
     prog: ProgramResult,
     sigma_vth_V: float | None,
     rng: np.random.Generator,
+    column_model: str = "device",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Step 6: programmed peaks ``mu_V`` (C, 3) and ``I0`` (C,) moved by programming errors and variability.
 
-    ``sigma_vth_V = None`` samples no variability (zero offsets).  Returns
-    ``mu_V, i0_A, dvth_variability_V (C, 6)``.
+    The quantized pair shifts ``D_q`` give each column's centre and peak current through
+    the card's coupled quadratic model (``programmed_mu``, ``ln_ipeak_shift``); the
+    per-transistor ISPP errors and variability offsets then move them through the 3-D
+    peak's sensitivities (``dpeak_dvth``, ``dlnIpeak_dvth``).  Under ``column_model = "map"``
+    (the map's own components) the nominal peak current does not follow ``D``.  ``sigma_vth_V = None``
+    samples no variability (zero offsets).  Returns ``mu_V, i0_A, dvth_variability_V (C, 6)``.
     """
     C = D_q.shape[0]
     if sigma_vth_V is not None:
@@ -228,7 +238,10 @@ def vary_columns(
         dvar = np.zeros((C, 6))
         eps = prog.error_V
     mu_nom = card.programmed_mu(D_q)
-    mu_V, ln_i0 = perturb_columns(mu_nom, math.log(float(card.i0_A)), eps, card.dmu_dvth, card.dlnI0_dvth)
+    ln_i0_nom = math.log(float(card.column_i0_A))
+    if column_model == "device":
+        ln_i0_nom = ln_i0_nom + card.ln_ipeak_shift(D_q)
+    mu_V, ln_i0 = perturb_columns(mu_nom, ln_i0_nom, eps, card.dpeak_dvth, card.dlnIpeak_dvth)
     return mu_V, np.exp(ln_i0), dvar
 
 
@@ -244,6 +257,19 @@ def tia_readout(config: CimConfig, mapping: DacMapping, columns: Columns, means_
     at_means = evaluate_direct(np.ascontiguousarray(means_m[None]), mapping, columns, Readout.of(config.adc, 1.0))
     peak = float(at_means.currents_A.max())
     return Readout.of(config.adc, config.adc.v_range_V / (config.tia.headroom * peak))
+
+
+def _residual_summary(residual_V: np.ndarray) -> dict:
+    """RMS and largest residual peak error (mV) per input and overall, JSON-ready."""
+    r = 1e3 * np.asarray(residual_V, dtype=np.float64).reshape(-1, 3)
+    if r.size == 0:
+        return {"rms_mV": 0.0, "max_mV": 0.0, "rms_mV_xyz": [0.0] * 3, "max_mV_xyz": [0.0] * 3}
+    return {
+        "rms_mV": float(np.sqrt(np.mean(r * r))),
+        "max_mV": float(np.abs(r).max()),
+        "rms_mV_xyz": np.sqrt(np.mean(r * r, axis=0)).tolist(),
+        "max_mV_xyz": np.abs(r).max(axis=0).tolist(),
+    }
 
 
 # ----------------------------------------------------------------------------- the builder
@@ -289,17 +315,25 @@ def program_array(
     layout = bank_layout(view, mapping, alloc, config)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
     ss_prog, ss_var = ss.spawn(2)
-    D_q, prog = program_means(view, card, config, mapping, layout, np.random.default_rng(ss_prog))
+    D_q, prog, residual_V = program_means(view, card, config, mapping, layout, np.random.default_rng(ss_prog))
     sigma_vth = config.variability.sigma_vth_V if variability else None
-    mu_V, i0_A, dvar = vary_columns(card, D_q, prog, sigma_vth, np.random.default_rng(ss_var))
+    mu_V, i0_A, dvar = vary_columns(
+        card, D_q, prog, sigma_vth, np.random.default_rng(ss_var), column_model=config.column_model
+    )
     comp = layout.component_of_column
+    device_columns = config.column_model == "device"
+    if device_columns and mode == "device":  # the columns the device has: the card's per-input widths
+        sigma_V = np.broadcast_to(card.column_sigma_V, sigma_V.shape)
+        alpha_V = np.broadcast_to(card.column_alpha_V, alpha_V.shape)
+    i_ref = float(card.column_i0_A if device_columns else card.i0_A)
     columns = Columns(
         mu_V=np.ascontiguousarray(mu_V),
         sigma_V=np.ascontiguousarray(sigma_V[comp]),
         alpha_V=np.ascontiguousarray(alpha_V[comp]),
-        i0_A=np.ascontiguousarray(i0_A),
+        i0_A=np.ascontiguousarray(i0_A * (i_ref / float(card.column_i0_A))),
         bank_start=layout.bank_start,
-        i_ref_A=float(card.i0_A),
+        i_ref_A=i_ref,
+        leak_A=np.full(len(comp), float(card.leak_A) if device_columns else 0.0),
     )
     readout = tia_readout(config, mapping, columns, view.means)
     bounds = (
@@ -310,11 +344,14 @@ def program_array(
     info = {
         "allocation": alloc.summary(),
         "programming": prog.summary(),
+        "peak_residual": _residual_summary(residual_V),
         "physically_consistent": mode == "device",
         "map_width_mode": view.width_mode,
         "sigma_vth_V": config.variability.sigma_vth_V if variability else 0.0,
         "truncation_bound_max": float(bounds.max()),
-        "i0_A": float(card.i0_A),
+        "i0_A": i_ref,
+        "column_model": config.column_model,
+        "leak_A": float(columns.leak_A[0]) if len(comp) else 0.0,
         "column_budget": alloc.budget,
     }
     return ProgrammedArray(
@@ -329,7 +366,8 @@ def program_array(
         program=prog,
         dvth_variability_V=dvar,
         readout=readout,
-        ln_density_offset=-math.log(float(card.i0_A) * alloc.budget) + ln_A,
+        ln_density_offset=-math.log(i_ref * alloc.budget) + ln_A,
         lookup=LookupTables(mapping, columns, readout, config.adc.bits, config.lut.max_MiB),
         info=info,
+        peak_residual_V=residual_V,
     )

@@ -35,6 +35,8 @@ from cimloc.fields import check_choice, check_flag, check_int, check_number, fie
 from cimloc.fileio import read_json, write_json
 
 WIDTH_MODES = ("device", "metres")
+#: What a column computes: the card's column model, or exactly the map's eq. 11 component.
+COLUMN_MODELS = ("device", "map")
 
 __all__ = [
     "DACConfig",
@@ -47,6 +49,7 @@ __all__ = [
     "DigitalBaselineConfig",
     "CimConfig",
     "WIDTH_MODES",
+    "COLUMN_MODELS",
     "load_preset",
     "list_presets",
 ]
@@ -344,6 +347,38 @@ class VariabilityConfig:
 
 
 @dataclass(frozen=True)
+class ReadNoiseConfig:
+    """Read noise of one conversion: the column current's noise at the TIA and the log-ADC's errors.
+
+    The formulas live in :mod:`cimloc.cim.noise`.
+
+    Attributes
+    ----------
+    temp_C : float
+        Temperature of the TIA's feedback resistor (degrees Celsius), 27 C as the card's simulations.
+    bandwidth_Hz : float or None
+        Noise bandwidth of the TIA (Hz).  ``None``: the equivalent noise bandwidth of a
+        single pole that settles to 1 % within the ADC's sample time ``adc.latency_ns``,
+        ``ln(100) / (4 t)`` (:func:`cimloc.cim.noise.settling_bandwidth_Hz`).
+    adc_sigma_lsb : float
+        RMS error of the log-ADC's conversion in LSB from its comparators and residue stages
+        (after the 1.5-bit stages' digital redundancy corrects the comparator offsets, what is
+        left is the stages' gain and settling error).  0.3 LSB, the DNL of 8-bit pipelined
+        converters (ours: an assumption, not a measurement).
+    """
+
+    temp_C: float = 27.0
+    bandwidth_Hz: float | None = None
+    adc_sigma_lsb: float = 0.3
+
+    def __post_init__(self):
+        _num("noise", "temp_C", self.temp_C, -273.15, 500.0, lo_open=True)
+        if self.bandwidth_Hz is not None:
+            _num("noise", "bandwidth_Hz", self.bandwidth_Hz, 0.0, lo_open=True)
+        _num("noise", "adc_sigma_lsb", self.adc_sigma_lsb, 0.0, 100.0)
+
+
+@dataclass(frozen=True)
 class BankingConfig:
     """Banked mapping of maps larger than one DAC range holds (ours; see docs/cim-modes.md).
 
@@ -473,6 +508,7 @@ _SECTIONS = {
     "banking": BankingConfig,
     "lut": LUTConfig,
     "digital": DigitalBaselineConfig,
+    "noise": ReadNoiseConfig,
 }
 
 
@@ -520,6 +556,14 @@ class CimConfig:
         The sections (see their classes).
     sources : dict
         Field name -> where its value comes from ("paper: ...", "ours: ...").
+    noise : ReadNoiseConfig
+        Read noise of a conversion (:mod:`cimloc.cim.noise`).
+    column_model : str
+        ``"device"`` (default): each column is the card's column model (eq. 11 with the
+        card's per-input widths and I0 from its ngspice grid, plus the leakage floor) in
+        device width mode; ``"map"``: each column is exactly the map's eq. 11 component
+        (the widths the map was fitted with, the card's tied I0, no floor), the paper's
+        idealization, under which the array computes the map's density.
     """
 
     name: str = "custom"
@@ -545,8 +589,12 @@ class CimConfig:
     lut: LUTConfig = field(default_factory=LUTConfig)
     digital: DigitalBaselineConfig = field(default_factory=DigitalBaselineConfig)
     sources: dict = field(default_factory=dict)
+    noise: ReadNoiseConfig = field(default_factory=ReadNoiseConfig)
+    column_model: str = "device"
 
     def __post_init__(self):
+        if self.column_model not in COLUMN_MODELS:
+            raise _err("", "column_model", f"expected one of {COLUMN_MODELS}, got {self.column_model!r}")
         _int("", "technology_nm", self.technology_nm, 1, 10000)
         _int("", "columns", self.columns, 1, 10**7)
         _int("", "min_columns_per_component", self.min_columns_per_component, 0, 1)

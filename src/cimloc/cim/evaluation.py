@@ -94,6 +94,8 @@ class Columns:
         Columns of bank ``b`` are ``bank_start[b]:bank_start[b + 1]``.
     i_ref_A : float
         Reference current (the card's ``I0``) the kernels sum column currents in units of.
+    leak_A : numpy.ndarray, shape (C,), optional
+        Leakage floor of each column (A), added to its eq. 11 current; default none.
     """
 
     mu_V: np.ndarray
@@ -102,11 +104,19 @@ class Columns:
     i0_A: np.ndarray
     bank_start: np.ndarray
     i_ref_A: float
+    leak_A: np.ndarray | None = None
 
     @property
     def i0_rel(self) -> np.ndarray:
         """Each column's ``I0 / i_ref`` (float32), as the kernels take it."""
         return (self.i0_A / self.i_ref_A).astype(np.float32)
+
+    @property
+    def leak_rel(self) -> np.ndarray:
+        """Each column's floor ``/ i_ref`` (float32), as the kernels take it."""
+        if self.leak_A is None:
+            return np.zeros(self.i0_A.shape, dtype=np.float32)
+        return (np.broadcast_to(self.leak_A, self.i0_A.shape) / self.i_ref_A).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -179,6 +189,7 @@ def evaluate_direct(points: np.ndarray, mapping: DacMapping, columns: Columns, r
         columns.sigma_V,
         columns.alpha_V,
         columns.i0_rel,
+        columns.leak_rel,
         columns.i_ref_A,
         columns.bank_start,
         *readout.kernel_args(),

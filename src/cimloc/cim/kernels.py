@@ -80,13 +80,15 @@ def axis_factor_nb(v, mu, sigma, alpha):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def column_current_nb(i0, fx, fy, fz):
-    """Column current (A) from its three axis factors: eq. 11, ``I0 / sum_a exp(g_a)``.
+def column_current_nb(i0, fx, fy, fz, leak):
+    """Column current from its three axis factors: eq. 11, ``I0 / sum_a exp(g_a)``, plus its leakage floor.
+
+    ``leak`` is the column's floor current (the device card's ``leak_A``) in the units of ``i0``.
 
     Separable form of :func:`cimloc.maps.hmg.log_hmg` (``I = I0 exp(log_hmg)``, tested
     equal), written so the table build can reuse ``fx + fy`` across the z codes.
     """
-    return i0 / ((fx + fy) + fz)
+    return i0 / ((fx + fy) + fz) + leak
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -124,6 +126,7 @@ def direct_kernel(
     sig,
     alp,
     i0_rel,
+    leak_rel,
     i_ref,
     bank_start,
     gain,
@@ -137,7 +140,8 @@ def direct_kernel(
 ):
     """Column-by-column evaluation of every point: DAC -> columns (eq. 10-11) -> sum -> TIA -> log-ADC.
 
-    ``i0_rel`` (float32) is each column's ``I0 / i_ref``.  Writes ``codes (K, N)``,
+    ``i0_rel`` and ``leak_rel`` (float32) are each column's ``I0 / i_ref`` and floor ``/ i_ref``.
+    Writes ``codes (K, N)``,
     ``currents (K, N)`` (summed column current, A), ``dac_clipped (K,)`` (points with a
     clipped coordinate, per particle) and ``nonfinite (K,)`` (points with a non-finite
     coordinate, per particle: :func:`nonfinite3_nb`, as the lookup path counts them).
@@ -163,7 +167,7 @@ def direct_kernel(
                 fx = np.float32(axis_factor_nb(vx, mu[col, 0], sig[col, 0], alp[col, 0]))
                 fy = np.float32(axis_factor_nb(vy, mu[col, 1], sig[col, 1], alp[col, 1]))
                 fz = np.float32(axis_factor_nb(vz, mu[col, 2], sig[col, 2], alp[col, 2]))
-                acc += column_current_nb(i0_rel[col], fx, fy, fz)
+                acc += column_current_nb(i0_rel[col], fx, fy, fz, leak_rel[col])
             cur = np.float64(acc) * i_ref
             currents[k, n] = cur
             codes[k, n] = log_adc_code_nb(cur * gain, v_range, inv_ln_c, adc_levels)
@@ -174,7 +178,7 @@ def direct_kernel(
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def build_table_kernel(fac, i0_rel, i_ref, gain, v_range, inv_ln_c, adc_levels, out):
+def build_table_kernel(fac, i0_rel, leak_rel, i_ref, gain, v_range, inv_ln_c, adc_levels, out):
     """ADC code for every DAC code triple of one bank, in Morton order: ``out (L^3,)``.
 
     ``out[morton_index(i, j, k)]`` is the code of triple ``(i, j, k)``.  Uses the separable
@@ -197,9 +201,10 @@ def build_table_kernel(fac, i0_rel, i_ref, gain, v_range, inv_ln_c, adc_levels, 
             for c in range(C):
                 fxy = fac[c, 0, i] + fac[c, 1, j]
                 i0c = i0_rel[c]
+                lc = leak_rel[c]
                 fz = fac[c, 2]
                 for q in range(L):
-                    acc[q] += column_current_nb(i0c, np.float32(0.0), fxy, fz[q])
+                    acc[q] += column_current_nb(i0c, np.float32(0.0), fxy, fz[q], lc)
             base = sx | (morton_spread_nb(np.int64(j)) << 1)
             for q in range(L):
                 out[base | sz[q]] = log_adc_code_nb(np.float64(acc[q]) * i_ref * gain, v_range, inv_ln_c, adc_levels)

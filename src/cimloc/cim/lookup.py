@@ -122,7 +122,12 @@ class LookupTables:
                 self.mapping.v_lo_V, self.mapping.lsb_V, L, col.mu_V[s0:s1], col.sigma_V[s0:s1], col.alpha_V[s0:s1]
             )
             kernels.build_table_kernel(
-                fac, col.i0_rel[s0:s1], col.i_ref_A, *self.readout.kernel_args(), self._tables[used]
+                fac,
+                col.i0_rel[s0:s1],
+                col.leak_rel[s0:s1],
+                col.i_ref_A,
+                *self.readout.kernel_args(),
+                self._tables[used],
             )
             self._slot_of_bank[b] = used
             built += 1

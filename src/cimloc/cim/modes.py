@@ -61,7 +61,7 @@ BANK_TILE_M = 0.5
 BANK_DAC_BITS = 6
 #: Banked mode: margin around a tile, as a fraction of the tile edge, within which the
 #: neighbours' components are also held (a larger one needs V_TH shifts beyond the preset's
-#: +-0.6 V).
+#: +-0.65 V).
 BANK_OVERLAP = 0.1
 #: Columns per map component when the column budget follows the map (weights in steps of 1/2
 #: of the mean weight; the array's power barely grows with its columns, Sec. VI).

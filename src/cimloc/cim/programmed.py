@@ -71,6 +71,10 @@ class ProgrammedArray:
         The banks' lookup tables (built on demand).
     info : dict
         Summary numbers (weights, programming, clipping of shifts, truncation bounds).
+    peak_residual_V : numpy.ndarray, shape (C, 3), optional
+        Residual peak error of each column's programming in the card's coupled model (V):
+        the solve's residual plus the mean-bit quantization (``info["peak_residual"]``
+        summarizes it).
     """
 
     config: CimConfig
@@ -87,6 +91,7 @@ class ProgrammedArray:
     ln_density_offset: float
     lookup: LookupTables
     info: dict
+    peak_residual_V: np.ndarray | None = None
 
     # ---- columns
     @property

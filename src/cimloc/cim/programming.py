@@ -1,13 +1,16 @@
 """Programming the component means into threshold-voltage shifts (Sec. III-D, Fig. 6).
 
-A column's peak along input ``a`` moves by ``D_a`` times the card's ``dmu_dD`` when the
-pair driven by that input is programmed ``V_TH,n -> V_TH,n + D``, ``V_TH,p -> V_TH,p - D``
-(``V_TH,p`` a magnitude).  In BSIM4 terms that is ``delvto = +D`` on both transistors:
-``delvto`` adds to the signed ``vth0``, which is negative for the PMOS, so ``+D`` lowers
-its magnitude by ``D``.  Three steps:
+A column's peak (the 3-D maximum of its current) moves when the pair driven by input
+``a`` is programmed ``V_TH,n -> V_TH,n + D_a``, ``V_TH,p -> V_TH,p - D_a`` (``V_TH,p`` a
+magnitude).  In BSIM4 terms that is ``delvto = +D`` on both transistors: ``delvto`` adds
+to the signed ``vth0``, which is negative for the PMOS, so ``+D`` lowers its magnitude by
+``D``.  The three peaks depend on all three shifts together, and not quite linearly; the
+device card holds that dependence as measured in ngspice (``peak_poly``, ``dpeak_dD``).
+Three steps:
 
-1. the shift ``D`` that puts each peak on its target voltage, from the device card
-   (``DeviceCard.programming_for``, the inverse of the measured ``mu(D)`` of Fig. 3c);
+1. the shifts ``D`` (C, 3) that put each column's peaks on their targets, solved for all
+   three pairs together (``DeviceCard.programming_for``: a linear solve with the card's
+   full 3 x 3 sensitivity, then Newton steps on its quadratic peak model);
 2. :func:`quantize_shifts` -- the finite programming precision ("mean bits"): ``D`` on a
    grid of ``2^mean_bits`` levels over ``[-dvth_max_V, +dvth_max_V]``;
 3. :func:`ispp_program` -- incremental-step-pulse program-and-verify: every transistor

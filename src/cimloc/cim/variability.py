@@ -7,8 +7,10 @@ and scale its peak current:
 
 ``mu_c = mu_c,nominal + dmu_dvth @ eps_c``,  ``ln I0_c = ln I0 + dlnI0_dvth . eps_c``
 
-with ``dmu_dvth`` (3, 6) and ``dlnI0_dvth`` (6,) from the card.  With ``sigma(V_TH) = 0``
-the offsets are exactly zero and the columns are exactly the nominal ones.
+with ``dmu_dvth`` (3, 6) and ``dlnI0_dvth`` (6,) the card's sensitivities of the column's
+3-D peak and its current to each transistor's threshold (``dpeak_dvth``,
+``dlnIpeak_dvth``, measured in ngspice).  With ``sigma(V_TH) = 0`` the offsets are exactly
+zero and the columns are exactly the nominal ones.
 """
 
 from __future__ import annotations

@@ -8,6 +8,16 @@ The current model of a card is eq. 11 with the card's ``i0_A``, ``sigma_V`` and
 ``alpha_V``, fitted jointly to the simulated current on a V_X x V_Y x V_Z grid:
 ``ln I = ln I0 - log sum_a exp(g(V_a - mu_a))`` (see :meth:`DeviceCard.log_current`).
 With every input at its peak the column current is ``I0 / 3``.
+
+Since format version 2 a card also holds what the CIM emulator's columns use:
+
+- the *column model*: eq. 11 with per-input widths and a leakage floor, fitted to the
+  same grid (``column_*`` fields, :meth:`DeviceCard.column_log_current`);
+- the *3-D peak* of the column (where its current is largest over all three inputs) as a
+  function of the three pair shifts ``D``, measured in ngspice on a grid of programmed
+  columns and fitted by a quadratic polynomial (``peak_poly``), its Jacobian ``dpeak_dD``
+  at ``D = 0`` and its sensitivities to each transistor's threshold (``dpeak_dvth``,
+  ``dlnIpeak_dvth``); :meth:`DeviceCard.programming_for` solves it for the shifts.
 """
 
 from __future__ import annotations
@@ -28,7 +38,23 @@ from cimloc.errors import FormatError
 from cimloc.fileio import read_json, write_json
 
 KIND = "cimloc.device.DeviceCard"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+#: Fields added in format version 2 (a version-1 card lacks them and must be re-characterized).
+V2_FIELDS = (
+    "column_i0_A",
+    "column_mu0_V",
+    "column_sigma_V",
+    "column_alpha_V",
+    "leak_A",
+    "column_fit_rms_log10",
+    "peak0_V",
+    "i_peak0_A",
+    "dpeak_dD",
+    "dpeak_dvth",
+    "dlnIpeak_dvth",
+    "peak_poly",
+)
 
 __all__ = ["DeviceCard", "load_card", "load_default_card", "default_card_path", "KIND", "FORMAT_VERSION"]
 
@@ -71,6 +97,22 @@ class DeviceCard:
         The sampled curves behind Fig. 3(b)-(e) and Fig. 12(a) and the Monte Carlo summary.
     meta : dict
         ngspice version, date, command, model file, settings.
+    column_i0_A, column_mu0_V, column_sigma_V, column_alpha_V, leak_A : float / (3,)
+        The column model (:class:`~cimloc.device.fit.ColumnFit`): eq. 11 with per-input widths
+        (V) and a leakage floor (A), centred at ``column_mu0_V`` for the unprogrammed column.
+    column_fit_rms_log10 : float
+        Its RMS log10 error over the 3-D grid samples above 1e-3 of the peak (decades).
+    peak0_V, i_peak0_A : (3,), float
+        The unprogrammed column's 3-D peak (V) and the current there (A), ngspice.
+    dpeak_dD : numpy.ndarray, shape (3, 3)
+        d(3-D peak along input a) / d(pair shift D_b) at D = 0 (V/V).
+    dpeak_dvth, dlnIpeak_dvth : numpy.ndarray, shapes (3, 6), (6,)
+        Sensitivities of the 3-D peak (V/V) and of its ln current (1/V) to each transistor's
+        ``delvto`` (for programming errors and variability).
+    peak_poly : dict
+        ``peak_coef`` (3, 10) and ``ln_ipeak_coef`` (10,): quadratic polynomials in D over
+        :data:`~cimloc.device.fit.PEAK_POLY_TERMS` of the 3-D peak (V) and its ln current, with
+        the D range they were measured over (``d_max_V``) and their fit residuals.
     """
 
     pdk: str
@@ -93,6 +135,18 @@ class DeviceCard:
     fits: dict = field(default_factory=dict)
     curves: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    column_i0_A: float = 0.0
+    column_mu0_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    column_sigma_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    column_alpha_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    leak_A: float = 0.0
+    column_fit_rms_log10: float = 0.0
+    peak0_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    i_peak0_A: float = 0.0
+    dpeak_dD: np.ndarray = field(default_factory=lambda: np.eye(3))
+    dpeak_dvth: np.ndarray = field(default_factory=lambda: np.zeros((3, 6)))
+    dlnIpeak_dvth: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    peak_poly: dict = field(default_factory=dict)
     transistors: tuple = TRANSISTORS
 
     # ------------------------------------------------------------------ model
@@ -113,13 +167,63 @@ class DeviceCard:
         """Column current (A) of eq. 11, ``exp(log_current)``."""
         return np.exp(self.log_current(v_V, mu_V))
 
-    def programmed_mu(self, d_V):
-        """Peak positions (V) after programming shifts ``d_V`` (..., 3): ``mu0_xyz + dmu_dD * D``."""
-        return self.mu0_xyz_V + self.dmu_dD * np.asarray(d_V, dtype=float)
+    def column_log_current(self, v_V, mu_V, ln_i0_shift=0.0):
+        """ln of a column's current (ln A) in the column model, centred at ``mu_V`` (..., 3).
 
-    def programming_for(self, mu_V):
-        """Programming shifts D (V) that put the peaks at ``mu_V`` (..., 3); inverse of :meth:`programmed_mu`."""
-        return (np.asarray(mu_V, dtype=float) - self.mu0_xyz_V) / self.dmu_dD
+        ``ln(I0 exp(ln_i0_shift) / sum_a exp(g(V_a - mu_a; sigma_a, alpha_a)) + I_leak)``
+        with the card's per-input widths and floor (eq. 10-11 plus the floor).
+        """
+        from cimloc.maps.hmg import log_hmg
+
+        ln_main = (
+            math.log(self.column_i0_A)
+            + np.asarray(ln_i0_shift)
+            + log_hmg(v_V, mu_V, self.column_sigma_V, self.column_alpha_V)
+        )
+        return np.logaddexp(ln_main, math.log(self.leak_A))
+
+    def peak_at(self, d_V):
+        """The 3-D peak (V) of a column programmed by pair shifts ``d_V`` (..., 3), by ``peak_poly``."""
+        from cimloc.device.fit import peak_poly_features
+
+        return peak_poly_features(d_V) @ np.asarray(self.peak_poly["peak_coef"], dtype=float).T
+
+    def ln_ipeak_shift(self, d_V):
+        """ln(current at the 3-D peak after pair shifts ``d_V``) minus that at D = 0, by ``peak_poly``."""
+        from cimloc.device.fit import peak_poly_features
+
+        c = np.asarray(self.peak_poly["ln_ipeak_coef"], dtype=float)
+        return (peak_poly_features(d_V) - peak_poly_features(np.zeros(3))) @ c
+
+    def programmed_mu(self, d_V):
+        """Column-model centres (V) after pair shifts ``d_V`` (..., 3).
+
+        The model moves with the column's 3-D peak: ``column_mu0 + peak(D) - peak(0)``
+        (with the coupled, quadratic ``peak_poly``).
+        """
+        return self.column_mu0_V + self.peak_at(d_V) - self.peak_at(np.zeros(3))
+
+    def programming_for(self, mu_V, iterations: int = 8, tol_V: float = 1e-9):
+        """Pair shifts D (V) that put the column-model centres at ``mu_V`` (..., 3); inverse of :meth:`programmed_mu`.
+
+        A linear solve with the full 3 x 3 sensitivity ``dpeak_dD`` first, then Newton steps
+        on the quadratic ``peak_poly`` (program-and-verify against the model) until the
+        largest residual is below ``tol_V`` or after ``iterations`` steps.  Returns ``D`` and
+        the residual peak error ``programmed_mu(D) - mu_V`` (V).
+        """
+        from cimloc.device.fit import peak_poly_jacobian
+
+        mu = np.asarray(mu_V, dtype=float)
+        want = mu - self.column_mu0_V + self.peak_at(np.zeros(3))  # the 3-D peaks the centres need
+        D = np.linalg.solve(self.dpeak_dD, (want - self.peak0_V).reshape(-1, 3).T).T.reshape(mu.shape)
+        coef = np.asarray(self.peak_poly["peak_coef"], dtype=float)
+        for _ in range(iterations):
+            r = self.peak_at(D) - want
+            if not np.all(np.isfinite(r)) or np.abs(r).max(initial=0.0) <= tol_V:
+                break
+            J = np.einsum("at,...tb->...ab", coef, peak_poly_jacobian(D))
+            D = D - np.linalg.solve(J, r[..., None])[..., 0]
+        return D, self.programmed_mu(D) - mu
 
     def settle_ns_at(self, c_load_F: float) -> float:
         """Settling time (ns) of the column current at output load ``c_load_F`` (F).
@@ -187,9 +291,17 @@ class DeviceCard:
         fv = d.get("format_version")
         if not isinstance(fv, int) or not 1 <= fv <= FORMAT_VERSION:
             raise FormatError(
-                f"format version {fv!r} is not supported (this cimloc reads 1..{FORMAT_VERSION})",
+                f"format version {fv!r} is not supported (this cimloc reads {FORMAT_VERSION})",
                 path=path,
                 field="format_version",
+            )
+        if fv < FORMAT_VERSION:
+            missing = next((f for f in V2_FIELDS if f not in d), V2_FIELDS[0])
+            raise FormatError(
+                f"missing: a format version {fv} card has no column model or 3-D peak data; "
+                f"re-characterize it with 'cimloc characterize' (format version {FORMAT_VERSION})",
+                path=path,
+                field=missing,
             )
         v = _Validator(d, path)
         kw = dict(
@@ -213,6 +325,18 @@ class DeviceCard:
             fits=v.mapping("fits"),
             curves=v.mapping("curves"),
             meta=v.mapping("meta"),
+            column_i0_A=v.number("column_i0_A", lo=0.0),
+            column_mu0_V=v.array("column_mu0_V", (3,)),
+            column_sigma_V=v.array("column_sigma_V", (3,), positive=True),
+            column_alpha_V=v.array("column_alpha_V", (3,), positive=True),
+            leak_A=v.number("leak_A", lo=0.0),
+            column_fit_rms_log10=v.number("column_fit_rms_log10", lo=0.0, strict=False),
+            peak0_V=v.array("peak0_V", (3,)),
+            i_peak0_A=v.number("i_peak0_A", lo=0.0),
+            dpeak_dD=v.array("dpeak_dD", (3, 3)),
+            dpeak_dvth=v.array("dpeak_dvth", (3, 6)),
+            dlnIpeak_dvth=v.array("dlnIpeak_dvth", (6,)),
+            peak_poly=v.peak_poly("peak_poly"),
         )
         tr = d.get("transistors", list(TRANSISTORS))
         if list(tr) != list(TRANSISTORS):
@@ -258,7 +382,7 @@ class _Validator:
             )
         return float(x)
 
-    def array(self, name, shape) -> np.ndarray:
+    def array(self, name, shape, positive: bool = False) -> np.ndarray:
         x = self._get(name)
         try:
             a = np.asarray(x, dtype=float)
@@ -270,7 +394,22 @@ class _Validator:
             raise FormatError(
                 f"expected finite numbers of shape {shape}, got shape {a.shape}", path=self.path, field=name
             )
+        if positive and np.any(a <= 0):
+            raise FormatError(f"expected positive numbers, got {a.tolist()}", path=self.path, field=name)
         return a
+
+    def peak_poly(self, name) -> dict:
+        from cimloc.device.fit import PEAK_POLY_TERMS
+
+        x = self._get(name)
+        if not isinstance(x, dict):
+            raise FormatError(f"expected a JSON object, got {type(x).__name__}", path=self.path, field=name)
+        if [list(t) for t in PEAK_POLY_TERMS] != x.get("terms"):
+            raise FormatError(f"terms {x.get('terms')!r} are not {list(PEAK_POLY_TERMS)}", path=self.path, field=name)
+        sub = _Validator(x, self.path)
+        for key, shape in (("peak_coef", (3, len(PEAK_POLY_TERMS))), ("ln_ipeak_coef", (len(PEAK_POLY_TERMS),))):
+            sub.array(key, shape)
+        return x
 
     def mapping(self, name) -> dict:
         x = self.d.get(name, {})

@@ -24,7 +24,17 @@ import numpy as np
 
 from cimloc.device import analyses as an
 from cimloc.device.card import DeviceCard
-from cimloc.device.fit import compact_rms_log10, fit_compact, fit_gaussian_like, fit_hmg, rms_log10_error, tail_slopes
+from cimloc.device.columns import column_peaks
+from cimloc.device.fit import (
+    compact_rms_log10,
+    fit_column,
+    fit_compact,
+    fit_gaussian_like,
+    fit_hmg,
+    fit_peak_poly,
+    rms_log10_error,
+    tail_slopes,
+)
 from cimloc.device.model import peak_voltage
 from cimloc.device.pdk import model_library_path
 from cimloc.device.spice import INPUTS, InverterSpec, ngspice_version
@@ -38,6 +48,58 @@ MC_SIGMAS_V = (0.01, 0.03, 0.05)
 #: Loads of the settling-time sweep (F): dense enough around 10-20 fF (where the paper's
 #: ~11 ns of Fig. 12a falls) for log-log interpolation to stay within 1% of ngspice.
 SETTLE_LOADS_F = (1e-15, 3e-15, 5e-15, 10e-15, 15e-15, 20e-15, 30e-15)
+#: Pair shifts of the programmed-column grid (V, per axis): the 3-D peak is measured on
+#: their 3 x 3 x 3 product (27 columns), enough for the quadratic ``peak_poly``; +-0.4 V
+#: puts the peaks from ~0.05 to ~0.92 V (the polynomial extrapolates a little beyond).
+PEAK_GRID_D_V = (-0.4, 0.0, 0.4)
+#: Central-difference step of the 3-D peak's per-transistor sensitivities (V): it moves the
+#: peak by ~25 mV, far above the ~1 mV to which the peak search resolves it (the peak is
+#: linear in each shift to ~1 % over it, ``peak_poly``).
+PEAK_SENS_STEP_V = 0.05
+
+
+def peak_data(spec: InverterSpec, d_grid_V=PEAK_GRID_D_V, h_V: float = PEAK_SENS_STEP_V) -> dict:
+    """The programmed columns' 3-D peaks in ngspice: the D grid, ``peak_poly``, ``dpeak_dD`` and sensitivities.
+
+    Returns a dict with ``peak0_V``, ``i_peak0_A``, ``dpeak_dD`` (3, 3, the polynomial's
+    Jacobian at 0), ``dpeak_dvth`` (3, 6), ``dlnIpeak_dvth`` (6,) (central differences of
+    single-transistor ``delvto`` steps of ``h_V``), ``peak_poly`` and the raw ``grid``.
+    """
+    lin = np.asarray(d_grid_V, dtype=float)
+    D = np.stack([x.ravel() for x in np.meshgrid(lin, lin, lin, indexing="ij")], axis=1)
+    rows = [np.zeros(6)]
+    for t in range(6):
+        for sgn in (+1.0, -1.0):
+            r = np.zeros(6)
+            r[t] = sgn * h_V
+            rows.append(r)
+    sens_rows = np.array(rows)
+    delvtos = np.vstack([sens_rows, np.concatenate([D, D], axis=1)])
+    centre = np.full(3, spec.vdd_V / 2)
+    guess = np.vstack([np.tile(centre, (len(sens_rows), 1)), centre + 1.09 * D])
+    pk, ip = column_peaks(spec, delvtos, guess)
+    pk0, ip0 = pk[0], ip[0]
+    lnI = np.log(ip)
+    dpk = np.empty((3, 6))
+    dln = np.empty(6)
+    for t in range(6):
+        p, m = 1 + 2 * t, 2 + 2 * t
+        dpk[:, t] = (pk[p] - pk[m]) / (2 * h_V)
+        dln[t] = (lnI[p] - lnI[m]) / (2 * h_V)
+    n_s = len(sens_rows)
+    D_all = np.vstack([np.zeros((1, 3)), D])
+    poly = fit_peak_poly(D_all, np.vstack([pk0[None], pk[n_s:]]), np.concatenate([[lnI[0]], lnI[n_s:]]))
+    poly["d_max_V"] = float(np.abs(lin).max())
+    coef = np.asarray(poly["peak_coef"])
+    return {
+        "peak0_V": pk0,
+        "i_peak0_A": float(ip0),
+        "dpeak_dD": coef[:, 1:4].copy(),
+        "dpeak_dvth": dpk,
+        "dlnIpeak_dvth": dln,
+        "peak_poly": poly,
+        "grid": {"d_V": _round(D), "peak_V": _round(pk[n_s:]), "i_peak_A": _round(ip[n_s:])},
+    }
 
 
 def _round(a, digits: int = 7):
@@ -85,7 +147,17 @@ def characterize(
     -------
     DeviceCard
     """
-    steps = ["1-D sweeps", "programming", "2-D sweep", "3-D grid", "transient", "sensitivities", "Monte Carlo", "fits"]
+    steps = [
+        "1-D sweeps",
+        "programming",
+        "2-D sweep",
+        "3-D grid",
+        "transient",
+        "sensitivities",
+        "3-D peaks",
+        "Monte Carlo",
+        "fits",
+    ]
     bar = progress(
         total=len(steps), desc=f"characterize {spec.pdk} {spec.corner}", disable=None if show_progress else True
     )
@@ -114,17 +186,21 @@ def characterize(
     sens = an.vth_sensitivities(spec)
     bar.update()
     step(steps[6])
+    peaks = peak_data(spec)
+    bar.update()
+    step(steps[7])
     mc_rows = []
     for k, sig in enumerate(mc_sigmas_V if mc_trials else ()):
         mc = an.monte_carlo_vth(sig, mc_trials, seed=seed + k, spec=spec)
         mc_rows.append(mc)
     bar.update()
-    step(steps[7])
+    step(steps[8])
     fit1 = {a: fit_gaussian_like(s.v_V, s.i_A) for a, s in zip(INPUTS, sweeps)}
     tails = tail_slopes(sweeps[0].v_V, sweeps[0].i_A, temp_C=spec.temp_C)
     h3 = fit_hmg(g3.points(), g3.i_A.ravel(), p0=fit1["X"])
     h2 = fit_hmg(s2.points(), s2.i_A.ravel(), p0=h3)
     compact = fit_compact(sweeps[0].v_V, sweeps[0].i_A, spec.vdd_V, spec.temp_C)
+    col = fit_column(g3.points(), g3.i_A.ravel(), peaks["peak0_V"])
     bar.update()
     bar.close()
 
@@ -141,6 +217,12 @@ def characterize(
     }
     fits["tails_X"] = tails.to_dict()
     fits["peaks_1d"] = {a: {"mu_V": s.peak[0], "i_peak_A": s.peak[1]} for a, s in zip(INPUTS, sweeps)}
+    fits["column"] = col.to_dict()
+    fits["column_on_2d_rms_log10"] = rms_log10_error(col.log_current(s2.points()), s2.i_A.ravel())
+    fits["floor_1d"] = {
+        a: {"i_min_A": float(s.i_A.min()), "rel_to_peak": float(s.i_A.min() / s.i_A.max())}
+        for a, s in zip(INPUTS, sweeps)
+    }
 
     curves = {
         "dc_1d": {
@@ -162,6 +244,7 @@ def characterize(
         "transient": _transient_curve(tr),
         "settle_vs_load": {"c_load_F": loads, "settle_ns": [float(x) for x in settle]},
         "monte_carlo": _mc_summary(mc_rows, sens),
+        "programming_3d": peaks["grid"],
     }
     meta = {
         "ngspice": ngspice_version(),
@@ -178,6 +261,8 @@ def characterize(
         },
         "fit_region": "samples with I >= 1e-3 of the peak; errors are RMS of log10 I",
         "sensitivity_step_V": sens.h_V,
+        "peak_sensitivity_step_V": PEAK_SENS_STEP_V,
+        "peak": "3-D peak: quadratic fit of ln I over 7^3-sample cubes of +-80 then +-30 mV around it",
         "seed": seed,
     }
     return DeviceCard(
@@ -201,6 +286,18 @@ def characterize(
         fits=fits,
         curves=curves,
         meta=meta,
+        column_i0_A=col.i0_A,
+        column_mu0_V=col.mu_V,
+        column_sigma_V=col.sigma_V,
+        column_alpha_V=col.alpha_V,
+        leak_A=col.leak_A,
+        column_fit_rms_log10=col.rms_log10,
+        peak0_V=peaks["peak0_V"],
+        i_peak0_A=peaks["i_peak0_A"],
+        dpeak_dD=peaks["dpeak_dD"],
+        dpeak_dvth=peaks["dpeak_dvth"],
+        dlnIpeak_dvth=peaks["dlnIpeak_dvth"],
+        peak_poly=peaks["peak_poly"],
     )
 
 

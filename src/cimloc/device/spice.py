@@ -144,6 +144,7 @@ def inverter_netlist(
     sources: dict[str, str] | None = None,
     delvtos=None,
     title: str = "cimloc three-input floating-gate inverter",
+    offsets=None,
 ) -> str:
     """The netlist of the Fig. 3a inverter (one or more copies) with a ``.control`` block.
 
@@ -164,6 +165,11 @@ def inverter_netlist(
         e.g. ``"dc 0.5 pulse(0 0.5 1n 0.1n 0.1n 1 2)"``); default ``dc VDD/2``.
     delvtos : array_like, shape (k, 6), optional
         Threshold shifts of each copy (V); default one copy with ``spec.delvto``.
+    offsets : array_like, shape (k, 3), optional
+        Per-copy input offsets (V): copy k's gates see ``V_a + offsets[k, a]``, through a DC
+        source ``VO{a}_k`` in series with the shared input (so one shared sweep moves every
+        copy around its own point, and one operating point puts every copy at its own
+        input voltages).  Default: the gates hang on the shared inputs directly.
 
     Returns
     -------
@@ -174,6 +180,7 @@ def inverter_netlist(
     lib = model_library_path(spec.pdk, spec.model_file)
     section = corner_section(spec.pdk, spec.corner)
     copies = _copies(spec, delvtos)
+    offs = _offsets(offsets, len(copies))
     half = spice_number(spec.vdd_V / 2)
     src = {a: f"dc {half}" for a in INPUTS}
     src.update(sources or {})
@@ -186,16 +193,21 @@ def inverter_netlist(
     ]
     for k, d in enumerate(copies):
         dv = {t: spice_number(x) for t, x in zip(TRANSISTORS, d)}
+        if offs is None:
+            gx, gy, gz = "x", "y", "z"
+        else:
+            gx, gy, gz = (f"{a.lower()}_{k}" for a in INPUTS)
+            lines += [f"VO{a}_{k} {a.lower()}_{k} {a.lower()} dc {spice_number(o)}" for a, o in zip(INPUTS, offs[k])]
         lines += [
             f"VDD_{k} vdd_{k} 0 dc {spice_number(spec.vdd_V)}",
             # PMOS stack from VDD to the output: drain gate source bulk
-            f"MP_X_{k} p1_{k} x vdd_{k} vdd_{k} {info.pmos} w={w} l={l} delvto={dv['MP_X']}",
-            f"MP_Y_{k} p2_{k} y p1_{k} vdd_{k} {info.pmos} w={w} l={l} delvto={dv['MP_Y']}",
-            f"MP_Z_{k} out_{k} z p2_{k} vdd_{k} {info.pmos} w={w} l={l} delvto={dv['MP_Z']}",
+            f"MP_X_{k} p1_{k} {gx} vdd_{k} vdd_{k} {info.pmos} w={w} l={l} delvto={dv['MP_X']}",
+            f"MP_Y_{k} p2_{k} {gy} p1_{k} vdd_{k} {info.pmos} w={w} l={l} delvto={dv['MP_Y']}",
+            f"MP_Z_{k} out_{k} {gz} p2_{k} vdd_{k} {info.pmos} w={w} l={l} delvto={dv['MP_Z']}",
             # NMOS stack from the output to ground
-            f"MN_X_{k} out_{k} x n1_{k} 0 {info.nmos} w={w} l={l} delvto={dv['MN_X']}",
-            f"MN_Y_{k} n1_{k} y n2_{k} 0 {info.nmos} w={w} l={l} delvto={dv['MN_Y']}",
-            f"MN_Z_{k} n2_{k} z 0 0 {info.nmos} w={w} l={l} delvto={dv['MN_Z']}",
+            f"MN_X_{k} out_{k} {gx} n1_{k} 0 {info.nmos} w={w} l={l} delvto={dv['MN_X']}",
+            f"MN_Y_{k} n1_{k} {gy} n2_{k} 0 {info.nmos} w={w} l={l} delvto={dv['MN_Y']}",
+            f"MN_Z_{k} n2_{k} {gz} 0 0 {info.nmos} w={w} l={l} delvto={dv['MN_Z']}",
         ]
         if spec.c_load_F > 0:
             lines.append(f"CL_{k} out_{k} 0 {spice_number(spec.c_load_F)}")
@@ -224,6 +236,18 @@ def _copies(spec: InverterSpec, delvtos) -> np.ndarray:
     return d
 
 
+def _offsets(offsets, n_copies: int) -> np.ndarray | None:
+    if offsets is None:
+        return None
+    o = np.atleast_2d(np.asarray(offsets, dtype=float))
+    if o.shape != (n_copies, 3) or not np.all(np.isfinite(o)):
+        raise DeviceInputError(
+            f"expected a ({n_copies}, 3) array of finite input offsets (V), got shape {np.shape(offsets)}",
+            field="offsets",
+        )
+    return o
+
+
 #: Vectors per ``wrdata`` command (ngspice's command lines are not unbounded).
 _VECTORS_PER_FILE = 40
 
@@ -245,6 +269,8 @@ class SpiceDeck:
         Input source descriptions (see :func:`inverter_netlist`).
     delvtos : array_like, shape (k, 6), optional
         Threshold shifts of the copies; default one copy with ``spec.delvto``.
+    offsets : array_like, shape (k, 3), optional
+        Per-copy input offsets (V), see :func:`inverter_netlist`.
 
     Examples
     --------
@@ -256,11 +282,13 @@ class SpiceDeck:
     spec: InverterSpec
     sources: dict = field(default_factory=dict)
     delvtos: np.ndarray | None = None
+    offsets: np.ndarray | None = None
     commands: list = field(default_factory=list)
     outputs: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.delvtos = _copies(self.spec, self.delvtos)
+        self.offsets = _offsets(self.offsets, len(self.delvtos))
 
     @property
     def n_copies(self) -> int:
@@ -329,7 +357,7 @@ class SpiceDeck:
 
     def netlist(self) -> str:
         """The netlist this deck runs."""
-        return inverter_netlist(self.spec, self.commands, self.sources, self.delvtos)
+        return inverter_netlist(self.spec, self.commands, self.sources, self.delvtos, offsets=self.offsets)
 
     def run(self, timeout_s: float = 120.0) -> dict[str, np.ndarray]:
         """Run all analyses in one ngspice process; ``{name: table}`` (see the class docstring)."""

@@ -1,0 +1,57 @@
+"""SPICE in the loop: a few programmed columns of the emulator against ngspice (real ngspice, < 60 s)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cimloc.cim import load_preset
+from cimloc.cim.validation import BOUNDS, TARGETS, validate_columns
+from cimloc.device.card import load_default_card
+
+
+@pytest.fixture(scope="module")
+def result():
+    return validate_columns(load_default_card("nom"), load_preset("fgcim45"), n_columns=3, points_per_column=40, seed=1)
+
+
+def test_emulator_stays_within_the_stated_bounds(result):
+    s = result.summary()
+    # BOUNDS are what the column model achieves (see cimloc.cim.validation); TARGETS the goals.
+    # Peaks: eq. 11 puts its maximum at its fitted centre, 18-55 mV from the circuit's 3-D
+    # maximum (asymmetric current), so the 10 mV goal is missed by the model's shape, not by
+    # the programming (next test).  Currents: ~0.13 decade RMS where the current is within
+    # 3 decades of the peak, but ~0.9 decade over the whole DAC range, where the circuit's
+    # floor is not the constant of the model: the 0.1 decade goal is missed.
+    assert all(result.within(BOUNDS).values()), s
+    assert result.within(TARGETS) == {"peak_max_mV": False, "current_rms_dec": False}  # stated, not hidden
+
+
+def test_programming_tracks_the_circuit_to_a_few_millivolts(result):
+    # the emulator's coupled programming moves the circuit's peak exactly as it moves its own
+    # column: the peak error is one offset per input (the model's centre-to-maximum), the same
+    # for every column, within 3 mV
+    e = result.peak_error_mV
+    assert np.all(np.ptp(e, axis=0) < 3.0), e
+    card = load_default_card("nom")
+    np.testing.assert_allclose(e.mean(axis=0), 1e3 * (card.column_mu0_V - card.peak0_V), atol=3.0)
+    # ngspice received exactly the emulator's programmed shifts, pairs within the ISPP window
+    d = result.delvto_V
+    assert np.abs(d[:, :3] - d[:, 3:]).max() <= 2 * load_preset("fgcim45").programming.verify_tol_V + 1e-12
+
+
+def test_validate_command(tmp_path, capsys):
+    import json
+
+    from cimloc import cli
+
+    assert cli.main(["validate", "--columns", "0"]) == 2
+    assert "--columns" in capsys.readouterr().err
+    out = tmp_path / "v.json"
+    assert cli.main(["validate", "--columns", "1", "--points", "8", "--seed", "3", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "peak position (mV)" in text and "current, all points (dec)" in text and "misses the goal" in text
+    d = json.loads(out.read_text())
+    assert d["targets"] == TARGETS and d["bounds"] == BOUNDS
+    assert np.asarray(d["peak_error_mV"]).shape == (1, 3) and np.asarray(d["current_error_dec"]).shape == (1, 8)
+    assert d["summary"]["peak_max_mV"] == pytest.approx(np.abs(d["peak_error_mV"]).max())
