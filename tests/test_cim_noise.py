@@ -22,8 +22,12 @@ def test_noise_formulas_by_hand():
     assert noise_log10(i, R, B) == pytest.approx(3.486e-9 / (1e-6 * math.log(10)), rel=1e-3)
     # a single pole settling to 1 % in t: tau = t / ln 100, B = 1 / (4 tau)
     assert settling_bandwidth_Hz(46e-9) == pytest.approx(math.log(100) / (4 * 46e-9))
+    from cimloc.cim.frame_cost import pixel_latency_ns
+    from cimloc.device.card import load_default_card
+
     cfg = load_preset("fgcim45")
-    assert noise_bandwidth_Hz(cfg) == pytest.approx(settling_bandwidth_Hz(cfg.adc.latency_ns * 1e-9))
+    t_adc = pixel_latency_ns(cfg, load_default_card("nom"))["log_adc"] * 1e-9
+    assert noise_bandwidth_Hz(cfg) == pytest.approx(settling_bandwidth_Hz(t_adc))
     assert noise_bandwidth_Hz(cfg.with_overrides({"noise.bandwidth_Hz": 1e6})) == 1e6
 
 

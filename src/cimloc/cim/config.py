@@ -358,8 +358,8 @@ class ReadNoiseConfig:
         Temperature of the TIA's feedback resistor (degrees Celsius), 27 C as the card's simulations.
     bandwidth_Hz : float or None
         Noise bandwidth of the TIA (Hz).  ``None``: the equivalent noise bandwidth of a
-        single pole that settles to 1 % within the ADC's sample time ``adc.latency_ns``,
-        ``ln(100) / (4 t)`` (:func:`cimloc.cim.noise.settling_bandwidth_Hz`).
+        single pole that settles to 1 % within the log-ADC's conversion time ``t``,
+        ``ln(100) / (4 t)`` (:func:`cimloc.cim.noise.noise_bandwidth_Hz`).
     adc_sigma_lsb : float
         RMS error of the log-ADC's conversion in LSB from its comparators and residue stages
         (after the 1.5-bit stages' digital redundancy corrects the comparator offsets, what is

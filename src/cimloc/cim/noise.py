@@ -36,12 +36,15 @@ def settling_bandwidth_Hz(t_settle_s: float, tol: float = 0.01) -> float:
 def noise_bandwidth_Hz(config) -> float:
     """The TIA's noise bandwidth (Hz) of a :class:`~cimloc.cim.config.CimConfig`.
 
-    ``config.noise.bandwidth_Hz``, or :func:`settling_bandwidth_Hz` of the ADC's sample
-    time ``adc.latency_ns`` when that is ``None``.
+    ``config.noise.bandwidth_Hz``, or :func:`settling_bandwidth_Hz` of the log-ADC's
+    conversion time (``adc.latency_ns``, or the one its stages give,
+    :mod:`cimloc.cim.frame_cost`) when that is ``None``.
     """
     if config.noise.bandwidth_Hz is not None:
         return float(config.noise.bandwidth_Hz)
-    return settling_bandwidth_Hz(config.adc.latency_ns * 1e-9)
+    from cimloc.cim.frame_cost import _adc_ns
+
+    return settling_bandwidth_Hz(_adc_ns(config) * 1e-9)
 
 
 def current_noise_A(i_A, tia_gain_ohm: float, bandwidth_Hz: float, temp_C: float = 27.0):
