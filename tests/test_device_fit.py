@@ -111,7 +111,7 @@ def test_card_current_model_numba_equals_numpy():
 
 
 def test_column_fit_recovers_per_input_widths_and_the_floor():
-    from cimloc.device.fit import fit_column
+    from cimloc.device.column_fit import fit_column
 
     g = np.linspace(0, 1, 11)
     pts = np.stack([x.ravel() for x in np.meshgrid(g, g, g, indexing="ij")], axis=1)
@@ -129,7 +129,7 @@ def test_column_fit_recovers_per_input_widths_and_the_floor():
 
 
 def test_peak_polynomial_and_its_jacobian():
-    from cimloc.device.fit import fit_peak_poly, peak_poly_features, peak_poly_jacobian
+    from cimloc.device.column_fit import fit_peak_poly, peak_poly_features, peak_poly_jacobian
 
     rng = np.random.default_rng(1)
     D = rng.uniform(-0.4, 0.4, (30, 3))

@@ -317,12 +317,14 @@ def program_array(
     ss_prog, ss_var = ss.spawn(2)
     D_q, prog, residual_V = program_means(view, card, config, mapping, layout, np.random.default_rng(ss_prog))
     sigma_vth = config.variability.sigma_vth_V if variability else None
+    # the card's column model in device width mode; the paper's mode (widths in metres) keeps
+    # the map's components, whose widths are not the device's either
+    device_columns = config.column_model == "device" and mode == "device"
     mu_V, i0_A, dvar = vary_columns(
-        card, D_q, prog, sigma_vth, np.random.default_rng(ss_var), column_model=config.column_model
+        card, D_q, prog, sigma_vth, np.random.default_rng(ss_var), column_model="device" if device_columns else "map"
     )
     comp = layout.component_of_column
-    device_columns = config.column_model == "device"
-    if device_columns and mode == "device":  # the columns the device has: the card's per-input widths
+    if device_columns:  # the columns the device has: the card's per-input widths
         sigma_V = np.broadcast_to(card.column_sigma_V, sigma_V.shape)
         alpha_V = np.broadcast_to(card.column_alpha_V, alpha_V.shape)
     i_ref = float(card.column_i0_A if device_columns else card.i0_A)
@@ -350,7 +352,7 @@ def program_array(
         "sigma_vth_V": config.variability.sigma_vth_V if variability else 0.0,
         "truncation_bound_max": float(bounds.max()),
         "i0_A": i_ref,
-        "column_model": config.column_model,
+        "column_model": "device" if device_columns else "map",
         "leak_A": float(columns.leak_A[0]) if len(comp) else 0.0,
         "column_budget": alloc.budget,
     }

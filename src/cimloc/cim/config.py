@@ -559,9 +559,10 @@ class CimConfig:
     noise : ReadNoiseConfig
         Read noise of a conversion (:mod:`cimloc.cim.noise`).
     column_model : str
-        ``"device"`` (default): each column is the card's column model (eq. 11 with the
-        card's per-input widths and I0 from its ngspice grid, plus the leakage floor) in
-        device width mode; ``"map"``: each column is exactly the map's eq. 11 component
+        ``"device"`` (default): in device width mode each column is the card's column
+        model (eq. 11 with the card's per-input widths and I0 from its ngspice grid, plus
+        the leakage floor; in the paper's width mode the columns stay the map's, whose
+        widths are not the device's); ``"map"``: each column is exactly the map's eq. 11 component
         (the widths the map was fitted with, the card's tied I0, no floor), the paper's
         idealization, under which the array computes the map's density.
     """

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from cimloc.device.card_checks import Validator as _Validator
 from cimloc.device.errors import DeviceInputError
 from cimloc.device.model import hmg_log_current
 from cimloc.device.spice import TRANSISTORS
@@ -98,7 +99,7 @@ class DeviceCard:
     meta : dict
         ngspice version, date, command, model file, settings.
     column_i0_A, column_mu0_V, column_sigma_V, column_alpha_V, leak_A : float / (3,)
-        The column model (:class:`~cimloc.device.fit.ColumnFit`): eq. 11 with per-input widths
+        The column model (:class:`~cimloc.device.column_fit.ColumnFit`): eq. 11 with per-input widths
         (V) and a leakage floor (A), centred at ``column_mu0_V`` for the unprogrammed column.
     column_fit_rms_log10 : float
         Its RMS log10 error over the 3-D grid samples above 1e-3 of the peak (decades).
@@ -111,7 +112,7 @@ class DeviceCard:
         ``delvto`` (for programming errors and variability).
     peak_poly : dict
         ``peak_coef`` (3, 10) and ``ln_ipeak_coef`` (10,): quadratic polynomials in D over
-        :data:`~cimloc.device.fit.PEAK_POLY_TERMS` of the 3-D peak (V) and its ln current, with
+        :data:`~cimloc.device.column_fit.PEAK_POLY_TERMS` of the 3-D peak (V) and its ln current, with
         the D range they were measured over (``d_max_V``) and their fit residuals.
     """
 
@@ -184,13 +185,13 @@ class DeviceCard:
 
     def peak_at(self, d_V):
         """The 3-D peak (V) of a column programmed by pair shifts ``d_V`` (..., 3), by ``peak_poly``."""
-        from cimloc.device.fit import peak_poly_features
+        from cimloc.device.column_fit import peak_poly_features
 
         return peak_poly_features(d_V) @ np.asarray(self.peak_poly["peak_coef"], dtype=float).T
 
     def ln_ipeak_shift(self, d_V):
         """ln(current at the 3-D peak after pair shifts ``d_V``) minus that at D = 0, by ``peak_poly``."""
-        from cimloc.device.fit import peak_poly_features
+        from cimloc.device.column_fit import peak_poly_features
 
         c = np.asarray(self.peak_poly["ln_ipeak_coef"], dtype=float)
         return (peak_poly_features(d_V) - peak_poly_features(np.zeros(3))) @ c
@@ -211,7 +212,7 @@ class DeviceCard:
         largest residual is below ``tol_V`` or after ``iterations`` steps.  Returns ``D`` and
         the residual peak error ``programmed_mu(D) - mu_V`` (V).
         """
-        from cimloc.device.fit import peak_poly_jacobian
+        from cimloc.device.column_fit import peak_poly_jacobian
 
         mu = np.asarray(mu_V, dtype=float)
         want = mu - self.column_mu0_V + self.peak_at(np.zeros(3))  # the 3-D peaks the centres need
@@ -353,85 +354,6 @@ class DeviceCard:
     def load(cls, path: str | os.PathLike) -> DeviceCard:
         """Read and validate a card written by :meth:`save`."""
         return cls.from_dict(read_json(path), path=path)
-
-
-class _Validator:
-    """Field checks with messages naming the file and the field."""
-
-    def __init__(self, d: dict, path):
-        self.d, self.path = d, path
-
-    def _get(self, name):
-        if name not in self.d:
-            raise FormatError("missing", path=self.path, field=name)
-        return self.d[name]
-
-    def string(self, name) -> str:
-        x = self._get(name)
-        if not isinstance(x, str) or not x:
-            raise FormatError(f"expected a non-empty string, got {x!r}", path=self.path, field=name)
-        return x
-
-    def number(self, name, lo: float | None = None, strict: bool = True) -> float:
-        x = self._get(name)
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-            raise FormatError(f"expected a finite number, got {x!r}", path=self.path, field=name)
-        if lo is not None and (x <= lo if strict else x < lo):
-            raise FormatError(
-                f"expected a number {'>' if strict else '>='} {lo:g}, got {x!r}", path=self.path, field=name
-            )
-        return float(x)
-
-    def array(self, name, shape, positive: bool = False) -> np.ndarray:
-        x = self._get(name)
-        try:
-            a = np.asarray(x, dtype=float)
-        except (TypeError, ValueError):
-            raise FormatError(
-                f"expected numbers of shape {shape}, got {str(x)[:60]!r}", path=self.path, field=name
-            ) from None
-        if a.shape != shape or not np.all(np.isfinite(a)):
-            raise FormatError(
-                f"expected finite numbers of shape {shape}, got shape {a.shape}", path=self.path, field=name
-            )
-        if positive and np.any(a <= 0):
-            raise FormatError(f"expected positive numbers, got {a.tolist()}", path=self.path, field=name)
-        return a
-
-    def peak_poly(self, name) -> dict:
-        from cimloc.device.fit import PEAK_POLY_TERMS
-
-        x = self._get(name)
-        if not isinstance(x, dict):
-            raise FormatError(f"expected a JSON object, got {type(x).__name__}", path=self.path, field=name)
-        if [list(t) for t in PEAK_POLY_TERMS] != x.get("terms"):
-            raise FormatError(f"terms {x.get('terms')!r} are not {list(PEAK_POLY_TERMS)}", path=self.path, field=name)
-        sub = _Validator(x, self.path)
-        for key, shape in (("peak_coef", (3, len(PEAK_POLY_TERMS))), ("ln_ipeak_coef", (len(PEAK_POLY_TERMS),))):
-            sub.array(key, shape)
-        return x
-
-    def mapping(self, name) -> dict:
-        x = self.d.get(name, {})
-        if not isinstance(x, dict):
-            raise FormatError(f"expected a JSON object, got {type(x).__name__}", path=self.path, field=name)
-        return x
-
-    @staticmethod
-    def curves_problems(curves: dict):
-        for name, c in curves.items():
-            if not isinstance(c, dict):
-                yield name, f"expected an object of named lists, got {type(c).__name__}"
-                continue
-            for k, val in c.items():
-                if isinstance(val, list):
-                    try:
-                        a = np.asarray(val, dtype=float)
-                    except (TypeError, ValueError):
-                        yield f"{name}.{k}", "expected (nested) lists of numbers"
-                        continue
-                    if not np.all(np.isfinite(a)):
-                        yield f"{name}.{k}", "holds non-finite values"
 
 
 def default_card_path(corner: str = "nom", pdk: str = "freepdk45") -> Path:

@@ -24,14 +24,13 @@ import numpy as np
 
 from cimloc.device import analyses as an
 from cimloc.device.card import DeviceCard
+from cimloc.device.column_fit import fit_column, fit_peak_poly
 from cimloc.device.columns import column_peaks
 from cimloc.device.fit import (
     compact_rms_log10,
-    fit_column,
     fit_compact,
     fit_gaussian_like,
     fit_hmg,
-    fit_peak_poly,
     rms_log10_error,
     tail_slopes,
 )
