@@ -92,11 +92,9 @@ def test_the_3d_peak_moves_with_its_own_pair_only(cards):
     for card in cards.values():
         g = card.curves["programming_3d"]
         D, peak = np.asarray(g["d_V"]), np.asarray(g["peak_V"])
-        # the quadratic reproduces the ngspice grid within its stated residual (2.4 mV at worst on
-        # nom; the ff card's shipped grid, searched without the input-by-input refinement,
-        # holds one peak 8 mV off)
+        # the quadratic reproduces the ngspice grid within its stated residual (0.6-3.1 mV at worst)
         err_mV = 1e3 * np.abs(card.peak_at(D) - peak)
-        assert err_mV.max() <= card.peak_poly["max_mV"] + 1e-3 and card.peak_poly["max_mV"] < 10
+        assert err_mV.max() <= card.peak_poly["max_mV"] + 1e-3 and card.peak_poly["max_mV"] < 5
         J = card.dpeak_dD
         # own pair ~1.1 V/V; the other pairs move the 3-D peak by under 5 % of that, while the
         # 1-D peaks at VDD/2 (dmu_dvth, Fig. 3c's quantity) see 0.25-1.1 V/V from them
@@ -105,10 +103,10 @@ def test_the_3d_peak_moves_with_its_own_pair_only(cards):
         assert np.abs(off).max() < 0.05
         pair_1d = card.dmu_dvth[:, :3] + card.dmu_dvth[:, 3:]
         assert pair_1d[~np.eye(3, dtype=bool)].min() > 0.25
-        # the per-transistor central differences (separate ngspice runs) add up to the grid's slope;
-        # their +-10 mV steps move the peak by ~5 mV, which the peak search resolves to ~1 mV
+        # the per-transistor central differences (+-50 mV, separate ngspice runs) add up to the
+        # grid's slope
         own = np.array([card.dpeak_dvth[a, a] + card.dpeak_dvth[a, 3 + a] for a in range(3)])
-        np.testing.assert_allclose(own, np.diag(J), rtol=0.15)
+        np.testing.assert_allclose(own, np.diag(J), rtol=0.02)
 
 
 def test_programming_solves_the_coupled_nonlinear_peak(cards):
