@@ -26,6 +26,7 @@ def register(subparsers) -> None:
     p.add_argument("--points", type=int, default=64, help="random input points per column (default 64)")
     p.add_argument("--seed", type=int, default=0, help="seed of the targets, ISPP and points (default 0)")
     p.add_argument("--json", type=Path, default=None, help="also write the summary and per-column errors as JSON")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file cimloc did not write")
     p.set_defaults(func=run)
 
 
@@ -42,7 +43,7 @@ def run(args) -> int:
     if args.json is not None:
         from cimloc.outdirs import check_output_file
 
-        check_output_file(args.json)
+        check_output_file(args.json, overwrite=args.overwrite)
     config = load_preset(args.preset)
     card = DeviceCard.load(args.card) if args.card is not None else load_card(config.device_card)
     model_library_path(card.pdk)  # without the optional extra: one line naming it, before any work
