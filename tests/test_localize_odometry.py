@@ -89,7 +89,9 @@ def test_cli_runs_with_each_odometry_source(tmp_path, capsys, synthetic_truth, s
     assert rc == 0, capsys.readouterr().err
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["odometry_source"] == (f"file:{synthetic_truth}" if source == "file" else source)
-    assert m["motion"] == "adaptive" and m["settings"]["odometry"] == value
+    # with a control input the motion model is the odometry model, without one the adaptive model
+    assert m["motion"] == ("AdaptiveMotion" if source == "none" else "NoisyOdometry")
+    assert m["settings"]["odometry"] == value and m["settings"]["motion"] == "adaptive"
     assert f"odometry {m['odometry_source']}" in capsys.readouterr().out
 
 

@@ -153,7 +153,7 @@ def test_localize_cim_reports_the_chip(map_file, tum_folder, tmp_path):
     )
     assert rc == 0
     m = json.loads((out / "metrics.json").read_text())
-    assert m["cim_mode"] == "paper" and m["vth_sigma_mV"] == 20
+    assert m["cim_mode"] == "banked" and m["vth_sigma_mV"] == 20  # the default mode of cimloc map
     chip = m["chip"]
     assert chip["frame_time_ms_mean"] > 0 and chip["power_uW"] > 0 and chip["energy_uJ_per_frame_mean"] > 0
 

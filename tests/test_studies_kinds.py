@@ -122,7 +122,9 @@ def test_global_and_banks_cells_use_the_localize_layers_settings():
     b = _cells("banks", {"tile_m": (0.5,)})[0]
     rb = execute_cell(b)[0]
     assert rb["dac_bits"] == 6 and rb["n_banks"] > 1 and rb["cim_mode"] == "banked"
-    assert rg["odometry"] == rb["odometry"] == 1.0  # the procedural flight: noisy odometry
+    # no ground-truth odometry in the sweeps: the adaptive motion model alone
+    assert rg["odometry"] == rb["odometry"] == 0.0
+    assert rg["odometry_source"] == rb["odometry_source"] == "none" and rb["motion"] == "AdaptiveMotion"
 
 
 @pytest.mark.parametrize("cim_mode", ["paper", "banked"])

@@ -11,9 +11,11 @@ localize (local and global runs for gmm, hmgm and cim, each written under
 run also as ``localize/hmgm-local.rrd`` for the rerun viewer) and a ``metrics.json`` with
 every run side by side.
 
-The drone's odometry (simulated from the flight with the motion model's own noise) is the
-control input: the procedural flight moves up to 3 cm and 2 degrees per frame, often
-sideways along a blank wall, where the paper's random walk alone loses track.
+No run uses the ground truth beyond the first pose of the local runs: the control input is
+frame-to-frame ICP odometry from the depth alone where Open3D is installed, else none, with
+the motion model's default (:func:`demo_odometry`; the procedural flight moves up to 3 cm and
+2 degrees per frame, often sideways along a blank wall, where a motion model alone loses
+track).  Each row of the table names the odometry source and motion model it ran with.
 """
 
 from __future__ import annotations
@@ -188,6 +190,18 @@ def stage_array(ctx: dict) -> list:
     return rows
 
 
+def demo_odometry() -> str:
+    """The demo's odometry source: ICP on the depth frames where Open3D is installed, else none.
+
+    The runs' motion model is the default of their mode (adaptive in local mode, the random walk
+    in global mode: :class:`cimloc.localize.run.RunSettings`); with ICP odometry both use its
+    increments.
+    """
+    from cimloc.datasets.rendering import open3d_available
+
+    return "icp" if open3d_available() else "none"
+
+
 def stage_localize(ctx: dict) -> list:
     """Local and global localization for gmm, hmgm and cim; files per run and a summary table.
 
@@ -213,6 +227,7 @@ def stage_localize(ctx: dict) -> list:
     free = FreeSpace(hmgm.bounds_, hmgm.means_)
     scene = ctx["scene"]  # gravity from the room's planes, checked against the flight's down axis
     gravity = tuple(estimate_scene_frame(scene.cloud.points, scene.poses, normals=scene.cloud.normals).gravity_world)
+    odometry = demo_odometry()
     results, rows = {}, []
     for mode in ("local", "global"):
         K = DEMO_LOCAL_PARTICLES if mode == "local" else ctx["global_particles"]
@@ -225,7 +240,7 @@ def stage_localize(ctx: dict) -> list:
                 run = localize_sequence(
                     seq,
                     be,
-                    settings=RunSettings(mode=mode, n_particles=K, odometry=True, gravity_world=gravity),
+                    settings=RunSettings(mode=mode, n_particles=K, odometry=odometry, gravity_world=gravity),
                     config=cfg,
                     seed=ctx["seed"],
                     free_space=free,
@@ -256,7 +271,7 @@ def stage_localize(ctx: dict) -> list:
                     f"ATE {m['ate_rmse_m']:.3f} m, max {m['max_position_error_m']:.3f} m, "
                     f"rot {m['mean_rotation_error_deg']:.1f} deg, converged @ "
                     f"{'never' if conv is None else conv}, {m['ms_per_frame']:.0f} ms/frame"
-                    f"{chip_txt}",
+                    f"{chip_txt}, odometry {m['odometry_source']}, {m['motion']} motion",
                 )
             )
     ctx["results"] = results

@@ -55,8 +55,8 @@ def register(subparsers) -> None:
     p.add_argument(
         "--cim-mode",
         choices=list(CIM_MODES),
-        default="paper",
-        help="map widths when fitting on the fly (synthetic): paper's mode or banked",
+        default="banked",
+        help="map widths when fitting on the fly (synthetic): banked (default) or the paper's mode",
     )
     p.add_argument(
         "--components",
@@ -108,8 +108,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--motion",
         choices=["adaptive", "random-walk"],
-        default="adaptive",
-        help="motion model: adaptive constant velocity (default) or the paper's fixed-noise random walk",
+        default=None,
+        help="motion model: adaptive constant velocity (default in local mode) or the paper's fixed-noise "
+        "random walk (default in global mode, where the filter's mean is no pose until it converges)",
     )
     p.add_argument("--scale", type=float, default=0.25, help="image scale of the synthetic camera")
     p.add_argument(
@@ -313,7 +314,7 @@ def run(args) -> int:
     conv = m.get("converged_frame")
     ate = m.get("ate_rmse_m")
     print(
-        f"localize: {args.backend}, {args.mode}, {args.motion} motion, odometry {m['odometry_source']}, "
+        f"localize: {args.backend}, {args.mode}, {run_.settings['motion']} motion, odometry {m['odometry_source']}, "
         f"{len(run_.timestamps)} frames, ATE "
         f"{'n/a' if ate is None else f'{ate:.3f} m'}, converged at frame {conv}, "
         f"{m['ms_per_frame']:.1f} ms/frame, {time.perf_counter() - t0:.1f} s -> {args.output}"

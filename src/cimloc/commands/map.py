@@ -49,8 +49,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--cim-mode",
         choices=list(CIM_MODES),
-        default="paper",
-        help="HMGM widths: 'paper' (chosen in metres) or 'banked' (device card over one tile)",
+        default="banked",
+        help="HMGM widths: 'banked' (default: the device card over one tile) or 'paper' (chosen in metres); "
+        "see docs/cim-modes.md",
     )
     p.add_argument("--components", type=int, default=DEFAULT_COMPONENTS, help="mixture components")
     p.add_argument("--sigma-m", type=float, default=PAPER_SIGMA_M, help="paper's mode sigma of eq. 10 (m)")

@@ -73,10 +73,13 @@ class RunSettings:
         ``"simulated"`` (the ground-truth increments corrupted once by noise), ``"auto"``
         (recorded where the sequence has it, else simulated) or a TUM file path.  ``True`` /
         ``False`` stand for ``"auto"`` / ``"none"``.
-    motion : {"adaptive", "random-walk"}
+    motion : {"adaptive", "random-walk"} or None
         The motion model (:func:`cimloc.localize.motion.make_motion`): the adaptive constant
-        velocity (default), or the paper's fixed-noise random walk (Thrun's noisy odometry
-        model when there is a control input) with the spreads below.
+        velocity, or the paper's fixed-noise random walk (Thrun's noisy odometry model when
+        there is a control input) with the spreads below.  None (default): adaptive in local
+        mode, the random walk in global mode, where the filter's mean is no pose (the set
+        spans the room) until it converges, so neither a velocity nor corrections can be
+        taken from it.
     odometry_max_gap_s : float
         Largest time between a depth frame and the odometry samples of a file.
     """
@@ -91,7 +94,7 @@ class RunSettings:
     odometry: str = "none"
     random_walk_sigma_pos_m: float = 0.015
     random_walk_sigma_rot_rad: float = 0.015
-    motion: str = "adaptive"
+    motion: str | None = None
     odometry_max_gap_s: float = MAX_GAP_S
 
     def __post_init__(self):
@@ -99,6 +102,8 @@ class RunSettings:
             object.__setattr__(self, "odometry", "auto" if self.odometry else "none")
         if not isinstance(self.odometry, str) or not self.odometry:
             raise RunError(f"odometry = {self.odometry!r}; expected one of {SOURCES} or a file", field="odometry")
+        if self.motion is None:
+            object.__setattr__(self, "motion", "adaptive" if self.mode == "local" else "random-walk")
         if self.motion not in MOTIONS:
             raise RunError(f"motion = {self.motion!r}; expected one of {MOTIONS}", field="motion")
         if self.mode not in MODES:
@@ -316,7 +321,7 @@ def localize_sequence(
         config=config.to_dict(),
         seed=int(seed),
         chip=chip_summary(backend, K, N),
-        extra={"odometry_source": odometry_source, "motion": settings.motion},
+        extra={"odometry_source": odometry_source, "motion": type(motion).__name__},
     )
 
 

@@ -1,8 +1,8 @@
 """Motion-model study: local tracking with defaults and without ground-truth odometry, slow to fast.
 
 Two families of sequences, each localized with 100 particles in local mode by gmm, hmgm and
-cim (banked mode, sigma(V_TH) = 20 mV), the default motion model (or ``--motion``) and no
-odometry:
+cim (banked mode, sigma(V_TH) = 20 mV; ``cim-paper``: the paper's mode), the default motion
+model (or ``--motion``) and no odometry:
 
 - scene 03 of RGB-D Scenes v2 at trajectory strides 1-4 (every ``stride``-th pose: 0.7 cm and
   0.5 deg per frame at stride 1, about 3 cm and 2 deg at stride 4).  Depth is splatted from
@@ -13,6 +13,9 @@ odometry:
   30 frames/s) replayed at a lower frame rate so that the mean speed per 30 Hz-equivalent is
   0.3-2 m/s (``fps = 30 * 0.6 / speed``); depth ray cast from the room's mesh, map fused from
   the frames.
+
+The scene 03 map is fused from every 4th of the frames the runs cover (the first
+``max(strides) * frames`` poses).
 
 ``python -m cimloc.studies.motion_study OUT [--frames F] [--strides 1,2,3,4] [--speeds ...]``
 writes ``summary.json`` (one row per run: sequence, stride or speed, backend, ATE, target, met)
@@ -101,7 +104,7 @@ def run_one(sequence, model, backend: str, *, seed: int = 0, motion: str = "adap
 def motion_study(
     out: str | Path,
     *,
-    frames: int = 200,
+    frames: int = 100,
     strides=(1, 2, 3, 4),
     speeds=(0.3, 1.0, 2.0),
     backends=("gmm", "hmgm", "cim"),
@@ -121,26 +124,30 @@ def motion_study(
         steps = np.asarray(seq.poses, dtype=np.float64)
         step_m = float(np.mean(np.linalg.norm(np.diff(steps[:, :3, 3], axis=0), axis=1))) if len(steps) > 1 else 0.0
         for b in backends:
-            m = run_one(seq, maps[b], b, seed=seed, motion=motion)
+            if b == "cim-paper":  # the paper's mode: the HMGM with widths in metres on the array
+                m = run_one(seq, maps["hmgm"], "cim", seed=seed, motion=motion)
+            else:
+                m = run_one(seq, maps[b], b, seed=seed, motion=motion)
             ate = m.get("ate_rmse_m")
             row = {
                 "sequence": seq_name,
                 **knob,
                 "frames": len(seq),
                 "step_cm_mean": 100 * step_m,
-                "backend": b if b != "cim" else "cim (banked, 20 mV)",
+                "backend": {"cim": "cim (banked, 20 mV)", "cim-paper": "cim (paper's mode, 20 mV)"}.get(b, b),
                 "motion": motion,
                 "odometry_source": m.get("odometry_source"),
                 "ate_m": ate,
-                "target_m": TARGETS_M[b],
-                "met": bool(ate is not None and ate <= TARGETS_M[b]),
+                "target_m": TARGETS_M[b.partition("-")[0]],
+                "met": bool(ate is not None and ate <= TARGETS_M[b.partition("-")[0]]),
             }
             rows.append(row)
             write_json(out / "summary.json", rows)
             print(_row_text(row), flush=True)
 
     if strides:
-        full = scene03_strided(1, None, data_dir=data_dir)
+        # the map from the frames the runs cover (every 4th of the first max(strides) * frames)
+        full = scene03_strided(1, None if frames is None else max(strides) * frames, data_dir=data_dir)
         maps = fused_maps(full, n_components, seed=seed)
         for s in strides:
             seq = full if s == 1 and frames is None else scene03_strided(s, frames, data_dir=data_dir)
@@ -167,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ap = argparse.ArgumentParser(prog="python -m cimloc.studies.motion_study")
     ap.add_argument("out", type=Path)
-    ap.add_argument("--frames", type=int, default=200, help="frames per run (0: scene 03's whole trajectory)")
+    ap.add_argument("--frames", type=int, default=100, help="frames per run (0: scene 03's whole trajectory)")
     ap.add_argument("--strides", default="1,2,3,4")
     ap.add_argument("--speeds", default="0.3,1.0,2.0")
     ap.add_argument("--backends", default="gmm,hmgm,cim")

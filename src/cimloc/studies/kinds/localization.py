@@ -50,6 +50,8 @@ DEFAULTS: dict[str, Any] = {
     "preset": "fgcim45",
     "cim_mode": "paper",  # precision, variability: "paper" (widths in metres) or "banked"
     "map_source": MAP_SOURCES[0],  # "fused-frames" (a mapping pass fused) or "cloud" (the old inverse crime)
+    "odometry": "none",  # control input (cimloc.localize.odometry): no ground truth in the sweeps
+    "motion": None,  # motion model: the mode's default (RunSettings: adaptive local, random walk global)
 }
 
 
@@ -149,14 +151,21 @@ def localize(cell: Cell, backend, sd, map_points, weighting: str = "bayesian") -
             mode="local",
             n_particles=int(setting(cell, "particles")),
             gravity_world=sd.gravity_world,
-            odometry=sd.odometry,
+            odometry=setting(cell, "odometry"),
+            motion=setting(cell, "motion"),
         )
         config = FilterConfig.local(int(setting(cell, "pixels")), weighting=weighting)
     else:
         # the localize layer's global settings (KLD-adaptive count, pixel budget, adaptive
         # tempering, roughening): without the last two the set does not survive its first frames
         k = int(setting(cell, "global_particles"))
-        settings = RunSettings(mode="global", n_particles=k, gravity_world=sd.gravity_world, odometry=sd.odometry)
+        settings = RunSettings(
+            mode="global",
+            n_particles=k,
+            gravity_world=sd.gravity_world,
+            odometry=setting(cell, "odometry"),
+            motion=setting(cell, "motion"),
+        )
         config = FilterConfig.for_global(k, int(setting(cell, "pixels")), weighting=weighting)
     free = FreeSpace(sd.bounds, map_points)
     t0 = time.perf_counter()
@@ -184,7 +193,9 @@ def localize(cell: Cell, backend, sd, map_points, weighting: str = "bayesian") -
     out = {k: (np.nan if m.get(k) is None else float(m[k])) for k in keys}
     out["run_s"] = time.perf_counter() - t0
     out["backend"] = run.backend
-    out["odometry"] = float(sd.odometry)
+    out["odometry"] = float(m["odometry_source"] != "none")
+    out["odometry_source"] = m["odometry_source"]
+    out["motion"] = m["motion"]  # the model that ran (AdaptiveMotion, RandomWalk, NoisyOdometry)
     out["map_source"] = sd.map_source
     return out
 

@@ -139,6 +139,8 @@ def localization_sections(inputs: Inputs) -> list[Section]:
                     "run": r.path.name,
                     "backend": m.get("backend"),
                     "mode": m.get("mode"),
+                    "odometry": m.get("odometry_source"),
+                    "motion": m.get("motion"),
                     "frames": m.get("frames"),
                     "ATE RMSE (m)": m.get("ate_rmse_m"),
                     "max error (m)": m.get("max_position_error_m"),
