@@ -50,7 +50,7 @@ def test_map_writes_an_hmgm_fitted_on_the_fused_frames(map_file, tum_folder, tmp
     from cimloc.maps import GMM, HMGM
 
     m = HMGM.load(map_file)
-    assert m.n_components == 48 and m.width_mode == "metres"
+    assert m.n_components == 48 and m.width_mode == "device"  # the banked mode is the default
     # the map sits where the room is: the fused cloud of a 4-6 m room
     ext = m.bounds_[1] - m.bounds_[0]
     assert np.all(ext > 2.0) and np.all(ext < 7.0)
