@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from cimloc.studies.report.inputs import Inputs
-from cimloc.studies.report.model import Figure, Section, figure_png
+from cimloc.studies.report.model import Figure, Section, figure_png, missing_sweep
 
 #: What each map source means, for the captions.
 MAP_SOURCE_TEXT = {
@@ -56,10 +56,7 @@ def weighting_section(inputs: Inputs) -> Section:
     )
     df = inputs.kind("weighting")
     if df.empty:
-        sec.missing.append(
-            "no weighting sweep among the inputs (run `cimloc sweep weighting --scenes scene03 --trials 3` "
-            "and pass its folder)"
-        )
+        sec.missing.append(missing_sweep("weighting", "cimloc sweep weighting --scenes scene03 --trials 3"))
         return sec
     from cimloc.plotting import pyplot
 

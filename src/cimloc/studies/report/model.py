@@ -103,3 +103,8 @@ def write_vector_figures(folder: Path, sections: list[Section], store: dict, fmt
                     (tmp / name).write_bytes(store[f.png])
                     written.append(folder / name)
     return written
+
+
+def missing_sweep(kind: str, example: str) -> str:
+    """What a section says when no ``kind`` sweep is among the report's inputs, with the command that makes one."""
+    return f"no {kind} sweep among the inputs (run `{example}` and pass its folder)"

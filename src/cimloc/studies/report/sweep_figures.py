@@ -12,15 +12,11 @@ from cimloc.plotting import pyplot
 from cimloc.studies import analysis
 from cimloc.studies.report.evaluation import map_source_note
 from cimloc.studies.report.inputs import Inputs
-from cimloc.studies.report.model import Figure, Section, figure_png
+from cimloc.studies.report.model import Figure, Section, figure_png, missing_sweep
 from cimloc.studies.summary import summarize
 
 PARAM_TITLES = {"mean": "(a) mean (threshold programming)", "adc": "(b) log-ADC", "dac": "(c) DAC"}
 _STYLE = {"local": "-", "global": "--"}
-
-
-def _how(kind: str, example: str) -> str:
-    return f"no {kind} sweep among the inputs (run `{example}` and pass its folder)"
 
 
 def precision_section(inputs: Inputs) -> Section:
@@ -32,7 +28,9 @@ def precision_section(inputs: Inputs) -> Section:
     )
     df = inputs.kind("precision")
     if df.empty:
-        sec.missing.append(_how("precision", "cimloc sweep precision --param dac,adc,mean --bits 2,4,6,8,12,16,fp"))
+        sec.missing.append(
+            missing_sweep("precision", "cimloc sweep precision --param dac,adc,mean --bits 2,4,6,8,12,16,fp")
+        )
         return sec
     plt = pyplot()
     t = analysis.precision_table(df)
@@ -97,7 +95,9 @@ def variability_section(inputs: Inputs) -> Section:
     )
     df = inputs.kind("variability")
     if df.empty:
-        sec.missing.append(_how("variability", "cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100"))
+        sec.missing.append(
+            missing_sweep("variability", "cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100")
+        )
         return sec
     plt = pyplot()
     groups = list(analysis.with_cim_mode(df).groupby(["scene", "mode", "cim_mode"], sort=False))
@@ -138,7 +138,9 @@ def components_section(inputs: Inputs) -> Section:
     )
     df = inputs.kind("components")
     if df.empty:
-        sec.missing.append(_how("components", "cimloc sweep components --components 16,32,64,128,256,512,1024"))
+        sec.missing.append(
+            missing_sweep("components", "cimloc sweep components --components 16,32,64,128,256,512,1024")
+        )
         return sec
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
@@ -189,7 +191,7 @@ def banks_section(inputs: Inputs) -> Section:
     )
     df = inputs.kind("banks")
     if df.empty:
-        sec.missing.append(_how("banks", "cimloc sweep banks --tile-m 0.25,0.5,1,2,whole"))
+        sec.missing.append(missing_sweep("banks", "cimloc sweep banks --tile-m 0.25,0.5,1,2,whole"))
         return sec
     plt = pyplot()
     labels = sorted(set(df["tile_m"].astype(str)), key=_tile_value)
