@@ -95,7 +95,7 @@ def _thread_times(fn, repeats: int = 41) -> dict:
 def _table_offsets(arr, pts) -> np.ndarray:
     """The table offsets the lookup reads for ``pts`` (NumPy: DAC codes, bank, Morton index)."""
     from cimloc.cim.converters import dac_locate
-    from cimloc.cim.kernels import morton_index
+    from cimloc.cim.table_kernels import morton_index
 
     m = arr.mapping
     p = pts.reshape(-1, 3).astype(np.float64)

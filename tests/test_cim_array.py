@@ -162,7 +162,7 @@ def test_lookup_table_layout_threads_and_input_layout():
     import numba
 
     from cimloc.cim.evaluation import as_points
-    from cimloc.cim.kernels import morton_index
+    from cimloc.cim.table_kernels import morton_index
 
     # Morton order: a bijection of the code triples onto [0, L^3), 4x4x4 bricks per 64 entries
     for bits in (3, 8):

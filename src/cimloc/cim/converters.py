@@ -34,6 +34,7 @@ __all__ = [
     "dac_code_nb",
     "dac_voltage_nb",
     "log_adc_code_nb",
+    "nonfinite3_nb",
 ]
 
 
@@ -88,6 +89,13 @@ def dac_code_nb(x, lo, inv_tile, max_code):
     u = r if r > 0.0 else 0.0
     u = u if u < 1.0 else 1.0
     return np.int64(u * max_code + 0.5), (r < 0.0) | (r > 1.0) | (r != r)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def nonfinite3_nb(x, y, z):
+    """Whether a point has a non-finite coordinate: ``v - v`` is 0 exactly for finite ``v``
+    and NaN otherwise, so the test is a few vector operations inside the quantizing loop."""
+    return ((x - x) + (y - y) + (z - z)) != 0.0
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -20,7 +20,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from cimloc.cim import kernels
+from cimloc.cim import direct_kernels
 from cimloc.cim.errors import CimError
 from cimloc.cim.mapping import DacMapping
 
@@ -180,7 +180,7 @@ def evaluate_direct(points: np.ndarray, mapping: DacMapping, columns: Columns, r
     cur = np.empty((K, N), dtype=np.float64)
     clipped = np.zeros(K, dtype=np.int64)
     nonfinite = np.empty(K, dtype=np.int64)
-    kernels.direct_kernel(
+    direct_kernels.direct_kernel(
         points,
         *quantizer_args(mapping),
         mapping.v_lo_V,
@@ -225,7 +225,7 @@ def apply_out_of_range(
         K = codes.shape[0]
         code_sum, low, high = (np.empty(K, dtype=np.int64) for _ in range(3))
         lo, hi = (b.astype(points.dtype) for b in (mapping.lo_m, mapping.hi_m))
-        kernels.floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low, high)
+        direct_kernels.floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low, high)
         ev = replace(ev, code_sum=code_sum, adc_low=low, adc_high=high)
     return ev if keep else replace(ev, codes=None)
 

@@ -6,7 +6,7 @@ bank (from the per-column axis-factor rows, separable eq. 11, in a compiled, thr
 kernel), keeps it within the memory cap ``lut.max_MiB`` and reads the codes of the points
 from it.  The tables hold exactly the codes of the direct path
 (:func:`cimloc.cim.evaluation.evaluate_direct`), so the two paths agree bit for bit.
-Tables are stored in Morton order (:func:`cimloc.cim.kernels.morton_index`).
+Tables are stored in Morton order (:func:`cimloc.cim.table_kernels.morton_index`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from cimloc.cim import kernels
+from cimloc.cim import table_kernels
 from cimloc.cim.errors import CimError
 from cimloc.cim.evaluation import Columns, Evaluation, Readout, check_finite, quantizer_args
 from cimloc.cim.mapping import DacMapping
@@ -118,10 +118,10 @@ class LookupTables:
                     field="lut.max_MiB",
                 )
             s0, s1 = col.bank_start[b], col.bank_start[b + 1]
-            fac = kernels.axis_factor_table(
+            fac = table_kernels.axis_factor_table(
                 self.mapping.v_lo_V, self.mapping.lsb_V, L, col.mu_V[s0:s1], col.sigma_V[s0:s1], col.alpha_V[s0:s1]
             )
-            kernels.build_table_kernel(
+            table_kernels.build_table_kernel(
                 fac,
                 col.i0_rel[s0:s1],
                 col.leak_rel[s0:s1],
@@ -142,7 +142,7 @@ class LookupTables:
             )
         L = 1 << self.mapping.bits
         c = np.arange(L)
-        j = kernels.morton_index(c[:, None, None], c[None, :, None], c[None, None, :])
+        j = table_kernels.morton_index(c[:, None, None], c[None, :, None], c[None, None, :])
         return self._tables[self._slot_of_bank[bank]][j]
 
     def box(self, dtype) -> tuple[np.ndarray, np.ndarray]:
@@ -162,14 +162,14 @@ class LookupTables:
         if self.n_banks == 1:
             self.build([0])
         else:
-            hit = kernels.touched_banks_kernel(points, *q, self.n_banks)
+            hit = table_kernels.touched_banks_kernel(points, *q, self.n_banks)
             need = [b for b in np.flatnonzero(hit) if self._slot_of_bank[b] < 0]
             if need:
                 self.build(need)
         codes = np.empty((K, N) if return_codes else (0, 0), dtype=np.uint16)
         code_sum, clipped, low, high, nonfinite = (np.empty(K, dtype=np.int64) for _ in range(5))
         with threads_for(K * N, PARALLEL_LOOKUPS) as n_threads:
-            kernel = kernels.lookup_kernel if n_threads > 1 else kernels.lookup_kernel_serial
+            kernel = table_kernels.lookup_kernel if n_threads > 1 else table_kernels.lookup_kernel_serial
             kernel(
                 points,
                 *q,
@@ -200,7 +200,7 @@ class LookupTables:
         )
 
     def kernel_params(self, floor: bool) -> tuple | None:
-        """The arguments of :func:`cimloc.cim.kernels.lookup_particle_nb` after the points, or None.
+        """The arguments of :func:`cimloc.cim.table_kernels.lookup_particle_nb` after the points, or None.
 
         ``(lo, 1 / tile, tiles, max code, tables, offset of each bank, top code, floor, box lo,
         box hi, offset of the floor's 0)`` for float32 points, with every bank's table built; None when the tables of

@@ -201,7 +201,7 @@ class CimLikelihood:
         if self._activity is None:
             return None
         if self._compiled is None:
-            from cimloc.cim.kernels import lookup_log_likelihood_nb
+            from cimloc.cim.table_kernels import lookup_log_likelihood_nb
 
             params = self.array.lookup.kernel_params(floor=self.out_of_range == "floor")
             if params is None:

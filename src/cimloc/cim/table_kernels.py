@@ -1,17 +1,10 @@
-"""Compiled kernels of the array emulator: the direct path, the table build, the table lookup.
+"""Compiled table path of the array emulator: the table build per bank and the table lookup.
 
-All three share the scalar kernels of :mod:`cimloc.cim.converters` and the two below, and
-add the column currents in the same order (column 0 first) with the same arithmetic (no
-fast-math; IEEE division without Python's zero check, so the loops vectorize), so the
-lookup table holds exactly the ADC code the direct path computes for each DAC code
+A bank's table holds the ADC code of every DAC code triple.  The build uses the scalar
+kernels of :mod:`cimloc.cim.converters` and :mod:`cimloc.cim.column_kernels` and adds the
+column currents in the direct path's order (:mod:`cimloc.cim.direct_kernels`) with the
+same arithmetic, so each entry is exactly the code the direct path computes for that
 triple: the two paths agree bit for bit.
-
-Precision: each axis factor ``exp(g)`` is evaluated in float64 and rounded to float32;
-column currents are summed in float32 in units of a reference current ``i_ref`` (the
-card's ``I0``), which keeps the numbers near 1 and lets the table build run on twice the
-SIMD lanes.  The relative rounding of a sum of C columns is below ``C * 6e-8``, far under
-the log-ADC's step (``ln C / 2^N``, 0.054 nats at 8 bits, 2e-4 at 16 bits).  The TIA and
-the ADC work in float64 on that sum.
 
 Table layout.  A table of ``L^3`` codes is stored in Morton (Z) order: entry
 ``(c0, c1, c2)`` lies at the interleave of the three codes' bits (:func:`morton_index`),
@@ -19,7 +12,7 @@ so codes close in all three axes lie close in memory at every scale (a 64-byte c
 line holds a 4x4x4 brick, a 4 KiB page a 16x16x16 brick).  The points one particle
 sees lie on the map's surfaces, which a linear ``(c0 * L + c1) * L + c2`` layout
 scatters over one cache line per z-run; in Morton order the same lookups touch fewer
-lines and pages (measured: the gather of the benchmark's 307,200 lookups 2.5x faster).
+lines and pages (measured in docs/measurements.md).
 """
 
 from __future__ import annotations
@@ -27,23 +20,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb
+from cimloc.cim.column_kernels import axis_factor_nb, column_current_nb
+from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb, nonfinite3_nb
 from cimloc.compiled import build_as
-from cimloc.maps.hmg import gaussian_like_exponent_nb
 
 __all__ = [
-    "axis_factor_nb",
-    "column_current_nb",
-    "nonfinite3_nb",
     "axis_factor_table",
-    "direct_kernel",
     "build_table_kernel",
     "lookup_kernel",
     "lookup_kernel_serial",
     "lookup_particle_nb",
     "lookup_log_likelihood_nb",
     "touched_banks_kernel",
-    "floor_outside_kernel",
     "morton_spread",
     "morton_index",
     "morton_spread_nb",
@@ -73,31 +61,6 @@ def morton_index(c0, c1, c2):
     return (morton_spread(c0) << 2) | (morton_spread(c1) << 1) | morton_spread(c2)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def axis_factor_nb(v, mu, sigma, alpha):
-    """``exp(g(v - mu))`` of one input of a column, ``g`` the exponent of eq. 10 (dimensionless)."""
-    return np.exp(gaussian_like_exponent_nb(v - mu, sigma, alpha))
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def column_current_nb(i0, fx, fy, fz, leak):
-    """Column current from its three axis factors: eq. 11, ``I0 / sum_a exp(g_a)``, plus its leakage floor.
-
-    ``leak`` is the column's floor current (the device card's ``leak_A``) in the units of ``i0``.
-
-    Separable form of :func:`cimloc.maps.hmg.log_hmg` (``I = I0 exp(log_hmg)``, tested
-    equal), written so the table build can reuse ``fx + fy`` across the z codes.
-    """
-    return i0 / ((fx + fy) + fz) + leak
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def nonfinite3_nb(x, y, z):
-    """Whether a point has a non-finite coordinate: ``v - v`` is 0 exactly for finite ``v``
-    and NaN otherwise, so the test is a few vector operations inside the quantizing loop."""
-    return ((x - x) + (y - y) + (z - z)) != 0.0
-
-
 @njit(cache=True, error_model="numpy")
 def axis_factor_table(v_lo, lsb, L, mu, sig, alp):
     """Factors ``exp(g(V_code - mu_ca))`` (float32) for every column c, axis a and DAC code: (C, 3, L).
@@ -111,70 +74,6 @@ def axis_factor_table(v_lo, lsb, L, mu, sig, alp):
             for q in range(L):
                 out[c, a, q] = np.float32(axis_factor_nb(dac_voltage_nb(q, v_lo, lsb), mu[c, a], sig[c, a], alp[c, a]))
     return out
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def direct_kernel(
-    points,
-    lo,
-    inv_tile,
-    ntiles,
-    max_code,
-    v_lo,
-    lsb,
-    mu,
-    sig,
-    alp,
-    i0_rel,
-    leak_rel,
-    i_ref,
-    bank_start,
-    gain,
-    v_range,
-    inv_ln_c,
-    adc_levels,
-    codes,
-    currents,
-    dac_clipped,
-    nonfinite,
-):
-    """Column-by-column evaluation of every point: DAC -> columns (eq. 10-11) -> sum -> TIA -> log-ADC.
-
-    ``i0_rel`` and ``leak_rel`` (float32) are each column's ``I0 / i_ref`` and floor ``/ i_ref``.
-    Writes ``codes (K, N)``,
-    ``currents (K, N)`` (summed column current, A), ``dac_clipped (K,)`` (points with a
-    clipped coordinate, per particle) and ``nonfinite (K,)`` (points with a non-finite
-    coordinate, per particle: :func:`nonfinite3_nb`, as the lookup path counts them).
-    """
-    K = points.shape[0]
-    N = points.shape[1]
-    for k in prange(K):
-        nclip = 0
-        nbad = 0
-        for n in range(N):
-            x = np.float64(points[k, n, 0])
-            y = np.float64(points[k, n, 1])
-            z = np.float64(points[k, n, 2])
-            t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
-            t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
-            t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
-            bank = (t0 * ntiles[1] + t1) * ntiles[2] + t2
-            vx = dac_voltage_nb(c0, v_lo, lsb)
-            vy = dac_voltage_nb(c1, v_lo, lsb)
-            vz = dac_voltage_nb(c2, v_lo, lsb)
-            acc = np.float32(0.0)
-            for col in range(bank_start[bank], bank_start[bank + 1]):
-                fx = np.float32(axis_factor_nb(vx, mu[col, 0], sig[col, 0], alp[col, 0]))
-                fy = np.float32(axis_factor_nb(vy, mu[col, 1], sig[col, 1], alp[col, 1]))
-                fz = np.float32(axis_factor_nb(vz, mu[col, 2], sig[col, 2], alp[col, 2]))
-                acc += column_current_nb(i0_rel[col], fx, fy, fz, leak_rel[col])
-            cur = np.float64(acc) * i_ref
-            currents[k, n] = cur
-            codes[k, n] = log_adc_code_nb(cur * gain, v_range, inv_ln_c, adc_levels)
-            nclip += k0 | k1 | k2
-            nbad += nonfinite3_nb(x, y, z)
-        dac_clipped[k] = nclip
-        nonfinite[k] = nbad
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -393,7 +292,7 @@ def lookup_kernel(
     they are.  Threaded over chunks of particles, each with its own index row (reused
     across its particles); per particle (:func:`lookup_particle_nb`), one pass quantizes
     the coordinates straight from the interleaved row and forms the table offsets (this
-    loop vectorizes; measured 8% faster than first de-interleaving into three rows), one
+    loop vectorizes; faster than first de-interleaving into three rows, docs/measurements.md), one
     gathers, floors and sums.  With one tile per axis the bank arithmetic is skipped (same
     codes: the tile index is then always 0).
     """
@@ -429,30 +328,3 @@ def lookup_kernel(
 
 #: :func:`lookup_kernel` built without threads, for calls run on one thread (no thread pool to wake).
 lookup_kernel_serial = build_as(lookup_kernel, "lookup_kernel_serial", error_model="numpy")
-
-
-@njit(cache=True, parallel=True)
-def floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low_rail, high_rail):  # pragma: no cover
-    """The out-of-range floor: codes of points outside the box ``[lo, hi]`` set to 0 in place.
-
-    Writes the per-particle sums of the resulting codes ``code_sum (K,)`` and the counts of
-    codes on the ADC's rails (``low_rail``: 0, ``high_rail``: ``top_code``), in one pass.
-    """
-    K, N = codes.shape
-    for k in prange(K):
-        s = 0
-        nlow = 0
-        nhigh = 0
-        for i in range(N):
-            x = points[k, i, 0]
-            y = points[k, i, 1]
-            z = points[k, i, 2]
-            if x < lo[0] or x > hi[0] or y < lo[1] or y > hi[1] or z < lo[2] or z > hi[2]:
-                codes[k, i] = 0
-            q = np.int64(codes[k, i])
-            s += q
-            nlow += q == 0
-            nhigh += q == top_code
-        code_sum[k] = s
-        low_rail[k] = nlow
-        high_rail[k] = nhigh

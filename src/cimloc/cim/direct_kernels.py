@@ -1,0 +1,108 @@
+"""Compiled direct path of the array emulator: every point through the columns of its bank, and the out-of-range floor.
+
+Shares the scalar kernels of :mod:`cimloc.cim.converters` and :mod:`cimloc.cim.column_kernels`
+with the table path (:mod:`cimloc.cim.table_kernels`), and adds the column currents in the
+same order (column 0 first) with the same arithmetic (no fast-math; IEEE division without
+Python's zero check, so the loops vectorize): the two paths agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from cimloc.cim.column_kernels import axis_factor_nb, column_current_nb
+from cimloc.cim.converters import dac_locate_nb, dac_voltage_nb, log_adc_code_nb, nonfinite3_nb
+
+__all__ = ["direct_kernel", "floor_outside_kernel"]
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def direct_kernel(
+    points,
+    lo,
+    inv_tile,
+    ntiles,
+    max_code,
+    v_lo,
+    lsb,
+    mu,
+    sig,
+    alp,
+    i0_rel,
+    leak_rel,
+    i_ref,
+    bank_start,
+    gain,
+    v_range,
+    inv_ln_c,
+    adc_levels,
+    codes,
+    currents,
+    dac_clipped,
+    nonfinite,
+):
+    """Column-by-column evaluation of every point: DAC -> columns (eq. 10-11) -> sum -> TIA -> log-ADC.
+
+    ``i0_rel`` and ``leak_rel`` (float32) are each column's ``I0 / i_ref`` and floor ``/ i_ref``.
+    Writes ``codes (K, N)``,
+    ``currents (K, N)`` (summed column current, A), ``dac_clipped (K,)`` (points with a
+    clipped coordinate, per particle) and ``nonfinite (K,)`` (points with a non-finite
+    coordinate, per particle: :func:`nonfinite3_nb`, as the lookup path counts them).
+    """
+    K = points.shape[0]
+    N = points.shape[1]
+    for k in prange(K):
+        nclip = 0
+        nbad = 0
+        for n in range(N):
+            x = np.float64(points[k, n, 0])
+            y = np.float64(points[k, n, 1])
+            z = np.float64(points[k, n, 2])
+            t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
+            t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
+            t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
+            bank = (t0 * ntiles[1] + t1) * ntiles[2] + t2
+            vx = dac_voltage_nb(c0, v_lo, lsb)
+            vy = dac_voltage_nb(c1, v_lo, lsb)
+            vz = dac_voltage_nb(c2, v_lo, lsb)
+            acc = np.float32(0.0)
+            for col in range(bank_start[bank], bank_start[bank + 1]):
+                fx = np.float32(axis_factor_nb(vx, mu[col, 0], sig[col, 0], alp[col, 0]))
+                fy = np.float32(axis_factor_nb(vy, mu[col, 1], sig[col, 1], alp[col, 1]))
+                fz = np.float32(axis_factor_nb(vz, mu[col, 2], sig[col, 2], alp[col, 2]))
+                acc += column_current_nb(i0_rel[col], fx, fy, fz, leak_rel[col])
+            cur = np.float64(acc) * i_ref
+            currents[k, n] = cur
+            codes[k, n] = log_adc_code_nb(cur * gain, v_range, inv_ln_c, adc_levels)
+            nclip += k0 | k1 | k2
+            nbad += nonfinite3_nb(x, y, z)
+        dac_clipped[k] = nclip
+        nonfinite[k] = nbad
+
+
+@njit(cache=True, parallel=True)
+def floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low_rail, high_rail):  # pragma: no cover
+    """The out-of-range floor: codes of points outside the box ``[lo, hi]`` set to 0 in place.
+
+    Writes the per-particle sums of the resulting codes ``code_sum (K,)`` and the counts of
+    codes on the ADC's rails (``low_rail``: 0, ``high_rail``: ``top_code``), in one pass.
+    """
+    K, N = codes.shape
+    for k in prange(K):
+        s = 0
+        nlow = 0
+        nhigh = 0
+        for i in range(N):
+            x = points[k, i, 0]
+            y = points[k, i, 1]
+            z = points[k, i, 2]
+            if x < lo[0] or x > hi[0] or y < lo[1] or y > hi[1] or z < lo[2] or z > hi[2]:
+                codes[k, i] = 0
+            q = np.int64(codes[k, i])
+            s += q
+            nlow += q == 0
+            nhigh += q == top_code
+        code_sum[k] = s
+        low_rail[k] = nlow
+        high_rail[k] = nhigh
