@@ -1,7 +1,7 @@
 """Localization metrics: ATE and RPE against evo on the files a run writes; recall and convergence by hand.
 
 The evo comparison runs the filter on a small procedural scene, writes the run with
-:func:`cimloc.localize.run.write_run` and reads ``trajectory.tum`` / ``groundtruth.tum``
+:func:`cimloc.localize.outputs.write_run` and reads ``trajectory.tum`` / ``groundtruth.tum``
 back with evo's own reader, so the numbers in ``metrics.json`` are checked against
 ``evo_ape`` / ``evo_rpe`` on exactly what a user would feed them.
 """
@@ -26,8 +26,9 @@ from cimloc.localize.metrics import (
     time_to_converge,
     trajectory_metrics,
 )
+from cimloc.localize.outputs import COVARIANCE_AXES, write_run
 from cimloc.localize.pipeline import build_backend
-from cimloc.localize.run import COVARIANCE_AXES, RunSettings, localize_sequence, write_run
+from cimloc.localize.run import RunSettings, localize_sequence
 
 TOL = 1e-9
 STATS = {

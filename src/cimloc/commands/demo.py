@@ -213,8 +213,9 @@ def stage_localize(ctx: dict) -> list:
     from cimloc.fileio import write_json
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
+    from cimloc.localize.outputs import write_run
     from cimloc.localize.pipeline import build_backend
-    from cimloc.localize.run import RunSettings, localize_sequence, write_run
+    from cimloc.localize.run import RunSettings, localize_sequence
 
     seq = ctx["sequence"]
     hmgm = ctx["hmgm"]
@@ -360,17 +361,15 @@ def run(args) -> int:
     from cimloc.datasets.errors import DatasetError
     from cimloc.fileio import write_json
 
-    if args.frames < 1:
-        raise DatasetError(f"{args.frames}; expected a positive frame count", field="--frames")
-    if args.global_frames < 1:
-        raise DatasetError(f"{args.global_frames}; expected a positive frame count", field="--global-frames")
-    if not args.scale > 0:
-        raise DatasetError(f"{args.scale}; expected a positive image scale", field="--scale")
-    for name in ("global_particles", "hmgm_components", "gmm_components"):
+    what = {"frames": "frame count", "global_frames": "frame count", "global_particles": "number"}
+    for name in (*what, "hmgm_components", "gmm_components"):
         if getattr(args, name) < 1:
             raise DatasetError(
-                f"{getattr(args, name)}; expected a positive number", field="--" + name.replace("_", "-")
+                f"{getattr(args, name)}; expected a positive {what.get(name, 'number')}",
+                field="--" + name.replace("_", "-"),
             )
+    if not args.scale > 0:
+        raise DatasetError(f"{args.scale}; expected a positive image scale", field="--scale")
     ctx = {
         "seed": args.seed,
         "frames": args.frames,

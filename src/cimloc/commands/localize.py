@@ -247,8 +247,9 @@ def run(args) -> int:
     from cimloc.localize.backends import RobustLikelihood
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
+    from cimloc.localize.outputs import write_run
     from cimloc.localize.pipeline import build_backend, load_map
-    from cimloc.localize.run import RunSettings, localize_sequence, write_run
+    from cimloc.localize.run import RunSettings, localize_sequence
     from cimloc.resources import check_memory, filter_bytes
 
     _check_args(args)

@@ -8,7 +8,7 @@
   ESS, KLD), :mod:`.recovery` (alpha_slow / alpha_fast injection);
 - :mod:`.config` -- the filter's grouped settings; :mod:`.filter` -- :class:`ParticleFilter`;
   :mod:`.estimates` -- mean, best, bounds, covariance;
-- :mod:`.run` -- runs over sequences and their output files; :mod:`.metrics`, :mod:`.plots`;
+- :mod:`.run` -- runs over sequences; :mod:`.outputs` -- their output files; :mod:`.metrics`, :mod:`.plots`;
 - :mod:`.pipeline` -- backends over a fitted map (the array in the map's CIM mode,
   :mod:`cimloc.cim.modes`) and reading maps back.
 """
@@ -38,6 +38,7 @@ __getattr__, __dir__, __all__ = lazy_exports(
         "cimloc.localize.metrics": ("ate_rmse", "convergence_frame", "trajectory_metrics"),
         "cimloc.localize.motion": ("MOTIONS", "AdaptiveMotion", "NoisyOdometry", "RandomWalk", "make_motion"),
         "cimloc.localize.particles": ("ParticleSet",),
-        "cimloc.localize.run": ("LocalizationRun", "RunSettings", "localize_sequence", "write_run"),
+        "cimloc.localize.run": ("LocalizationRun", "RunSettings", "localize_sequence"),
+        "cimloc.localize.outputs": ("write_run",),
     },
 )

@@ -87,7 +87,7 @@ def scene03_run(
     default budget): identical columns of one component average their V_TH offsets.
     ``map_source`` says how ``model`` was made (recorded in the metrics; see :func:`scene03_map`).
     """
-    from cimloc.localize.run import write_run
+    from cimloc.localize.outputs import write_run
 
     seq = sequence if sequence is not None else scene03_sequence(frames=frames)[0]
     columns = None
