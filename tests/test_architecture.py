@@ -62,7 +62,6 @@ LONG_MODULES: dict[str, str] = {
     "cimloc.device.spice": "the inverter's SPICE deck and running ngspice on it",
     "cimloc.maps.kernels": "the compiled passes of the maps layer: GMM and HMGM EM steps and the particle likelihood",
     "cimloc.datasets.scene_frame": "TODO: one line over the limit; trim it or split by concept",
-    "cimloc.maps.base": "TODO: the MixtureMap contract and the EM driver apart",
     "cimloc.studies.kinds.localization": "TODO: one module per sweep kind (precision, variability, components, banks)",
     "cimloc.studies.store": "TODO: three lines over the limit; trim it or split by concept",
 }

@@ -1,6 +1,6 @@
 """The mixture-map contract: tests every mixture model passes (GMM full and diagonal, HMGM).
 
-:class:`cimloc.maps.base.MixtureMap` states what the layers above read from a fitted map;
+:class:`cimloc.maps.contract.MixtureMap` states what the layers above read from a fitted map;
 each test here runs over every model and checks that statement against the model's own
 numbers recomputed here (means of log-densities, sums per particle, files read back).
 """
@@ -10,7 +10,8 @@ import pytest
 
 from cimloc.errors import FormatError
 from cimloc.maps import GMM, HMGM, MapError
-from cimloc.maps.base import DensityMap, MixtureMap, MixtureModel
+from cimloc.maps.contract import DensityMap, MixtureMap
+from cimloc.maps.model import MixtureModel
 
 MODELS = {
     "gmm-full": lambda seed: GMM(6, "full", max_iter=20, reg_covar=1e-4, random_state=seed),

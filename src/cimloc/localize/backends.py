@@ -28,7 +28,7 @@ import numpy as np
 
 from cimloc.errors import InputError
 from cimloc.localize.weighting import float_map_log_unit
-from cimloc.maps.base import DensityMap
+from cimloc.maps.contract import DensityMap
 
 if TYPE_CHECKING:
     from cimloc.cim.energy import EnergyReport
@@ -89,7 +89,7 @@ def _check_points(points_world: np.ndarray) -> np.ndarray:
 
 
 class MapLikelihood:
-    """A float mixture map (``cimloc.maps.GMM`` / ``HMGM``, or any :class:`~cimloc.maps.base.DensityMap`).
+    """A float mixture map (``cimloc.maps.GMM`` / ``HMGM``, or any :class:`~cimloc.maps.contract.DensityMap`).
 
     ``log_likelihood`` is the map's compiled ``log_likelihood_sum``; the per-pixel terms
     are its ``score_samples``.

@@ -4,7 +4,7 @@
 room; we use scene 03) and writes ``fig4b.csv``, ``fig4c.csv``, ``fig4b.png`` and
 ``fig4c.png`` into a folder (built aside and moved into place only when complete).
 The model score is the mean log-likelihood per point (eq. 13, see
-:func:`cimloc.maps.base.model_score`), in log(1/m^3), for both models a proper
+:func:`cimloc.maps.em.model_score`), in log(1/m^3), for both models a proper
 density, so the curves are comparable.
 """
 

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from cimloc.maps import kernels
-from cimloc.maps.base import MixtureModel
 from cimloc.maps.errors import MapError
+from cimloc.maps.model import MixtureModel
 
 __all__ = ["GMM", "parameters_from_means"]
 

@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 
 from cimloc.maps import kernels
-from cimloc.maps.base import MixtureModel
 from cimloc.maps.errors import MapError
 from cimloc.maps.hmg import gaussian_like_exponent, log_hmg, widths_from_device
+from cimloc.maps.model import MixtureModel
 from cimloc.maps.normalizer import hmg_inverse_exponent, log_hmg_normalizer
 
 __all__ = ["HMGM"]
@@ -78,7 +78,7 @@ class HMGM(MixtureModel):
     max_iter : int
         Maximum EM iterations.
     tol : float
-        Convergence on the relative change of the model score (see :mod:`cimloc.maps.base`).
+        Convergence on the relative change of the model score (see :mod:`cimloc.maps.em`).
     init : "k-means++" or (M, 3) array
         Initial means (seeded k-means++ D^2 sampling, or given).
     random_state : int, Generator or None

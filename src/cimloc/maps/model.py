@@ -1,21 +1,8 @@
-"""What the HMGM and the GMM share: their contract, input checks, the EM driver, the model score (eq. 13).
+"""The base of the HMGM and the GMM: one implementation of the mixture-map contract.
 
-Contract.  :class:`MixtureMap` (a :class:`typing.Protocol`) is what the layers above read
-from a fitted map; :class:`DensityMap`, its part a likelihood needs.  :class:`MixtureModel`
-is the abstract base that implements the contract once (fitting, scoring, files) over
-the hooks each mixture defines (its abstract methods); ``tests/test_maps_contract.py``
-holds the tests every mixture model passes.
-
-The EM driver does one compiled pass over the points per iteration (:mod:`cimloc.maps.kernels`):
-the pass at the current parameters gives both the model score of those parameters and
-the sufficient statistics of the next M-step.  So ``trace_[t]`` is the model score after
-the M-step of iteration ``t + 1`` and the final parameters score exactly ``trace_[-1]``.
-
-Convergence: EM stops when the model score changes by at most
-``tol * max(1, |score|)`` between two iterations (relative change, with a floor of 1
-because the model score, a mean log-density in log(1/m^3), can be close to zero).
-Empty or collapsed components are re-seeded at points the model explains worst;
-an iteration that re-seeds never counts as converged.
+:class:`MixtureModel` is the abstract base that implements
+:class:`~cimloc.maps.contract.MixtureMap` once (fitting by :func:`~cimloc.maps.em.run_em`,
+scoring, files) over the hooks each mixture defines (its abstract methods).
 
 Map frame.  A map fitted in a scene's own frame (``cimloc map``) carries
 ``T_map_world_``, the rigid transform from the dataset's world frame to the frame its
@@ -28,117 +15,27 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import numpy as np
 
 from cimloc.errors import FormatError
 from cimloc.fileio import load_npz, save_npz
+from cimloc.maps.checks import check_points, check_weights
 from cimloc.maps.culling import ComponentGrid, cull_threshold
+from cimloc.maps.em import model_score, run_em
 from cimloc.maps.errors import MapError
 from cimloc.maps.frame import check_direction, check_rigid, frame_meta, read_frame_meta
 from cimloc.maps.init import kmeans_pp_means
 from cimloc.maps.kernels import threads_for
-from cimloc.progress import progress
 
-__all__ = ["check_points", "check_weights", "model_score", "DensityMap", "MixtureMap", "MixtureModel"]
-
-
-@runtime_checkable
-class DensityMap(Protocol):
-    """What a likelihood reads from a fitted map: its log-density at points, per point and per particle."""
-
-    means_: np.ndarray
-
-    def score_samples(self, points) -> np.ndarray:
-        """Per-point log-density ``(P,)`` (log(1/m^3)) of points ``(P, 3)``."""
-        ...
-
-    def log_likelihood_sum(self, points) -> np.ndarray:
-        """Eq. 12 per particle: the summed log-densities ``(K,)`` of points ``(K, N, 3)``."""
-        ...
-
-
-@runtime_checkable
-class MixtureMap(DensityMap, Protocol):
-    """A fitted 3D mixture map (HMGM, GMM): parameters, fitting, scoring and files."""
-
-    n_components: int
-    weights_: np.ndarray
-    bounds_: np.ndarray
-
-    def fit(self, points, sample_weight=None, *, desc: str | None = None) -> MixtureMap:
-        """Learn the mixture from points ``(P, 3)`` (m); returns the map."""
-        ...
-
-    def model_score(self, points, sample_weight=None) -> float:
-        """Model score of eq. 13: the (weighted) mean log-density of ``points``."""
-        ...
-
-    def save(self, path: str | Path) -> None:
-        """Write the fitted map (no pickle)."""
-        ...
-
-    @classmethod
-    def load(cls, path: str | Path) -> MixtureMap:
-        """Read a map written by :meth:`save`."""
-        ...
-
-
-def check_points(points, *, field: str = "points", min_points: int = 1) -> np.ndarray:
-    """Return ``points`` as a C-contiguous (P, 3) float64 array or raise :class:`MapError`.
-
-    Rejects non-(P, 3) shapes, NaN/inf values and fewer than ``min_points`` points, with a
-    message carrying the shape, the first bad row or the counts.
-    """
-    try:
-        X = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise MapError(f"expected a (P, 3) array of floats ({exc})", field=field) from None
-    if X.ndim != 2 or X.shape[1] != 3:
-        raise MapError(f"expected a (P, 3) array of 3D points, got shape {X.shape}", field=field)
-    if X.shape[0] < min_points:
-        raise MapError(f"expected at least {min_points} points, got {X.shape[0]}", field=field)
-    bad = ~np.isfinite(X).all(axis=1)
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise MapError(f"{int(bad.sum())} points are not finite (first: row {i} = {X[i].tolist()})", field=field)
-    return np.ascontiguousarray(X)
-
-
-def check_weights(sample_weight, n: int) -> np.ndarray:
-    """Return sample weights as (n,) float64 (ones when None) or raise :class:`MapError`."""
-    if sample_weight is None:
-        return np.ones(n)
-    w = np.asarray(sample_weight, dtype=np.float64)
-    if w.shape != (n,):
-        raise MapError(f"expected {n} weights, got shape {w.shape}", field="sample_weight")
-    if not np.all(np.isfinite(w)) or np.any(w < 0):
-        raise MapError("weights must be finite and >= 0", field="sample_weight")
-    if not w.sum() > 0:
-        raise MapError("weights sum to zero", field="sample_weight")
-    return np.ascontiguousarray(w)
-
-
-def model_score(log_density: np.ndarray, sample_weight: np.ndarray | None = None) -> float:
-    """Model score of eq. 13 from per-point log-densities (log(1/m^3)): their (weighted) mean.
-
-    The paper writes ``MS = -(1/N) sum_i ln sum_j lambda_j I_INV(d_i)`` but says that a
-    higher model score is a better fit and plots it rising with EM iterations (Fig. 4b);
-    we follow the text and the figure: ``MS = (1/N) sum_i ln p(d_i)``, the mean
-    log-likelihood per point (scikit-learn's ``score``), higher is better.  With a proper
-    density ``p`` it is comparable between HMGM and GMM.
-    """
-    if sample_weight is None:
-        return float(np.mean(log_density))
-    return float(np.dot(sample_weight, log_density) / sample_weight.sum())
+__all__ = ["MixtureModel"]
 
 
 class MixtureModel(ABC):
     """Base of :class:`~cimloc.maps.hmgm.HMGM` and :class:`~cimloc.maps.gmm.GMM` (scikit-learn style).
 
-    Implements :class:`MixtureMap`.  Subclasses set ``_kind`` and ``_version`` (the file
+    Implements :class:`~cimloc.maps.contract.MixtureMap`.  Subclasses set ``_kind`` and ``_version`` (the file
     format) and define the abstract hooks below.
     """
 
@@ -261,27 +158,17 @@ class MixtureModel(ABC):
         with threads_for(X.shape[0] * self.n_components):
             self._init_from_means(X, w, self._initial_means(X, w, rng))
         mean_w = w.sum() / X.shape[0]
-        loglik, stats = self._pass(X, w)
-        score = model_score(loglik, w)
-        self.initial_score_ = score
-        trace, self.converged_, self.n_iter_, self.n_reseeded_ = [], False, 0, 0
-        bar = progress(range(self.max_iter), desc=desc or f"EM {type(self).__name__}")
-        for it in bar:
-            bad = self._m_step(stats, mean_w, X, w)
-            if bad.size:
-                self._reseed(bad, X, loglik, rng)
-                self.n_reseeded_ += int(bad.size)
-            loglik, stats = self._pass(X, w)
-            new = model_score(loglik, w)
-            trace.append(new)
-            self.n_iter_ = it + 1
-            bar.set_postfix(score=f"{new:.4f}")
-            if bad.size == 0 and abs(new - score) <= self.tol * max(1.0, abs(score)):
-                self.converged_ = True
-                score = new
-                break
-            score = new
-        self.trace_ = np.asarray(trace, dtype=np.float64)
+        result = run_em(
+            lambda: self._pass(X, w),
+            lambda stats: self._m_step(stats, mean_w, X, w),
+            lambda bad, loglik: self._reseed(bad, X, loglik, rng),
+            w,
+            self.max_iter,
+            self.tol,
+            desc or f"EM {type(self).__name__}",
+        )
+        self.initial_score_, self.trace_ = result.initial_score, result.trace
+        self.converged_, self.n_iter_, self.n_reseeded_ = result.converged, result.n_iter, result.n_reseeded
         self.fit_time_s_ = time.perf_counter() - t0
         return self
 
