@@ -29,9 +29,7 @@ __all__ = ["ColumnValidation", "validate_columns", "TARGETS", "BOUNDS"]
 #: Goals: peaks within 10 mV, currents within 0.1 decade RMS over the DAC range.
 TARGETS = {"peak_max_mV": 10.0, "current_rms_dec": 0.1}
 #: What the column model achieves against ngspice on the shipped nom card, with margin
-#: (measured by ``cimloc validate``: peaks 30 / 18 / 55 mV off in X / Y / Z, the same for
-#: every column; currents 0.9 decade RMS over the DAC range, 0.12-0.13 decade where the
-#: current is within 3 decades of the column's peak).  Eq. 11 cannot put its maximum where
+#: (``cimloc validate``'s numbers are in docs/hardware-validation.md).  Eq. 11 cannot put its maximum where
 #: the circuit's is *and* follow its asymmetric, non-separable shape, and its constant floor
 #: is not the circuit's, which falls 5-9 decades below the peak in the far corners of the
 #: range: both goals are missed (docs/hardware-validation.md).

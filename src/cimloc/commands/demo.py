@@ -91,9 +91,8 @@ def stage_write(ctx: dict) -> list:
 
 
 #: Map sizes of the demo (the 20,000-point cloud of a 4-6 m room).  The GMM has as many
-#: components as the HMGMs: with 128 its furniture was too coarse to tell the room from its
-#: mirror image, and global gmm runs locked onto the pose turned by ~180 degrees (seed 0:
-#: never converged with 128 components, converged at frame 18 with 400).
+#: components as the HMGMs: with fewer its furniture was too coarse to tell the room from its
+#: mirror image (docs/measurements.md, "The demo's settings").
 DEMO_HMGM_COMPONENTS = 400
 DEMO_GMM_COMPONENTS = 400
 #: Particles of the local runs and at the start of the global ones.
@@ -103,8 +102,7 @@ DEMO_GLOBAL_PARTICLES = 5000
 DEMO_VTH_SIGMA_MV = 20.0
 #: Pixels per frame of the local runs and of the global runs once their particle set has
 #: shrunk (the global runs start with ``n_pixels // 8`` per particle, see
-#: ``FilterConfig.for_global``).  With 128 instead of 256 the global cim-banked run of seed
-#: 0 hovered at 0.2 m and never counted as converged; with 256 it converged at frame 14.
+#: ``FilterConfig.for_global``); docs/measurements.md says why 256.
 DEMO_PIXELS = 256
 
 
@@ -207,7 +205,7 @@ def stage_localize(ctx: dict) -> list:
 
     Local: gmm, hmgm, cim in the paper's mode and cim in the banked mode.  Global: gmm, hmgm
     and cim in the banked mode (in the paper's mode the V_TH spread moves every component by
-    ~12 cm at the room-wide DAC scale, and global runs from that map go nowhere).
+    centimetres at the room-wide DAC scale, and global runs from that map go nowhere).
     """
     from cimloc.datasets.scene_frame import estimate_scene_frame
     from cimloc.fileio import write_json
@@ -236,7 +234,7 @@ def stage_localize(ctx: dict) -> list:
         cfg = FilterConfig.local(DEMO_PIXELS) if mode == "local" else FilterConfig.for_global(K, DEMO_PIXELS)
         for name, be in backends.items():
             if mode == "global" and name == "cim-paper":
-                continue  # 20 mV of V_TH spread is ~12 cm at the whole room's DAC scale: it cannot relocalize
+                continue  # 20 mV of V_TH spread is centimetres at the whole room's DAC scale: it cannot relocalize
             with _rerun_view(ctx, f"{name}-{mode}", hmgm, gravity, rows) as view:
                 run = localize_sequence(
                     seq,

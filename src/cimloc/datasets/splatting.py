@@ -27,9 +27,8 @@ def surfel_radii(cloud: PointCloud, k: int = 4, scale: float = 0.7) -> np.ndarra
     """Per-point surfel radius: ``scale`` x the distance to the ``k``-th nearest neighbour, metres.
 
     Clipped to [0.5, 2] x the median so isolated points do not become huge disks.  The
-    default (0.7 x the 4th-neighbour distance, 3.6 cm median on scene 03) closes the gaps of
-    a uniformly sampled surface with little overlap: about 94 % of the pixels of scene 03's
-    first frame are covered, against 72 % at 2 cm.
+    default (0.7 x the 4th-neighbour distance) closes the gaps of a uniformly sampled
+    surface with little overlap (docs/measurements.md gives its coverage on scene 03).
     """
     if len(cloud) <= k:
         raise DatasetError(f"{len(cloud)} points; need more than k = {k} to size surfels", field="points")

@@ -45,7 +45,7 @@ DEFAULT_SPEC = InverterSpec(vdd_V=1.0, w_m=90e-9, l_m=50e-9, corner="nom", c_loa
 #: sigma(V_TH) values of the Monte Carlo summary in the card (V), the paper's Fig. 11 range.
 MC_SIGMAS_V = (0.01, 0.03, 0.05)
 #: Loads of the settling-time sweep (F): dense enough around 10-20 fF (where the paper's
-#: ~11 ns of Fig. 12a falls) for log-log interpolation to stay within 1% of ngspice.
+#: ~11 ns of Fig. 12a falls) for log-log interpolation (its error: docs/measurements.md).
 SETTLE_LOADS_F = (1e-15, 3e-15, 5e-15, 10e-15, 15e-15, 20e-15, 30e-15)
 #: Pair shifts of the programmed-column grid (V, per axis): the 3-D peak is measured on
 #: their 3 x 3 x 3 product (27 columns), enough for the quadratic ``peak_poly``; +-0.4 V

@@ -103,7 +103,7 @@ def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no co
     of ``[position - p_mean, rotvec(q_mean^-1 q_i)]``; ``states (K, 6)``: positions and the
     mean's Euler angles plus each particle's Euler deviation wrapped to (-pi, pi].  The
     rotation algebra is that of :mod:`cimloc.geometry.rotations` (its ``*_nb`` forms),
-    without the NumPy temporaries (1 ms at 100 particles in NumPy, 40 us here).
+    without the NumPy temporaries.
     """
     K = pos.shape[0]
     for a in range(3):

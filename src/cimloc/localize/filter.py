@@ -17,9 +17,7 @@ One frame (:meth:`ParticleFilter.step`):
 
 The settings are a :class:`~cimloc.localize.config.FilterConfig` (grouped by concern).
 
-Default pixel count: 256 per frame.  Measured on the procedural scene and scene 03 (see
-the report of ``benchmarks/bench_localize.py``), accuracy stops improving between 128 and
-512 pixels while the cost grows linearly; the paper's chip timing implies about 185.
+Default pixel count: 256 per frame (docs/measurements.md says why).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 The paper's filter has no control input: children particles are "stochastic deviations"
 of their parents (Sec. II).  That is :class:`RandomWalk`, whose fixed spreads (1.5 cm and
-0.86 deg per frame) fit one kind of trajectory (scene 03's hand-held 0.7 cm per frame).
+0.86 deg per frame) fit one kind of trajectory (scene 03's hand-held motion, docs/measurements.md).
 With a control input (an odometry increment ``u_t``, the camera's motion between frames in
 its own frame) :class:`NoisyOdometry` applies ``u_t`` to every particle with noise that
 grows with the size of the motion (Thrun, Burgard & Fox, *Probabilistic Robotics*, Sec.

@@ -12,21 +12,8 @@ run's metrics carry its ``map_source``.
 ``python -m cimloc.studies.accuracy`` runs the study.  Runs take minutes (861 frames), so
 they are not unit tests.
 
-Measured with ``map_source="cloud"`` (the inverse crime; local, 100 particles, 256 pixels,
-512 components, all 861 frames; seeds 0/1/2):
-
-- gmm: ATE 0.040 / 0.041 / 0.041 m with the 1 cm covariance floor
-  (:data:`~cimloc.cim.modes.GMM_REG_COVAR_M2`; 0.062 m with 1 mm, 0.041 m with 4e-4); hmgm: 0.048 m.
-- cim, paper's mode, sigma(V_TH) = 20 mV (the V_TH draw and the filter share the seed):
-  2 columns per component 0.183 / 0.093 / 0.267 m, 4: 0.111 m (seed 0), 8: 0.089 / 0.098 /
-  0.088 m, 16: 0.088 / 0.116 m (seeds 0, 1); at 0 mV 0.048 m with 2 or 16 columns; a
-  256-component map 0.138 m (4 or 8 columns); the Bayesian temperature changes nothing
-  (0.111 / 0.114 m with 64 / 16 independent pixels, 4 columns).  So the paper's mode stays
-  near 0.09 m, above 0.08 m: at the room-wide DAC scale the card's sensitivities turn 20 mV
-  into a peak shift of 10.5 / 5.4 / 14.7 cm RMS (x / y / z) per column.  More identical
-  columns average the centroid of a component (error / sqrt(n)) but not its shape: the
-  component becomes a cluster of n narrow peaks scattered over ~10-15 cm, a map blurred at
-  that scale whatever n is.  The banked mode (0.053 m) keeps the scatter at ~1 cm.
+The measured runs of this study, and what they decided, are in docs/measurements.md
+("Localization accuracy on scene 03").
 """
 
 from __future__ import annotations

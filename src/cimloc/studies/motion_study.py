@@ -4,8 +4,8 @@ Two families of sequences, each localized with 100 particles in local mode by gm
 cim (banked mode, sigma(V_TH) = 20 mV; ``cim-paper``: the paper's mode), the default motion
 model (or ``--motion``) and no odometry:
 
-- scene 03 of RGB-D Scenes v2 at trajectory strides 1-4 (every ``stride``-th pose: 0.7 cm and
-  0.5 deg per frame at stride 1, about 3 cm and 2 deg at stride 4).  Depth is splatted from
+- scene 03 of RGB-D Scenes v2 at trajectory strides 1-4 (every ``stride``-th pose; the
+  per-frame motion is in docs/measurements.md).  Depth is splatted from
   the dataset's cloud with Kinect noise; the map is fitted on a cloud *fused from those
   rendered frames* (every 4th frame, 2 cm voxels), as ``cimloc map`` does, not on the cloud
   the frames come from;
