@@ -61,9 +61,6 @@ LONG_MODULES: dict[str, str] = {
     "cimloc.device.analyses": "the ngspice analyses of the inverter, one function and one result type per analysis",
     "cimloc.device.spice": "the inverter's SPICE deck and running ngspice on it",
     "cimloc.maps.kernels": "the compiled passes of the maps layer: GMM and HMGM EM steps and the particle likelihood",
-    "cimloc.datasets.scene_frame": "TODO: one line over the limit; trim it or split by concept",
-    "cimloc.studies.kinds.localization": "TODO: one module per sweep kind (precision, variability, components, banks)",
-    "cimloc.studies.store": "TODO: three lines over the limit; trim it or split by concept",
 }
 
 #: Imports that close a known circle, each to be removed: (importer, imported) -> TODO.

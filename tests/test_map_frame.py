@@ -19,14 +19,13 @@ from cimloc.cim.modes import fit_map
 from cimloc.cli import main
 from cimloc.datasets import kinect_noise, procedural_scene, write_tum_sequence
 from cimloc.datasets.fusion import fuse_map_cloud
+from cimloc.datasets.normals import normal_modes, point_normals
 from cimloc.datasets.scene_frame import (
     GRAVITY_AGREEMENT_DEG,
     SceneFrameError,
     camera_down_axis,
     estimate_scene_frame,
-    normal_modes,
     parse_gravity,
-    point_normals,
 )
 from cimloc.errors import FormatError, InputError
 from cimloc.fileio import load_npz, save_npz

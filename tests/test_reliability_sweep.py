@@ -367,7 +367,7 @@ def test_leftover_temporary_cell_files_of_a_killed_sweep_are_removed_on_resume(t
 _PROVENANCE = r"""
 import json, sys
 from pathlib import Path
-from cimloc.studies.store import git_revision, installed_revision
+from cimloc.studies.provenance import git_revision, installed_revision
 print(json.dumps([installed_revision(), git_revision(Path(sys.argv[1]))]))
 """
 

@@ -10,7 +10,8 @@ import pytest
 
 from cimloc.studies import ResultStore, StudyError, Sweep, execute_cell, read_results
 from cimloc.studies.kinds import get_kind, parse_list
-from cimloc.studies.store import cell_frame, git_revision
+from cimloc.studies.provenance import git_revision
+from cimloc.studies.store import cell_frame
 from cimloc.studies.summary import summarize
 
 

@@ -95,7 +95,7 @@ def test_map_source_is_checked():
 
 def test_weighting_cells_share_map_and_seeds_and_say_their_map_source():
     from cimloc.localize.weighting import float_map_log_unit
-    from cimloc.studies.kinds.localization import _scene, cim_map_and_config
+    from cimloc.studies.kinds.cells import cell_scene, cim_map_and_config
     from cimloc.studies.store import cell_frame
 
     settings = dict(TINY, cim_mode="banked", vth_sigma_mV=20.0)
@@ -112,7 +112,7 @@ def test_weighting_cells_share_map_and_seeds_and_say_their_map_source():
     assert frame.loc[0, "weighting"] == "eq15" and frame.loc[0, "map_source"] == "fused-frames"
     for r in rows:
         assert r["map_source"] == "fused-frames" and r["backend"] == "hmgm" and np.isfinite(r["ate_rmse_m"])
-    model, _ = cim_map_and_config(cells[0], _scene(cells[0]), vth_sigma_mV=20.0)
+    model, _ = cim_map_and_config(cells[0], cell_scene(cells[0]), vth_sigma_mV=20.0)
     peak = float(np.max(model.score_samples(np.asarray(model.means_, dtype=np.float64))))
     assert rows[0]["eq15_log_unit"] == pytest.approx(float_map_log_unit(peak))
     # same map, seeds and frames: the rule alone differs, and it changes the estimate

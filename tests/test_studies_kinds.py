@@ -133,13 +133,13 @@ def test_sweeps_and_cimloc_localize_build_the_same_array(cim_mode):
     configuration and programmed columns for the same mode, seed and sigma(V_TH)."""
     from cimloc.cim.modes import fit_map
     from cimloc.localize.pipeline import build_backend
-    from cimloc.studies.kinds.localization import _scene, cim_backend, cim_map_and_config
+    from cimloc.studies.kinds.cells import cell_scene, cim_backend, cim_map_and_config
 
     # the column budget of `cimloc localize` follows the map (2 per component), so the
     # sweep's is set to the same
     s = dict(TINY, components=64, columns=128, map_iter=3, cim_mode=cim_mode)
     cell = Sweep(kind="variability", grid={"vth_sigma_mV": (20.0,)}, scenes=("synthetic",), settings=s).cells()[0]
-    sd = _scene(cell)
+    sd = cell_scene(cell)
     model, cfg = cim_map_and_config(cell, sd, vth_sigma_mV=20.0)
     study = cim_backend(cell, model, cfg)
 
@@ -170,7 +170,7 @@ def test_sweep_cim_mode_flag_is_checked_against_the_modes():
 def test_sweep_defaults_are_the_modes_defaults():
     """The sweeps' paper's-mode widths are those of cimloc map / localize (kept as literals: no numba at parse)."""
     from cimloc.cim import modes
-    from cimloc.studies.kinds.localization import DEFAULTS
+    from cimloc.studies.kinds.cells import DEFAULTS
 
     assert (DEFAULTS["sigma_m"], DEFAULTS["alpha_m"]) == (modes.PAPER_SIGMA_M, modes.PAPER_ALPHA_M)
     assert DEFAULTS["cim_mode"] in modes.CIM_MODES

@@ -7,7 +7,8 @@ Modules: :mod:`~cimloc.datasets.pointcloud` (PointCloud, TriangleMesh, voxel gri
 :mod:`~cimloc.datasets.depth_png`, :mod:`~cimloc.datasets.intrinsics` (Open3D JSON),
 :mod:`~cimloc.datasets.sequence` (Frame, Sequence), :mod:`~cimloc.datasets.layouts`
 (the table of layouts), :mod:`~cimloc.datasets.folders` (RGB-D Scenes v2, TUM, Open3D
-folders), :mod:`~cimloc.datasets.fusion`,
+folders), :mod:`~cimloc.datasets.fusion`, :mod:`~cimloc.datasets.normals` and
+:mod:`~cimloc.datasets.scene_frame` (plane directions, gravity and the map frame),
 :mod:`~cimloc.datasets.rosbag` (ROS bags), :mod:`~cimloc.datasets.procedural`,
 :mod:`~cimloc.datasets.rendering` (meshes, rendered sequences), :mod:`~cimloc.datasets.splatting`
 (clouds), :mod:`~cimloc.datasets.raycast` (the compiled mesh ray caster), :mod:`~cimloc.datasets.noise`.

@@ -1,4 +1,4 @@
-"""The exception of the datasets layer."""
+"""The exceptions of the datasets layer."""
 
 from __future__ import annotations
 
@@ -11,3 +11,7 @@ class DatasetError(InputError):
     Raised with ``path=``, ``line=`` and ``field=`` so the message names the file, the line
     or field, what was found and what was expected.
     """
+
+
+class SceneFrameError(DatasetError):
+    """A cloud or trajectory from which no frame can be estimated, or a bad gravity vector."""

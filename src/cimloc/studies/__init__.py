@@ -2,6 +2,7 @@
 
 - :mod:`cimloc.studies.spec`    :class:`Sweep` and :class:`Cell` (stable ids, per-cell seeds)
 - :mod:`cimloc.studies.store`   the results folder: manifest + one Parquet file per cell
+- :mod:`cimloc.studies.provenance` which cimloc computed a result (git revision or installed version)
 - :mod:`cimloc.studies.runner`  :func:`run_sweep` on a LocalCluster or an existing scheduler
 - :mod:`cimloc.studies.kinds`   the registry of sweep kinds and their cell functions
 - :mod:`cimloc.studies.report`  the self-contained HTML report (figures + paper-vs-ours table)

@@ -124,7 +124,7 @@ def worker_versions() -> dict[str, str]:
     import numpy as np
 
     import cimloc
-    from cimloc.studies.store import git_revision
+    from cimloc.studies.provenance import git_revision
 
     return {
         "cimloc": cimloc.__version__,

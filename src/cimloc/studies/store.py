@@ -26,7 +26,6 @@ import json
 import logging
 import os
 import platform
-import subprocess
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -39,8 +38,8 @@ import pyarrow.parquet as pq
 import cimloc
 from cimloc.fileio import atomic_path, make_dirs, read_json, umask, write_error, write_json
 from cimloc.locks import exclusive_lock
-from cimloc.paths import REPO_ROOT
 from cimloc.studies.errors import StudyError
+from cimloc.studies.provenance import git_revision
 from cimloc.studies.spec import Cell, Sweep, resolved_defaults
 
 log = logging.getLogger(__name__)
@@ -57,43 +56,6 @@ _NONE = object()
 
 #: Columns every result row carries, before the grid parameters and the metrics.
 CELL_COLUMNS = ("cell_id", "kind", "scene", "mode", "trial", "seed", "trial_seed")
-
-
-def git_revision(repo: str | os.PathLike = REPO_ROOT) -> str:
-    """The revision of this cimloc: ``git rev-parse HEAD`` of a source checkout (``+dirty`` with changes),
-    else what the installed distribution records (:func:`installed_revision`), else ``"unknown"``."""
-    if not (Path(repo) / ".git").exists():
-        return installed_revision()
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=10)
-        if rev.returncode != 0:
-            return "unknown"
-        dirty = (
-            subprocess.run(
-                ["git", "diff", "--quiet", "HEAD", "--", "src"], cwd=repo, capture_output=True, timeout=10
-            ).returncode
-            != 0
-        )
-        return rev.stdout.strip() + ("+dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        return installed_revision()
-
-
-def installed_revision() -> str:
-    """Revision of an installed cimloc from ``importlib.metadata``: the VCS commit of its ``direct_url.json``
-    (``pip install git+...`` or a local checkout), else ``cimloc==VERSION``; ``"unknown"`` if not installed."""
-    from importlib import metadata
-
-    try:
-        dist = metadata.distribution("cimloc")
-    except metadata.PackageNotFoundError:
-        return "unknown"
-    try:
-        url = json.loads(dist.read_text("direct_url.json") or "{}")
-    except ValueError:
-        url = {}
-    commit = (url.get("vcs_info") or {}).get("commit_id")
-    return commit or f"cimloc=={dist.version}"
 
 
 def cell_frame(sweep: Sweep, cell: Cell, rows: list[dict[str, Any]]) -> pd.DataFrame:

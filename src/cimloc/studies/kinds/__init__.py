@@ -1,8 +1,10 @@
 """The sweep kinds: what each cell computes and how its grid is given on the CLI.
 
 :mod:`~cimloc.studies.kinds.registry` holds :class:`SweepKind` and the registry; the kind
-modules (:mod:`~cimloc.studies.kinds.kmeans_check`, :mod:`~cimloc.studies.kinds.localization`,
-:mod:`~cimloc.studies.kinds.weighting`)
+modules (:mod:`~cimloc.studies.kinds.kmeans_check`, :mod:`~cimloc.studies.kinds.precision`,
+:mod:`~cimloc.studies.kinds.variability`, :mod:`~cimloc.studies.kinds.components`,
+:mod:`~cimloc.studies.kinds.banks`, :mod:`~cimloc.studies.kinds.weighting`; the localization kinds'
+shared parts are :mod:`~cimloc.studies.kinds.cells` and :mod:`~cimloc.studies.kinds.options`)
 register their kinds when imported; :func:`all_kinds` and :func:`get_kind` import them and
 look kinds up.
 """
@@ -14,11 +16,11 @@ from cimloc.studies.kinds.registry import KINDS, CellFn, SweepKind, parse_list, 
 
 
 def _load_all() -> None:
-    # Importing the modules registers their kinds.
+    # Importing the modules registers their kinds, in this order (the order ``cimloc sweep --help`` lists them).
     from cimloc.studies.kinds import kmeans_check  # noqa: F401
 
     try:
-        from cimloc.studies.kinds import localization, weighting  # noqa: F401
+        from cimloc.studies.kinds import precision, variability, components, banks, weighting  # noqa: F401  # isort: skip
     except ImportError as exc:  # a dependency layer missing from this install
         _load_errors["localization"] = str(exc)
 

@@ -19,17 +19,16 @@ from typing import Any
 
 from cimloc.localize.config import WEIGHTINGS
 from cimloc.studies.errors import StudyError
-from cimloc.studies.kinds.localization import (
+from cimloc.studies.kinds.cells import (
     DEFAULTS,
-    _check_cim_mode,
-    _common_settings,
-    _scene,
-    _settings,
+    cell_scene,
+    check_cim_mode,
     cim_backend,
     cim_map_and_config,
     localize,
     setting,
 )
+from cimloc.studies.kinds.options import add_common_settings, settings_from_args
 from cimloc.studies.kinds.registry import SweepKind, parse_list, register_kind
 from cimloc.studies.spec import Cell
 
@@ -46,7 +45,7 @@ def weighting_cell(cell: Cell) -> list[dict[str, Any]]:
     from cimloc.localize.backends import MapLikelihood
 
     rule, backend_name = str(cell.params["weighting"]), str(cell.params["likelihood"])
-    sd = _scene(cell)
+    sd = cell_scene(cell)
     vth = float(cell.settings.get("vth_sigma_mV", WEIGHTING_DEFAULTS["vth_sigma_mV"]))
     model, cfg = cim_map_and_config(cell, sd, vth_sigma_mV=vth)
     if backend_name == "cim":
@@ -56,7 +55,7 @@ def weighting_cell(cell: Cell) -> list[dict[str, Any]]:
     row = localize(cell, backend, sd, model.means_, weighting=rule)
     row.update(
         {
-            "cim_mode": _check_cim_mode(str(setting(cell, "cim_mode")), "cim_mode"),
+            "cim_mode": check_cim_mode(str(setting(cell, "cim_mode")), "cim_mode"),
             "vth_sigma_mV": vth if backend_name == "cim" else 0.0,
             "eq15_log_unit": float(backend.eq15_log_unit),
         }
@@ -74,7 +73,7 @@ def _args(p):
         help="the map's and array's CIM mode: banked or paper (default: %(default)s)",
     )
     p.add_argument("--vth-sigma-mv", type=float, default=20.0, help="sigma(V_TH) of the cim backend (mV)")
-    _common_settings(p)
+    add_common_settings(p)
 
 
 def _build(args):
@@ -88,8 +87,8 @@ def _build(args):
         raise StudyError(f"backends {bad} not among {list(BACKENDS)}", field="--backends")
     if not 0 <= args.vth_sigma_mv <= 200:
         raise StudyError(f"sigma(V_TH) {args.vth_sigma_mv} mV must be within 0..200", field="--vth-sigma-mv")
-    s = _settings(args)
-    s["cim_mode"] = _check_cim_mode(args.cim_mode, "--cim-mode")
+    s = settings_from_args(args)
+    s["cim_mode"] = check_cim_mode(args.cim_mode, "--cim-mode")
     s["vth_sigma_mV"] = float(args.vth_sigma_mv)
     return {"weighting": rules, "likelihood": backends}, s
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cimloc
 from cimloc.fileio import write_text
+from cimloc.studies.provenance import git_revision
 from cimloc.studies.report import chip as _chip
 from cimloc.studies.report import claims as _claims
 from cimloc.studies.report import evaluation as _evaluation
@@ -15,7 +16,6 @@ from cimloc.studies.report import html as _html
 from cimloc.studies.report import pipeline, run_figures, sweep_figures
 from cimloc.studies.report.inputs import Inputs, discover
 from cimloc.studies.report.model import Claim, Section, vector_figures, write_vector_figures
-from cimloc.studies.store import git_revision
 
 
 @dataclass
