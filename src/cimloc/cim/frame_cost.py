@@ -22,6 +22,7 @@ __all__ = [
     "EnergyTerm",
     "array_settling",
     "gate_line_F",
+    "adc_conversion_ns",
     "pixel_latency_ns",
     "frame_time_s",
     "card_output_swing_V",
@@ -84,7 +85,8 @@ def _adc_stage_ns(config: CimConfig) -> float:
     return a.comparator_ns + 1e9 * cc.settling_time(tau, a.bits)
 
 
-def _adc_ns(config: CimConfig) -> float:
+def adc_conversion_ns(config: CimConfig) -> float:
+    """One log-ADC conversion (ns): ``adc.latency_ns`` if set, else its pipeline stages and flash decision."""
     a = config.adc
     if a.latency_ns is not None:
         return float(a.latency_ns)
@@ -109,7 +111,7 @@ def pixel_latency_ns(config: CimConfig, card, columns: int | None = None) -> dic
         "dac": _dac_ns(config, cols),
         "array_settle": array_settling(config, card)["settle_ns"],
         "tia": _tia_ns(config),
-        "log_adc": _adc_ns(config),
+        "log_adc": adc_conversion_ns(config),
     }
     parts["total"] = sum(parts.values())
     return parts

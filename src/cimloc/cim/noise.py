@@ -42,9 +42,9 @@ def noise_bandwidth_Hz(config) -> float:
     """
     if config.noise.bandwidth_Hz is not None:
         return float(config.noise.bandwidth_Hz)
-    from cimloc.cim.frame_cost import _adc_ns
+    from cimloc.cim.frame_cost import adc_conversion_ns
 
-    return settling_bandwidth_Hz(_adc_ns(config) * 1e-9)
+    return settling_bandwidth_Hz(adc_conversion_ns(config) * 1e-9)
 
 
 def current_noise_A(i_A, tia_gain_ohm: float, bandwidth_Hz: float, temp_C: float = 27.0):

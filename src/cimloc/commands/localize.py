@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     from cimloc.cim.modes import CIM_MODES, DEFAULT_COMPONENTS
     from cimloc.commands._bag_options import add_bag_options
     from cimloc.datasets.layouts import FOLDER_LAYOUTS
-    from cimloc.localize.config import RESAMPLING_METHODS, WEIGHTINGS, FilterConfig
+    from cimloc.localize.config import MODES, RESAMPLING_METHODS, WEIGHTINGS, FilterConfig
     from cimloc.localize.pipeline import BACKENDS
     from cimloc.runconfig import ConfigSpec, add_config_option
 
@@ -64,7 +64,7 @@ def register(subparsers) -> None:
         default=DEFAULT_COMPONENTS,
         help="components of a map fitted on the fly (synthetic without --map)",
     )
-    p.add_argument("--mode", choices=["local", "global"], default="local", help="local or global localization")
+    p.add_argument("--mode", choices=list(MODES), default="local", help="local or global localization")
     p.add_argument(
         "--particles", type=int, default=None, help="particles at the start (default 100 local, 20000 global)"
     )

@@ -21,6 +21,9 @@ import numpy as np
 from cimloc.errors import InputError
 from cimloc.fields import check_choice, check_flag, check_int, check_number
 
+#: Localization modes of the paper's Sec. IV: ``local`` (tracking from a known start pose) and ``global``
+#: (from no pose; :class:`cimloc.localize.run.RunSettings` checks a run's mode against them).
+MODES = ("local", "global")
 #: Weight update rules (:mod:`cimloc.localize.weighting`).
 WEIGHTINGS = ("bayesian", "eq15")
 #: Resampling schemes, the keys of :data:`cimloc.localize.resampling.RESAMPLERS` (here so that
@@ -337,6 +340,7 @@ class FilterConfig:
 
 
 __all__ = [
+    "MODES",
     "WEIGHTINGS",
     "RESAMPLING_METHODS",
     "FilterError",

@@ -25,7 +25,7 @@ from cimloc.errors import InputError
 from cimloc.geometry.poses import pose_inverse
 from cimloc.geometry.rotations import quat_multiply, rotmat_to_quat
 from cimloc.localize.backends import LikelihoodBackend, PixelBackend
-from cimloc.localize.config import FilterConfig
+from cimloc.localize.config import MODES, FilterConfig
 from cimloc.localize.estimates import estimate_pose
 from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
@@ -34,8 +34,6 @@ from cimloc.localize.motion import MOTIONS, NoisyOdometry, RandomWalk
 from cimloc.localize.odometry import MAX_GAP_S, SOURCES, odometry_controls
 from cimloc.localize.particles import ParticleSet
 from cimloc.progress import progress
-
-MODES = ("local", "global")
 
 
 class RunError(InputError):

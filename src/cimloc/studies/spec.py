@@ -21,10 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from cimloc.localize.config import MODES
 from cimloc.studies.errors import StudyError
-
-#: Localization modes of the paper's Sec. IV.
-MODES = ("local", "global")
 
 Scalar = int | float | str | bool
 
