@@ -63,6 +63,14 @@ _int = partial(check_int, CimError)
 _num = partial(check_number, CimError)
 
 
+def _check_overrides(section: str, converter) -> None:
+    """A converter's optional overrides, ``latency_ns`` and ``energy_fom_J_per_step``: non-negative where set."""
+    for name in ("latency_ns", "energy_fom_J_per_step"):
+        value = getattr(converter, name)
+        if value is not None:
+            _num(section, name, value, 0.0)
+
+
 @dataclass(frozen=True)
 class DACConfig:
     """The three input DACs (one per axis) that drive the shared gate lines V_X, V_Y, V_Z.
@@ -115,10 +123,7 @@ class DACConfig:
         _num(s, "unit_capacitance_F", self.unit_capacitance_F, 0.0, 1e-9)
         _num(s, "buffer_bias_A", self.buffer_bias_A, 0.0, 1.0, lo_open=True)
         _num(s, "buffer_gm_over_id", self.buffer_gm_over_id, 0.0, 40.0, lo_open=True)
-        if self.latency_ns is not None:
-            _num(s, "latency_ns", self.latency_ns, 0.0)
-        if self.energy_fom_J_per_step is not None:
-            _num(s, "energy_fom_J_per_step", self.energy_fom_J_per_step, 0.0)
+        _check_overrides(s, self)
 
     @property
     def levels(self) -> int:
@@ -200,10 +205,7 @@ class ADCConfig:
         _num(s, "gm_over_id", self.gm_over_id, 0.0, 40.0, lo_open=True)
         _num(s, "comparator_capacitance_F", self.comparator_capacitance_F, 0.0, 1e-9)
         _num(s, "comparator_ns", self.comparator_ns, 0.0)
-        if self.latency_ns is not None:
-            _num(s, "latency_ns", self.latency_ns, 0.0)
-        if self.energy_fom_J_per_step is not None:
-            _num(s, "energy_fom_J_per_step", self.energy_fom_J_per_step, 0.0)
+        _check_overrides(s, self)
 
     @property
     def levels(self) -> int:

@@ -136,6 +136,30 @@ def scene03_map(
     return fit_map(points, model, n_components=n_components, cim_mode=cim_mode, seed=seed)
 
 
+#: The metrics the summary keeps of a local run and of a global run.
+LOCAL_KEYS = (
+    "ate_rmse_m",
+    "mean_position_error_m",
+    "max_position_error_m",
+    "mean_rotation_error_deg",
+    "ms_per_frame",
+    "chip",
+    "cim_mode",
+    "cim_columns",
+    "map_source",
+)
+GLOBAL_KEYS = (
+    "converged_frame",
+    "ate_rmse_converged_m",
+    "particles_first",
+    "particles_last",
+    "ms_per_frame",
+    "chip",
+    "cim_mode",
+    "map_source",
+)
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m cimloc.studies.accuracy local|global OUT [--frames F] [--seeds S]``: the scene 03 study.
 
@@ -173,6 +197,12 @@ def main(argv: list[str] | None = None) -> int:
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     maps: dict = {}
 
+    def record(key, metrics, keys, *label):
+        # one run's metrics into summary.json (rewritten after every run) and on stdout
+        summary[key] = {k: metrics.get(k) for k in keys}
+        write_json(summary_path, summary)
+        print(*label, summary[key], flush=True)
+
     def get_map(kind, cim_mode):
         key = (kind, cim_mode)
         if key not in maps:
@@ -196,22 +226,7 @@ def main(argv: list[str] | None = None) -> int:
                 columns_per_component=a.columns_per_component,
                 map_source=a.map_source,
             )
-            summary[f"local-{name}"] = {
-                k: m.get(k)
-                for k in (
-                    "ate_rmse_m",
-                    "mean_position_error_m",
-                    "max_position_error_m",
-                    "mean_rotation_error_deg",
-                    "ms_per_frame",
-                    "chip",
-                    "cim_mode",
-                    "cim_columns",
-                    "map_source",
-                )
-            }
-            write_json(summary_path, summary)
-            print(name, summary[f"local-{name}"], flush=True)
+            record(f"local-{name}", m, LOCAL_KEYS, name)
     else:
         frames = a.frames or 60
         seq, _ = scene03_sequence(frames=frames)
@@ -231,21 +246,7 @@ def main(argv: list[str] | None = None) -> int:
                     columns_per_component=a.columns_per_component,
                     map_source=a.map_source,
                 )
-                summary[f"global-{name}-{seed}"] = {
-                    k: m.get(k)
-                    for k in (
-                        "converged_frame",
-                        "ate_rmse_converged_m",
-                        "particles_first",
-                        "particles_last",
-                        "ms_per_frame",
-                        "chip",
-                        "cim_mode",
-                        "map_source",
-                    )
-                }
-                write_json(summary_path, summary)
-                print(name, seed, summary[f"global-{name}-{seed}"], flush=True)
+                record(f"global-{name}-{seed}", m, GLOBAL_KEYS, name, seed)
     return 0
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from cimloc.studies.report.inputs import Inputs
-from cimloc.studies.report.model import Figure, Section, figure_png, missing_sweep
+from cimloc.studies.report.model import Figure, Section, figure_png, sweep_section
 
 #: What each map source means, for the captions.
 MAP_SOURCE_TEXT = {
@@ -49,14 +49,15 @@ def weighting_table(df: pd.DataFrame) -> pd.DataFrame:
 
 def weighting_section(inputs: Inputs) -> Section:
     """Eq. 15 against the Bayesian weight rule: ATE per backend on the same maps, seeds and sequences."""
-    sec = Section(
+    sec, df = sweep_section(
+        inputs,
+        "weighting",
+        "cimloc sweep weighting --scenes scene03 --trials 3",
         "weighting",
         "Weight rule - the paper's eq. 15 against the Bayesian rule (beyond the paper)",
         paper="The paper weights particles by the inverse model score (eq. 15).",
     )
-    df = inputs.kind("weighting")
-    if df.empty:
-        sec.missing.append(missing_sweep("weighting", "cimloc sweep weighting --scenes scene03 --trials 3"))
+    if df is None:
         return sec
     from cimloc.plotting import pyplot
 

@@ -108,3 +108,19 @@ def write_vector_figures(folder: Path, sections: list[Section], store: dict, fmt
 def missing_sweep(kind: str, example: str) -> str:
     """What a section says when no ``kind`` sweep is among the report's inputs, with the command that makes one."""
     return f"no {kind} sweep among the inputs (run `{example}` and pass its folder)"
+
+
+def sweep_section(
+    inputs, kind: str, example: str, key: str, title: str, paper: str = ""
+) -> tuple[Section, pd.DataFrame | None]:
+    """A section drawn from the ``kind`` sweep's rows of ``inputs`` (:class:`~cimloc.studies.report.inputs.Inputs`).
+
+    Returns ``(section, rows)``; with no such sweep among the inputs, ``rows`` is ``None``
+    and the section says so, with ``example``, the command that makes one (:func:`missing_sweep`).
+    """
+    sec = Section(key, title, paper=paper)
+    df = inputs.kind(kind)
+    if df.empty:
+        sec.missing.append(missing_sweep(kind, example))
+        return sec, None
+    return sec, df

@@ -12,7 +12,7 @@ from cimloc.plotting import pyplot
 from cimloc.studies import analysis
 from cimloc.studies.report.evaluation import map_source_note
 from cimloc.studies.report.inputs import Inputs
-from cimloc.studies.report.model import Figure, Section, figure_png, missing_sweep
+from cimloc.studies.report.model import Figure, Section, figure_png, sweep_section
 from cimloc.studies.summary import summarize
 
 PARAM_TITLES = {"mean": "(a) mean (threshold programming)", "adc": "(b) log-ADC", "dac": "(c) DAC"}
@@ -21,16 +21,15 @@ _STYLE = {"local": "-", "global": "--"}
 
 def precision_section(inputs: Inputs) -> Section:
     """Fig. 10: RMSE of the predicted poses against the bit width of the mean, ADC and DAC."""
-    sec = Section(
+    sec, df = sweep_section(
+        inputs,
+        "precision",
+        "cimloc sweep precision --param dac,adc,mean --bits 2,4,6,8,12,16,fp",
         "fig10",
         "Fig. 10 - low precision: mean, log-ADC and DAC bit widths",
         paper="Even with 2-bit mean, 8-bit DAC and 8-bit ADC the pose estimate is competitive with floating point.",
     )
-    df = inputs.kind("precision")
-    if df.empty:
-        sec.missing.append(
-            missing_sweep("precision", "cimloc sweep precision --param dac,adc,mean --bits 2,4,6,8,12,16,fp")
-        )
+    if df is None:
         return sec
     plt = pyplot()
     t = analysis.precision_table(df)
@@ -88,16 +87,15 @@ def precision_section(inputs: Inputs) -> Section:
 
 def variability_section(inputs: Inputs) -> Section:
     """Fig. 11: distribution of the RMSE over Monte Carlo trials against sigma(V_TH)."""
-    sec = Section(
+    sec, df = sweep_section(
+        inputs,
+        "variability",
+        "cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100",
         "fig11",
         "Fig. 11 - process variation: RMSE against sigma(V_TH)",
         paper="sigma(V_TH) < 20 mV is tolerable and does not degrade accuracy significantly.",
     )
-    df = inputs.kind("variability")
-    if df.empty:
-        sec.missing.append(
-            missing_sweep("variability", "cimloc sweep variability --vth-sigma-mv 0,10,20,30,40,50 --trials 100")
-        )
+    if df is None:
         return sec
     plt = pyplot()
     groups = list(analysis.with_cim_mode(df).groupby(["scene", "mode", "cim_mode"], sort=False))
@@ -131,16 +129,15 @@ def variability_section(inputs: Inputs) -> Section:
 
 def components_section(inputs: Inputs) -> Section:
     """Fig. 4c and beyond: model score and localization accuracy against the number of components."""
-    sec = Section(
+    sec, df = sweep_section(
+        inputs,
+        "components",
+        "cimloc sweep components --components 16,32,64,128,256,512,1024",
         "fig4c",
         "Fig. 4(c) and beyond - model score and accuracy against components",
         paper="The model score of HMGM and GMM improves with more components, then plateaus; GMM scores better.",
     )
-    df = inputs.kind("components")
-    if df.empty:
-        sec.missing.append(
-            missing_sweep("components", "cimloc sweep components --components 16,32,64,128,256,512,1024")
-        )
+    if df is None:
         return sec
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
@@ -184,14 +181,15 @@ def _tile_value(t) -> float:
 
 def banks_section(inputs: Inputs) -> Section:
     """The banked, physically consistent array: accuracy and energy against the tile size."""
-    sec = Section(
+    sec, df = sweep_section(
+        inputs,
+        "banks",
+        "cimloc sweep banks --tile-m 0.25,0.5,1,2,whole",
         "banks",
         "Banked array - accuracy and energy against tile size (beyond the paper)",
         paper="Not studied in the paper: one DAC range spans the whole map there.",
     )
-    df = inputs.kind("banks")
-    if df.empty:
-        sec.missing.append(missing_sweep("banks", "cimloc sweep banks --tile-m 0.25,0.5,1,2,whole"))
+    if df is None:
         return sec
     plt = pyplot()
     labels = sorted(set(df["tile_m"].astype(str)), key=_tile_value)
