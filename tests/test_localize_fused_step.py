@@ -1,8 +1,10 @@
 """The filter's compiled step against its general path and against NumPy references, bit for bit.
 
-The fused path (CIM lookup tables scored inside the projection pass) must give the same
-trajectory as the general path (world points written out, ``backend.log_likelihood``) for
-the same seeds, under every weighting, resampling and out-of-range setting; the compiled
+The fused path (the step in a few compiled calls, :mod:`cimloc.localize.fused_step`, with
+the CIM lookup tables scored inside the projection pass) must give the same trajectory as
+the general path (the step piece by piece, world points written out,
+``backend.log_likelihood``) for the same seeds, under every weighting, resampling, motion
+and out-of-range setting, for the CIM and the float backends; the compiled
 pixel draw, quaternion normalization and random-walk rotation must equal the NumPy forms
 they replace (``np.flatnonzero``, ``quat_normalize``, ``quat_multiply(q, quat_from_rotvec(d))``).
 """
@@ -15,9 +17,9 @@ from cimloc.datasets import procedural_scene
 from cimloc.geometry import PinholeCamera, transform_points
 from cimloc.geometry.rotations import quat_from_rotvec, quat_multiply, quat_normalize
 from cimloc.localize.backends import CimLikelihood, CompiledBackend, RobustLikelihood
-from cimloc.localize.filter import FilterConfig, ParticleFilter, draw_pixels, frame_points
+from cimloc.localize.filter import FilterConfig, ParticleFilter
 from cimloc.localize.initialization import local_particles
-from cimloc.localize.measure import BLOCK, project_log_likelihood
+from cimloc.localize.measure import BLOCK, draw_pixels, frame_points, project_log_likelihood
 from cimloc.localize.particles import ParticleSet, normalized_quaternions
 from cimloc.localize.pipeline import build_backend
 from cimloc.localize.resampling import kld_resample, systematic
@@ -39,6 +41,8 @@ CONFIGS = {
     "paper": FilterConfig.local(185).with_overrides({"resampling.ess_fraction": 1.0}),
     "eq15": FilterConfig.local(185, weighting="eq15"),
     "global": FilterConfig.for_global(600, 128),
+    "default": FilterConfig.local(185),
+    "residual": FilterConfig.local(400, resampler="residual").with_overrides({"resampling.ess_fraction": 0.9}),
 }
 
 
@@ -65,6 +69,36 @@ def test_fused_and_general_paths_give_the_same_trajectory(world, config, policy)
         for name in ("T_mean", "T_best", "lower", "upper", "covariance"):
             np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
         assert a.ess == b.ess
+
+
+def _same_step(a, b, fa, fb):
+    assert fa.info.resampled == fb.info.resampled and fa.info.temperature == fb.info.temperature
+    for name in ("positions", "quaternions", "log_weights"):
+        np.testing.assert_array_equal(getattr(fa.particles, name), getattr(fb.particles, name))
+    for name in ("T_mean", "T_best", "lower", "upper", "covariance"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert a.ess == b.ess and a.updated == b.updated
+
+
+@pytest.mark.parametrize("motion", ["random-walk", "adaptive"])
+@pytest.mark.parametrize("config", ["paper", "default", "residual", "global"])
+def test_compiled_step_of_a_float_map_equals_the_general_step(world, config, motion):
+    from cimloc.localize.motion import make_motion
+
+    scene, seq, hmgm = world
+    be = build_backend("hmgm", hmgm)
+    K = 600 if config == "global" else 100
+    pfs = []
+    for fused in (True, False):
+        pf = ParticleFilter(be, seq.camera, config=CONFIGS[config], rng=3, fused=fused, motion=make_motion(motion))
+        pf.initialize(local_particles(K, np.random.default_rng(2), scene.poses[0]))
+        pfs.append(pf)
+    frames = _frames(seq)
+    frames[3] = np.zeros_like(frames[3])  # no valid pixel: predict only
+    for i in range(10):
+        a, b = (pf.step(frames[i % len(frames)]) for pf in pfs)
+        _same_step(a, b, *pfs)
+        assert pfs[0].info.timings_s.keys() != pfs[1].info.timings_s.keys()  # the compiled step ran
 
 
 def test_projected_likelihood_equals_the_backend_on_world_points(world):

@@ -28,11 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cimloc.geometry import PinholeCamera, backproject, transform_points
+from cimloc.geometry import PinholeCamera, transform_points
 from cimloc.localize.backends import BackendError, CompiledBackend, LikelihoodBackend
 from cimloc.localize.config import FilterConfig, FilterError
 from cimloc.localize.estimates import PoseEstimate, estimate_pose
-from cimloc.localize.measure import project_log_likelihood, select_valid_pixels, valid_pixel_offsets
+from cimloc.localize.fused_step import fused_step, fused_supported
+from cimloc.localize.measure import frame_points, project_log_likelihood
 from cimloc.localize.motion import MotionModel, RandomWalk
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.recovery import InjectionMonitor
@@ -44,45 +45,6 @@ from cimloc.threads import threads_for
 #: Points (particles x pixels) below which eq. 5b's transform runs on one thread; from there
 #: the thread count is the one measured fastest (:func:`cimloc.threads.threads_for`).
 PARALLEL_POINTS = 1 << 15
-
-
-def draw_pixels(depth_m: np.ndarray, n_pixels: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``n_pixels`` i.i.d. uniform draws among the non-zero, finite depth pixels: rows and columns.
-
-    Independent draws (with replacement) are what the product of per-pixel likelihoods
-    of eq. 12 assumes, and they cost O(N) after one O(H W) counting pass
-    (:func:`~cimloc.localize.measure.valid_pixel_offsets`), without the O(H W) permutation
-    of a draw without replacement or an index of every valid pixel.  Draw ``j`` is valid
-    pixel number ``rng.integers(0, n_valid)`` in image order.  An image without a valid
-    pixel gives empty arrays.
-    """
-    depth = np.asarray(depth_m)
-    flat, offsets = valid_pixel_offsets(depth)
-    n_valid = int(offsets[-1])
-    if n_valid == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    idx = select_valid_pixels(flat, offsets, rng.integers(0, n_valid, int(n_pixels)))
-    return np.divmod(idx, depth.shape[1])
-
-
-def frame_points(
-    depth_m: np.ndarray | None, camera: PinholeCamera, n_pixels: int, rng: np.random.Generator
-) -> np.ndarray | None:
-    """Eq. 5 up to the camera frame: ``n_pixels`` random non-zero depth pixels as ``(N, 3)`` float32.
-
-    Pixels are drawn by :func:`draw_pixels` and back-projected by
-    :func:`cimloc.geometry.backproject`.  Returns ``None`` for a missing frame or one
-    without a single valid pixel (the filter then skips its update).
-    """
-    if depth_m is None:
-        return None
-    depth = np.asarray(depth_m)
-    if depth.shape != camera.shape:
-        raise FilterError(f"depth frame has shape {depth.shape}, the camera expects {camera.shape}", field="depth_m")
-    v, u = draw_pixels(depth, n_pixels, rng)
-    if v.size == 0:
-        return None
-    return backproject(depth, camera, v, u)
 
 
 @dataclass
@@ -140,6 +102,7 @@ class ParticleFilter:
                 field="backend",
             )
         self.backend = backend
+        self._fused = fused
         self._compiled_backend = fused and isinstance(backend, CompiledBackend)
         self.camera = camera
         self.motion = motion or RandomWalk()
@@ -248,6 +211,10 @@ class ParticleFilter:
         """Process one depth frame (``None`` or all zeros: predict only); return the estimate."""
         if self.particles is None:
             raise FilterError("initialize() the filter with a particle set before step()", field="particles")
+        if self._fused and fused_supported(self):
+            est = fused_step(self, depth_m, u)
+            if est is not None:
+                return est
         t0 = time.perf_counter()
         timings = {}
         if self.t > 0:

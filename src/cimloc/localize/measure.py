@@ -16,12 +16,16 @@ the projection of the pixels by every particle and their likelihood in one pass.
 
 from __future__ import annotations
 
+import functools
+import types
+
 import numba
 import numpy as np
 from numba import njit, prange
 
-from cimloc.compiled import build_as
+from cimloc.geometry import PinholeCamera, backproject
 from cimloc.geometry.rotations import quat_to_rotmat_nb
+from cimloc.localize.config import FilterError
 from cimloc.threads import threads_for
 
 #: Pixels per block of the valid-pixel counts.
@@ -41,26 +45,34 @@ def _valid_nb(v):  # pragma: no cover - compiled
     return (v > np.float32(0.0)) & (v < np.float32(np.inf))
 
 
+@njit(cache=True, inline="always")
+def _valid_bits_nb(bits, one, limit):  # pragma: no cover - compiled
+    """:func:`_valid_nb` on the float's bits as an unsigned integer: ``0 < v < inf`` holds
+    exactly for the bit patterns ``1 .. bits(inf) - 1`` (zero, negatives, ``inf`` and NaN
+    lie outside), one subtraction and one unsigned comparison (``limit = bits(inf) - 1``)."""
+    return (bits - one) < limit
+
+
 @njit(cache=True)
-def _valid_offsets_kernel(flat, offsets):  # pragma: no cover - compiled
-    """``offsets[b]``: valid pixels (:func:`_valid_nb`) before block ``b``; ``offsets[-1]`` the total.
+def _valid_offsets_kernel(bits, one, limit, offsets):  # pragma: no cover - compiled
+    """``offsets[b]``: valid pixels (:func:`_valid_bits_nb`) before block ``b``; ``offsets[-1]`` the total.
 
     The full blocks are counted first into an int32 row by a loop of fixed trip count,
     which vectorizes (counting into the running total does not), then summed up.
     """
-    n = flat.shape[0]
+    n = bits.shape[0]
     full = n // BLOCK
     counts = np.empty(offsets.shape[0] - 1, dtype=np.int32)
     for b in range(full):
         c = np.int32(0)
         base = b * BLOCK
         for i in range(BLOCK):
-            c += np.int32(_valid_nb(flat[base + i]))
+            c += np.int32(_valid_bits_nb(bits[base + i], one, limit))
         counts[b] = c
     if full < counts.shape[0]:
         c = np.int32(0)
         for i in range(full * BLOCK, n):
-            c += np.int32(_valid_nb(flat[i]))
+            c += np.int32(_valid_bits_nb(bits[i], one, limit))
         counts[full] = c
     total = 0
     for b in range(counts.shape[0]):
@@ -105,7 +117,10 @@ def valid_pixel_offsets(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The flat depth image and the valid-pixel count before each block of :data:`BLOCK` (last: the total)."""
     flat = _flat_depth(depth)
     offsets = np.empty(-(-flat.size // BLOCK) + 1, dtype=np.int64)
-    _valid_offsets_kernel(flat, offsets)
+    if flat.dtype == np.float32:
+        _valid_offsets_kernel(flat.view(np.uint32), np.uint32(1), np.uint32(0x7F7FFFFF), offsets)
+    else:
+        _valid_offsets_kernel(flat.view(np.uint64), np.uint64(1), np.uint64(0x7FEFFFFFFFFFFFFF), offsets)
     return flat, offsets
 
 
@@ -117,10 +132,18 @@ def select_valid_pixels(flat: np.ndarray, offsets: np.ndarray, r: np.ndarray) ->
     return out
 
 
-def _project_loglik(quats, pos, pts, n_chunks, like, params, loglik, nonfinite):  # pragma: no cover
+#: The backend's compiled per-particle likelihood inside the kernels below; each backend's
+#: ``like`` gets builds of its own with this name bound to it (:func:`kernels_for`), since
+#: a numba function handed in as an argument is typed again on every call (13 us).
+_like = None
+#: The serial projection build of the same ``like`` inside :func:`_measure_loglik`.
+_project_serial = None
+
+
+def _project_loglik(quats, pos, pts, n_chunks, params, loglik, nonfinite):  # pragma: no cover
     """Per particle: its rotation matrix (``quat_to_rotmat``), eq. 5b in float32 as
     ``transform_points`` computes it; per group of particles (about :data:`GROUP_POINTS`
-    points), ``like(rows (G, 3N), scratch (N,), loglik (G,), nonfinite (G,), *params)``."""
+    points), ``_like(rows (G, 3N), scratch (N,), loglik (G,), nonfinite (G,), *params)``."""
     K = quats.shape[0]
     N = pts.shape[0]
     G = max(1, GROUP_POINTS // max(N, 1))
@@ -147,11 +170,55 @@ def _project_loglik(quats, pos, pts, n_chunks, like, params, loglik, nonfinite):
                     row[3 * i] = r00 * px + r01 * py + r02 * pz + t0
                     row[3 * i + 1] = r10 * px + r11 * py + r12 * pz + t1
                     row[3 * i + 2] = r20 * px + r21 * py + r22 * pz + t2
-            like(buf[:g1], scratch, loglik[k0 : k0 + g1], nonfinite[k0 : k0 + g1], *params)
+            _like(buf[:g1], scratch, loglik[k0 : k0 + g1], nonfinite[k0 : k0 + g1], *params)
 
 
-_project_loglik_parallel = build_as(_project_loglik, "_project_loglik_parallel", parallel=True)
-_project_loglik_serial = build_as(_project_loglik, "_project_loglik_serial")
+def _measure_loglik(
+    flat, offsets, r, width, cx, cy, fx, fy, quats, pos, params, pts, loglik, nonfinite
+):  # pragma: no cover - compiled
+    """Pixels, back-projection and the likelihood in one call, on one thread.
+
+    The ``r``-th valid pixels of the flat depth (:func:`select_valid_pixels`), back-projected
+    as :func:`cimloc.geometry.backproject` computes them (float64 arithmetic, float32 points)
+    into ``pts (N, 3)``, then the serial projection and likelihood of every particle.
+    """
+    idx = np.empty(r.shape[0], dtype=np.int64)
+    _select_kernel(flat, offsets, r, idx)
+    for j in range(r.shape[0]):
+        i = idx[j]
+        v = i // width
+        u = i - v * width
+        z = np.float64(flat[i])
+        pts[j, 0] = np.float32((np.float64(u) - cx) * z / fx)
+        pts[j, 1] = np.float32((np.float64(v) - cy) * z / fy)
+        pts[j, 2] = np.float32(z)
+    _project_serial(quats, pos, pts, 1, params, loglik, nonfinite)
+
+
+def _bind(func, name: str, bound: dict, **options):
+    """``njit(cache=True)`` of a copy of ``func`` named ``name`` whose globals ``bound`` replaces."""
+    glob = dict(func.__globals__)
+    glob.update(bound)
+    g = types.FunctionType(func.__code__, glob, name, func.__defaults__, func.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = func.__doc__
+    g.__module__ = func.__module__
+    return njit(cache=True, **options)(g)
+
+
+@functools.cache
+def kernels_for(like) -> tuple:
+    """``(parallel projection, serial projection, fused measure)`` builds bound to the backend's ``like``.
+
+    Each build is named for ``like`` (its module and name), so numba's disk cache keeps one
+    entry per likelihood and per build.
+    """
+    py = getattr(like, "py_func", like)
+    tag = f"{py.__module__}_{py.__name__}".replace(".", "_")
+    parallel = _bind(_project_loglik, f"_project_loglik_parallel__{tag}", {"_like": like}, parallel=True)
+    serial = _bind(_project_loglik, f"_project_loglik_serial__{tag}", {"_like": like})
+    fused = _bind(_measure_loglik, f"_measure_loglik__{tag}", {"_project_serial": serial})
+    return parallel, serial, fused
 
 
 def project_log_likelihood(
@@ -166,10 +233,69 @@ def project_log_likelihood(
     N = pts_cam.shape[0]
     loglik = np.empty(K)
     nonfinite = np.empty(K, dtype=np.int64)
+    parallel, serial, _ = kernels_for(like)
     if K * N < PARALLEL_POINTS:  # one thread: the serial build, no thread pool to wake or set
-        _project_loglik_serial(quaternions, positions, pts_cam, 1, like, params, loglik, nonfinite)
+        serial(quaternions, positions, pts_cam, 1, params, loglik, nonfinite)
     else:
         with threads_for(K * N, PARALLEL_POINTS):
             n_chunks = max(1, min(K, 4 * numba.get_num_threads()))
-            _project_loglik_parallel(quaternions, positions, pts_cam, n_chunks, like, params, loglik, nonfinite)
+            parallel(quaternions, positions, pts_cam, n_chunks, params, loglik, nonfinite)
     return loglik, int(nonfinite.sum())
+
+
+def measure_log_likelihood(
+    flat: np.ndarray, offsets: np.ndarray, r: np.ndarray, camera: PinholeCamera, width: int,
+    quaternions: np.ndarray, positions: np.ndarray, like, params: tuple,
+) -> tuple[np.ndarray, np.ndarray, int]:  # fmt: skip
+    """The ``r``-th valid pixels back-projected and scored by every particle in one call, on one thread:
+    ``(pts_cam (N, 3), loglik (K,), non-finite points)``, as :func:`select_valid_pixels`,
+    :func:`cimloc.geometry.backproject` and :func:`project_log_likelihood` give them
+    (for work below :data:`PARALLEL_POINTS`)."""
+    K = quaternions.shape[0]
+    pts = np.empty((r.shape[0], 3), dtype=np.float32)
+    loglik = np.empty(K)
+    nonfinite = np.empty(K, dtype=np.int64)
+    kernels_for(like)[2](
+        flat, offsets, r, width, camera.cx, camera.cy, camera.fx, camera.fy, quaternions, positions,
+        params, pts, loglik, nonfinite,
+    )  # fmt: skip
+    return pts, loglik, int(nonfinite.sum())
+
+
+def draw_pixels(depth_m: np.ndarray, n_pixels: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n_pixels`` i.i.d. uniform draws among the non-zero, finite depth pixels: rows and columns.
+
+    Independent draws (with replacement) are what the product of per-pixel likelihoods
+    of eq. 12 assumes, and they cost O(N) after one O(H W) counting pass
+    (:func:`valid_pixel_offsets`), without the O(H W) permutation
+    of a draw without replacement or an index of every valid pixel.  Draw ``j`` is valid
+    pixel number ``rng.integers(0, n_valid)`` in image order.  An image without a valid
+    pixel gives empty arrays.
+    """
+    depth = np.asarray(depth_m)
+    flat, offsets = valid_pixel_offsets(depth)
+    n_valid = int(offsets[-1])
+    if n_valid == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    idx = select_valid_pixels(flat, offsets, rng.integers(0, n_valid, int(n_pixels)))
+    return np.divmod(idx, depth.shape[1])
+
+
+def frame_points(
+    depth_m: np.ndarray | None, camera: PinholeCamera, n_pixels: int, rng: np.random.Generator
+) -> np.ndarray | None:
+    """Eq. 5 up to the camera frame: ``n_pixels`` random non-zero depth pixels as ``(N, 3)`` float32.
+
+    Pixels are drawn by :func:`draw_pixels` and back-projected by
+    :func:`cimloc.geometry.backproject`.  Returns ``None`` for a missing frame or one
+    without a single valid pixel (the filter then skips its update).
+    """
+    if depth_m is None:
+        return None
+    depth = np.asarray(depth_m)
+    if depth.shape != camera.shape:
+        raise FilterError(f"depth frame has shape {depth.shape}, the camera expects {camera.shape}", field="depth_m")
+    v, u = draw_pixels(depth, n_pixels, rng)
+    if v.size == 0:
+        return None
+    return backproject(depth, camera, v, u)
