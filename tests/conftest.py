@@ -1,4 +1,4 @@
-"""Shared fixtures: the shared data folder (real RGB-D Scenes v2 and TUM files)."""
+"""Shared fixtures: the shared data folder (real RGB-D Scenes v2 and TUM files) and a small sweep."""
 
 from __future__ import annotations
 
@@ -29,3 +29,22 @@ def scene03_ply(shared_data):
 @pytest.fixture(scope="session")
 def scene03_pose(shared_data):
     return shared_data / "rgbd-scenes-v2" / "03.pose"
+
+
+@pytest.fixture
+def kmeans_sweep():
+    """A factory of small ``kmeans-check`` sweeps (no scene, no cluster): ``kmeans_sweep(**overrides)``."""
+    from cimloc.studies import Sweep
+
+    def make(**kw):
+        base = dict(
+            kind="kmeans-check",
+            grid={"k": (2, 4)},
+            trials=2,
+            scenes=("none",),
+            settings={"n_points": 2000, "true_k": 4, "rounds": 1},
+        )
+        base.update(kw)
+        return Sweep(**base)
+
+    return make

@@ -40,3 +40,8 @@ def test_parse_list_keeps_words_and_converts_the_rest():
         with pytest.raises(StudyError, match=message) as e:
             parse_list(bad, field="--tile-m", convert=float)
         assert e.value.field == "--tile-m"
+
+
+def test_unknown_kind_lists_the_known_ones():
+    with pytest.raises(StudyError, match="kmeans-check"):
+        get_kind("no-such-kind")
