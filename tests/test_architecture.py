@@ -3,6 +3,9 @@
 - no import circle between ``cimloc.*`` modules (imports inside functions count);
 - no layer imports a layer above it (:data:`LAYERS`, the same order as the docs);
 - no module over :data:`MAX_LINES` lines unless :data:`LONG_MODULES` gives the reason;
+- tests mirror the modules: every module has a test module of its name (``cimloc.cim.array``:
+  ``tests/test_cim_array.py``), or :data:`TESTED_IN` names the test module that imports or names
+  it, or :data:`NOT_NAMED_BY_TESTS` says what is to be done;
 - nothing in the repository refers to design notes kept outside it.
 
 Each rule has an explicit list of known exceptions; every entry must still be needed,
@@ -20,6 +23,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SRC = REPO / "src" / "cimloc"
+TESTS = REPO / "tests"
 ARCHITECTURE_DOC = REPO / "docs" / "architecture.md"
 
 #: The layers, bottom first: a module may import its own layer and the layers below it.
@@ -61,6 +65,104 @@ LONG_MODULES: dict[str, str] = {
     "cimloc.device.analyses": "the ngspice analyses of the inverter, one function and one result type per analysis",
     "cimloc.device.spice": "the inverter's SPICE deck and running ngspice on it",
     "cimloc.maps.kernels": "the compiled passes of the maps layer: GMM and HMGM EM steps and the particle likelihood",
+}
+
+#: Source modules without a test module of their own name (:func:`mirror_test_name`): module -> the
+#: test module (in tests/) that imports or names it and so covers it.
+TESTED_IN: dict[str, str] = {
+    "cimloc.__main__": "test_cli",
+    "cimloc.cim.circuits": "test_energy",
+    "cimloc.cim.energy": "test_energy",
+    "cimloc.cim.energy_table": "test_energy",
+    "cimloc.cim.errors": "test_cim_array",
+    "cimloc.cim.evaluation": "test_cim_array",
+    "cimloc.cim.frame_cost": "test_cim_noise",
+    "cimloc.cim.loads": "test_energy",
+    "cimloc.cim.table_kernels": "test_cim_array",
+    "cimloc.cim.variability": "test_cim_programming",
+    "cimloc.commands._bag_options": "test_datasets_rosbag",
+    "cimloc.commands.characterize": "test_device_characterize",
+    "cimloc.commands.demo": "test_demo",
+    "cimloc.commands.energy": "test_energy",
+    "cimloc.commands.localize": "test_map_cli",
+    "cimloc.commands.map": "test_map_cli",
+    "cimloc.commands.report": "test_studies_report_build",
+    "cimloc.commands.sweep": "test_reliability_sweep",
+    "cimloc.commands.validate": "test_cim_validation",
+    "cimloc.datasets.errors": "test_datasets_clouds",
+    "cimloc.datasets.intrinsics": "test_datasets_depth_png",
+    "cimloc.datasets.normals": "test_map_frame",
+    "cimloc.datasets.pointcloud": "test_datasets_ply",
+    "cimloc.datasets.scene_frame": "test_map_frame",
+    "cimloc.datasets.sequence": "test_datasets_folders",
+    "cimloc.datasets.splatting": "test_datasets_rendering",
+    "cimloc.datasets.tf_tree": "test_datasets_rosbag",
+    "cimloc.device.column_fit": "test_device_fit",
+    "cimloc.device.errors": "test_device_analyses",
+    "cimloc.device.model": "test_device_characterize",
+    "cimloc.device.pdk": "test_device_spice",
+    "cimloc.device.plots": "test_device_characterize",
+    "cimloc.errors": "test_fileio",
+    "cimloc.geometry.errors": "test_geometry_camera",
+    "cimloc.localize.backends": "test_localize_backends_contract",
+    "cimloc.localize.estimates": "test_localize_motion",
+    "cimloc.localize.initialization": "test_localize_filter",
+    "cimloc.localize.measure": "test_localize_fused_step",
+    "cimloc.localize.outputs": "test_localize_metrics",
+    "cimloc.localize.particles": "test_localize_parts",
+    "cimloc.localize.pipeline": "test_localize_backends_contract",
+    "cimloc.localize.recovery": "test_localize_parts",
+    "cimloc.localize.run": "test_localize_filter",
+    "cimloc.localize.weighting": "test_localize_resampling",
+    "cimloc.locks": "test_reliability_sweep",
+    "cimloc.maps.culling": "test_maps_models",
+    "cimloc.maps.errors": "test_maps_contract",
+    "cimloc.maps.gmm": "test_maps_contract",
+    "cimloc.maps.hmgm": "test_maps_contract",
+    "cimloc.maps.kernels": "test_maps_init",
+    "cimloc.maps.model": "test_maps_contract",
+    "cimloc.outdirs": "test_fileio",
+    "cimloc.resources": "test_reliability_files",
+    "cimloc.studies.analysis": "test_studies_report_build",
+    "cimloc.studies.errors": "test_studies_kinds_registry",
+    "cimloc.studies.kinds.banks": "test_studies_kinds",
+    "cimloc.studies.kinds.cells": "test_studies_kinds",
+    "cimloc.studies.kinds.components": "test_studies_kinds",
+    "cimloc.studies.kinds.kmeans_check": "test_reliability_files",
+    "cimloc.studies.kinds.options": "test_studies_kinds",
+    "cimloc.studies.kinds.precision": "test_studies_kinds",
+    "cimloc.studies.kinds.variability": "test_studies_kinds",
+    "cimloc.studies.kinds.weighting": "test_studies_evaluation",
+    "cimloc.studies.provenance": "test_studies_store",
+    "cimloc.studies.report.chip": "test_studies_report_claims",
+    "cimloc.studies.report.evaluation": "test_studies_evaluation",
+    "cimloc.studies.report.html": "test_reliability_files",
+    "cimloc.studies.report.inputs": "test_studies_report_claims",
+    "cimloc.studies.report.model": "test_studies_report_run_figures",
+    "cimloc.studies.report.pipeline": "test_studies_report_build",
+    "cimloc.studies.report.sweep_figures": "test_studies_report_build",
+    "cimloc.studies.rotated_global": "test_map_frame",
+    "cimloc.studies.runner": "test_sweep",
+    "cimloc.studies.scenes": "test_studies_evaluation",
+    "cimloc.studies.shipping": "test_reliability_sweep",
+    "cimloc.studies.slurm": "test_reliability_sweep",
+    "cimloc.studies.workload": "test_energy",
+}
+
+#: Source modules that no test module imports or names (they run only under other modules' tests):
+#: module -> TODO.  An entry must go once a test names the module.
+NOT_NAMED_BY_TESTS: dict[str, str] = {
+    "cimloc.cim.column_kernels": "TODO (cim): a test that names it; it runs under test_cim_array's direct-path tests",
+    "cimloc.cim.direct_kernels": "TODO (cim): a test that names it; it runs under test_cim_array's direct-path tests",
+    "cimloc.cim.lookup": "TODO (cim): a test that names it; it runs under test_cim_array's lookup-table tests",
+    "cimloc.cim.programmed": "TODO (cim): a test that names it; ProgrammedArray runs under test_cim_array",
+    "cimloc.device.card_checks": "TODO (device): a test that names it; the card checks run under test_device_card",
+    "cimloc.localize.plots": "TODO (localize): a test that names it; the run figures run under the report's tests",
+    "cimloc.maps.checks": "TODO (maps): a test that names it; the input checks run under test_maps_models",
+    "cimloc.maps.em": "TODO (maps): a test that names it; run_em and model_score run under test_maps_models",
+    "cimloc.maps.frame": "TODO (maps): a test that names it; the map frame runs under test_map_frame",
+    "cimloc.studies.accuracy": "TODO (studies): a study program of minutes per run; a test of a few frames",
+    "cimloc.studies.motion_study": "TODO (studies): a study program of minutes per run; a test of a few frames",
 }
 
 #: Imports that close a known circle, each to be removed: (importer, imported) -> TODO.
@@ -269,6 +371,146 @@ def graph():
     return import_graph(SRC)
 
 
+# ----------------------------------------------------------------------------- tests mirror the modules
+def mirror_test_name(module: str) -> str:
+    """The test module named for ``module``: ``cimloc.cim.array`` -> ``test_cim_array``.
+
+    ``cimloc.fields`` -> ``test_fields``: the package's name is left out.
+    """
+    return "test_" + module.removeprefix(f"{SRC.name}.").replace(".", "_")
+
+
+def only_reexports(path: Path) -> bool:
+    """A package ``__init__`` whose body is its docstring, imports and assignments of re-exports (``__all__``)."""
+    tree = ast.parse(path.read_text())
+    for node in tree.body:
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            continue
+        if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str):
+            continue
+        if isinstance(node, (ast.Assign, ast.AnnAssign)) and not isinstance(node.value, ast.Lambda):
+            continue
+        return False
+    return True
+
+
+def reexports(modules: dict[str, Path]) -> dict[str, dict[str, str]]:
+    """``{package: {name: module}}``: where each name a package ``__init__`` re-exports is defined.
+
+    Read from the source: ``from M import n`` in the ``__init__`` and its ``lazy_exports`` table
+    (a tuple of names, or ``OWN_ALL`` for the module's own ``__all__``, :func:`cimloc.lazy.module_all`).
+    """
+    from cimloc.lazy import module_all
+
+    out: dict[str, dict[str, str]] = {}
+    for pkg, path in modules.items():
+        if path.name != "__init__.py":
+            continue
+        names = out.setdefault(pkg, {})
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module in modules:
+                names.update({a.asname or a.name: node.module for a in node.names})
+            elif isinstance(node, ast.Call) and _lazy_table(node) is not None:
+                for key, value in zip(node.args[1].keys, node.args[1].values):
+                    if isinstance(value, ast.Tuple):
+                        exported = [e.value for e in value.elts if isinstance(e, ast.Constant)]
+                    else:
+                        exported = list(module_all(key.value))
+                    names.update({n: key.value for n in exported})
+    return out
+
+
+def _subcommand(node: ast.AST) -> str | None:
+    """The subcommand of a CLI argument list literal (``["map", ...]``, ``[python, "-m", "cimloc", "map", ...]``)
+    or of a call that passes the arguments one by one (``cimloc("sweep", ...)``, a test's helper)."""
+    if isinstance(node, ast.Call):
+        elts = node.args
+    elif isinstance(node, (ast.List, ast.Tuple)):
+        elts = node.elts
+    else:
+        return None
+    words = [e.value if isinstance(e, ast.Constant) and isinstance(e.value, str) else None for e in elts]
+    at = words.index("cimloc") if "cimloc" in words else -1
+    if 0 < at < len(words) - 1 and words[at - 1] == "-m":
+        return words[at + 1]
+    return words[0] if words else None
+
+
+def modules_named_by(test: Path, modules: dict[str, Path], exported: dict[str, dict[str, str]]) -> set[str]:
+    """The source modules the test module ``test`` exercises by name.
+
+    A module counts when the test imports it (``import M``, ``from M import x``, ``from P import M``),
+    imports a name its package re-exports from it (``from cimloc.cim import program_array``),
+    names it in full (``"cimloc.studies.accuracy"`` in a subprocess, a ``monkeypatch`` target or the
+    text), or, for ``cimloc.commands.X``, runs the subcommand ``X`` through ``cimloc.cli`` or
+    ``python -m cimloc``.
+    """
+    text = test.read_text()
+    out = {m for m in modules if "." in m and re.search(rf"(?<![\w.]){re.escape(m)}(?![\w])", text)}
+    words = set()
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names if a.name in modules)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module in modules:
+            out.add(node.module)
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                out.add(sub if sub in modules else exported.get(node.module, {}).get(a.name, node.module))
+        elif (word := _subcommand(node)) is not None:
+            words.add(word)
+    python_m = '"-m", "cimloc"' in text
+    if python_m:
+        out.add(f"{SRC.name}.__main__")
+    if python_m or f"{SRC.name}.cli" in out:
+        out.update(c for c in (f"{SRC.name}.commands.{w.replace('-', '_')}" for w in words) if c in modules)
+    return out
+
+
+@pytest.fixture(scope="module")
+def named_by_tests() -> dict[str, set[str]]:
+    modules = module_files(SRC)
+    exported = reexports(modules)
+    # this module names every module in its tables, which tests none of them
+    tests = [p for p in sorted(TESTS.glob("test_*.py")) if p.stem != Path(__file__).stem]
+    return {p.stem: modules_named_by(p, modules, exported) for p in tests}
+
+
+def mirror_problems(
+    modules: dict[str, Path], named_by_tests: dict[str, set[str]], tested_in: dict[str, str], not_named: dict[str, str]
+) -> list[str]:
+    """What breaks "tests mirror the modules": a module (other than a package ``__init__`` that only
+    re-exports) with neither a test module of its name nor a ``tested_in`` entry whose test module
+    exists and names it; and entries of ``tested_in`` / ``not_named`` that are no longer needed."""
+    problems = []
+    for module, path in sorted(modules.items()):
+        if path.name == "__init__.py" and only_reexports(path):
+            continue
+        own = mirror_test_name(module)
+        naming = sorted(t for t, named in named_by_tests.items() if module in named)
+        if module in not_named:
+            if naming:
+                problems.append(f"NOT_NAMED_BY_TESTS lists {module}, which {naming[0]} names: move it to TESTED_IN")
+            continue
+        where = own if own in named_by_tests else tested_in.get(module)
+        if where is None:
+            problems.append(f"{module}: no tests/{own}.py; write it, or name the test module covering it in TESTED_IN")
+        elif where not in named_by_tests:
+            problems.append(f"TESTED_IN[{module!r}] = {where!r}: no tests/{where}.py")
+        elif module not in named_by_tests[where]:
+            problems.append(f"tests/{where}.py neither imports nor names {module}")
+        elif module in tested_in and where == own:
+            problems.append(f"TESTED_IN lists {module}, which has tests/{own}.py now: remove the entry")
+    for table, entries in (("TESTED_IN", tested_in), ("NOT_NAMED_BY_TESTS", not_named)):
+        problems += [f"{table} lists {m}, which is no module" for m in sorted(entries) if m not in modules]
+    problems += [f"{m} is in both TESTED_IN and NOT_NAMED_BY_TESTS" for m in sorted(set(tested_in) & set(not_named))]
+    return problems
+
+
+def test_every_module_has_a_test_module(named_by_tests):
+    problems = mirror_problems(module_files(SRC), named_by_tests, TESTED_IN, NOT_NAMED_BY_TESTS)
+    assert not problems, "tests mirror the modules:\n" + "\n".join(problems)
+
+
 # ----------------------------------------------------------------------------- the checker itself
 def _write_package(root: Path, files: dict[str, str]) -> Path:
     for rel, text in files.items():
@@ -317,6 +559,68 @@ def test_the_graph_counts_every_kind_of_import_and_finds_a_circle_through_a_func
     assert upward_imports(g, layers) == []
     assert upward_imports(g, (("pkg", "base", "top", "lazy", "lazy_helper"), ("sub",))) == [
         ("pkg.top", "pkg.sub.a", [2])
+    ]
+
+
+def test_the_mirror_check_reads_what_tests_name_and_keeps_its_tables_needed(tmp_path):
+    src = (
+        _write_package(
+            tmp_path / "src",
+            {
+                "cimloc/__init__.py": '"""Root."""\n\nfrom cimloc.a import x\n\n__all__ = ["x"]\n',
+                "cimloc/a.py": "x = 1\n",
+                "cimloc/b.py": "y = 2\n",
+                "cimloc/d.py": "z = 3\n",
+                "cimloc/__main__.py": "from cimloc.cli import main\n\nmain()\n",
+                "cimloc/cli.py": "def main(argv=None):\n    return 0\n",
+                "cimloc/sub/__init__.py": "from cimloc.sub.c import thing\n",
+                "cimloc/sub/c.py": "thing = 4\n",
+                "cimloc/commands/__init__.py": "",
+                "cimloc/commands/go.py": "def register(p):\n    pass\n",
+            },
+        ).parent
+        / "cimloc"
+    )
+    tests = _write_package(
+        tmp_path / "tests",
+        {
+            "test_a.py": "from cimloc import a\n",
+            "test_misc.py": '"""Also covers cimloc.b."""\n\nfrom cimloc.cli import main\n'
+            'from cimloc.sub import thing\n\nmain(["go", "--fast"])\n',
+            "test_sub.py": 'import subprocess, sys\n\nsubprocess.run([sys.executable, "-m", "cimloc", "go"])\n',
+        },
+    ).parent
+    modules = module_files(src)
+    exported = reexports(modules)
+    named = {p.stem: modules_named_by(p, modules, exported) for p in sorted(tests.glob("test_*.py"))}
+    assert named == {
+        "test_a": {"cimloc", "cimloc.a"},
+        "test_misc": {"cimloc.b", "cimloc.cli", "cimloc.sub", "cimloc.sub.c", "cimloc.commands.go"},
+        "test_sub": {"cimloc.__main__", "cimloc.commands.go"},
+    }
+    tested_in = {"cimloc.b": "test_misc", "cimloc.sub.c": "test_misc", "cimloc.__main__": "test_sub"}
+    tested_in |= {"cimloc.commands.go": "test_sub"}
+    assert mirror_problems(modules, named, tested_in, {}) == [  # test_misc imports cimloc.cli, but no entry says so
+        f"cimloc.{m}: no tests/test_{m}.py; write it, or name the test module covering it in TESTED_IN"
+        for m in ("cli", "d")
+    ]
+    assert mirror_problems(modules, named, tested_in | {"cimloc.cli": "test_misc"}, {"cimloc.d": "TODO"}) == []
+    ok = tested_in | {"cimloc.cli": "test_misc"}
+    assert mirror_problems(modules, named, ok | {"cimloc.b": "test_none"}, {"cimloc.d": "TODO"}) == [
+        "TESTED_IN['cimloc.b'] = 'test_none': no tests/test_none.py"
+    ]
+    assert mirror_problems(modules, named, ok | {"cimloc.b": "test_a"}, {"cimloc.d": "TODO"}) == [
+        "tests/test_a.py neither imports nor names cimloc.b"
+    ]
+    assert mirror_problems(modules, named, ok | {"cimloc.a": "test_misc"}, {"cimloc.d": "TODO"}) == [
+        "TESTED_IN lists cimloc.a, which has tests/test_a.py now: remove the entry"
+    ]
+    assert mirror_problems(modules, named, ok, {"cimloc.d": "TODO", "cimloc.gone": "TODO"}) == [
+        "NOT_NAMED_BY_TESTS lists cimloc.gone, which is no module"
+    ]
+    without_b = {k: v for k, v in ok.items() if k != "cimloc.b"}
+    assert mirror_problems(modules, named, without_b, {"cimloc.d": "TODO", "cimloc.b": "TODO"}) == [
+        "NOT_NAMED_BY_TESTS lists cimloc.b, which test_misc names: move it to TESTED_IN"
     ]
 
 

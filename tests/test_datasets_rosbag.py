@@ -1,5 +1,6 @@
 """ROS bags as a dataset layout: real bags written with rosbags' own writers (ROS 1, ROS 2 sqlite3 and MCAP)
-from the procedural scene, read back by :func:`cimloc.datasets.rosbag.open_rosbag`; the CLI on a bag; bad bags."""
+from the procedural scene, read back by :func:`cimloc.datasets.rosbag.open_rosbag`; the CLI on a bag (its topic
+options, cimloc.commands._bag_options); bad bags."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``cimloc characterize`` for real with ngspice: the curves' physics, the fits, and the shipped card.
+"""``cimloc characterize`` (cimloc.device.characterize) for real with ngspice: the curves' physics, the fits, the card.
 
 One module-scoped run of the command (no Monte Carlo, no load sweep, which the shipped
 card's own tests cover) feeds every test here.

@@ -1,4 +1,5 @@
-"""A results folder has one writer and never mixes sweeps; damaged results are handled; clusters fail cleanly.
+"""A results folder has one writer and never mixes sweeps; damaged results are handled; clusters fail cleanly
+(cimloc.studies.runner; the Slurm job script of cimloc.studies.slurm).
 
 Real processes throughout: ``python -m cimloc sweep`` holding the lock while a second one
 is refused, a real Dask scheduler without workers, truncated Parquet files.

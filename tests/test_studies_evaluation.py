@@ -1,4 +1,7 @@
-"""Evaluation without the inverse crime (map sources) and eq. 15 against the Bayesian rule (the weighting kind)."""
+"""Evaluation without the inverse crime (map sources) and eq. 15 against the Bayesian rule (the weighting kind).
+
+The weighting kind is cimloc.studies.kinds.weighting; its report section cimloc.studies.report.evaluation.
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,9 @@
-"""The paper's sweep kinds, cell by cell, on a tiny procedural run (real map, array and filter)."""
+"""The paper's sweep kinds, cell by cell, on a tiny procedural run (real map, array and filter).
+
+The kinds are cimloc.studies.kinds.precision, cimloc.studies.kinds.variability,
+cimloc.studies.kinds.components and cimloc.studies.kinds.banks, over the shared
+cimloc.studies.kinds.cells and their command-line options, cimloc.studies.kinds.options.
+"""
 
 from __future__ import annotations
 

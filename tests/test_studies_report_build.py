@@ -1,4 +1,8 @@
-"""The HTML report: sections, the paper-vs-ours table, and opening it in headless Chromium."""
+"""The HTML report: sections, the paper-vs-ours table, and opening it in headless Chromium.
+
+cimloc.studies.report.build puts together the sections of cimloc.studies.report.sweep_figures
+and cimloc.studies.report.pipeline (and the others the report tests name).
+"""
 
 from __future__ import annotations
 
