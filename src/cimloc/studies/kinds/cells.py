@@ -198,26 +198,26 @@ def localize(cell: Cell, backend, sd, map_points, weighting: str = "bayesian") -
     return out
 
 
-def cell_scene(cell: Cell):
-    """The cell's scene (:func:`cimloc.studies.scenes.load_scene` with the cell's settings)."""
-    return load_scene(
+def _scene_args(cell: Cell) -> tuple:
+    """The cell's ``(scene, frames, image_scale, noise, noise_seed)``, which its scene and its map are made from."""
+    return (
         cell.scene,
         int(setting(cell, "frames")),
         float(setting(cell, "image_scale")),
         str(setting(cell, "noise")),
         int(cell.settings.get("noise_seed", 0)),
-        check_map_source(str(setting(cell, "map_source"))),
     )
+
+
+def cell_scene(cell: Cell):
+    """The cell's scene (:func:`cimloc.studies.scenes.load_scene` with the cell's settings)."""
+    return load_scene(*_scene_args(cell), check_map_source(str(setting(cell, "map_source"))))
 
 
 def cell_map(cell: Cell, model: str, components: int, widths: tuple):
     """:func:`fitted_map` of the cell's scene with the cell's settings: ``(model, fit seconds)``."""
     return fitted_map(
-        cell.scene,
-        int(setting(cell, "frames")),
-        float(setting(cell, "image_scale")),
-        str(setting(cell, "noise")),
-        int(cell.settings.get("noise_seed", 0)),
+        *_scene_args(cell),
         model,
         int(components),
         widths,
