@@ -5,21 +5,39 @@ On a machine with more runnable tasks than cores, a worker woken for the region 
 the run queue until the scheduler gets to it, up to a scheduler tick (4 ms at 250 Hz) or
 several, while the same work on the calling thread alone takes about a millisecond. Whether
 that happens depends on what else runs (many short-lived processes trigger it; one
-spinning process usually does not, since the woken worker preempts it), not on the load
-average, so no load threshold can predict it.
+spinning process sometimes does), not on the load average, so no load threshold can
+predict it.
 
-:func:`threads_for` therefore decides by measurement: every call site keeps the recent
-wall time per unit of work on one thread and on all threads, for each power-of-two size of
-work, runs the faster, and now and then runs the other once to notice when the machine
-changes (an idle machine becoming busy shows up at once in the chosen path's own times;
-the other direction needs the probes). Work below ``min_parallel_work`` always runs on one
-thread, where waking a second thread costs more than it saves. The kernels run under it
-give the same numbers on any thread count (their reductions are over fixed chunks), so the
-choice changes speed only.
+:func:`threads_for` therefore decides by measurement: every call site keeps, for each
+power-of-two size of work, the recent wall times per unit of work of one thread and of all
+threads, and runs the choice with the lower expected cost. Under load both choices' times
+are bimodal (a call waits a tick or it does not), so a decision rests on the mean of many
+samples (the cost a run pays), each sample beyond :data:`OUTLIER_FACTOR` times its
+window's upper decile counted at that bound (a preemption of the calling thread, which hits either
+choice), and a choice is left only for one cheaper by :data:`HYSTERESIS`, so that noise does
+not flip it. The choice in use is timed on every call; the other is re-checked by a *trial*:
+calls alternating between the two, so that both are timed under the same load.
+
+- A trial comes when the chosen path has run :data:`PROBE_COST_RATIO` times what the last
+  trial cost (re-checking costs about 2 % of the run time), or sooner, at
+  :data:`SUSPECT_COST_RATIO`, once the chosen path's own last calls show it dearer than the
+  other's estimate (the machine may have changed: an idle machine turning busy shows at once).
+- It ends early when even the other's best two samples cost more than the chosen path's
+  recent mean (a slow choice that stays slow costs two calls), or when, from :data:`MIN_SAMPLES`
+  samples on, even its slowest costs under :data:`CLEAR_WIN` of it (a switch); otherwise after
+  :data:`TRIAL_SAMPLES`, with a switch if the other's mean is the lower by the hysteresis.
+
+The first calls of a site are a trial (one thread is the choice in use until it ends).
+Turning busy is left within a few calls; turning idle again is seen at the next trial,
+which after a slow one waits for :data:`PROBE_COST_RATIO` times its cost.
+Work below ``min_parallel_work`` always runs on one thread, where waking a second thread
+costs more than it saves. The kernels run under it give the same numbers on any thread
+count (their reductions are over fixed chunks), so the choice changes speed only.
 """
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import sys
 import threading
@@ -28,73 +46,134 @@ from collections import deque
 
 import numba
 
-#: Samples of each choice before the measured choice starts.
-MIN_SAMPLES = 3
-#: Samples kept per choice (the median of these decides).
-KEEP_SAMPLES = 5
-#: Calls between probes of the other choice: starts here, doubles while probes lose.
+#: Samples kept per choice (seconds per unit of work); the estimates are over these.
+WINDOW = 64
+#: Samples of the other choice a full trial takes, alternating with the chosen path.
+TRIAL_SAMPLES = 16
+#: Samples of the other choice before a trial may end early in a switch (and of the chosen
+#: path before its latest calls are compared with the other's estimate between trials).
+MIN_SAMPLES = 4
+#: The chosen path's latest samples, which stand for its cost now (in trials and between them).
+RECENT = 16
+#: A sample above this many times its window's upper decile counts as that bound in the mean
+#: (a decile, not the median: a machine turning busy fills the window's top first).
+OUTLIER_FACTOR = 8.0
+#: A choice is left only for one whose estimate is lower by this fraction.
+HYSTERESIS = 0.05
+#: A trial ends early in a switch once even the other's slowest sample is below this fraction
+#: of the chosen path's recent mean.
+CLEAR_WIN = 0.5
+#: Calls between trials: starts here after a switch, doubles while trials are lost outright.
 FIRST_PROBE_INTERVAL = 16
 MAX_PROBE_INTERVAL = 1024
-#: A probe waits until the chosen path has run this many times the probe's expected cost,
-#: so that probing a slow choice costs at most about 1/PROBE_COST_RATIO of the run time.
+#: A trial waits until the chosen path has run this many times the previous trial's cost
+#: on the other choice, so that re-checking costs at most about 1/PROBE_COST_RATIO of the run...
 PROBE_COST_RATIO = 50.0
+#: ...or this many times, without waiting for the interval, once the chosen path's estimate
+#: exceeds the other's by the hysteresis (the machine may have changed).
+SUSPECT_COST_RATIO = 5.0
+
+
+def robust_mean(samples) -> float:
+    """Mean of ``samples``, each one above :data:`OUTLIER_FACTOR` x their upper decile counted at that bound."""
+    s = sorted(samples)
+    cap = OUTLIER_FACTOR * s[(9 * (len(s) - 1)) // 10]
+    i = bisect.bisect_right(s, cap)
+    return (sum(s[:i]) + cap * (len(s) - i)) / len(s)
 
 
 class ThreadChoice:
-    """Recent timings of one call site at one size of work, and the choice they give."""
+    """Recent timings of one call site at one size of work, and the choice they give.
 
-    __slots__ = ("times", "calls", "next_probe", "interval", "spent_s")
+    ``current`` is the thread count in use (1 until the first trial ends), ``other`` the
+    alternative; ``trial_left > 0`` while a trial runs. ``chosen_s`` is the time on the
+    chosen path since the last trial, ``trial_s`` the time that trial spent on the other.
+    """
 
-    def __init__(self) -> None:
-        self.times: dict[int, deque] = {}
+    __slots__ = ("times", "current", "other", "trial_left", "other_turn", "calls", "next_probe", "interval")
+    __slots__ += ("chosen_s", "trial_s", "switches", "trials")
+
+    def __init__(self, n_max: int) -> None:
+        self.times: dict[int, deque] = {1: deque(maxlen=WINDOW), n_max: deque(maxlen=WINDOW)}
+        self.current, self.other = 1, n_max
         self.calls = 0
-        self.next_probe = FIRST_PROBE_INTERVAL
         self.interval = FIRST_PROBE_INTERVAL
-        self.spent_s = 0.0
+        self.next_probe = 0
+        self.chosen_s = 0.0
+        self.trial_s = 0.0
+        self.switches = 0
+        self.trials = 0
+        self.trial_left = 0
+        self.other_turn = False
+        self._start_trial()
 
-    def median(self, n: int) -> float:
-        """Median seconds per unit of work of ``n`` threads over the kept samples."""
-        t = sorted(self.times[n])
-        return t[len(t) // 2]
+    def estimate(self, n: int, last: int = WINDOW) -> float:
+        """Expected seconds per unit of work of ``n`` threads: :func:`robust_mean` of its last ``last`` (or inf)."""
+        t = self.times[n]
+        if not t:
+            return float("inf")
+        return robust_mean(list(t)[-last:] if last < len(t) else t)
 
-    def best(self, n_max: int) -> int | None:
-        """The faster of 1 and ``n_max`` threads so far, or None while either lacks samples."""
-        if any(len(self.times.get(n, ())) < MIN_SAMPLES for n in (1, n_max)):
-            return None
-        return 1 if self.median(1) <= self.median(n_max) else n_max
+    def _trial_due(self) -> bool:
+        spent = self.chosen_s / self.trial_s if self.trial_s > 0 else float("inf")
+        if spent >= PROBE_COST_RATIO and self.calls >= self.next_probe:
+            return True
+        if spent < SUSPECT_COST_RATIO or len(self.times[self.current]) < MIN_SAMPLES:
+            return False
+        return self.estimate(self.current, RECENT) > (1.0 + HYSTERESIS) * self.estimate(self.other)
 
-    def pick(self, n_max: int, work: float) -> int:
-        """Threads for the next call: the less sampled choice first, then the faster one, with probes."""
+    def _start_trial(self) -> None:
+        self.times[self.other].clear()
+        self.trial_left = TRIAL_SAMPLES
+        self.other_turn = True
+        self.trial_s = 0.0
+        self.trials += 1
+
+    def _end_trial(self, switch: bool, outright: bool = False) -> None:
+        self.trial_left = 0
+        self.chosen_s = 0.0
+        if switch:
+            self.current, self.other = self.other, self.current
+            self.interval = FIRST_PROBE_INTERVAL
+            self.switches += 1
+        elif outright:
+            self.interval = min(2 * self.interval, MAX_PROBE_INTERVAL)
+        self.next_probe = self.calls + self.interval
+
+    def pick(self) -> int:
+        """Threads for the next call: the chosen path, or in a trial the two in turn."""
         self.calls += 1
-        best = self.best(n_max)
-        if best is None:
-            return min((1, n_max), key=lambda n: len(self.times.get(n, ())))
-        other = n_max if best == 1 else 1
-        if self.calls >= self.next_probe and self.spent_s >= PROBE_COST_RATIO * self.median(other) * work:
-            self.next_probe = self.calls + self.interval
-            self.spent_s = 0.0
-            return other
-        return best
+        if not self.trial_left and self._trial_due():
+            self._start_trial()
+        if self.trial_left and self.other_turn:
+            return self.other
+        return self.current
 
-    def record(self, n: int, seconds: float, work: float, n_max: int) -> None:
-        """Keep one timing.
+    def record(self, n: int, seconds: float, work: float) -> None:
+        """Keep one timing of ``n`` threads and update the choice (see the module's description)."""
+        if n not in self.times:
+            return
+        self.times[n].append(seconds / max(work, 1.0))
+        if not self.trial_left:
+            self.chosen_s += seconds
+            return
+        self.other_turn = n != self.other
+        if n == self.other:
+            self.trial_s += seconds
+            self.trial_left -= 1
+        # the two over the same stretch of time: the other's trial against the chosen path's latest calls
+        theirs = self.times[self.other]
+        ours = self.estimate(self.current, RECENT)
+        if len(theirs) >= 2 and min(theirs) > ours:
+            self._end_trial(switch=False, outright=True)  # even the other's best sample costs more
+        elif len(theirs) >= MIN_SAMPLES and max(theirs) < CLEAR_WIN * ours:
+            self._end_trial(switch=True)  # even the other's worst sample costs far less
+        elif not self.trial_left:
+            self._end_trial(switch=robust_mean(theirs) < (1.0 - HYSTERESIS) * self.estimate(self.current))
 
-        A probe that beats the chosen path's median restarts the measurement of its choice
-        (its older samples are dropped, so the next calls sample it again) and brings the
-        probes back to their first interval; a probe that loses doubles the interval.
-        """
-        per_work = seconds / max(work, 1.0)
-        best = self.best(n_max)
-        if best is not None:
-            if n == best:
-                self.spent_s += seconds
-            elif per_work < self.median(best):
-                self.times[n].clear()
-                self.interval = FIRST_PROBE_INTERVAL
-            else:
-                self.interval = min(2 * self.interval, MAX_PROBE_INTERVAL)
-        self.times.setdefault(n, deque(maxlen=KEEP_SAMPLES)).append(per_work)
 
+#: The timer of the measurements (tests replace it with a fake one).
+clock = time.perf_counter
 
 _choices: dict[tuple, ThreadChoice] = {}
 _lock = threading.Lock()
@@ -112,13 +191,13 @@ def forced_threads(n: int):
         _forced = old
 
 
-def choice_for(site: tuple, work: float) -> ThreadChoice:
-    """The :class:`ThreadChoice` of a call site at the power-of-two size class of ``work``."""
-    key = (site, int(work).bit_length())
+def choice_for(site: tuple, work: float, n_max: int) -> ThreadChoice:
+    """The :class:`ThreadChoice` of a call site at the power-of-two size class of ``work``, for ``n_max`` threads."""
+    key = (site, int(work).bit_length(), n_max)
     with _lock:
         c = _choices.get(key)
         if c is None:
-            c = _choices[key] = ThreadChoice()
+            c = _choices[key] = ThreadChoice(n_max)
         return c
 
 
@@ -140,15 +219,15 @@ class _Threads:
         self.old = numba.get_num_threads()
         if self.n != self.old:
             numba.set_num_threads(self.n)
-        self.t0 = time.perf_counter()
+        self.t0 = clock()
         return self.n
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        dt = time.perf_counter() - self.t0
+        dt = clock() - self.t0
         if self.n != self.old:
             numba.set_num_threads(self.old)
         if exc_type is None and self.choice is not None:
-            self.choice.record(self.n, dt, self.work, self.n_max)
+            self.choice.record(self.n, dt, self.work)
 
 
 def threads_for(work: float, min_parallel_work: float, *, site: tuple | None = None) -> _Threads:
@@ -168,5 +247,5 @@ def threads_for(work: float, min_parallel_work: float, *, site: tuple | None = N
     if site is None:
         f = sys._getframe(1)
         site = (f.f_code, f.f_lineno)
-    choice = choice_for(site, work)
-    return _Threads(choice, work, choice.pick(n_max, work), n_max)
+    choice = choice_for(site, work, n_max)
+    return _Threads(choice, work, choice.pick(), n_max)
