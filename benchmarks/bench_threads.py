@@ -1,15 +1,24 @@
 """The measured thread choice against both fixed choices, idle and under the benchmark's own load.
 
 Workload: the CIM lookup-table log-likelihood of ``bench_cim`` (100 particles x 3072 pixels,
-256 components, scene 03). Under each load of :mod:`benchmarks.load` the kernel is timed on
-one thread, on all threads and with :func:`cimloc.threads.threads_for`'s measured choice
-(fresh measurements each time, warm-up included in nothing but the kernel's compilation).
-``ratio`` is ``best of the two fixed choices / measured choice``; the target is >= 0.9 (the
-measured choice within 10 % of the better fixed one), in every load.
+256 components, scene 03). Under each load of :mod:`benchmarks.load` three ways of calling
+it are timed *interleaved*: one thread, all threads (both forced) and
+:func:`cimloc.threads.threads_for`'s measured choice (fresh measurements at the start of
+each load, its first trial included). They take turns in blocks of :data:`BLOCK` calls, in
+a seeded random order per round, for :data:`ROUNDS` rounds, so that all three see the
+same machine: on a shared machine the load drifts within seconds, and timing the three
+one after the other compares different machines.
+
+Under load the two fixed choices' times are bimodal (a call waits a scheduler tick or it
+does not), so their medians say little about what a run costs: ``ratio`` is ``best of
+the two fixed choices' mean / measured choice's mean`` (time per call over the whole run,
+what a filter's frame rate sees); the target is >= 0.9 (the measured choice within 10 %
+of the better fixed one) in every load. The medians and their ratio are given beside it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 
@@ -19,16 +28,9 @@ import numpy as np
 from benchmarks.harness import row
 from benchmarks.load import CONDITIONS, load_average
 
-CALLS = 200
-
-
-def _times(fn, calls: int) -> np.ndarray:
-    out = np.empty(calls)
-    for i in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        out[i] = time.perf_counter() - t0
-    return out
+#: Calls per block and blocks per way of calling, per load.
+BLOCK = 10
+ROUNDS = 40
 
 
 def rows() -> list[dict]:
@@ -42,36 +44,56 @@ def rows() -> list[dict]:
         arr.log_likelihood(pts, path="lut")
 
     n_max = numba.config.NUMBA_NUM_THREADS
-    call()
+    ways = {
+        "one": lambda: threads.forced_threads(1),
+        "all": lambda: threads.forced_threads(n_max),
+        "measured": contextlib.nullcontext,
+    }
+    for ctx in ways.values():
+        with ctx():
+            call()
     out = []
     for cond, load in CONDITIONS.items():
+        rng = np.random.default_rng(0)
         with load() as what:
-            med = {}
-            for n in (1, n_max):
-                with threads.forced_threads(n):
-                    call()
-                    med[n] = float(np.median(_times(call, CALLS)))
+            load_before = load_average()
             threads.reset_choices()
-            t = _times(call, CALLS)  # the measured choice, exploration and probes included
-            chosen = float(np.median(t))
-            mean = float(t.mean())
-            loadavg = load_average()
-        best = min(med.values())
+            times: dict[str, list[float]] = {w: [] for w in ways}
+            for _ in range(ROUNDS):
+                for w in rng.permutation(list(ways)):
+                    with ways[w]():
+                        for _ in range(BLOCK):
+                            t0 = time.perf_counter()
+                            call()
+                            times[w].append(time.perf_counter() - t0)
+            load_after = load_average()
+            choices = list(threads._choices.values())
+        mean = {w: float(np.mean(t)) for w, t in times.items()}
+        med = {w: float(np.median(t)) for w, t in times.items()}
+        best = min(mean["one"], mean["all"])
+        best_med = min(med["one"], med["all"])
         r = row(
             f"threads_cim_lut_{cond}",
-            chosen,
-            f"best fixed thread count ({'1' if med[1] <= med[n_max] else n_max} of 1 / {n_max})",
+            mean["measured"],
+            f"better fixed thread count, mean ({'1' if mean['one'] <= mean['all'] else n_max} of 1 / {n_max})",
             best,
             load=what,
-            one_thread_s=med[1],
-            all_threads_s=med[n_max],
-            measured_choice_mean_s=mean,
-            calls=CALLS,
+            one_thread_s=mean["one"],
+            all_threads_s=mean["all"],
+            one_thread_median_s=med["one"],
+            all_threads_median_s=med["all"],
+            measured_choice_median_s=med["measured"],
+            median_ratio=best_med / med["measured"],
+            measured_choice_switches=sum(c.switches for c in choices),
+            measured_choice_trials=sum(c.trials for c in choices),
+            calls_each=BLOCK * ROUNDS,
+            block=BLOCK,
             particles=pts.shape[0],
             pixels=pts.shape[1],
-            load_average_1min=loadavg,
+            load_average_1min_before=load_before,
+            load_average_1min_after=load_after,
             cpus=os.cpu_count(),
-            target="ratio >= 0.9 (measured choice within 10 % of the better fixed choice)",
+            target="ratio >= 0.9 (measured choice's mean within 10 % of the better fixed choice's)",
         )
         out.append(r)
     return out
