@@ -23,6 +23,7 @@ import numpy as np
 from cimloc.cim import direct_kernels
 from cimloc.cim.errors import CimError
 from cimloc.cim.mapping import DacMapping
+from cimloc.threads import threads_for
 
 __all__ = [
     "Evaluation",
@@ -225,7 +226,8 @@ def apply_out_of_range(
         K = codes.shape[0]
         code_sum, low, high = (np.empty(K, dtype=np.int64) for _ in range(3))
         lo, hi = (b.astype(points.dtype) for b in (mapping.lo_m, mapping.hi_m))
-        direct_kernels.floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low, high)
+        with threads_for(codes.size, 1 << 15):  # points: one thread below, else the one measured faster
+            direct_kernels.floor_outside_kernel(points, lo, hi, top_code, codes, code_sum, low, high)
         ev = replace(ev, code_sum=code_sum, adc_low=low, adc_high=high)
     return ev if keep else replace(ev, codes=None)
 
