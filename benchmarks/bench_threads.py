@@ -13,7 +13,9 @@ Under load the two fixed choices' times are bimodal (a call waits a scheduler ti
 does not), so their medians say little about what a run costs: ``ratio`` is ``best of
 the two fixed choices' mean / measured choice's mean`` (time per call over the whole run,
 what a filter's frame rate sees); the target is >= 0.9 (the measured choice within 10 %
-of the better fixed one) in every load. The medians and their ratio are given beside it.
+of the better fixed one) in every load. ``ratio_ci90`` is its 90 % interval over the
+rounds resampled (bootstrap): on a shared machine the same code path timed twice differs
+by several per cent. The medians and their ratio are given beside it.
 """
 
 from __future__ import annotations
@@ -29,8 +31,10 @@ from benchmarks.harness import row
 from benchmarks.load import CONDITIONS, load_average
 
 #: Calls per block and blocks per way of calling, per load.
-BLOCK = 10
-ROUNDS = 40
+BLOCK = 5
+ROUNDS = 80
+#: Resamples of the rounds for the ratio's confidence interval.
+BOOTSTRAP = 2000
 
 
 def rows() -> list[dict]:
@@ -58,24 +62,29 @@ def rows() -> list[dict]:
         with load() as what:
             load_before = load_average()
             threads.reset_choices()
-            times: dict[str, list[float]] = {w: [] for w in ways}
-            for _ in range(ROUNDS):
+            times = {w: np.empty((ROUNDS, BLOCK)) for w in ways}
+            for i in range(ROUNDS):
                 for w in rng.permutation(list(ways)):
                     with ways[w]():
-                        for _ in range(BLOCK):
+                        for j in range(BLOCK):
                             t0 = time.perf_counter()
                             call()
-                            times[w].append(time.perf_counter() - t0)
+                            times[w][i, j] = time.perf_counter() - t0
             load_after = load_average()
             choices = list(threads._choices.values())
         mean = {w: float(np.mean(t)) for w, t in times.items()}
         med = {w: float(np.median(t)) for w, t in times.items()}
-        best = min(mean["one"], mean["all"])
+        best_way = "one" if mean["one"] <= mean["all"] else "all"
+        best = mean[best_way]
         best_med = min(med["one"], med["all"])
+        # the ratio's spread over the rounds: resampled with replacement, best fixed choice kept
+        pick = rng.integers(0, ROUNDS, (BOOTSTRAP, ROUNDS))
+        per_round = {w: t.sum(axis=1) for w, t in times.items()}
+        boot = per_round[best_way][pick].sum(axis=1) / per_round["measured"][pick].sum(axis=1)
         r = row(
             f"threads_cim_lut_{cond}",
             mean["measured"],
-            f"better fixed thread count, mean ({'1' if mean['one'] <= mean['all'] else n_max} of 1 / {n_max})",
+            f"better fixed thread count, mean ({'1' if best_way == 'one' else n_max} of 1 / {n_max})",
             best,
             load=what,
             one_thread_s=mean["one"],
@@ -83,11 +92,13 @@ def rows() -> list[dict]:
             one_thread_median_s=med["one"],
             all_threads_median_s=med["all"],
             measured_choice_median_s=med["measured"],
+            ratio_ci90=[float(q) for q in np.quantile(boot, [0.05, 0.95])],
             median_ratio=best_med / med["measured"],
             measured_choice_switches=sum(c.switches for c in choices),
             measured_choice_trials=sum(c.trials for c in choices),
             calls_each=BLOCK * ROUNDS,
             block=BLOCK,
+            rounds=ROUNDS,
             particles=pts.shape[0],
             pixels=pts.shape[1],
             load_average_1min_before=load_before,
