@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import benchmarks
+from benchmarks.harness import missing
 from cimloc.fileio import write_json
 
 
@@ -31,7 +32,11 @@ def main(argv: list[str]) -> int:
             results.append(r)
             ratio = "n/a" if r["ratio"] is None else f"{r['ratio']:.2f}x"
             base = "" if r["baseline_s"] is None else f" vs {r['baseline']} {r['baseline_s'] * 1e3:.3f} ms"
-            print(f"  {r['name']}: {r['ours_s'] * 1e3:.3f} ms{base} (ratio {ratio})", flush=True)
+            load = r["params"].get("load_average_1min")
+            print(f"  {r['name']}: {r['ours_s'] * 1e3:.3f} ms{base} (ratio {ratio}, load {load:.1f})", flush=True)
+            lacks = missing(r)
+            if lacks:
+                print(f"  {r['name']}: no {', '.join(lacks)}", flush=True)
         print(f"[bench] {short} done in {time.perf_counter() - t0:.1f} s", flush=True)
     out = Path("outputs/bench/results.json")
     write_json(out, results)

@@ -14,8 +14,11 @@ Rows:
 - ``filter_step_paper_workload``: 100 particles x 185 pixels (the chip's workload), resampled
   every frame as the paper does, against the chip's 1.33 ms frame time -- a number taken
   from the paper, not measured here.  Target: at most 0.33 ms (4x faster than the chip).
-  The general path (world points written out, ``backend.log_likelihood``; same numbers)
-  and the per-piece times are in the params.
+  The step is the fused one (:mod:`cimloc.localize.fused_step`); the general path (the
+  step piece by piece, world points written out, ``backend.log_likelihood``; same
+  numbers), the per-piece times, the CPU time per step and the step's fixed cost (the
+  same step on a 8x6 frame with one pixel: what is left when the kernels have no work,
+  the Python and dispatch overhead) are in the params.
 - ``filter_step_100x3072``: the same at 3072 pixels against the float HMGM step.  Target:
   at most 2 ms (500 frames/s).
 - ``global_first_frames_{cim,hmgm}``: global localization's first frames (20,000 particles
@@ -36,7 +39,7 @@ import time
 
 import numpy as np
 
-from benchmarks.harness import row
+from benchmarks.harness import load_average, row
 
 #: The chip's frame time at its own workload (100 particles x ~185 pixels): a number from
 #: the paper (Sec. V), used as the baseline of the paper-workload row, never measured here.
@@ -46,22 +49,33 @@ GLOBAL_PARTICLES = 20_000
 GLOBAL_FRAMES = 4
 
 
-def _load() -> float:
-    try:
-        return os.getloadavg()[0]
-    except OSError:
-        return float("nan")
+_load = load_average
 
 
 def _times(fn, repeats: int, warmup: int = 3) -> np.ndarray:
-    for _ in range(warmup):
-        fn()
-    out = np.empty(repeats)
-    for i in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out[i] = time.perf_counter() - t0
-    return out
+    from benchmarks.harness import timings
+
+    return timings(fn, repeats, warmup)[0]
+
+
+def _cpu_s(fn, repeats: int) -> float:
+    """CPU seconds per call (all threads), to read beside the wall time on a shared machine."""
+    from benchmarks.harness import timings
+
+    return timings(fn, repeats, 1)[1]
+
+
+def _fixed_cost(backend, cam, T0, fused: bool) -> tuple[float, float]:
+    """``(min, median)`` seconds of a step of 100 particles on an 8x6 frame with one pixel.
+
+    The kernels then have next to no work: what is left is the step's Python and dispatch
+    overhead (and its small allocations), the part that does not scale with the workload.
+    """
+    small = cam.scaled(8 / cam.width)
+    pf = _local_filter(backend, small, T0, 1, fused=fused)
+    frame = np.full(small.shape, 1.5, dtype=np.float32)
+    t = _times(lambda: pf.step(frame), 400, warmup=5)
+    return float(t.min()), float(np.median(t))
 
 
 def _setup():
@@ -101,7 +115,9 @@ def _step_rows(T, cam, depth, backends) -> list[dict]:
         fused = _local_filter(backends["cim"], cam, T[0], n_pixels)
         general = _local_filter(backends["cim"], cam, T[0], n_pixels, fused=False)
         hmgm = _local_filter(backends["hmgm"], cam, T[0], n_pixels)
+        load_start = _load()
         t_fused = _times(lambda pf=fused: pf.step(frame), 200)
+        cpu_fused = _cpu_s(lambda pf=fused: pf.step(frame), 200)
         parts = {}
         for _ in range(50):
             fused.step(frame)
@@ -110,6 +126,8 @@ def _step_rows(T, cam, depth, backends) -> list[dict]:
         t_general = _times(lambda pf=general: pf.step(frame), 100)
         t_hmgm = _times(lambda pf=hmgm: pf.step(frame), 30)
         ours = float(np.median(t_fused))
+        fixed = _fixed_cost(backends["cim"], cam, T[0], True) if n_pixels == 185 else None
+        fixed_general = _fixed_cost(backends["cim"], cam, T[0], False) if n_pixels == 185 else None
         common = dict(
             particles=100,
             pixels=n_pixels,
@@ -117,14 +135,23 @@ def _step_rows(T, cam, depth, backends) -> list[dict]:
             image="640x480",
             path=fused.info.path,
             min_s=float(t_fused.min()),
+            cpu_s_per_step=cpu_fused,
             frames_per_s=1.0 / ours,
             general_path_s=float(np.median(t_general)),
             general_path_min_s=float(t_general.min()),
             float_hmgm_step_s=float(np.median(t_hmgm)),
             piece_median_ms={k: float(np.median(v)) * 1e3 for k, v in parts.items()},
+            load_average_start=load_start,
             load_average_1min=_load(),
             cpus=os.cpu_count(),
         )
+        if fixed is not None:
+            common.update(
+                fixed_cost_min_s=fixed[0],
+                fixed_cost_median_s=fixed[1],
+                general_fixed_cost_min_s=fixed_general[0],
+                general_fixed_cost_median_s=fixed_general[1],
+            )
         if n_pixels == 185:
             r = row(
                 name,
@@ -161,29 +188,34 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
         pf = ParticleFilter(backend, cam, config=cfg, rng=1)
         pf.initialize(start)
         per = np.empty(GLOBAL_FRAMES)
+        cpu = np.empty(GLOBAL_FRAMES)
         kept = []
         pieces = {}
         for i in range(GLOBAL_FRAMES):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             pf.step(depth[i])
             per[i] = time.perf_counter() - t0
+            cpu[i] = time.process_time() - c0
             kept.append(len(pf.particles))
             for k, v in pf.info.timings_s.items():
                 pieces.setdefault(k, []).append(v)
-        return per, kept, pf.info.path, pieces
+        return per, kept, pf.info.path, pieces, cpu
 
+    load_start = _load()
     res = {}
     for name in ("cim", "hmgm"):
         run(backends[name])  # compile, build the tables
         runs = [run(backends[name]) for _ in range(3 if name == "cim" else 2)]
         per = np.array([r[0] for r in runs])
         pieces = {k: float(np.median([v for r in runs for v in r[3][k]])) * 1e3 for k in runs[0][3]}
-        res[name] = (per, runs[0][1], runs[0][2], pieces)
+        cpu = np.array([r[4] for r in runs])
+        res[name] = (per, runs[0][1], runs[0][2], pieces, cpu)
     out = []
     base = float(np.median(res["hmgm"][0].mean(axis=1)))
     for name, fps in (("cim", 30), ("hmgm", 10)):
-        per, kept, path, pieces = res[name]
+        per, kept, path, pieces, cpu = res[name]
         mean = float(np.median(per.mean(axis=1)))
+        cpu_mean = float(np.median(cpu.mean(axis=1)))
         out.append(
             row(
                 f"global_first_frames_{name}",
@@ -197,7 +229,11 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
                 per_frame_median_s=np.median(per, axis=0).tolist(),
                 piece_median_ms=pieces,
                 frames_per_s=1.0 / mean,
+                cpu_s_per_frame=cpu_mean,
+                frames_per_cpu_s=1.0 / cpu_mean,
+                min_per_frame_s=per.min(axis=0).tolist(),
                 path=path,
+                load_average_start=load_start,
                 load_average_1min=_load(),
                 cpus=os.cpu_count(),
                 target=f"frames_per_s >= {fps}",

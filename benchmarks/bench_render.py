@@ -3,8 +3,8 @@
 Target: 50 frames/s or more.  Baselines: the same surfel splat written in plain NumPy
 (all surfel-pixel candidates at once, ``np.minimum.at`` z-buffer), and Open3D's point
 projection (``PointCloud.project_to_depth_image``: one pixel per point, so it leaves most
-of the image empty; listed for speed only, with its valid-pixel fraction).  Also the
-ray-cast rate of the procedural room (Open3D ``RaycastingScene``), without a baseline.
+of the image empty; listed for speed only, with its valid-pixel fraction).  The ray
+casting of the procedural room is timed in ``bench_raycast`` against Open3D.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import numpy as np
 
 from benchmarks.harness import compare, median_time
 from benchmarks.harness import row as harness_row
-from cimloc.datasets import MeshRaycaster, SurfelSplatter, procedural_scene, read_scene_pair
+from cimloc.datasets import SurfelSplatter, read_scene_pair
 from cimloc.geometry import PinholeCamera, pose_inverse
 from cimloc.paths import shared_data_dir
 
@@ -103,19 +103,9 @@ def rows() -> list[dict]:
         "open3d project_to_depth_image (points, no surfels)",
         lambda: open3d_point_projection(o3d, pcd, intr, frames[3], cam),
         repeats=10,
+        target="ours fps >= 50 (the baseline draws one pixel per point, listed for speed only)",
         ours_valid=float((ours[3] > 0).mean()),
         open3d_valid=float((np.asarray(proj.as_tensor().numpy()) > 0).mean()),
     )
     row2["params"]["ours_fps"] = 1.0 / row2["ours_s"]
-
-    scene = procedural_scene(0, n_frames=4)
-    caster = MeshRaycaster(scene.mesh, scene.camera)
-    row3 = compare(
-        "ray cast procedural room 640x480 (4 frames per call)",
-        lambda: caster.render(scene.poses),
-        "none",
-        None,
-        repeats=3,
-    )
-    row3["params"]["ours_fps"] = 4 / row3["ours_s"]
-    return [row, row2, row3]
+    return [row, row2]

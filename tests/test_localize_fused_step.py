@@ -196,3 +196,18 @@ def test_compiled_kld_resampling_equals_the_python_algorithm(dims):
         ours = kld_resample(w, states, np.random.default_rng(trial), bin_size=bins, n_min=n_min, n_max=n_max)
         ref = _kld_reference(w, states, np.random.default_rng(trial), bins, n_min, n_max)
         np.testing.assert_array_equal(ours, ref)
+
+
+def test_radix_argsort_is_the_merge_sort_permutation():
+    from cimloc.localize.estimates import RADIX_SORT_MIN, stable_argsort
+
+    rng = np.random.default_rng(4)
+    for _ in range(60):
+        n = int(rng.integers(1, 6 * RADIX_SORT_MIN))
+        x = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300)
+        x[rng.random(n) < 0.3] = x[0]  # ties: the order among them is the input order
+        x[rng.random(n) < 0.05] = 0.0
+        x[rng.random(n) < 0.05] = -0.0  # equal to 0.0
+        x[rng.random(n) < 0.02] = np.inf
+        x[rng.random(n) < 0.02] = -np.inf
+        np.testing.assert_array_equal(stable_argsort(x), np.argsort(x, kind="mergesort"))
