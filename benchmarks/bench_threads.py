@@ -4,18 +4,20 @@ Workload: the CIM lookup-table log-likelihood of ``bench_cim`` (100 particles x 
 256 components, scene 03). Under each load of :mod:`benchmarks.load` three ways of calling
 it are timed *interleaved*: one thread, all threads (both forced) and
 :func:`cimloc.threads.threads_for`'s measured choice (fresh measurements at the start of
-each load, its first trial included). They take turns in blocks of :data:`BLOCK` calls, in
-a seeded random order per round, for :data:`ROUNDS` rounds, so that all three see the
-same machine: on a shared machine the load drifts within seconds, and timing the three
-one after the other compares different machines.
+each load, its first trial included). They take turns call by call, in a seeded random
+order per round of three calls, for :data:`ROUNDS` rounds, so that all three see the same
+machine: on a shared machine the load drifts within seconds, and timing the three one
+after the other compares different machines.
 
 Under load the two fixed choices' times are bimodal (a call waits a scheduler tick or it
 does not), so their medians say little about what a run costs: ``ratio`` is ``best of
 the two fixed choices' mean / measured choice's mean`` (time per call over the whole run,
 what a filter's frame rate sees); the target is >= 0.9 (the measured choice within 10 %
-of the better fixed one) in every load. ``ratio_ci90`` is its 90 % interval over the
-rounds resampled (bootstrap): on a shared machine the same code path timed twice differs
-by several per cent. The medians and their ratio are given beside it.
+of the better fixed one) in every load. ``ratio_ci90`` is its 90 % interval with the
+rounds resampled in runs of :data:`GROUP` (a block bootstrap, as the load drifts): on a
+shared machine the same code path timed twice differs by several per cent. The medians
+and their ratio are given beside it, and how many of its calls the measured choice ran
+on all threads.
 """
 
 from __future__ import annotations
@@ -30,10 +32,10 @@ import numpy as np
 from benchmarks.harness import row
 from benchmarks.load import CONDITIONS, load_average
 
-#: Calls per block and blocks per way of calling, per load.
-BLOCK = 5
-ROUNDS = 80
-#: Resamples of the rounds for the ratio's confidence interval.
+#: Rounds (one call of each way) per load.
+ROUNDS = 400
+#: Consecutive rounds resampled together, and resamples, for the ratio's interval.
+GROUP = 10
 BOOTSTRAP = 2000
 
 
@@ -62,14 +64,13 @@ def rows() -> list[dict]:
         with load() as what:
             load_before = load_average()
             threads.reset_choices()
-            times = {w: np.empty((ROUNDS, BLOCK)) for w in ways}
+            times = {w: np.empty(ROUNDS) for w in ways}
             for i in range(ROUNDS):
                 for w in rng.permutation(list(ways)):
                     with ways[w]():
-                        for j in range(BLOCK):
-                            t0 = time.perf_counter()
-                            call()
-                            times[w][i, j] = time.perf_counter() - t0
+                        t0 = time.perf_counter()
+                        call()
+                        times[w][i] = time.perf_counter() - t0
             load_after = load_average()
             choices = list(threads._choices.values())
         mean = {w: float(np.mean(t)) for w, t in times.items()}
@@ -77,10 +78,10 @@ def rows() -> list[dict]:
         best_way = "one" if mean["one"] <= mean["all"] else "all"
         best = mean[best_way]
         best_med = min(med["one"], med["all"])
-        # the ratio's spread over the rounds: resampled with replacement, best fixed choice kept
-        pick = rng.integers(0, ROUNDS, (BOOTSTRAP, ROUNDS))
-        per_round = {w: t.sum(axis=1) for w, t in times.items()}
-        boot = per_round[best_way][pick].sum(axis=1) / per_round["measured"][pick].sum(axis=1)
+        # the ratio's spread: runs of GROUP rounds resampled with replacement, best fixed choice kept
+        per_group = {w: t.reshape(-1, GROUP).sum(axis=1) for w, t in times.items()}
+        pick = rng.integers(0, ROUNDS // GROUP, (BOOTSTRAP, ROUNDS // GROUP))
+        boot = per_group[best_way][pick].sum(axis=1) / per_group["measured"][pick].sum(axis=1)
         r = row(
             f"threads_cim_lut_{cond}",
             mean["measured"],
@@ -96,9 +97,8 @@ def rows() -> list[dict]:
             median_ratio=best_med / med["measured"],
             measured_choice_switches=sum(c.switches for c in choices),
             measured_choice_trials=sum(c.trials for c in choices),
-            calls_each=BLOCK * ROUNDS,
-            block=BLOCK,
-            rounds=ROUNDS,
+            measured_choice_on_all_threads=sum(c.picks[n_max] for c in choices) / max(1, sum(c.calls for c in choices)),
+            calls_each=ROUNDS,
             particles=pts.shape[0],
             pixels=pts.shape[1],
             load_average_1min_before=load_before,

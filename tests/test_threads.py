@@ -115,6 +115,7 @@ def test_rechecking_a_slow_choice_costs_about_two_percent():
     on_other = used.count(2) * 20.0
     assert on_other <= total * 1e3 / threads.PROBE_COST_RATIO + 2 * 20.0 * 2
     assert c.current == 1 and c.trials < 20
+    assert c.picks == {1: used.count(1), 2: used.count(2)}
 
 
 def test_robust_mean_counts_outliers_at_the_bound():

@@ -87,11 +87,12 @@ class ThreadChoice:
 
     ``current`` is the thread count in use (1 until the first trial ends), ``other`` the
     alternative; ``trial_left > 0`` while a trial runs. ``chosen_s`` is the time on the
-    chosen path since the last trial, ``trial_s`` the time that trial spent on the other.
+    chosen path since the last trial, ``trial_s`` the time that trial spent on the other;
+    ``switches``, ``trials`` and ``picks`` (calls per thread count) count what it did.
     """
 
     __slots__ = ("times", "current", "other", "trial_left", "other_turn", "calls", "next_probe", "interval")
-    __slots__ += ("chosen_s", "trial_s", "switches", "trials")
+    __slots__ += ("chosen_s", "trial_s", "switches", "trials", "picks")
 
     def __init__(self, n_max: int) -> None:
         self.times: dict[int, deque] = {1: deque(maxlen=WINDOW), n_max: deque(maxlen=WINDOW)}
@@ -103,6 +104,7 @@ class ThreadChoice:
         self.trial_s = 0.0
         self.switches = 0
         self.trials = 0
+        self.picks = {1: 0, n_max: 0}
         self.trial_left = 0
         self.other_turn = False
         self._start_trial()
@@ -145,9 +147,9 @@ class ThreadChoice:
         self.calls += 1
         if not self.trial_left and self._trial_due():
             self._start_trial()
-        if self.trial_left and self.other_turn:
-            return self.other
-        return self.current
+        n = self.other if self.trial_left and self.other_turn else self.current
+        self.picks[n] += 1
+        return n
 
     def record(self, n: int, seconds: float, work: float) -> None:
         """Keep one timing of ``n`` threads and update the choice (see the module's description)."""
