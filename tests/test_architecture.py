@@ -35,6 +35,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "errors",
         "paths",
         "compiled",
+        "kernel_cache",
         "fields",
         "fileio",
         "lazy",
@@ -70,6 +71,7 @@ LONG_MODULES: dict[str, str] = {
 #: Source modules without a test module of their own name (:func:`mirror_test_name`): module -> the
 #: test module (in tests/) that imports or names it and so covers it.
 TESTED_IN: dict[str, str] = {
+    "cimloc": "test_kernel_cache",
     "cimloc.__main__": "test_cli",
     "cimloc.cim.circuits": "test_energy",
     "cimloc.cim.energy": "test_energy",

@@ -14,7 +14,12 @@ Units are SI throughout (metres, seconds, volts, amperes, joules, watts); names 
 units where they would otherwise be ambiguous (``settle_ns``, ``power_uW``).
 """
 
+from pathlib import Path
+
 from cimloc.errors import CimlocError, InputError
+from cimloc.kernel_cache import stamp_by_package
+
+stamp_by_package(Path(__file__).parent)  # a change anywhere in cimloc recompiles its cached kernels
 
 __version__ = "0.1.0"
 
