@@ -29,8 +29,8 @@ import time
 import numba
 import numpy as np
 
-from benchmarks.harness import row
-from benchmarks.load import CONDITIONS, load_average
+from benchmarks.harness import load_average, row
+from benchmarks.load import CONDITIONS
 
 #: Rounds (one call of each way) per load.
 ROUNDS = 400
@@ -101,8 +101,8 @@ def rows() -> list[dict]:
             calls_each=ROUNDS,
             particles=pts.shape[0],
             pixels=pts.shape[1],
-            load_average_1min_before=load_before,
-            load_average_1min_after=load_after,
+            load_average_1min=load_after,
+            load_average_start=load_before,
             cpus=os.cpu_count(),
             target="ratio >= 0.9 (measured choice's mean within 10 % of the better fixed choice's)",
         )

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
-import os
 import subprocess
 import sys
 import time
@@ -74,11 +73,3 @@ def idle():
 
 
 CONDITIONS = {"idle": idle, "spinner": spinner, "churn": churn}
-
-
-def load_average() -> float:
-    """The one-minute load average (nan where the platform has none)."""
-    try:
-        return os.getloadavg()[0]
-    except OSError:
-        return float("nan")
