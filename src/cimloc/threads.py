@@ -23,8 +23,9 @@ calls alternating between the two, so that both are timed under the same load.
   :data:`SUSPECT_COST_RATIO`, once the chosen path's own last calls show it dearer than the
   other's estimate (the machine may have changed: an idle machine turning busy shows at once).
 - It ends early when even the other's best two samples cost more than the chosen path's
-  recent mean (a slow choice that stays slow costs two calls), or when, from :data:`MIN_SAMPLES`
-  samples on, even its slowest costs under :data:`CLEAR_WIN` of it (a switch); otherwise after
+  recent mean (a slow choice that stays slow costs two calls) or, from :data:`MIN_SAMPLES`
+  samples on, when the other's mean costs more than 1 / :data:`CLEAR_WIN` times it, or when
+  even its slowest sample costs under :data:`CLEAR_WIN` of it (a switch); otherwise after
   :data:`TRIAL_SAMPLES`, with a switch if the other's mean is the lower by the hysteresis.
 
 The first calls of a site are a trial (one thread is the choice in use until it ends).
@@ -61,7 +62,7 @@ OUTLIER_FACTOR = 8.0
 #: A choice is left only for one whose estimate is lower by this fraction.
 HYSTERESIS = 0.05
 #: A trial ends early in a switch once even the other's slowest sample is below this fraction
-#: of the chosen path's recent mean.
+#: of the chosen path's recent mean, and without one once the other's mean is above its inverse.
 CLEAR_WIN = 0.5
 #: Calls between trials: starts here after a switch, doubles while trials are lost outright.
 FIRST_PROBE_INTERVAL = 16
@@ -168,6 +169,8 @@ class ThreadChoice:
         ours = self.estimate(self.current, RECENT)
         if len(theirs) >= 2 and min(theirs) > ours:
             self._end_trial(switch=False, outright=True)  # even the other's best sample costs more
+        elif len(theirs) >= MIN_SAMPLES and CLEAR_WIN * robust_mean(theirs) > ours:
+            self._end_trial(switch=False)  # the other's mean costs twice as much
         elif len(theirs) >= MIN_SAMPLES and max(theirs) < CLEAR_WIN * ours:
             self._end_trial(switch=True)  # even the other's worst sample costs far less
         elif not self.trial_left:
