@@ -88,12 +88,13 @@ class ThreadChoice:
 
     ``current`` is the thread count in use (1 until the first trial ends), ``other`` the
     alternative; ``trial_left > 0`` while a trial runs. ``chosen_s`` is the time on the
-    chosen path since the last trial, ``trial_s`` the time that trial spent on the other;
+    chosen path since the last trial, ``trial_s`` the time that trial spent on the other,
+    ``other_cost`` the other's estimate after it;
     ``switches``, ``trials`` and ``picks`` (calls per thread count) count what it did.
     """
 
     __slots__ = ("times", "current", "other", "trial_left", "other_turn", "calls", "next_probe", "interval")
-    __slots__ += ("chosen_s", "trial_s", "switches", "trials", "picks")
+    __slots__ += ("chosen_s", "trial_s", "other_cost", "switches", "trials", "picks")
 
     def __init__(self, n_max: int) -> None:
         self.times: dict[int, deque] = {1: deque(maxlen=WINDOW), n_max: deque(maxlen=WINDOW)}
@@ -103,6 +104,7 @@ class ThreadChoice:
         self.next_probe = 0
         self.chosen_s = 0.0
         self.trial_s = 0.0
+        self.other_cost = float("inf")
         self.switches = 0
         self.trials = 0
         self.picks = {1: 0, n_max: 0}
@@ -121,9 +123,9 @@ class ThreadChoice:
         spent = self.chosen_s / self.trial_s if self.trial_s > 0 else float("inf")
         if spent >= PROBE_COST_RATIO and self.calls >= self.next_probe:
             return True
-        if spent < SUSPECT_COST_RATIO or len(self.times[self.current]) < MIN_SAMPLES:
-            return False
-        return self.estimate(self.current, RECENT) > (1.0 + HYSTERESIS) * self.estimate(self.other)
+        if spent < SUSPECT_COST_RATIO or self.calls % MIN_SAMPLES or len(self.times[self.current]) < MIN_SAMPLES:
+            return False  # the chosen path's cost is looked at every MIN_SAMPLES calls
+        return self.estimate(self.current, RECENT) > (1.0 + HYSTERESIS) * self.other_cost
 
     def _start_trial(self) -> None:
         self.times[self.other].clear()
@@ -142,6 +144,7 @@ class ThreadChoice:
         elif outright:
             self.interval = min(2 * self.interval, MAX_PROBE_INTERVAL)
         self.next_probe = self.calls + self.interval
+        self.other_cost = self.estimate(self.other)  # its window changes in trials only
 
     def pick(self) -> int:
         """Threads for the next call: the chosen path, or in a trial the two in turn."""
