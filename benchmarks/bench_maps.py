@@ -10,7 +10,12 @@ compared after the same ``SK_ITERS`` iterations.
 Our GMM and HMGM fits (the same points, components, initial means and iterations) run
 alternately ``FIT_REPEATS`` times and each is timed by its median, so that a load change on
 the shared machine hits both; each row carries the one-minute load average, the single
-times and the process CPU seconds.
+times and the process CPU seconds (scikit-learn's too, scaled like its time, and the ratio
+of CPU seconds, which a busy machine disturbs less than the wall-clock one).
+
+Targets (issue 15, item 5): our full-covariance GMM fit at least 50 times faster than
+scikit-learn's, the HMGM fit no slower than our GMM fit, both at an equal or better model
+score (the GMM against scikit-learn's after the same iterations from the same start).
 """
 
 from __future__ import annotations
@@ -97,7 +102,9 @@ def rows() -> list[dict]:
     load_fits = os.getloadavg()[0]
     gmm_s, gmm_times, gmm_cpu, gmm = fits["gmm"]
     hmgm_s, hmgm_times, hmgm_cpu, hmgm = fits["hmgm"]
+    sk_cpu0 = time.process_time()
     sk_s, sk_model = _once(lambda: sk(SK_ITERS))
+    sk_cpu = time.process_time() - sk_cpu0
     ours_short = GMM(N_COMP, "full", max_iter=SK_ITERS, tol=0, init=means0, random_state=0).fit(X)
     s_ours, s_sk = ours_short.score(X), sk_model.score(X)
     out.append(
@@ -115,10 +122,15 @@ def rows() -> list[dict]:
             score_ours_at_5=s_ours,
             score_sklearn_at_5=s_sk,
             score_rel_diff=abs(s_ours - s_sk) / abs(s_sk),
+            score_ours_minus_sklearn_at_5=s_ours - s_sk,
             score_ours_at_50=float(gmm.trace_[-1]),
             load_avg_1min=os.getloadavg()[0],
             ours_times_s=gmm_times,
-            target="ratio >= 10 and score_rel_diff <= 0.01",
+            ours_cpu_s=gmm_cpu,
+            sklearn_cpu_s=sk_cpu,
+            sklearn_cpu_scaled_s=sk_cpu * ITERS / SK_ITERS,
+            cpu_ratio=float(sk_cpu * ITERS / SK_ITERS / np.median(gmm_cpu)),
+            target="ratio >= 50 and score_ours_at_5 >= score_sklearn_at_5 up to rounding (score_rel_diff <= 1e-9)",
             repeats=FIT_REPEATS,
         )
     )
@@ -143,7 +155,7 @@ def rows() -> list[dict]:
             hmgm_backoffs=int(hmgm.n_backoffs_),
             load_avg_1min_before=load0,
             load_avg_1min_after=load_fits,
-            target="ratio >= 1",
+            target="ratio >= 1 (HMGM fit no slower than our GMM fit)",
             repeats=FIT_REPEATS,
             alternated=True,
         )

@@ -88,6 +88,32 @@ def test_gmm_loglik_never_decreases_and_matches_sklearn(clusters):
         np.testing.assert_allclose(ours.score_samples(X), sk.score_samples(X), rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore::sklearn.exceptions.ConvergenceWarning")
+@pytest.mark.parametrize("iters", [1, 3])
+def test_gmm_em_steps_equal_sklearns(clusters, iters):
+    """The fused pass (responsibilities from the log-sum-exp's own exponentials, statistics
+    accumulated per chunk, no N x M matrix) gives scikit-learn's EM steps to rounding."""
+    from sklearn.mixture import GaussianMixture
+
+    X = clusters
+    means0 = kmeans_pp_means(X, 8, np.random.default_rng(3))
+    w0, mu0, c0 = parameters_from_means(X, means0, np.ones(len(X)))
+    ours = GMM(8, "full", max_iter=iters, tol=0, init=means0).fit(X)
+    sk = GaussianMixture(
+        8,
+        covariance_type="full",
+        max_iter=iters,
+        tol=0,
+        weights_init=w0,
+        means_init=mu0,
+        precisions_init=np.linalg.inv(c0),
+    ).fit(X)
+    np.testing.assert_allclose(ours.weights_, sk.weights_, rtol=1e-9)
+    np.testing.assert_allclose(ours.means_, sk.means_, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ours.covariances_, sk.covariances_, rtol=1e-8, atol=1e-12)
+    assert ours.trace_[-1] == pytest.approx(sk.score(X), rel=1e-10)
+
+
 def test_culled_and_exhaustive_agree_within_the_bound(truth, clusters):
     from cimloc.maps.culling import REL_BOUND
 

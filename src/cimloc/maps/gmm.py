@@ -116,6 +116,9 @@ class GMM(MixtureModel):
 
     _kind = "cimloc.maps.GMM"
     _version = 2  # 2: the map frame (map_frame metadata)
+    # Cells of a quarter box list about half as many components per point as cells of a
+    # whole one (the boxes bound the ellipsoids per axis, wide along a surface).
+    _cell_fraction = 0.25
 
     def __init__(
         self,

@@ -6,17 +6,20 @@ One pass over the points does everything one EM iteration needs: for every point
 evaluates the components listed in its grid cell, the log-density ``log p(x_i)`` (the
 summand of eq. 12) by a log-sum-exp, the responsibilities ``r_ij``, and accumulates per
 component the weighted sufficient statistics of the M-step (for the HMGM also the
-M-step objective that checks the previous Newton step, :func:`hmgm_em_pass`).  Responsibilities below
+M-step objective that checks the previous Newton step, :func:`hmgm_em_pass`), so no
+(N, M) responsibility matrix is written or read.  Responsibilities below
 ``R_MIN`` are not accumulated (their share of any statistic is below 1e-14 relative),
 and terms more than ``SKIP`` below a point's largest term are not exponentiated (they
-would change the sum by less than the float rounding, 2.2e-16 each).  The HMGM kernels
+would change the sum by less than the float rounding, 2.2e-16 each).  The log-sum-exp
+keeps each term's exponential, so a responsibility costs no exponential of its own
+(:func:`_gmm_logs`).  The HMGM kernels
 find those terms before evaluating eq. 11, from division-free bounds of eq. 10
 (:func:`_hmgm_logs`), and their E-step keeps what the M-step's Newton statistics need
 (axis softmax, ``1 / (alpha + |d|)``, responsibilities), so those cost no exponential or
 division of their own.
 Points are split into chunks processed in parallel (``prange``), each with its own
 accumulators, summed at the end, so results do not depend on the thread count beyond
-float summation order (the HMGM kernels' chunks are interleaved blocks of points,
+float summation order (the EM passes' chunks are interleaved blocks of points,
 :func:`_block_range`).
 
 Component parameters come in as flat arrays so that tied and per-component widths share
@@ -38,7 +41,6 @@ from cimloc.maps.hmg import _exp_below, gaussian_like_exponent_inv_nb, log_hmg3_
 from cimloc.threads import threads_for as _threads_for
 
 R_MIN = 1e-14
-LOG_R_MIN = float(np.log(R_MIN))
 N_PAIRS = 8
 PAIR_R_MIN = 1e-8
 SKIP = 36.04  # e^-36.04 = 2.2e-16: terms this far below the largest change no float sum
@@ -99,17 +101,6 @@ def _sum_chunks(acc):
     for c in range(acc.shape[0]):
         out += acc[c]
     return out
-
-
-@njit(cache=True, inline="always")
-def _lse_buf(buf, k, mx):
-    """``log sum exp(buf[:k])`` given its maximum ``mx``, skipping terms below ``mx - SKIP``."""
-    s = 0.0
-    for t in range(k):
-        d = buf[t] - mx
-        if d > -SKIP:
-            s += np.exp(d)
-    return mx + np.log(s)
 
 
 @njit(cache=True, inline="always")
@@ -206,23 +197,38 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
 
 
 @njit(cache=True, inline="always")
-def _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf):
-    """Log weighted Gaussian densities of one point into ``buf``; returns ``log p(x)``."""
+def _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf, near):
+    """Log weighted Gaussian densities of one point; returns ``(log p(x), k, s)``.
+
+    Three loops over the candidates ``cand[lo:hi]``: their log terms ``v_t`` into ``buf``
+    and the largest ``V``; the positions ``t`` of the ``k`` terms with ``v_t - V > -SKIP``
+    into ``near[:k]`` (branch-free, in order); their exponentials ``e_q = exp(v_t - V)``
+    into ``buf[:k]``, summed in order to ``s``, so ``log p(x) = V + log s``.  The
+    responsibilities of the M-step statistics are then ``e_q / s`` with no exponential
+    of their own.
+    """
     mx = -np.inf
     for t in range(lo, hi):
         j = cand[t]
         d0 = x0 - means[j, 0]
         d1 = x1 - means[j, 1]
         d2 = x2 - means[j, 2]
-        u = prec_chol[j]
-        y0 = d0 * u[0, 0]
-        y1 = d0 * u[0, 1] + d1 * u[1, 1]
-        y2 = d0 * u[0, 2] + d1 * u[1, 2] + d2 * u[2, 2]
+        y0 = d0 * prec_chol[j, 0, 0]
+        y1 = d0 * prec_chol[j, 0, 1] + d1 * prec_chol[j, 1, 1]
+        y2 = d0 * prec_chol[j, 0, 2] + d1 * prec_chol[j, 1, 2] + d2 * prec_chol[j, 2, 2]
         v = logc[j] - 0.5 * (y0 * y0 + y1 * y1 + y2 * y2)
         buf[t - lo] = v
-        if v > mx:
-            mx = v
-    return _lse_buf(buf, hi - lo, mx)
+        mx = max(mx, v)
+    k = 0
+    for t in range(lo, hi):
+        near[k] = t
+        k += buf[t - lo] - mx > -SKIP
+    s = 0.0
+    for q in range(k):  # near[q] - lo >= q: buf[q] is overwritten only after it was read
+        e = np.exp(buf[near[q] - lo] - mx)
+        buf[q] = e
+        s += e
+    return mx + np.log(s), k, s
 
 
 @njit(cache=True, inline="always")
@@ -281,14 +287,17 @@ def _hmgm_point(
 
 
 @njit(cache=True, inline="always")
-def _gmm_point(x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf):
-    """As :func:`_hmgm_point` for Gaussian components."""
+def _gmm_point(
+    x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf, near
+):
+    """As :func:`_hmgm_point` for Gaussian components: ``(log p(x), cand, k, s)`` of
+    :func:`_gmm_logs`, the near terms' components ``cand[near[:k]]``."""
     cand, lo, hi = _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items)
-    lp = _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf)
+    lp, k, s = _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf, near)
     if lp < log_floor and hi - lo < all_items.shape[0]:
-        cand, lo, hi = all_items, 0, all_items.shape[0]
-        lp = _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf)
-    return lp, cand, lo, hi
+        cand = all_items
+        lp, k, s = _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, 0, all_items.shape[0], buf, near)
+    return lp, cand, k, s
 
 
 @njit(cache=True, parallel=True)
@@ -341,6 +350,7 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
     n_chunks = max(1, min(n // 256, 64))
     for c in prange(n_chunks):
         buf = np.empty(m)
+        near = np.empty(m, np.int64)
         for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
             out[i] = _gmm_point(
                 X[i, 0],
@@ -357,6 +367,7 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
                 all_items,
                 log_floor,
                 buf,
+                near,
             )[0]
     return out
 
@@ -405,13 +416,28 @@ def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, st
     m = means.shape[0]
     for k in prange(k_n):
         buf = np.empty(m)
+        near = np.empty(m, np.int64)
         acc = 0.0
         for i in range(P.shape[1]):
             x0 = P[k, i, 0]
             x1 = P[k, i, 1]
             x2 = P[k, i, 2]
             acc += _gmm_point(
-                x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf
+                x0,
+                x1,
+                x2,
+                means,
+                prec_chol,
+                logc,
+                origin,
+                inv_cell,
+                dims,
+                start,
+                items,
+                all_items,
+                log_floor,
+                buf,
+                near,
             )[0]
         out[k] = acc
     return out
@@ -473,6 +499,10 @@ def hmgm_em_pass(
         buf = np.empty((m, 2))
         keep = np.empty(m, np.int32)
         aux = np.empty((m, N_AUX))
+        pos = np.empty(m, np.int64)  # pos[j]: the term of component j, valid where at_j[j] == i
+        at_j = np.full(m, -1, np.int64)
+        lh_t = np.empty(m)  # log_hmg of term t, valid where at_t[t] == i
+        at_t = np.full(m, -1, np.int64)
         a = acc[c]
         for b in range(c, n_blocks, n_chunks):
             i0, i1 = _block_range(b, n)
@@ -545,22 +575,29 @@ def hmgm_em_pass(
                     t = pair_j[i, q]
                     j = keep[t]
                     pair_j[i, q] = j
-                    a[j, 10] += pair_wr[i, q] * ((buf[t, 0] - logc[j]) - np.log(buf[t, 1]))
+                    lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
+                    lh_t[t] = lh  # kept for the previous pass's pairs below (one log per term)
+                    at_t[t] = i
+                    a[j, 10] += pair_wr[i, q] * lh
                 if slot < N_PAIRS:
                     pair_j[i, slot] = -1  # terminator; the slots after it are never read
                 if check:
+                    for t in range(k):
+                        pos[keep[t]] = t
+                        at_j[keep[t]] = i
                     for q in range(N_PAIRS):
                         j = prev_j[i, q]
                         if j < 0:
                             break
                         lh = 0.0
                         found = False
-                        for t in range(k):
-                            if keep[t] == j:
-                                found = buf[t, 1] > 0.0
-                                if found:
-                                    lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
-                                break
+                        if at_j[j] == i:
+                            t = pos[j]
+                            found = buf[t, 1] > 0.0
+                            if at_t[t] == i:
+                                lh = lh_t[t]
+                            elif found:
+                                lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
                         if not found:
                             lh = log_hmg3_nb(
                                 x0 - means[j, 0],
@@ -581,7 +618,10 @@ def hmgm_em_pass(
 def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, n_chunks):
     """One E-step of GMM EM with the sufficient statistics of its closed-form M-step.
 
-    Moments are taken about the current means (``d = x - mu_j``) for accuracy.
+    Moments are taken about the current means (``d = x - mu_j``) for accuracy.  The
+    responsibilities are the near terms' exponentials of :func:`_gmm_logs` over their sum,
+    accumulated at once per chunk (no (N, M) matrix); chunks are interleaved blocks of
+    points as in the HMGM kernels (:func:`_block_range`).
 
     Returns
     -------
@@ -590,40 +630,58 @@ def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, it
     """
     n = X.shape[0]
     m = means.shape[0]
+    n_blocks = (n + BLOCK - 1) // BLOCK
     loglik = np.empty(n)
     acc = np.zeros((n_chunks, m, N_STATS))
     for c in prange(n_chunks):
         buf = np.empty(m)
+        near = np.empty(m, np.int64)
         a = acc[c]
-        for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
-            x0 = X[i, 0]
-            x1 = X[i, 1]
-            x2 = X[i, 2]
-            lp, cand, lo, hi = _gmm_point(
-                x0, x1, x2, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, buf
-            )
-            loglik[i] = lp
-            w = sw[i]
-            for t in range(lo, hi):
-                lr = buf[t - lo] - lp
-                if lr < LOG_R_MIN:
-                    continue
-                r = np.exp(lr)
-                j = cand[t]
-                wr = w * r
-                d0 = x0 - means[j, 0]
-                d1 = x1 - means[j, 1]
-                d2 = x2 - means[j, 2]
-                a[j, 0] += wr
-                a[j, 1] += wr * d0
-                a[j, 2] += wr * d1
-                a[j, 3] += wr * d2
-                a[j, 4] += wr * d0 * d0
-                a[j, 5] += wr * d1 * d1
-                a[j, 6] += wr * d2 * d2
-                a[j, 7] += wr * d0 * d1
-                a[j, 8] += wr * d0 * d2
-                a[j, 9] += wr * d1 * d2
+        for b in range(c, n_blocks, n_chunks):
+            i0, i1 = _block_range(b, n)
+            for i in range(i0, i1):
+                x0 = X[i, 0]
+                x1 = X[i, 1]
+                x2 = X[i, 2]
+                lp, cand, k, s = _gmm_point(
+                    x0,
+                    x1,
+                    x2,
+                    means,
+                    prec_chol,
+                    logc,
+                    origin,
+                    inv_cell,
+                    dims,
+                    start,
+                    items,
+                    all_items,
+                    log_floor,
+                    buf,
+                    near,
+                )
+                loglik[i] = lp
+                w = sw[i]
+                inv = 1.0 / s
+                for q in range(k):
+                    r = buf[q] * inv
+                    if r < R_MIN:
+                        continue
+                    j = cand[near[q]]
+                    wr = w * r
+                    d0 = x0 - means[j, 0]
+                    d1 = x1 - means[j, 1]
+                    d2 = x2 - means[j, 2]
+                    a[j, 0] += wr
+                    a[j, 1] += wr * d0
+                    a[j, 2] += wr * d1
+                    a[j, 3] += wr * d2
+                    a[j, 4] += wr * d0 * d0
+                    a[j, 5] += wr * d1 * d1
+                    a[j, 6] += wr * d2 * d2
+                    a[j, 7] += wr * d0 * d1
+                    a[j, 8] += wr * d0 * d2
+                    a[j, 9] += wr * d1 * d2
     return loglik, _sum_chunks(acc)
 
 
