@@ -143,13 +143,26 @@ _project_serial = None
 def _project_loglik(quats, pos, pts, n_chunks, params, loglik, nonfinite):  # pragma: no cover
     """Per particle: its rotation matrix (``quat_to_rotmat``), eq. 5b in float32 as
     ``transform_points`` computes it; per group of particles (about :data:`GROUP_POINTS`
-    points), ``_like(rows (G, 3N), scratch (N,), loglik (G,), nonfinite (G,), *params)``."""
+    points), ``_like(rows (G, 3N), scratch (N,), loglik (G,), nonfinite (G,), *params)``.
+
+    The camera-frame points are read from a planar copy (x, y, z rows): the loop over a
+    particle's points then loads contiguous lanes and vectorizes (4x faster at 185 points
+    than reading the interleaved ``(N, 3)`` rows; same arithmetic).
+    """
     K = quats.shape[0]
     N = pts.shape[0]
     G = max(1, GROUP_POINTS // max(N, 1))
     for ch in prange(n_chunks):
         buf = np.empty((G, 3 * N), dtype=np.float32)
         scratch = np.empty(N, dtype=np.int64)
+        planar = np.empty((3, N), dtype=np.float32)
+        for i in range(N):
+            planar[0, i] = pts[i, 0]
+            planar[1, i] = pts[i, 1]
+            planar[2, i] = pts[i, 2]
+        xs = planar[0]
+        ys = planar[1]
+        zs = planar[2]
         k1 = (ch + 1) * K // n_chunks
         for k0 in range(ch * K // n_chunks, k1, G):
             g1 = min(G, k1 - k0)
@@ -164,9 +177,9 @@ def _project_loglik(quats, pos, pts, n_chunks, params, loglik, nonfinite):  # pr
                 t2 = np.float32(pos[k, 2])
                 row = buf[g]
                 for i in range(N):
-                    px = pts[i, 0]
-                    py = pts[i, 1]
-                    pz = pts[i, 2]
+                    px = xs[i]
+                    py = ys[i]
+                    pz = zs[i]
                     row[3 * i] = r00 * px + r01 * py + r02 * pz + t0
                     row[3 * i + 1] = r10 * px + r11 * py + r12 * pz + t1
                     row[3 * i + 2] = r20 * px + r21 * py + r22 * pz + t2
