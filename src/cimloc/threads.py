@@ -12,14 +12,15 @@ predict it.
 power-of-two size of work, the recent wall times per unit of work of one thread and of all
 threads, and runs the choice with the lower expected cost. Under load both choices' times
 are bimodal (a call waits a tick or it does not), so a decision rests on the mean of many
-samples (the cost a run pays), each sample beyond :data:`OUTLIER_FACTOR` times its
-window's upper decile counted at that bound (a preemption of the calling thread, which hits either
-choice), and a choice is left only for one cheaper by :data:`HYSTERESIS`, so that noise does
-not flip it. The choice in use is timed on every call; the other is re-checked by a *trial*:
-calls alternating between the two, so that both are timed under the same load.
+samples (the cost a run pays, where a median jumps between the two modes), each sample
+beyond :data:`OUTLIER_FACTOR` times its window's upper decile counted at that bound (a
+preemption of the calling thread, which hits either choice), and a choice is left only for
+one cheaper by :data:`HYSTERESIS`, so that noise does not flip it. The choice in use is
+timed on every call; the other is re-checked by a *trial*: calls alternating between the
+two, so that both are timed under the same load.
 
 - A trial comes when the chosen path has run :data:`PROBE_COST_RATIO` times what the last
-  trial cost (re-checking costs about 2 % of the run time), or sooner, at
+  trial cost (re-checking a slower choice costs about 2 % of the run time), or sooner, at
   :data:`SUSPECT_COST_RATIO`, once the chosen path's own last calls show it dearer than the
   other's estimate (the machine may have changed: an idle machine turning busy shows at once).
 - It ends early when even the other's best two samples cost more than the chosen path's
