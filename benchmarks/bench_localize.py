@@ -25,8 +25,8 @@ Rows:
   over the map's free space with a simulated IMU gravity prior, ``FilterConfig.for_global``
   with its default pixel budget: 32 pixels per particle, KLD-adaptive count, adaptive
   tempering, roughening), the mean time per frame over the first 4 frames from the same
-  start, against the float HMGM's.  Targets: >= 30 frames/s for the CIM path, >= 10 for
-  the float HMGM.
+  start, against the float HMGM's (the float HMGM's row: against the same frames by the
+  step piece by piece).  Targets: >= 30 frames/s for the CIM path, >= 10 for the float HMGM.
 
 Every row carries the one-minute load average measured right after it: on a shared
 machine the medians move with the load, the minima much less.
@@ -184,8 +184,8 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
     g = simulate_imu_gravity(T[0], np.array([0.0, 1.0, 0.0]), 0.02, rng)
     start = global_particles(GLOBAL_PARTICLES, rng, FreeSpace(bounds, hmgm.means_), gravity_camera=g)
 
-    def run(backend):
-        pf = ParticleFilter(backend, cam, config=cfg, rng=1)
+    def run(backend, fused=True):
+        pf = ParticleFilter(backend, cam, config=cfg, rng=1, fused=fused)
         pf.initialize(start)
         per = np.empty(GLOBAL_FRAMES)
         cpu = np.empty(GLOBAL_FRAMES)
@@ -211,7 +211,11 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
         cpu = np.array([r[4] for r in runs])
         res[name] = (per, runs[0][1], runs[0][2], pieces, cpu)
     out = []
-    base = float(np.median(res["hmgm"][0].mean(axis=1)))
+    general = float(run(backends["hmgm"], fused=False)[0].mean())  # one run: a frame takes seconds
+    baselines = {
+        "cim": ("same frames, float HMGM likelihood", float(np.median(res["hmgm"][0].mean(axis=1)))),
+        "hmgm": ("same frames and likelihood, the step piece by piece (the general path)", general),
+    }
     for name, fps in (("cim", 30), ("hmgm", 10)):
         per, kept, path, pieces, cpu = res[name]
         mean = float(np.median(per.mean(axis=1)))
@@ -220,8 +224,7 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
             row(
                 f"global_first_frames_{name}",
                 mean,
-                "same frames, float HMGM likelihood",
-                base,
+                *baselines[name],
                 particles=GLOBAL_PARTICLES,
                 pixels_first_frame=cfg.pixels.for_particles(GLOBAL_PARTICLES),
                 frames=GLOBAL_FRAMES,
