@@ -18,12 +18,14 @@ paper's workload (100 particles x 185 pixels) that glue costs more than the arit
   systematic draw with its ``take`` (``systematic_take_kernel``), or the filter's own
   ``resample`` (the other resamplers, KLD), then roughening.
 
-The numbers are those of the piece-by-piece step, bit for bit (tested): the same arithmetic
-in the same order, NumPy's pairwise summation where the step sums with NumPy
-(``pairwise_sum``), and the transcendental functions (``exp``, ``log``, the quaternion
-mean's ``eigh``) still called in NumPy between the kernels, once per array: numba's ``exp``
-and ``log`` differ from NumPy's vectorized ones in the last bit for some inputs, which would
-move every trajectory.  The random draws are NumPy's, in the same order.
+The numbers are those of the piece-by-piece step with the same likelihood pass, bit for
+bit (tested; for the CIM backend the general path's world points can differ in the last
+bit, see :mod:`cimloc.localize.measure`): the same arithmetic in the same order, NumPy's
+pairwise summation where the step sums with NumPy (``pairwise_sum``), and the
+transcendental functions (``exp``, ``log``, the quaternion mean's ``eigh``) still called in
+NumPy between the kernels, once per array: numba's ``exp`` and ``log`` differ from NumPy's
+vectorized ones in the last bit for some inputs, which would move every trajectory.  The
+random draws are NumPy's, in the same order.
 """
 
 from __future__ import annotations

@@ -7,11 +7,17 @@ the projection of the pixels by every particle and their likelihood in one pass.
   together they are ``np.flatnonzero(valid)[r]`` without building the mask and the index of
   every valid pixel;
 - :func:`project_log_likelihood` moves the camera-frame points into the world frame for each
-  particle (eq. 5b, the arithmetic of :func:`cimloc.geometry.transform_points` on the
-  rotation matrices of :func:`cimloc.geometry.rotations.quat_to_rotmat`, bit for bit) and
-  hands each particle's points to the backend's compiled per-particle log-likelihood
+  particle (eq. 5b in float32, ``R p + t`` summed left to right with IEEE rounding, on the
+  rotation matrices of :func:`cimloc.geometry.rotations.quat_to_rotmat`) and hands each
+  particle's points to the backend's compiled per-particle log-likelihood
   (:class:`cimloc.localize.backends.CompiledBackend`), so the ``(K, N, 3)`` world points are
   never written out.
+
+:func:`cimloc.geometry.transform_points`, which the general path uses, is compiled with
+``fastmath`` and may round a coordinate differently in the last bit; a DAC code then
+changes where a coordinate sits on a code boundary (rarely; measured in
+``docs/measurements.md``), so the fused and the general path agree bit for bit only where
+no point lies that close to a boundary.
 """
 
 from __future__ import annotations
@@ -240,7 +246,8 @@ def project_log_likelihood(
     """Eq. 5b and the backend's compiled likelihood of every particle: ``(loglik (K,), non-finite points)``.
 
     ``like`` and ``params`` are a :class:`~cimloc.localize.backends.CompiledBackend`'s entry
-    point; the result equals ``backend.log_likelihood(transform_points(poses, pts_cam))``.
+    point; the result equals ``backend.log_likelihood(world points)`` for the world points
+    computed in IEEE float32 (see the module's note on ``transform_points``).
     """
     K = quaternions.shape[0]
     N = pts_cam.shape[0]
