@@ -107,7 +107,34 @@ def test_fit_fuses_a_sequence(tmp_path):
         main(["fit", str(root), "--model", "gmm", "-m", "4", "--max-iter", "3", "--voxel", "0.05", "-o", str(out)]) == 0
     )
     model = GMM.load(out)
-    assert abs(model.means_[:, 2] - 2.0).max() < 0.05  # the fused wall at z = 2 m
+    # fitted in the scene's own frame, like cimloc map: gravity from the camera's down axis
+    # (one wall, no horizontal plane), stored with the world-to-map transform
+    np.testing.assert_allclose(model.gravity_world_, [0.0, 1.0, 0.0], atol=1e-9)
+    R, t = model.T_map_world_[:3, :3], model.T_map_world_[:3, 3]
+    np.testing.assert_allclose(R @ model.gravity_world_, [0.0, 0.0, -1.0], atol=1e-9)  # the map's z is up
+    world = (model.means_ - t) @ R
+    assert abs(world[:, 2] - 2.0).max() < 0.05  # the fused wall at z = 2 m
+
+
+def test_fit_cloud_gets_a_frame_only_from_gravity(scene03_ply, tmp_path):
+    from cimloc.datasets import read_point_cloud
+    from cimloc.datasets.scene_frame import estimate_scene_frame
+
+    args = ["fit", str(scene03_ply), "--model", "gmm", "-m", "8", "--max-iter", "2", "--seed", "0"]
+    plain, framed = tmp_path / "plain.npz", tmp_path / "framed.npz"
+    assert main([*args, "-o", str(plain)]) == 0
+    assert main([*args, "--gravity", "0,-2,0", "-o", str(framed)]) == 0
+    a, b = GMM.load(plain), GMM.load(framed)
+    assert a.gravity_world_ is None and np.array_equal(a.T_map_world_, np.eye(4))
+    np.testing.assert_allclose(b.gravity_world_, [0.0, -1.0, 0.0])
+    # the frame is the planes' frame about the given gravity, and the map is fitted in it
+    cloud = read_point_cloud(scene03_ply).points
+    frame = estimate_scene_frame(cloud, gravity=[0.0, -1.0, 0.0])
+    np.testing.assert_allclose(b.T_map_world_, frame.T_map_world, atol=1e-12)
+    R, t = b.T_map_world_[:3, :3], b.T_map_world_[:3, 3]
+    world = (b.means_ - t) @ R
+    assert np.all(world >= cloud.min(axis=0) - 1e-6) and np.all(world <= cloud.max(axis=0) + 1e-6)
+    assert not np.all((b.means_ >= cloud.min(axis=0)) & (b.means_ <= cloud.max(axis=0)))  # not the world's
 
 
 def test_fit_bad_input_exits_2_without_output(tmp_path, scene03_ply, capsys):
@@ -119,6 +146,7 @@ def test_fit_bad_input_exits_2_without_output(tmp_path, scene03_ply, capsys):
         [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "--device-card", "nom"],
         [str(scene03_ply), "--sigma", "-0.01", "--alpha", "0.05"],
         [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "-m", "30000"],  # > points
+        [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "--gravity", "0,0"],  # not a direction
     ]
     for extra in cases:
         capsys.readouterr()

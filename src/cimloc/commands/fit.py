@@ -8,15 +8,23 @@ Examples::
     cimloc fit outputs/s03 --model gmm --components 128 --voxel 0.03 -o gmm.npz
 
 A folder INPUT is a depth sequence (TUM, Open3D or RGB-D Scenes v2 layout): its frames
-are fused with their ground-truth poses and voxel-downsampled before fitting.
+are fused with their ground-truth poses and voxel-downsampled before fitting, and the map is
+fitted in the scene's own frame with its gravity, as ``cimloc map`` does
+(:func:`cimloc.datasets.fusion.fuse_map_cloud`).  A cloud file has no trajectory to check
+its planes against, so its map gets a frame only from ``--gravity X,Y,Z`` (the cloud's
+world frame); without it the map stays in the cloud's frame with no gravity, and global
+localization from it needs ``cimloc localize --gravity``.
 """
 
 from __future__ import annotations
 
+import logging
 import re
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     import numpy as np
@@ -53,6 +61,12 @@ def register(subparsers) -> None:
     p.add_argument("--voxel", type=float, default=0.02, help="voxel size (m) for fusing a sequence")
     p.add_argument("--format", default=None, help="sequence layout (tum, open3d, rgbd-scenes)")
     p.add_argument("--scene", default=None, help="scene number for the rgbd-scenes layout")
+    p.add_argument(
+        "--gravity",
+        default=None,
+        metavar="X,Y,Z",
+        help="gravity direction in the input's world frame (default: estimated from a sequence; none for a cloud)",
+    )
     p.add_argument("-o", "--output", required=True, help="map file to write (.npz)")
     p.add_argument("--trace", default=None, help="CSV of the model score per EM iteration")
     p.add_argument(
@@ -63,15 +77,28 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def load_points(path: str, voxel_m: float, fmt: str | None, scene: str | None) -> np.ndarray:
-    """Points (P, 3) of a cloud file, or of a sequence folder fused with its ground-truth poses."""
-    from cimloc.datasets import fuse_frames, open_sequence, read_point_cloud
+def load_points(path: str, voxel_m: float, fmt: str | None, scene: str | None, gravity=None):
+    """Points ``(P, 3)`` in the map's frame and that frame (a ``SceneFrame``, or None for a cloud without gravity).
+
+    A sequence folder is fused with its ground-truth poses in the scene's own frame
+    (:func:`~cimloc.datasets.fusion.fuse_map_cloud`); a cloud file is moved into the frame of
+    its planes about ``gravity`` when one is given, else kept as it is.
+    """
+    from cimloc.datasets import open_sequence, read_point_cloud
+    from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.datasets.scene_frame import estimate_scene_frame
 
     p = Path(path)
     if p.is_dir():
         kw = {} if scene is None else {"scene": scene}
-        return fuse_frames(open_sequence(p, fmt, **kw), voxel_m=voxel_m).points
-    return read_point_cloud(p).points
+        cloud = fuse_map_cloud(open_sequence(p, fmt, **kw), voxel_m=voxel_m, gravity=gravity)
+        return cloud.points, cloud.frame
+    points = read_point_cloud(p).points
+    if gravity is None:
+        return points, None
+    frame = estimate_scene_frame(points, gravity=gravity)
+    R, t = frame.T_map_world[:3, :3], frame.T_map_world[:3, 3]
+    return points @ R.T + t, frame
 
 
 def build_model(args, points: np.ndarray):
@@ -135,11 +162,19 @@ def run(args) -> int:
     check_output_file(args.output, overwrite=args.overwrite, kinds=("cimloc.maps.",))
     if args.trace:
         check_output_file(args.trace, overwrite=args.overwrite, owned=is_trace_csv)
-    points = load_points(args.input, args.voxel, args.format, args.scene)
+    from cimloc.datasets.scene_frame import parse_gravity
+
+    gravity = None if args.gravity is None else parse_gravity(args.gravity)
+    points, frame = load_points(args.input, args.voxel, args.format, args.scene, gravity)
     model = build_model(args, points)
     t0 = time.perf_counter()
     model.fit(points, desc=f"EM {args.model}")
     elapsed = time.perf_counter() - t0
+    if frame is None:
+        log.warning("the map has no gravity (a cloud without --gravity): global localization needs --gravity")
+    else:
+        log.info("map frame: gravity (%s): %s", ", ".join(f"{v:.3f}" for v in frame.gravity_world), frame.note)
+        model.set_frame(frame.T_map_world, frame.gravity_world, frame.note)
     model.save(args.output)
     if args.trace:
         write_text(args.trace, trace_csv(model))
