@@ -134,17 +134,20 @@ def test_cim_gives_the_arrays_codes_with_out_of_range_pixels_floored(mode, maps)
     be = _backend(f"cim-{mode}", maps)
     assert isinstance(be, CimLikelihood) and be.cim_mode == mode and be.out_of_range == "floor"
     arr = be.array
+    m = be.floor_margin_m  # the map's reach beyond the box (tests/test_localize_cim_margin.py)
+    assert 0 < m < 0.3
     rng = np.random.default_rng(3)
-    # particles whose pixels straddle the mapped box: some land outside it
+    # particles whose pixels straddle the mapped box: some land outside it, some of those within the margin
     p = rng.uniform(ROOM[0] - 0.3, ROOM[1] + 0.3, (6, 200, 3)).astype(np.float32)
-    codes = arr.evaluate(p, path="direct").codes.astype(np.int64)
-    outside = np.any((p < arr.mapping.lo_m.astype(np.float32)) | (p > arr.mapping.hi_m.astype(np.float32)), axis=2)
-    assert 0 < outside.sum() < outside.size
+    codes = arr.evaluate(p, path="direct").codes.astype(np.int64)  # the DACs clip what is outside
+    lo, hi = arr.mapping.lo_m, arr.mapping.hi_m
+    outside = np.any((p < (lo - m).astype(np.float32)) | (p > (hi + m).astype(np.float32)), axis=2)
+    near = ~outside & np.any((p < lo.astype(np.float32)) | (p > hi.astype(np.float32)), axis=2)
+    assert 0 < outside.sum() < outside.size and near.any()
     codes[outside] = 0  # the digital front end knows these are out of range: the ADC's floor code
     a, b = arr.nats_per_code, arr.nats_offset
     np.testing.assert_array_equal(be.log_likelihood_pixels(p), codes * a + b)
     np.testing.assert_allclose(be.log_likelihood(p), codes.sum(axis=1) * a + p.shape[1] * b, rtol=1e-12)
-    np.testing.assert_array_equal(be.log_likelihood(p), arr.log_likelihood(p, out_of_range="floor"))
     # inside the box the policy changes nothing
     inside = probes()
     np.testing.assert_array_equal(be.log_likelihood(inside), arr.log_likelihood(inside, out_of_range="clip"))

@@ -147,6 +147,13 @@ class CimLikelihood:
     out_of_range : str
         ``"floor"`` (default: pixels outside the array's mapped box get the log-ADC's floor
         code) or ``"clip"`` (the DACs' clipped conversion); see :mod:`cimloc.cim.evaluation`.
+    floor_margin_m : float
+        Under ``"floor"``, only pixels farther than this outside the mapped box get the floor
+        code; nearer ones keep the DACs' clipped conversion (default 0: the box itself).  The
+        box is the map cloud's own, so a room's walls are its faces and the depth noise puts
+        about half of each wall's pixels just outside it: floored, they drag every particle
+        inwards (:func:`cimloc.localize.pipeline.floor_margin_m` sizes the margin from the
+        map's widths).
 
     The chip's frame time, power and energy (:meth:`chip_report`) come from
     :mod:`cimloc.cim.energy`, with the array's mean column current simulated over the
@@ -154,12 +161,20 @@ class CimLikelihood:
     """
 
     def __init__(
-        self, array: ProgrammedArray, name: str = "cim", cim_mode: str | None = None, out_of_range: str = "floor"
+        self,
+        array: ProgrammedArray,
+        name: str = "cim",
+        cim_mode: str | None = None,
+        out_of_range: str = "floor",
+        floor_margin_m: float = 0.0,
     ):
         from cimloc.cim import OUT_OF_RANGE, ProgrammedArray
 
         if out_of_range not in OUT_OF_RANGE:
             raise BackendError(f"out_of_range = {out_of_range!r}; expected one of {OUT_OF_RANGE}", field="out_of_range")
+        if not (np.isfinite(floor_margin_m) and floor_margin_m >= 0):
+            raise BackendError(f"floor_margin_m = {floor_margin_m!r}; expected a length >= 0 m", field="floor_margin_m")
+        self.floor_margin_m = float(floor_margin_m)
         if not isinstance(array, ProgrammedArray):
             raise BackendError(f"CIM object {type(array).__name__} is not a ProgrammedArray", field="cim")
         self.out_of_range = out_of_range
@@ -179,16 +194,37 @@ class CimLikelihood:
 
             self._activity = array_activity(self.array, p[: min(p.shape[0], 8)])
 
+    def _floors_beyond_margin(self) -> bool:
+        return self.out_of_range == "floor" and self.floor_margin_m > 0
+
+    def _floor_box(self, dtype) -> tuple[np.ndarray, np.ndarray]:
+        """The box beyond which a pixel gets the floor code: the mapped box grown by the margin."""
+        m = self.array.mapping
+        lo, hi = np.asarray(m.lo_m, dtype=np.float64), np.asarray(m.hi_m, dtype=np.float64)
+        return (lo - self.floor_margin_m).astype(dtype), (hi + self.floor_margin_m).astype(dtype)
+
+    def _codes_with_margin(self, p: np.ndarray) -> np.ndarray:
+        """Per-pixel ADC codes ``(K, N)``: the clipped conversion, the floor code 0 beyond the grown box."""
+        codes = self.array.evaluate(p, path="auto", return_codes=True, out_of_range="clip").codes
+        lo, hi = self._floor_box(p.dtype)
+        return np.where(((p < lo) | (p > hi)).any(axis=-1), 0, codes).astype(np.int64)
+
     def log_likelihood_pixels(self, points_world: np.ndarray) -> np.ndarray:
         """Per-pixel log-likelihood ``(K, N)`` in nats from the ADC codes."""
         p = _check_points(points_world)
         self._record_activity(p)
+        if self._floors_beyond_margin():
+            return self._codes_with_margin(p) * self.array.nats_per_code + self.array.nats_offset
         return self.array.pixel_log_likelihood(p, path="auto", out_of_range=self.out_of_range)
 
     def log_likelihood(self, points_world: np.ndarray) -> np.ndarray:
         """Eq. 12 on the chip: the summed log-ADC codes per particle, in nats ``(K,)``."""
         p = _check_points(points_world)
         self._record_activity(p)
+        if self._floors_beyond_margin():  # the array's own affine map of the code sum
+            return (
+                self._codes_with_margin(p).sum(axis=1) * self.array.nats_per_code + p.shape[1] * self.array.nats_offset
+            )
         return self.array.log_likelihood(p, path="auto", out_of_range=self.out_of_range)
 
     def compiled_log_likelihood(self) -> tuple | None:
@@ -207,6 +243,8 @@ class CimLikelihood:
             if params is None:
                 self._compiled = False
             else:
+                if self._floors_beyond_margin():  # (..., floor, box lo, box hi, sentinel): the grown box
+                    params = (*params[:-3], *self._floor_box(np.float32), params[-1])
                 a, b = self.array.nats_per_code, self.array.nats_offset
                 self._compiled = (lookup_log_likelihood_nb, (*params, float(a), float(b)))
         return self._compiled or None

@@ -105,4 +105,20 @@ def build_backend(
             columns=columns,
         )
     array = program_array(model, config=config, seed=seed, variability=config.variability.sigma_vth_V > 0)
-    return CimLikelihood(array, name="cim", cim_mode=mode)
+    return CimLikelihood(array, name="cim", cim_mode=mode, floor_margin_m=floor_margin_m(model))
+
+
+def floor_margin_m(model) -> float:
+    """How far outside the mapped box a pixel still scores by the DACs' clipped conversion (m).
+
+    The distance ``d`` at which the widest component's Gaussian-like function (eq. 10,
+    ``g(d) = d^2 / (sigma (alpha + d))``) falls to ``e^-2``: ``d = sigma + sqrt(sigma^2 + 2
+    sigma alpha)``, the largest over the axes.  A pixel that near a face of the box (where
+    the cloud's outermost walls lie) is within a component's reach of the wall it is clipped
+    onto; a farther one gets the floor code (:class:`~cimloc.localize.backends.CimLikelihood`).
+    """
+    import numpy as np
+
+    sigma = np.max(np.asarray(model.sigma_, dtype=np.float64))
+    alpha = np.max(np.asarray(model.alpha_, dtype=np.float64))
+    return float(sigma + np.sqrt(sigma * sigma + 2.0 * sigma * alpha))
