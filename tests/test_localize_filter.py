@@ -15,6 +15,7 @@ from cimloc.localize.backends import BackendError, MapLikelihood, RobustLikeliho
 from cimloc.localize.filter import FilterConfig, FilterError, ParticleFilter, frame_points
 from cimloc.localize.initialization import FreeSpace, local_particles
 from cimloc.localize.metrics import position_errors
+from cimloc.localize.motion import RandomWalk
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.resampling import kld_particle_count
 from cimloc.localize.run import RunSettings, localize_sequence
@@ -288,7 +289,11 @@ def test_recovery_injects_particles_when_the_filter_is_kidnapped(scene):
     cfg = FilterConfig.local(96, recovery=True).with_overrides(
         {"recovery.alpha_slow": 0.05, "recovery.alpha_fast": 0.5}
     )
-    pf = ParticleFilter(be, cam, config=cfg, rng=1, injector=lambda n, r: global_particles(n, r, fs))
+    # the paper's fixed-noise walk keeps the kidnapped set where it is (the adaptive model's
+    # noise grows with its corrections and spreads the set instead), so only injection helps
+    pf = ParticleFilter(
+        be, cam, motion=RandomWalk(), config=cfg, rng=1, injector=lambda n, r: global_particles(n, r, fs)
+    )
     pf.initialize(local_particles(300, rng, T_wrong, sigma_pos_m=0.05, sigma_rot_rad=0.05))
     injected = []
     for i in range(len(poses)):

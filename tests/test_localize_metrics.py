@@ -47,7 +47,7 @@ def written(tmp_path_factory):
     run = localize_sequence(
         scene.sequence(noise=kinect_noise),
         build_backend("hmgm", hmgm),
-        settings=RunSettings(n_particles=100, odometry=True, gravity_world=(0.0, 0.0, -1.0)),
+        settings=RunSettings(n_particles=100, gravity_world=(0.0, 0.0, -1.0)),  # defaults: no odometry
         seed=1,
     )
     out = tmp_path_factory.mktemp("metrics") / "run"

@@ -148,6 +148,22 @@ def test_odometry_replaces_the_velocity():
         m.predict(_cloud(np.eye(4), 10), np.random.default_rng(0), np.eye(3))
 
 
+def test_odometry_frames_take_the_odometry_model_and_missed_frames_the_velocity():
+    m = make_motion("adaptive", odometry=True)
+    start = _cloud(np.eye(4), 50)
+    m.reset(start)
+    m.observe(_estimate(np.eye(4)))
+    u = _pose([0, 0, 0.02], [0.05, 0, 0])
+    out = m.predict(start, np.random.default_rng(3), u)
+    ref = NoisyOdometry().predict(start, np.random.default_rng(3), u)  # bit for bit: same draws, same model
+    assert np.array_equal(out.positions, ref.positions) and np.array_equal(out.quaternions, ref.quaternions)
+    # the estimate lands where the odometry said: no correction, and a velocity of 0.3 of the step
+    m.observe(_estimate(u))
+    missed = m.predict(_cloud(u, 50), np.random.default_rng(4), None)
+    inc = _pose([0, 0, 0.3 * 0.02], [0.3 * 0.05, 0, 0])
+    np.testing.assert_allclose(missed.positions, np.tile((u @ inc)[:3, 3], (50, 1)), atol=1e-12)  # noise 0
+
+
 def test_random_walk_is_the_papers_stochastic_deviation_bit_for_bit():
     K = 100
     rng0 = np.random.default_rng(5)
@@ -165,7 +181,8 @@ def test_random_walk_is_the_papers_stochastic_deviation_bit_for_bit():
 def test_motion_choices():
     assert isinstance(make_motion("adaptive"), AdaptiveMotion)
     assert isinstance(make_motion("random-walk", odometry=True), NoisyOdometry)
-    assert make_motion("adaptive", odometry=True) == NoisyOdometry()  # odometry: noise sized by the motion
+    with_odometry = make_motion("adaptive", odometry=True)  # odometry: noise sized by the motion
+    assert isinstance(with_odometry, AdaptiveMotion) and with_odometry.odometry == NoisyOdometry()
     assert isinstance(_motion_model(RunSettings(), odometry=False), AdaptiveMotion)
     assert RunSettings(odometry=True).odometry == "auto" and RunSettings(odometry=False).odometry == "none"
     with pytest.raises(MotionError):

@@ -89,8 +89,9 @@ def test_cli_runs_with_each_odometry_source(tmp_path, capsys, synthetic_truth, s
     assert rc == 0, capsys.readouterr().err
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["odometry_source"] == (f"file:{synthetic_truth}" if source == "file" else source)
-    # with a control input the motion model is the odometry model, without one the adaptive model
-    assert m["motion"] == ("AdaptiveMotion" if source == "none" else "NoisyOdometry")
+    # the adaptive model either way: with a control input it takes the odometry model's noise
+    assert m["motion"] == "AdaptiveMotion"
+    assert m["odometry_missed_frames"] == (None if source == "none" else 0)
     assert m["settings"]["odometry"] == value and m["settings"]["motion"] == "adaptive"
     assert f"odometry {m['odometry_source']}" in capsys.readouterr().out
 
@@ -104,3 +105,31 @@ def test_cli_bad_odometry_exits_2_with_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "far.tum" in err[0] and "no depth frame" in err[0]
     assert not (tmp_path / "r1").exists() and not (tmp_path / "r2").exists()
+
+
+def test_translation_constraint_is_the_weakest_share_of_the_normals():
+    from cimloc.localize.odometry import translation_constraint
+
+    rng = np.random.default_rng(0)
+    one_plane = np.tile([0.0, 0.0, 1.0], (100, 1))
+    assert translation_constraint(one_plane) == pytest.approx(0.0, abs=1e-15)
+    box = np.repeat(np.eye(3), [50, 30, 20], axis=0)  # three walls at right angles, 50/30/20 matches
+    assert translation_constraint(box) == pytest.approx(0.2, rel=1e-12)
+    # a corridor: two walls; the direction along it is free
+    corridor = np.vstack([np.tile([1.0, 0, 0], (40, 1)), np.tile([0, 0, 1.0], (60, 1))])
+    assert translation_constraint(corridor) == pytest.approx(0.0, abs=1e-15)
+    n = rng.normal(size=(5000, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)  # a cluttered scene: every direction about 1/3
+    assert translation_constraint(n) == pytest.approx(1 / 3, abs=0.02)
+    assert translation_constraint(np.zeros((0, 3))) == 0.0
+
+
+def test_pixel_stride_keeps_half_a_voxel_at_the_median_depth():
+    from cimloc.localize.odometry import pixel_stride
+
+    cam = PinholeCamera(100.0, 120.0, 31.5, 23.5, 64, 48, 5000.0)
+    depth = np.full((48, 64), 2.0, np.float32)  # footprint 2 m / 100 px = 2 cm
+    assert pixel_stride(depth, cam, 0.09) == 2 and pixel_stride(depth, cam, 0.03) == 1
+    depth[:, :40] = 0.5  # median 0.5 m: 0.5 cm per pixel
+    assert pixel_stride(depth, cam, 0.085) == 8
+    assert pixel_stride(np.zeros((48, 64), np.float32), cam, 0.03) == 1

@@ -1,8 +1,11 @@
 """Tracking and global localization on the procedural scene with the real map backends.
 
 A small version of the default scene (96x72 depth frames with Kinect noise, a 12,000-point
-cloud) keeps the module fast.  The drone's odometry is the control input (simulated from
-the ground truth with the model's own noise), as a drone with an IMU has it.
+cloud) keeps the module fast.  The runs take the defaults, which use no ground truth beyond
+the first pose of local mode: no odometry (the adaptive constant-velocity model) or ICP
+odometry from the depth alone.  One run keeps the simulated odometry (the ground truth's
+increments corrupted by the odometry model's noise, as a drone with an IMU has it) to check
+the filter with a control input it can trust.
 """
 
 import numpy as np
@@ -29,30 +32,36 @@ def world():
     return seq, hmgm, gmm
 
 
-def _local(seq, backend, seed=0, frames=40):
+def _local(seq, backend, seed=0, frames=40, odometry="none"):
     return localize_sequence(
         seq,
         backend,
-        settings=RunSettings(n_particles=100, odometry=True, gravity_world=Z_DOWN),
+        settings=RunSettings(n_particles=100, odometry=odometry, gravity_world=Z_DOWN),
         config=FilterConfig.local(256),
         seed=seed,
         frames=frames,
     )
 
 
-@pytest.mark.parametrize("name", ["hmgm", "gmm"])
-def test_local_tracking_stays_within_10_cm(world, name):
+# the HMGM's own likelihood peaks 6-16 cm off the truth on this room's bare walls
+# (docs/measurements.md), so without odometry only the GMM tracks here
+@pytest.mark.parametrize("name, odometry", [("gmm", "none"), ("gmm", "icp"), ("hmgm", "icp"), ("hmgm", "simulated")])
+def test_local_tracking_stays_within_10_cm(world, name, odometry):
     seq, hmgm, gmm = world
-    run = _local(seq, build_backend(name, hmgm if name == "hmgm" else gmm))
+    run = _local(seq, build_backend(name, hmgm if name == "hmgm" else gmm), odometry=odometry)
+    assert run.extra["odometry_source"] == odometry and run.extra["motion"] == "AdaptiveMotion"
+    assert run.extra["odometry_missed_frames"] == (None if odometry == "none" else 0)
     err = position_errors(run.T_est, run.T_gt)
-    assert err.max() < 0.1, (name, err.max())
+    # ICP's increments feed the HMGM's bias through (0.101 m at worst, 0.074 m ATE, seed 0): not lost,
+    # but not within 10 cm
+    assert err.max() < (0.15 if (name, odometry) == ("hmgm", "icp") else 0.1), (name, odometry, err.max())
 
 
 def test_local_tracking_on_the_emulated_chip(world):
     seq, hmgm, _ = world
     be = build_backend("cim", hmgm, vth_sigma_mV=20.0, seed=4)
     assert be.cim_mode == "paper"
-    run = _local(seq, be, frames=30)
+    run = _local(seq, be, frames=30, odometry="icp")
     err = position_errors(run.T_est, run.T_gt)
     assert err.max() < 0.15, err.max()
     assert run.chip is not None and run.chip["frame_time_ms_mean"] > 0
@@ -64,7 +73,7 @@ def test_global_localization_converges(world):
     run = localize_sequence(
         seq,
         build_backend("hmgm", hmgm),
-        settings=RunSettings(mode="global", n_particles=K, odometry=True, gravity_world=Z_DOWN),
+        settings=RunSettings(mode="global", n_particles=K, odometry="icp", gravity_world=Z_DOWN),
         config=FilterConfig.for_global(K, 128),
         seed=3,
         free_space=FreeSpace(hmgm.bounds_, hmgm.means_),

@@ -211,6 +211,7 @@ def stage_localize(ctx: dict) -> list:
     from cimloc.fileio import write_json
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
+    from cimloc.localize.odometry import odometry_controls
     from cimloc.localize.outputs import write_run
     from cimloc.localize.pipeline import build_backend
     from cimloc.localize.run import RunSettings, localize_sequence
@@ -227,6 +228,7 @@ def stage_localize(ctx: dict) -> list:
     scene = ctx["scene"]  # gravity from the room's planes, checked against the flight's down axis
     gravity = tuple(estimate_scene_frame(scene.cloud.points, scene.poses, normals=scene.cloud.normals).gravity_world)
     odometry = demo_odometry()
+    controls, source = odometry_controls(odometry, seq, ctx["frames"], seed=ctx["seed"])  # one ICP pass for all runs
     results, rows = {}, []
     for mode in ("local", "global"):
         K = DEMO_LOCAL_PARTICLES if mode == "local" else ctx["global_particles"]
@@ -246,6 +248,7 @@ def stage_localize(ctx: dict) -> list:
                     frames=frames,
                     desc=f"{name} {mode}",
                     on_frame=None if view is None else view.on_frame,
+                    controls=(None if controls is None else controls[:frames], source),
                 )
             extra = {
                 "cim_mode": getattr(be, "cim_mode", None),

@@ -34,7 +34,7 @@ from cimloc.localize.config import FilterConfig, FilterError
 from cimloc.localize.estimates import PoseEstimate, estimate_pose
 from cimloc.localize.fused_step import fused_step, fused_supported
 from cimloc.localize.measure import frame_points, project_log_likelihood
-from cimloc.localize.motion import MotionModel, RandomWalk
+from cimloc.localize.motion import AdaptiveMotion, MotionModel
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.recovery import InjectionMonitor
 from cimloc.localize.resampling import effective_sample_size, get_resampler, kld_resample
@@ -72,7 +72,8 @@ class ParticleFilter:
     camera : PinholeCamera
         Intrinsics of the depth frames.
     motion : MotionModel
-        Default :class:`~cimloc.localize.motion.RandomWalk`.
+        Default :class:`~cimloc.localize.motion.AdaptiveMotion` (the documented default of
+        ``--motion``); the paper's :class:`~cimloc.localize.motion.RandomWalk` is an option.
     config : FilterConfig
     rng : numpy.random.Generator or int
         Random source or seed (pixel draws, motion noise, resampling, injection).
@@ -105,7 +106,7 @@ class ParticleFilter:
         self._fused = fused
         self._compiled_backend = fused and isinstance(backend, CompiledBackend)
         self.camera = camera
-        self.motion = motion or RandomWalk()
+        self.motion = AdaptiveMotion() if motion is None else motion
         self.config = config or FilterConfig()
         self.rng = np.random.default_rng(rng)
         self.injector = injector

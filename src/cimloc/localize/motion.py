@@ -233,6 +233,13 @@ class AdaptiveMotion:
     ``gain`` must keep that feedback below 1: 2 diverged on scene 03, 0.5 and 0.7 lost the
     procedural flight, 1 tracked both (see docs/cim-modes.md, defaults).
 
+    With a control input (``u_t``, odometry) the increment is ``u_t`` and, where ``odometry``
+    is given, its noise is that model's (sized by the motion, :class:`NoisyOdometry`) rather
+    than the matched one; a frame the odometry missed (``u_t = None``: no association, an
+    ICP increment rejected by :func:`cimloc.localize.odometry.icp_increment`) falls back to
+    the filter's own velocity and the matched noise.  The velocity and the correction
+    statistics are kept up on every frame either way.
+
     Parameters
     ----------
     gain : float
@@ -243,12 +250,15 @@ class AdaptiveMotion:
         Noise standard deviation per standard deviation of the updated particles (default 0.5).
     smoothing : float
         Weight of the newest step in the velocity, in (0, 1] (default 0.3).
+    odometry : NoisyOdometry, optional
+        The noise of frames with a control input (default: the matched noise on every frame).
     """
 
     gain: float = 1.0
     rate: float = 0.3
     floor: float = 0.5
     smoothing: float = 0.3
+    odometry: NoisyOdometry | None = None
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _vel: np.ndarray | None = field(default=None, init=False, repr=False)
     _inc: np.ndarray | None = field(default=None, init=False, repr=False)
@@ -300,6 +310,10 @@ class AdaptiveMotion:
             inc = np.asarray(u, dtype=np.float64)
             if inc.shape != (4, 4) or not np.isfinite(inc).all():
                 raise MotionError(f"control input u must be a finite (4, 4) pose, got shape {inc.shape}", field="u")
+            if self.odometry is not None:
+                if self._last is not None:
+                    self._pred = pose_compose(self._last, inc)
+                return self.odometry.predict(particles, rng, inc)
         else:
             inc = np.eye(4) if self._inc is None else self._inc
         if self._last is not None:
@@ -321,15 +335,18 @@ def make_motion(name: str, *, odometry: bool = False) -> MotionModel:
     """The motion model ``name`` of :data:`MOTIONS` for a run with (``odometry``) or without a control input.
 
     Without odometry, ``"adaptive"`` is :class:`AdaptiveMotion` and ``"random-walk"`` the
-    paper's :class:`RandomWalk`.  With odometry both are :class:`NoisyOdometry`, whose noise
-    is already sized by the motion (10 % of the increment plus a 2 mm / 0.002 rad floor):
-    the corrections an adaptive model would match are then dominated by the estimate's own
-    jitter, not by the odometry's error, and would widen the prediction needlessly.
+    paper's :class:`RandomWalk`.  With odometry, ``"random-walk"`` is :class:`NoisyOdometry`
+    alone and ``"adaptive"`` is :class:`AdaptiveMotion` taking :class:`NoisyOdometry`'s noise
+    on the frames with a control input (sized by the motion: 10 % of the increment plus a
+    2 mm / 0.002 rad floor; the corrections an adaptive model would match there are
+    dominated by the estimate's own jitter, not by the odometry's error, and would widen the
+    prediction needlessly) and its own velocity and matched noise on the frames the odometry
+    missed.
     """
     if name not in MOTIONS:
         raise MotionError(f"motion model {name!r}; expected one of {MOTIONS}", field="motion")
     if odometry:
-        return NoisyOdometry()
+        return AdaptiveMotion(odometry=NoisyOdometry()) if name == "adaptive" else NoisyOdometry()
     return AdaptiveMotion() if name == "adaptive" else RandomWalk()
 
 

@@ -134,11 +134,55 @@ def _depth_cloud(o3d, depth_m, camera, stride: int, voxel_m: float):
     return pc
 
 
-def icp_increment(o3d, source, target, init: np.ndarray, voxel_m: float) -> np.ndarray | None:
+#: Voxel of the clouds ICP registers (m): with 2 cm at 160x120 and 3-5 m of Kinect-noised depth the
+#: normals came from a handful of points and frame-to-frame ICP fell a quarter short of sideways
+#: motion along the walls (docs/localization-outputs.md, odometry).
+ICP_VOXEL_M = 0.03
+#: Smallest share of the matched normals' energy along any translation direction
+#: (:func:`translation_constraint`) for an ICP increment to be used; below it the scene seen
+#: constrains that direction too little (a bare wall, a corridor) and the motion model
+#: predicts the frame instead.
+ICP_MIN_CONSTRAINT = 0.0
+
+
+def pixel_stride(depth_m: np.ndarray, camera, voxel_m: float) -> int:
+    """The pixel stride whose spacing at the frame's median valid depth is at most half a voxel (at least 1).
+
+    The footprint of one pixel at depth ``z`` is ``z / f`` (``f`` the smaller focal length in
+    pixels), so sampling every ``floor(voxel_m / 2 / footprint)``-th pixel loses nothing the
+    voxel grid would keep, at any image size.
+    """
+    d = np.asarray(depth_m)
+    valid = d[np.isfinite(d) & (d > 0)]
+    if valid.size == 0:
+        return 1
+    footprint = float(np.median(valid)) / float(min(camera.fx, camera.fy))
+    return max(1, int(0.5 * voxel_m / footprint))
+
+
+def translation_constraint(normals: np.ndarray) -> float:
+    """How well point-to-plane matches fix the translation: the smallest eigenvalue of ``mean(n n^T)``.
+
+    ``normals (P, 3)`` are the unit normals of the matched target points (the translation
+    block of the point-to-plane information matrix, per match).  Its trace is 1, so the
+    value is the share of the normals' energy along the least constrained direction: about
+    1/3 in a cluttered room, 0 facing one plane.
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    if n.shape[0] == 0:
+        return 0.0
+    return float(np.linalg.eigvalsh(n.T @ n / n.shape[0])[0])
+
+
+def icp_increment(
+    o3d, source, target, init: np.ndarray, voxel_m: float, min_constraint: float = ICP_MIN_CONSTRAINT
+) -> np.ndarray | None:
     """Point-to-plane ICP of ``source`` (frame t) onto ``target`` (frame t-1): ``u_t`` or ``None``.
 
-    Coarse to fine: correspondences within ``8, 3, 1.5 voxel_m``; ``None`` when under a third
-    of the source points find a partner at the finest scale.
+    Coarse to fine: correspondences within ``8, 3, 1.5 voxel_m``.  ``None`` (the motion model
+    then predicts the frame alone) when under a third of the source points find a partner at
+    the finest scale, when the result is not finite, or when the matched normals constrain
+    some translation direction less than ``min_constraint`` (:func:`translation_constraint`).
     """
     reg = o3d.pipelines.registration
     T = np.asarray(init, dtype=np.float64)
@@ -149,26 +193,37 @@ def icp_increment(o3d, source, target, init: np.ndarray, voxel_m: float) -> np.n
         T = np.asarray(res.transformation)
     if res is None or res.fitness < 1.0 / 3.0 or not np.isfinite(T).all():
         return None
+    if min_constraint > 0:
+        pairs = np.asarray(res.correspondence_set)
+        normals = np.asarray(target.normals)[pairs[:, 1]]
+        if translation_constraint(normals) < min_constraint:
+            return None
     return T.copy()
 
 
-def icp_odometry(sequence, F: int, *, stride: int = 2, voxel_m: float = 0.02) -> list:
+def icp_odometry(
+    sequence, F: int, *, stride: int | None = None, voxel_m: float = ICP_VOXEL_M, min_constraint=ICP_MIN_CONSTRAINT
+) -> list:
     """Frame-to-frame odometry from the depth alone: point-to-plane ICP of each frame onto the previous one.
 
-    Each frame's valid pixels on a ``stride`` grid are back-projected, voxel-downsampled
-    (``voxel_m``) and given normals; ICP starts from the previous increment (constant
-    velocity).  Needs Open3D (the ``cimloc[open3d]`` extra); without it an
-    :class:`OdometryError` says so.
+    Each frame's valid pixels on a ``stride`` grid (default :func:`pixel_stride` of the first
+    frame: no coarser than half a voxel at its median depth) are back-projected,
+    voxel-downsampled (``voxel_m``) and given normals; ICP starts from the previous increment
+    (constant velocity).  A frame ICP cannot register (:func:`icp_increment`) gets ``None``.
+    Needs Open3D (the ``cimloc[open3d]`` extra); without it an :class:`OdometryError` says so.
     """
     o3d = _open3d()
     out: list[np.ndarray | None] = [None]
-    prev = _depth_cloud(o3d, sequence[0].depth_m, sequence.camera, stride, voxel_m)
+    first = sequence[0].depth_m
+    if stride is None:
+        stride = 1 if first is None else pixel_stride(first, sequence.camera, voxel_m)
+    prev = _depth_cloud(o3d, first, sequence.camera, stride, voxel_m)
     init = np.eye(4)
     for t in range(1, F):
         cur = _depth_cloud(o3d, sequence[t].depth_m, sequence.camera, stride, voxel_m)
-        u = None if prev is None or cur is None else icp_increment(o3d, cur, prev, init, voxel_m)
+        u = None if prev is None or cur is None else icp_increment(o3d, cur, prev, init, voxel_m, min_constraint)
         out.append(u)
-        init = np.eye(4) if u is None else u
+        init = init if u is None else u  # after a failed frame, the last registered motion
         prev = cur
     return out
 
@@ -224,6 +279,10 @@ __all__ = [
     "associate_odometry",
     "increments",
     "tum_controls",
+    "ICP_VOXEL_M",
+    "ICP_MIN_CONSTRAINT",
+    "pixel_stride",
+    "translation_constraint",
     "icp_increment",
     "icp_odometry",
     "odometry_controls",

@@ -69,11 +69,12 @@ class RunSettings:
         ``False`` stand for ``"auto"`` / ``"none"``.
     motion : {"adaptive", "random-walk"} or None
         The motion model (:func:`cimloc.localize.motion.make_motion`): the adaptive constant
-        velocity, or the paper's fixed-noise random walk (Thrun's noisy odometry model when
-        there is a control input) with the spreads below.  None (default): adaptive in local
-        mode, the random walk in global mode, where the filter's mean is no pose (the set
-        spans the room) until it converges, so neither a velocity nor corrections can be
-        taken from it.
+        velocity (with a control input: Thrun's noisy odometry model on the frames that have
+        one, its own velocity on the frames the odometry missed), or the paper's fixed-noise
+        random walk (Thrun's model alone when there is a control input) with the spreads
+        below.  None (default): adaptive in local mode, the random walk in global mode,
+        where the filter's mean is no pose (the set spans the room) until it converges, so
+        neither a velocity nor corrections can be taken from it.
     odometry_max_gap_s : float
         Largest time between a depth frame and the odometry samples of a file.
     """
@@ -189,6 +190,7 @@ def localize_sequence(
     desc: str = "localize",
     on_frame: Callable | None = None,
     T_map_world: np.ndarray | None = None,
+    controls: tuple[list, str] | None = None,
 ) -> LocalizationRun:
     """Run the particle filter along ``sequence`` and collect the per-frame estimates.
 
@@ -215,6 +217,10 @@ def localize_sequence(
     T_map_world : (4, 4) array, optional
         The rigid transform from the sequence's world frame to the map's (the map's
         ``T_map_world_``); default identity.  Trajectories and metrics stay in the world frame.
+    controls : (list, str), optional
+        Control inputs already computed from ``settings.odometry`` for this sequence and their
+        label (:func:`cimloc.localize.odometry.odometry_controls`' result, at least the run's
+        frames long), so that runs over one sequence share one ICP pass.
     """
     settings = settings or RunSettings()
     config = config or FilterConfig()
@@ -259,9 +265,9 @@ def localize_sequence(
         )
     else:
         particles = injector(settings.n_particles, rng_init)
-    controls, odometry_source = odometry_controls(
-        settings.odometry, sequence, F, seed=seed, max_gap_s=settings.odometry_max_gap_s
-    )
+    if controls is None:
+        controls = odometry_controls(settings.odometry, sequence, F, seed=seed, max_gap_s=settings.odometry_max_gap_s)
+    controls, odometry_source = controls
     motion = _motion_model(settings, controls is not None)
     pf = ParticleFilter(
         backend,
@@ -315,7 +321,11 @@ def localize_sequence(
         config=config.to_dict(),
         seed=int(seed),
         chip=chip_summary(backend, K, N),
-        extra={"odometry_source": odometry_source, "motion": type(motion).__name__},
+        extra={
+            "odometry_source": odometry_source,
+            "odometry_missed_frames": None if controls is None else sum(u is None for u in controls[1:F]),
+            "motion": type(motion).__name__,
+        },
     )
 
 

@@ -80,8 +80,10 @@ def fused_maps(sequence, n_components: int, *, seed: int = 0) -> dict:
     }
 
 
-def run_one(sequence, model, backend: str, *, seed: int = 0, motion: str = "adaptive", frames=None) -> dict:
-    """One local run with the defaults (100 particles, no odometry); returns the metrics."""
+def run_one(
+    sequence, model, backend: str, *, seed: int = 0, motion: str = "adaptive", frames=None, controls=None
+) -> dict:
+    """One local run with the defaults (100 particles; no odometry, or ``controls`` from ``odometry_controls``)."""
     from cimloc.localize.filter import FilterConfig
     from cimloc.localize.initialization import FreeSpace
     from cimloc.localize.pipeline import build_backend
@@ -91,12 +93,15 @@ def run_one(sequence, model, backend: str, *, seed: int = 0, motion: str = "adap
     run = localize_sequence(
         sequence,
         be,
-        settings=RunSettings(mode="local", n_particles=100, motion=motion, odometry="none"),
+        settings=RunSettings(
+            mode="local", n_particles=100, motion=motion, odometry="none" if controls is None else "icp"
+        ),
         config=FilterConfig.local(),
         seed=seed,
         free_space=FreeSpace(model.bounds_, model.means_),
         frames=frames,
         desc=f"{backend}",
+        controls=controls,
     )
     return run.metrics()
 
@@ -112,9 +117,14 @@ def motion_study(
     motion: str = "adaptive",
     seed: int = 0,
     data_dir=None,
+    odometry: str = "none",
 ) -> list[dict]:
-    """Run the study (see the module docstring); writes ``OUT/summary.json`` and returns its rows."""
+    """Run the study (see the module docstring); writes ``OUT/summary.json`` and returns its rows.
+
+    ``odometry="icp"`` gives every run ICP odometry from the depth (one pass per sequence).
+    """
     from cimloc.fileio import write_json
+    from cimloc.localize.odometry import odometry_controls
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -123,11 +133,12 @@ def motion_study(
     def record(seq_name, knob, seq, maps):
         steps = np.asarray(seq.poses, dtype=np.float64)
         step_m = float(np.mean(np.linalg.norm(np.diff(steps[:, :3, 3], axis=0), axis=1))) if len(steps) > 1 else 0.0
+        ctl = None if odometry == "none" else odometry_controls(odometry, seq, len(seq), seed=seed)
         for b in backends:
             if b == "cim-paper":  # the paper's mode: the HMGM with widths in metres on the array
-                m = run_one(seq, maps["hmgm"], "cim", seed=seed, motion=motion)
+                m = run_one(seq, maps["hmgm"], "cim", seed=seed, motion=motion, controls=ctl)
             else:
-                m = run_one(seq, maps[b], b, seed=seed, motion=motion)
+                m = run_one(seq, maps[b], b, seed=seed, motion=motion, controls=ctl)
             ate = m.get("ate_rmse_m")
             row = {
                 "sequence": seq_name,
@@ -181,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--components", type=int, default=512)
     ap.add_argument("--motion", default="adaptive", choices=["adaptive", "random-walk"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--odometry", default="none", choices=["none", "icp"])
     a = ap.parse_args(argv)
     motion_study(
         a.out,
@@ -191,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         n_components=a.components,
         motion=a.motion,
         seed=a.seed,
+        odometry=a.odometry,
     )
     return 0
 
