@@ -58,8 +58,9 @@ def test_fused_and_general_paths_give_the_same_trajectory(world, config, policy)
     pfs = []
     for backend, fused in zip(backends, (True, False)):
         # the paper's random walk, the default this test was written for (the filter's default
-        # is now the adaptive model; under the residual configuration its fused step differs
-        # from the general one in one particle of 100: left to the fused step's owner)
+        # is now the adaptive model; with it, under the residual configuration, one particle's
+        # log-likelihood of 100 differed between the paths: measure.py says the two projections
+        # are not bit for bit, fastmath against IEEE float32)
         pf = ParticleFilter(backend, seq.camera, motion=RandomWalk(), config=CONFIGS[config], rng=7, fused=fused)
         pf.initialize(local_particles(K, np.random.default_rng(1), scene.poses[0]))
         pfs.append(pf)
