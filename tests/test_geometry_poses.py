@@ -126,6 +126,22 @@ def test_slerp_and_pose_interpolation(q0, q1, t0, t1, s):
     assert part == pytest.approx(s * full, abs=1e-6)
 
 
+def test_transform_points_is_numpys_ieee_float32_sum_bit_for_bit():
+    # fastmath's fused multiply-adds rounded about half of these coordinates differently
+    rng = np.random.default_rng(7)
+    q = rng.normal(size=(64, 4))
+    T = pose_from_quat_trans(q / np.linalg.norm(q, axis=1, keepdims=True), 3 * rng.normal(size=(64, 3)))
+    p = (2 * rng.normal(size=(2000, 3))).astype(np.float32)
+    R, t = T[:, :3, :3].astype(np.float32), T[:, :3, 3].astype(np.float32)
+    ref = np.stack(
+        [((R[:, None, i, 0] * p[:, 0] + R[:, None, i, 1] * p[:, 1]) + R[:, None, i, 2] * p[:, 2]) + t[:, None, i]
+         for i in range(3)],
+        axis=-1,
+    )  # fmt: skip
+    assert ref.dtype == np.float32
+    np.testing.assert_array_equal(transform_points(T, p), ref)
+
+
 def test_transform_points_matches_numpy_and_scipy_for_many_poses(rand):
     r, q, t = rand
     rng = np.random.default_rng(1)

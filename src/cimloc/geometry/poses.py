@@ -112,7 +112,7 @@ def pose_interpolate(T0, T1, t) -> np.ndarray:
 # --------------------------------------------------------------------------- eq. 5b
 
 
-@nb.njit(cache=True, parallel=True, fastmath=True)
+@nb.njit(cache=True, parallel=True)
 def _transform_points_kernel(T, p, out):  # pragma: no cover - compiled
     K = T.shape[0]
     N = p.shape[0]
@@ -143,6 +143,9 @@ def transform_points(T_wc, points_cam, out: np.ndarray | None = None) -> np.ndar
 
     ``C_w = R_wc C_c + t_wc`` for every pose (the paper writes it with ``R_cw^-1`` and
     ``T_cw``); this is the inner loop of the particle filter (one pose per particle).
+    Each coordinate is the IEEE float32 sum ``((r0 x + r1 y) + r2 z) + t`` of the pose cast
+    to float32 (no fused multiply-add), the sum the filter's fused projection computes, so
+    both give the same world points (and the same DAC codes) bit for bit.
 
     Parameters
     ----------

@@ -13,11 +13,9 @@ the projection of the pixels by every particle and their likelihood in one pass.
   (:class:`cimloc.localize.backends.CompiledBackend`), so the ``(K, N, 3)`` world points are
   never written out.
 
-:func:`cimloc.geometry.transform_points`, which the general path uses, is compiled with
-``fastmath`` and may round a coordinate differently in the last bit; a DAC code then
-changes where a coordinate sits on a code boundary (rarely; measured in
-``docs/measurements.md``), so the fused and the general path agree bit for bit only where
-no point lies that close to a boundary.
+:func:`cimloc.geometry.transform_points`, which the general path uses, computes the same
+IEEE float32 sums (no ``fastmath``), so the fused and the general path give the same DAC
+codes and the same log-likelihoods bit for bit.
 """
 
 from __future__ import annotations
@@ -247,7 +245,7 @@ def project_log_likelihood(
 
     ``like`` and ``params`` are a :class:`~cimloc.localize.backends.CompiledBackend`'s entry
     point; the result equals ``backend.log_likelihood(world points)`` for the world points
-    computed in IEEE float32 (see the module's note on ``transform_points``).
+    computed in IEEE float32, as :func:`cimloc.geometry.transform_points` computes them.
     """
     K = quaternions.shape[0]
     N = pts_cam.shape[0]
