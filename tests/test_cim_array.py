@@ -84,19 +84,23 @@ def test_column_current_is_the_cards_column_model():
     x = np.array([[[0.7, 0.9, 0.4]]])
     codes = np.round((x[0, 0] - BOUNDS[0]) / (BOUNDS[1] - BOUNDS[0]) * 255)
     v = codes / 255.0
-    # device columns: per-input widths and the leakage floor of the card's column model
+    # device columns: per-input, per-side widths and the leakage floor of the card's column model
     arr = program_array(hm, card, cfg, seed=3)
     assert arr.info["column_model"] == "device" and arr.info["leak_A"] == card.leak_A
-    np.testing.assert_array_equal(arr.sigma_V, np.broadcast_to(card.column_sigma_V, arr.sigma_V.shape))
+    np.testing.assert_array_equal(arr.sigma_V, np.broadcast_to(card.column_sigma_V[:, 0], arr.sigma_V.shape))
+    np.testing.assert_array_equal(arr.columns.alpha_hi, np.broadcast_to(card.column_alpha_V[:, 1], arr.sigma_V.shape))
+
+    def model_sum(v):
+        return sum(
+            np.exp(card.column_log_current(v, arr.mu_V[c], np.log(arr.i0_A[c] / card.column_i0_A)))
+            for c in range(arr.n_columns)
+        )
+
     ev = arr.evaluate(x, path="direct")
-    expect = sum(
-        np.exp(card.column_log_current(v, arr.mu_V[c], np.log(arr.i0_A[c] / card.column_i0_A)))
-        for c in range(arr.n_columns)
-    )
-    assert ev.currents_A[0, 0] == pytest.approx(expect, rel=1e-6, abs=0)  # float32 column sums
-    # far from every peak the array reads the floor of its columns
+    assert ev.currents_A[0, 0] == pytest.approx(model_sum(v), rel=1e-6, abs=0)  # float32 column sums
+    # far from every peak (a corner of the DAC range, below every peak in X, above in Y and Z)
     far = np.array([[[0.0, 2.0, 1.0]]])
-    assert arr.evaluate(far, path="direct").currents_A[0, 0] == pytest.approx(arr.n_columns * card.leak_A, rel=0.05)
+    assert arr.evaluate(far, path="direct").currents_A[0, 0] == pytest.approx(model_sum([0.0, 1.0, 1.0]), rel=1e-6)
     # the map's columns: the separable eq. 11 of the kernels is the card's tied eq. 11 model
     arr = program_array(hm, card, cfg.with_overrides({"column_model": "map"}), seed=3)
     ev = arr.evaluate(x, path="direct")

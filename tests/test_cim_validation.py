@@ -18,23 +18,21 @@ def result():
 def test_emulator_stays_within_the_stated_bounds(result):
     s = result.summary()
     # BOUNDS are what the column model achieves (see cimloc.cim.validation); TARGETS the goals.
-    # Peaks: eq. 11 puts its maximum at its fitted centre, 18-55 mV from the circuit's 3-D
-    # maximum (asymmetric current), so the 10 mV goal is missed by the model's shape, not by
-    # the programming (next test).  Currents: ~0.13 decade RMS where the current is within
-    # 3 decades of the peak, but ~0.9 decade over the whole DAC range, where the circuit's
-    # floor is not the constant of the model: the 0.1 decade goal is missed.
+    # Peaks: the model's centre is the circuit's 3-D peak, moved by the coupled programming, so
+    # the 10 mV goal is met.  Currents: ~0.55 decade RMS over the DAC range, where the circuit's
+    # current is not separable into one factor per input as eq. 11 is: the 0.1 decade goal is missed.
     assert all(result.within(BOUNDS).values()), s
-    assert result.within(TARGETS) == {"peak_max_mV": False, "current_rms_dec": False}  # stated, not hidden
+    assert result.within(TARGETS) == {"peak_max_mV": True, "current_rms_dec": False}  # stated, not hidden
 
 
 def test_programming_tracks_the_circuit_to_a_few_millivolts(result):
     # the emulator's coupled programming moves the circuit's peak exactly as it moves its own
-    # column: the peak error is one offset per input (the model's centre-to-maximum), the same
-    # for every column, within 3 mV
+    # column, whose centre is the circuit's peak: the errors are those of the quadratic peak model
+    # and of the ISPP errors' linear sensitivities, a few mV
     e = result.peak_error_mV
-    assert np.all(np.ptp(e, axis=0) < 3.0), e
+    assert np.abs(e).max() < 3.0, e
     card = load_default_card("nom")
-    np.testing.assert_allclose(e.mean(axis=0), 1e3 * (card.column_mu0_V - card.peak0_V), atol=3.0)
+    np.testing.assert_array_equal(card.column_mu0_V, card.peak0_V)
     # ngspice received exactly the emulator's programmed shifts, pairs within the ISPP window
     d = result.delvto_V
     assert np.abs(d[:, :3] - d[:, 3:]).max() <= 2 * load_preset("fgcim45").programming.verify_tol_V + 1e-12
@@ -50,7 +48,9 @@ def test_validate_command(tmp_path, capsys):
     out = tmp_path / "v.json"
     assert cli.main(["validate", "--columns", "1", "--points", "8", "--seed", "3", "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "peak position (mV)" in text and "current, all points (dec)" in text and "misses the goal" in text
+    assert "peak position (mV)" in text and "current, all points (dec)" in text
+    rows = {line.split("  ")[0]: line for line in text.splitlines()}
+    assert "meets the goal" in rows["peak position (mV)"]
     d = json.loads(out.read_text())
     assert d["targets"] == TARGETS and d["bounds"] == BOUNDS
     assert np.asarray(d["peak_error_mV"]).shape == (1, 3) and np.asarray(d["current_error_dec"]).shape == (1, 8)

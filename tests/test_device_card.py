@@ -81,11 +81,29 @@ def test_card_model_reproduces_its_own_simulated_curves(cards):
     assert card.current(mu, mu) == pytest.approx(card.i0_A / 3)
     D, residual = card.programming_for(mu)
     assert np.allclose(D, [0.05, -0.02, 0.0], atol=1e-9) and np.abs(residual).max() < 1e-9
-    # the column model (per-input widths, floor) reproduces its fit over the grid
-    assert rms_log10_error(card.column_log_current(pts, card.column_mu0_V), i) == pytest.approx(
-        card.column_fit_rms_log10, abs=1e-6
+    # the column model (per-input, per-side widths, floor) is centred at the circuit's 3-D peak and
+    # reproduces its fit over the samples it was fitted to (the grid and the programmed columns)
+    np.testing.assert_array_equal(card.column_mu0_V, card.peak0_V)
+    cs = card.curves["column_samples"]
+    P = np.asarray(cs["v_V"]).shape[1]
+    ln_fit = np.concatenate(
+        [
+            card.column_log_current(pts, card.column_mu0_V),
+            card.column_log_current(
+                np.asarray(cs["v_V"]).reshape(-1, 3),
+                np.repeat(np.asarray(cs["peak_V"]), P, axis=0),
+                np.repeat(np.asarray(cs["ln_ipeak_shift"]), P),
+            ),
+        ]
     )
-    assert card.column_fit_rms_log10 < card.fit_rms_log10  # better than the tied eq. 11 fit
+    i_fit = np.concatenate([i, np.asarray(cs["i_A"]).ravel()])
+    ok = i_fit > 0  # the fit leaves out the samples at ngspice's absolute tolerance that came out <= 0
+    assert rms_log10_error(ln_fit[ok], i_fit[ok], rel_floor=0.0) == pytest.approx(card.column_fit_rms_log10, abs=1e-4)
+    assert ok.sum() == card.fits["column"]["n_points"]
+    # over the whole grid (every sample, not only those near the peak) better than the tied eq. 11 fit
+    assert rms_log10_error(card.column_log_current(pts, card.column_mu0_V), i, rel_floor=0.0) < rms_log10_error(
+        card.log_current(pts), i, rel_floor=0.0
+    )
 
 
 def test_the_3d_peak_moves_with_its_own_pair_only(cards):
@@ -120,6 +138,18 @@ def test_programming_solves_the_coupled_nonlinear_peak(cards):
     # the linear solve alone leaves the quadratic part (mV at these shifts)
     _, lin_res = card.programming_for(target, iterations=0)
     assert 5e-4 < np.abs(lin_res).max() < 0.05
+
+
+def test_a_format_2_card_is_one_line_naming_the_file_and_field(tmp_path, cards):
+    d = cards["nom"].to_dict()
+    d["format_version"] = 2
+    d["column_sigma_V"] = [0.025, 0.03, 0.018]
+    p = tmp_path / "v2.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(FormatError) as exc:
+        DeviceCard.load(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and "v2.json" in msg and "field 'column_sigma_V'" in msg and "cimloc characterize" in msg
 
 
 def test_an_old_card_is_one_line_naming_the_file_and_field(tmp_path, cards):

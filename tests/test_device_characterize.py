@@ -135,7 +135,7 @@ def test_matches_the_shipped_card(run):
     assert np.allclose(new.dlnI0_dvth, old.dlnI0_dvth, atol=0.1)
     assert new.settle_ns == pytest.approx(old.settle_ns, rel=0.05)
     assert new.fit_rms_log10 == pytest.approx(old.fit_rms_log10, abs=0.01)
-    # the column model and the programmed columns' 3-D peaks (format version 2)
+    # the column model (format version 3) and the programmed columns' 3-D peaks (format version 2)
     np.testing.assert_allclose(new.peak0_V, old.peak0_V, atol=0.002)
     np.testing.assert_allclose(new.dpeak_dD, old.dpeak_dD, atol=0.01)
     np.testing.assert_allclose(new.dpeak_dvth, old.dpeak_dvth, atol=0.02)

@@ -110,22 +110,30 @@ def test_card_current_model_numba_equals_numpy():
         hmg_log_current(v, mu, -1.0, 0.04, 0.13)
 
 
-def test_column_fit_recovers_per_input_widths_and_the_floor():
+def test_column_fit_recovers_per_side_widths_and_the_floor():
     from cimloc.device.column_fit import fit_column
 
     g = np.linspace(0, 1, 11)
     pts = np.stack([x.ravel() for x in np.meshgrid(g, g, g, indexing="ij")], axis=1)
     mu = np.array([0.46, 0.49, 0.53])
-    sig, alp = np.array([0.025, 0.03, 0.018]), np.array([0.45, 0.25, 0.8])
-    i = 6e-6 * np.exp(log_hmg(pts, mu, sig, alp)) + 2e-9
-    f = fit_column(pts, i, peak_V=[0.47, 0.48, 0.5], rel_floor=1e-4)
+    sig = np.array([[0.05, 0.022], [0.05, 0.033], [0.045, 0.026]])
+    alp = np.array([[0.08, 0.45], [0.1, 0.23], [0.05, 0.7]])
+    # the sided model written out by hand: eq. 10's exponent with the widths of each side
+    d = pts - mu
+    s, a = np.where(d < 0, sig[:, 0], sig[:, 1]), np.where(d < 0, alp[:, 0], alp[:, 1])
+    i = 6e-6 / np.exp(d * d / (s * (a + np.abs(d)))).sum(axis=1) + 2e-9
+    f = fit_column(pts, i, peak_V=mu)
     assert f.i0_A == pytest.approx(6e-6, rel=1e-4) and f.leak_A == pytest.approx(2e-9, rel=1e-3)
-    np.testing.assert_allclose(f.mu_V, mu, atol=1e-5)
+    np.testing.assert_array_equal(f.mu_V, mu)  # the centre is the given peak, not fitted
     np.testing.assert_allclose(f.sigma_V, sig, rtol=1e-3)
-    np.testing.assert_allclose(f.alpha_V, alp, rtol=1e-3)
-    assert f.rms_log10 < 1e-5 and f.rms_log10_all < 1e-5
-    np.testing.assert_allclose(f.peak_offset_V, [0.01, -0.01, -0.03], atol=1e-5)
+    np.testing.assert_allclose(f.alpha_V, alp, rtol=1e-2)
+    assert f.rms_log10 < 1e-5 and f.rms_log10_all < 1e-5 and f.n_points == len(i)
     np.testing.assert_allclose(f.log_current(pts), np.log(i), atol=1e-4)
+    # equal widths on both sides: the paper's eq. 10 / 11 (log_hmg) exactly
+    from cimloc.device.sided import log_sided_hmg
+
+    w = np.stack([sig[:, 0], sig[:, 0]], axis=1), np.stack([alp[:, 0], alp[:, 0]], axis=1)
+    np.testing.assert_array_equal(log_sided_hmg(pts, mu, *w), log_hmg(pts, mu, sig[:, 0], alp[:, 0]))
 
 
 def test_peak_polynomial_and_its_jacobian():

@@ -324,14 +324,20 @@ def program_array(
         card, D_q, prog, sigma_vth, np.random.default_rng(ss_var), column_model="device" if device_columns else "map"
     )
     comp = layout.component_of_column
-    if device_columns:  # the columns the device has: the card's per-input widths
-        sigma_V = np.broadcast_to(card.column_sigma_V, sigma_V.shape)
-        alpha_V = np.broadcast_to(card.column_alpha_V, alpha_V.shape)
+    hi = {}
+    if device_columns:  # the columns the device has: the card's per-input widths below and above the peak
+        sigma_V = np.broadcast_to(card.column_sigma_V[:, 0], sigma_V.shape)
+        alpha_V = np.broadcast_to(card.column_alpha_V[:, 0], alpha_V.shape)
+        hi = {
+            "sigma_hi_V": np.ascontiguousarray(np.broadcast_to(card.column_sigma_V[:, 1], (len(comp), 3))),
+            "alpha_hi_V": np.ascontiguousarray(np.broadcast_to(card.column_alpha_V[:, 1], (len(comp), 3))),
+        }
     i_ref = float(card.column_i0_A if device_columns else card.i0_A)
     columns = Columns(
         mu_V=np.ascontiguousarray(mu_V),
         sigma_V=np.ascontiguousarray(sigma_V[comp]),
         alpha_V=np.ascontiguousarray(alpha_V[comp]),
+        **hi,
         i0_A=np.ascontiguousarray(i0_A * (i_ref / float(card.column_i0_A))),
         bank_start=layout.bank_start,
         i_ref_A=i_ref,

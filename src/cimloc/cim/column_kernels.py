@@ -17,15 +17,23 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from cimloc.maps.hmg import gaussian_like_exponent_nb
+from cimloc.device.sided import sided_exponent_nb
 
-__all__ = ["axis_factor_nb", "column_current_nb"]
+__all__ = ["axis_factor_nb", "column_axis_factor_nb", "column_current_nb"]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def axis_factor_nb(v, mu, sigma, alpha):
-    """``exp(g(v - mu))`` of one input of a column, ``g`` the exponent of eq. 10 (dimensionless)."""
-    return np.exp(gaussian_like_exponent_nb(v - mu, sigma, alpha))
+def axis_factor_nb(v, mu, sigma_lo, sigma_hi, alpha_lo, alpha_hi):
+    """``exp(g(v - mu))`` of one input of a column (dimensionless), ``g`` the exponent of eq. 10 with the widths
+    of the side of the peak ``v`` lies on (:func:`cimloc.device.sided.sided_exponent_nb`; eq. 10 itself when the
+    two sides' widths are equal)."""
+    return np.exp(sided_exponent_nb(v - mu, sigma_lo, sigma_hi, alpha_lo, alpha_hi))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def column_axis_factor_nb(v, c, a, mu, sig, sig_hi, alp, alp_hi):
+    """:func:`axis_factor_nb` of input ``a`` of column ``c``, its centre and widths read from the (C, 3) arrays."""
+    return axis_factor_nb(v, mu[c, a], sig[c, a], sig_hi[c, a], alp[c, a], alp_hi[c, a])
 
 
 @njit(cache=True, inline="always", error_model="numpy")

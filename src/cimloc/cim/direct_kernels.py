@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cimloc.cim.column_kernels import axis_factor_nb, column_current_nb
+from cimloc.cim.column_kernels import column_axis_factor_nb, column_current_nb
 from cimloc.cim.converters import dac_locate_nb, dac_voltage_nb, log_adc_code_nb, nonfinite3_nb
 
 __all__ = ["direct_kernel", "floor_outside_kernel"]
@@ -28,7 +28,9 @@ def direct_kernel(
     lsb,
     mu,
     sig,
+    sig_hi,
     alp,
+    alp_hi,
     i0_rel,
     leak_rel,
     i_ref,
@@ -44,6 +46,7 @@ def direct_kernel(
 ):
     """Column-by-column evaluation of every point: DAC -> columns (eq. 10-11) -> sum -> TIA -> log-ADC.
 
+    ``sig, alp`` and ``sig_hi, alp_hi`` (C, 3) are each column's widths below and above its peak;
     ``i0_rel`` and ``leak_rel`` (float32) are each column's ``I0 / i_ref`` and floor ``/ i_ref``.
     Writes ``codes (K, N)``,
     ``currents (K, N)`` (summed column current, A), ``dac_clipped (K,)`` (points with a
@@ -68,9 +71,9 @@ def direct_kernel(
             vz = dac_voltage_nb(c2, v_lo, lsb)
             acc = np.float32(0.0)
             for col in range(bank_start[bank], bank_start[bank + 1]):
-                fx = np.float32(axis_factor_nb(vx, mu[col, 0], sig[col, 0], alp[col, 0]))
-                fy = np.float32(axis_factor_nb(vy, mu[col, 1], sig[col, 1], alp[col, 1]))
-                fz = np.float32(axis_factor_nb(vz, mu[col, 2], sig[col, 2], alp[col, 2]))
+                fx = np.float32(column_axis_factor_nb(vx, col, 0, mu, sig, sig_hi, alp, alp_hi))
+                fy = np.float32(column_axis_factor_nb(vy, col, 1, mu, sig, sig_hi, alp, alp_hi))
+                fz = np.float32(column_axis_factor_nb(vz, col, 2, mu, sig, sig_hi, alp, alp_hi))
                 acc += column_current_nb(i0_rel[col], fx, fy, fz, leak_rel[col])
             cur = np.float64(acc) * i_ref
             currents[k, n] = cur

@@ -88,7 +88,8 @@ class Columns:
     Attributes
     ----------
     mu_V, sigma_V, alpha_V : numpy.ndarray, shape (C, 3)
-        Peak positions and widths per column (V).
+        Peak positions and widths per column (V); the widths below the peak when
+        ``sigma_hi_V`` / ``alpha_hi_V`` are given.
     i0_A : numpy.ndarray, shape (C,)
         Peak-current parameter ``I0`` of eq. 11 per column (A).
     bank_start : numpy.ndarray of int64, shape (B + 1,)
@@ -97,6 +98,9 @@ class Columns:
         Reference current (the card's ``I0``) the kernels sum column currents in units of.
     leak_A : numpy.ndarray, shape (C,), optional
         Leakage floor of each column (A), added to its eq. 11 current; default none.
+    sigma_hi_V, alpha_hi_V : numpy.ndarray, shape (C, 3), optional
+        Widths above the peak (V) of a sided column model (:mod:`cimloc.device.sided`);
+        default the same as below it (eq. 10).
     """
 
     mu_V: np.ndarray
@@ -106,6 +110,18 @@ class Columns:
     bank_start: np.ndarray
     i_ref_A: float
     leak_A: np.ndarray | None = None
+    sigma_hi_V: np.ndarray | None = None
+    alpha_hi_V: np.ndarray | None = None
+
+    @property
+    def sigma_hi(self) -> np.ndarray:
+        """Widths above the peak (C, 3), as the kernels take them."""
+        return self.sigma_V if self.sigma_hi_V is None else self.sigma_hi_V
+
+    @property
+    def alpha_hi(self) -> np.ndarray:
+        """Widths above the peak (C, 3), as the kernels take them."""
+        return self.alpha_V if self.alpha_hi_V is None else self.alpha_hi_V
 
     @property
     def i0_rel(self) -> np.ndarray:
@@ -188,7 +204,9 @@ def evaluate_direct(points: np.ndarray, mapping: DacMapping, columns: Columns, r
         mapping.lsb_V,
         columns.mu_V,
         columns.sigma_V,
+        columns.sigma_hi,
         columns.alpha_V,
+        columns.alpha_hi,
         columns.i0_rel,
         columns.leak_rel,
         columns.i_ref_A,

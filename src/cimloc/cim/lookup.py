@@ -119,7 +119,14 @@ class LookupTables:
                 )
             s0, s1 = col.bank_start[b], col.bank_start[b + 1]
             fac = table_kernels.axis_factor_table(
-                self.mapping.v_lo_V, self.mapping.lsb_V, L, col.mu_V[s0:s1], col.sigma_V[s0:s1], col.alpha_V[s0:s1]
+                self.mapping.v_lo_V,
+                self.mapping.lsb_V,
+                L,
+                col.mu_V[s0:s1],
+                col.sigma_V[s0:s1],
+                col.sigma_hi[s0:s1],
+                col.alpha_V[s0:s1],
+                col.alpha_hi[s0:s1],
             )
             table_kernels.build_table_kernel(
                 fac,

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cimloc.cim.column_kernels import axis_factor_nb, column_current_nb
+from cimloc.cim.column_kernels import column_axis_factor_nb, column_current_nb
 from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb, nonfinite3_nb
 from cimloc.compiled import build_as
 
@@ -62,17 +62,19 @@ def morton_index(c0, c1, c2):
 
 
 @njit(cache=True, error_model="numpy")
-def axis_factor_table(v_lo, lsb, L, mu, sig, alp):
+def axis_factor_table(v_lo, lsb, L, mu, sig, sig_hi, alp, alp_hi):
     """Factors ``exp(g(V_code - mu_ca))`` (float32) for every column c, axis a and DAC code: (C, 3, L).
 
-    ``V_code`` comes from :func:`~cimloc.cim.converters.dac_voltage_nb`, as in the direct path.
+    ``V_code`` comes from :func:`~cimloc.cim.converters.dac_voltage_nb`, and the widths below
+    and above each peak are ``sig, alp`` and ``sig_hi, alp_hi`` (C, 3), as in the direct path.
     """
     C = mu.shape[0]
     out = np.empty((C, 3, L), dtype=np.float32)
     for c in range(C):
         for a in range(3):
             for q in range(L):
-                out[c, a, q] = np.float32(axis_factor_nb(dac_voltage_nb(q, v_lo, lsb), mu[c, a], sig[c, a], alp[c, a]))
+                v = dac_voltage_nb(q, v_lo, lsb)
+                out[c, a, q] = np.float32(column_axis_factor_nb(v, c, a, mu, sig, sig_hi, alp, alp_hi))
     return out
 
 

@@ -26,14 +26,15 @@ from cimloc.cim.errors import CimError
 
 __all__ = ["ColumnValidation", "validate_columns", "TARGETS", "BOUNDS"]
 
-#: Goals: peaks within 10 mV, currents within 0.1 decade RMS over the DAC range.
+#: Goals: peaks within 10 mV, currents within 0.1 decade RMS over the DAC range (every input
+#: uniform over ``[dac.v_lo_V, dac.v_hi_V]``, the range the array's inputs take).
 TARGETS = {"peak_max_mV": 10.0, "current_rms_dec": 0.1}
 #: What the column model achieves against ngspice on the shipped nom card, with margin
-#: (``cimloc validate``'s numbers are in docs/hardware-validation.md).  Eq. 11 cannot put its maximum where
-#: the circuit's is *and* follow its asymmetric, non-separable shape, and its constant floor
-#: is not the circuit's, which falls 5-9 decades below the peak in the far corners of the
-#: range: both goals are missed (docs/hardware-validation.md).
-BOUNDS = {"peak_max_mV": 70.0, "current_rms_dec": 1.2, "current_rms_dec_above": 0.25}
+#: (``cimloc validate``'s numbers are in docs/hardware-validation.md).  The peak goal is met: the
+#: model's centre is the circuit's 3-D peak.  The current goal is missed: no model of eq. 11's
+#: form -- a sum over the inputs of one factor each, which the lookup tables' separable build
+#: needs -- follows the circuit's non-separable stack over the whole range.
+BOUNDS = {"peak_max_mV": 10.0, "current_rms_dec": 0.7, "current_rms_dec_above": 0.4}
 
 
 @dataclass(frozen=True)
@@ -72,18 +73,26 @@ class ColumnValidation:
 
     @property
     def current_error_dec(self) -> np.ndarray:
-        """Emulator's minus ngspice's log10 current (decades), (C, P)."""
+        """Emulator's minus ngspice's log10 current (decades), (C, P); NaN where ngspice's current is not positive."""
         return self.log10_emulator - self.log10_spice
+
+    @property
+    def resolved(self) -> np.ndarray:
+        """Points where ngspice's current is positive (C, P): far from the peak the supply current is
+        near ngspice's absolute tolerance (1 pA) and can come out at or below zero."""
+        return np.isfinite(self.log10_spice)
 
     def summary(self, rel_floor: float = 1e-3) -> dict:
         """RMS and worst-case errors, JSON-ready; ``*_above`` over points at or above ``rel_floor`` of the peak."""
         pe = self.peak_error_mV
-        ce = self.current_error_dec
-        above = self.log10_spice >= np.log10(rel_floor * self.i_peak_A)[:, None]
+        ok = self.resolved
+        ce = self.current_error_dec[ok]
+        above = (self.log10_spice >= np.log10(rel_floor * self.i_peak_A)[:, None])[ok]
         ca = ce[above]
         return {
             "columns": int(pe.shape[0]),
-            "points_per_column": int(ce.shape[1]),
+            "points_per_column": int(ok.shape[1]),
+            "points_unresolved": int((~ok).sum()),
             "peak_rms_mV": float(np.sqrt(np.mean(pe**2))),
             "peak_max_mV": float(np.abs(pe).max()),
             "peak_rms_mV_xyz": np.sqrt(np.mean(pe**2, axis=0)).tolist(),
@@ -157,7 +166,7 @@ def validate_columns(
     prog = ispp_program(pair_targets(D_q), config.programming, np.random.default_rng(ss_p))
     mu, i0, _ = vary_columns(card, D_q, prog, None, np.random.default_rng(0))
     delvto = prog.vth_shift_V
-    guess = mu + (card.peak0_V - card.column_mu0_V)  # where the circuit's peak should be
+    guess = mu + (card.peak0_V - card.column_mu0_V)  # where the circuit's peak should be (the centre, format 3)
     spice_peak, i_peak = column_peaks(spec, delvto, guess)
     pts = np.random.default_rng(ss_v).uniform(lo, hi, (n, P, 3))
     i_spice = column_currents(spec, delvto, pts)
@@ -170,6 +179,6 @@ def validate_columns(
         delvto_V=delvto,
         points_V=pts,
         log10_emulator=ln_emu / math.log(10.0),
-        log10_spice=np.log10(i_spice),
+        log10_spice=np.log10(np.where(i_spice > 0, i_spice, np.nan)),
         i_peak_A=i_peak,
     )

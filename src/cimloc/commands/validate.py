@@ -31,6 +31,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
     from cimloc.cim import CimError, load_preset
     from cimloc.cim.array import load_card
     from cimloc.cim.validation import BOUNDS, TARGETS, validate_columns
@@ -54,6 +56,9 @@ def run(args) -> int:
         f"{card.pdk} {card.corner}: {s['columns']} programmed columns x {s['points_per_column']} points "
         f"over the DAC range [{config.dac.v_lo_V:g}, {config.dac.v_hi_V:g}] V, ngspice full 6T netlist"
     )
+    if s["points_unresolved"]:
+        n = s["points_unresolved"]
+        print(f"{n} points left out: ngspice's current there is not positive (below its 1 pA tolerance)")
     print(f"{'error':34s} {'RMS':>9s} {'worst':>9s} {'goal':>8s} {'bound':>8s}")
     x, y, z = s["peak_rms_mV_xyz"]
     print(
@@ -85,7 +90,7 @@ def run(args) -> int:
                 "target_V": v.target_V.tolist(),
                 "peak_error_mV": v.peak_error_mV.tolist(),
                 "delvto_V": v.delvto_V.tolist(),
-                "current_error_dec": v.current_error_dec.tolist(),
+                "current_error_dec": [[float(x) if np.isfinite(x) else None for x in r] for r in v.current_error_dec],
             },
         )
     sys.stdout.flush()

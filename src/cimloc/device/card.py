@@ -11,8 +11,10 @@ With every input at its peak the column current is ``I0 / 3``.
 
 Since format version 2 a card also holds what the CIM emulator's columns use:
 
-- the *column model*: eq. 11 with per-input widths and a leakage floor, fitted to the
-  same grid (``column_*`` fields, :meth:`DeviceCard.column_log_current`);
+- the *column model* (format version 3): eq. 11 over eq. 10 exponents with one width pair
+  per input and side of the peak (our extension, :mod:`cimloc.device.sided`), centred at
+  the circuit's 3-D peak, plus a leakage floor, fitted to the 3-D grid and to programmed
+  columns over the whole input range (``column_*`` fields, :meth:`DeviceCard.column_log_current`);
 - the *3-D peak* of the column (where its current is largest over all three inputs) as a
   function of the three pair shifts ``D``, measured in ngspice on a grid of programmed
   columns and fitted by a quadratic polynomial (``peak_poly``), its Jacobian ``dpeak_dD``
@@ -32,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from cimloc.device.card_checks import Validator as _Validator
+from cimloc.device.card_checks import check_format_version
 from cimloc.device.errors import DeviceInputError
 from cimloc.device.model import hmg_log_current
 from cimloc.device.spice import TRANSISTORS
@@ -39,7 +42,7 @@ from cimloc.errors import FormatError
 from cimloc.fileio import read_json, write_json
 
 KIND = "cimloc.device.DeviceCard"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 #: Fields added in format version 2 (a version-1 card lacks them and must be re-characterized).
 V2_FIELDS = (
@@ -98,11 +101,13 @@ class DeviceCard:
         The sampled curves behind Fig. 3(b)-(e) and Fig. 12(a) and the Monte Carlo summary.
     meta : dict
         ngspice version, date, command, model file, settings.
-    column_i0_A, column_mu0_V, column_sigma_V, column_alpha_V, leak_A : float / (3,)
-        The column model (:class:`~cimloc.device.column_fit.ColumnFit`): eq. 11 with per-input widths
-        (V) and a leakage floor (A), centred at ``column_mu0_V`` for the unprogrammed column.
+    column_i0_A, column_mu0_V, leak_A : float, (3,), float
+        The column model (:class:`~cimloc.device.column_fit.ColumnFit`): ``I0`` (A), its centre
+        for the unprogrammed column (its 3-D peak, ``peak0_V``) and its leakage floor (A).
+    column_sigma_V, column_alpha_V : numpy.ndarray, shape (3, 2)
+        Its widths per input (rows) below and above the peak (columns) (V).
     column_fit_rms_log10 : float
-        Its RMS log10 error over the 3-D grid samples above 1e-3 of the peak (decades).
+        Its RMS log10 error over the fitted samples (decades).
     peak0_V, i_peak0_A : (3,), float
         The unprogrammed column's 3-D peak (V) and the current there (A), ngspice.
     dpeak_dD : numpy.ndarray, shape (3, 3)
@@ -138,8 +143,8 @@ class DeviceCard:
     meta: dict = field(default_factory=dict)
     column_i0_A: float = 0.0
     column_mu0_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    column_sigma_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    column_alpha_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    column_sigma_V: np.ndarray = field(default_factory=lambda: np.zeros((3, 2)))
+    column_alpha_V: np.ndarray = field(default_factory=lambda: np.zeros((3, 2)))
     leak_A: float = 0.0
     column_fit_rms_log10: float = 0.0
     peak0_V: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -171,15 +176,15 @@ class DeviceCard:
     def column_log_current(self, v_V, mu_V, ln_i0_shift=0.0):
         """ln of a column's current (ln A) in the column model, centred at ``mu_V`` (..., 3).
 
-        ``ln(I0 exp(ln_i0_shift) / sum_a exp(g(V_a - mu_a; sigma_a, alpha_a)) + I_leak)``
-        with the card's per-input widths and floor (eq. 10-11 plus the floor).
+        ``ln(I0 exp(ln_i0_shift) / sum_a exp(g_a(V_a - mu_a)) + I_leak)`` with the card's
+        per-input, per-side widths (:func:`cimloc.device.sided.log_sided_hmg`) and floor.
         """
-        from cimloc.maps.hmg import log_hmg
+        from cimloc.device.sided import log_sided_hmg
 
         ln_main = (
             math.log(self.column_i0_A)
             + np.asarray(ln_i0_shift)
-            + log_hmg(v_V, mu_V, self.column_sigma_V, self.column_alpha_V)
+            + log_sided_hmg(v_V, mu_V, self.column_sigma_V, self.column_alpha_V)
         )
         return np.logaddexp(ln_main, math.log(self.leak_A))
 
@@ -200,7 +205,7 @@ class DeviceCard:
         """Column-model centres (V) after pair shifts ``d_V`` (..., 3).
 
         The model moves with the column's 3-D peak: ``column_mu0 + peak(D) - peak(0)``
-        (with the coupled, quadratic ``peak_poly``).
+        (with the coupled, quadratic ``peak_poly``); the centre is the peak itself.
         """
         return self.column_mu0_V + self.peak_at(d_V) - self.peak_at(np.zeros(3))
 
@@ -289,21 +294,7 @@ class DeviceCard:
             raise FormatError(f"expected a JSON object, got {type(d).__name__}", path=path)
         if d.get("kind") != KIND:
             raise FormatError(f"holds a {d.get('kind')!r}, expected a {KIND!r}", path=path, field="kind")
-        fv = d.get("format_version")
-        if not isinstance(fv, int) or not 1 <= fv <= FORMAT_VERSION:
-            raise FormatError(
-                f"format version {fv!r} is not supported (this cimloc reads {FORMAT_VERSION})",
-                path=path,
-                field="format_version",
-            )
-        if fv < FORMAT_VERSION:
-            missing = next((f for f in V2_FIELDS if f not in d), V2_FIELDS[0])
-            raise FormatError(
-                f"missing: a format version {fv} card has no column model or 3-D peak data; "
-                f"re-characterize it with 'cimloc characterize' (format version {FORMAT_VERSION})",
-                path=path,
-                field=missing,
-            )
+        check_format_version(d, path, FORMAT_VERSION, V2_FIELDS)
         v = _Validator(d, path)
         kw = dict(
             pdk=v.string("pdk"),
@@ -328,8 +319,8 @@ class DeviceCard:
             meta=v.mapping("meta"),
             column_i0_A=v.number("column_i0_A", lo=0.0),
             column_mu0_V=v.array("column_mu0_V", (3,)),
-            column_sigma_V=v.array("column_sigma_V", (3,), positive=True),
-            column_alpha_V=v.array("column_alpha_V", (3,), positive=True),
+            column_sigma_V=v.array("column_sigma_V", (3, 2), positive=True),
+            column_alpha_V=v.array("column_alpha_V", (3, 2), positive=True),
             leak_A=v.number("leak_A", lo=0.0),
             column_fit_rms_log10=v.number("column_fit_rms_log10", lo=0.0, strict=False),
             peak0_V=v.array("peak0_V", (3,)),

@@ -8,7 +8,7 @@ import numpy as np
 
 from cimloc.errors import FormatError
 
-__all__ = ["Validator"]
+__all__ = ["Validator", "check_format_version"]
 
 
 class Validator:
@@ -88,3 +88,32 @@ class Validator:
                         continue
                     if not np.all(np.isfinite(a)):
                         yield f"{name}.{k}", "holds non-finite values"
+
+
+def check_format_version(d: dict, path, version: int, v2_fields) -> None:
+    """Refuse a card of another format version than ``version``, naming what an old card lacks.
+
+    Format 1 has no column model or 3-D peak data (``v2_fields``); format 2 has the
+    symmetric column model (one width per input); both must be re-characterized.
+    """
+    fv = d.get("format_version")
+    if not isinstance(fv, int) or not 1 <= fv <= version:
+        raise FormatError(
+            f"format version {fv!r} is not supported (this cimloc reads {version})", path=path, field="format_version"
+        )
+    if fv == 1:
+        missing = next((f for f in v2_fields if f not in d), v2_fields[0])
+        raise FormatError(
+            f"missing: a format version {fv} card has no column model or 3-D peak data; "
+            f"re-characterize it with 'cimloc characterize' (format version {version})",
+            path=path,
+            field=missing,
+        )
+    if fv < version:
+        raise FormatError(
+            f"a format version {fv} card holds the symmetric column model (one width per input); "
+            f"format version {version} has one width per input and side of the peak: "
+            "re-characterize it with 'cimloc characterize'",
+            path=path,
+            field="column_sigma_V",
+        )

@@ -55,6 +55,11 @@ PEAK_GRID_D_V = (-0.4, 0.0, 0.4)
 #: peak by ~25 mV, far above the ~1 mV to which the peak search resolves it (the peak is
 #: linear in each shift to ~1 % over it, ``peak_poly``).
 PEAK_SENS_STEP_V = 0.05
+#: Programmed columns and input points per column that the column model is fitted to: pair
+#: shifts uniform over the peak grid's +-0.4 V, inputs uniform over the range a DAC between
+#: the rails drives, ``[0, VDD]^3`` (the range the array's inputs take).
+COLUMN_FIT_COLUMNS = 24
+COLUMN_FIT_POINTS = 100
 
 
 def peak_data(spec: InverterSpec, d_grid_V=PEAK_GRID_D_V, h_V: float = PEAK_SENS_STEP_V) -> dict:
@@ -99,6 +104,54 @@ def peak_data(spec: InverterSpec, d_grid_V=PEAK_GRID_D_V, h_V: float = PEAK_SENS
         "peak_poly": poly,
         "grid": {"d_V": _round(D), "peak_V": _round(pk[n_s:]), "i_peak_A": _round(ip[n_s:])},
     }
+
+
+def column_samples(
+    spec: InverterSpec, peak_poly: dict, n_columns: int = COLUMN_FIT_COLUMNS, points: int = COLUMN_FIT_POINTS, seed=0
+) -> dict:
+    """Programmed columns' currents in ngspice at input points uniform over ``[0, VDD]^3``.
+
+    Pair shifts ``D`` uniform over ``+-peak_poly["d_max_V"]`` (``delvto = +D`` on both
+    transistors of an input, :mod:`cimloc.device.spice`); each column's 3-D peak and peak
+    current shift from ``peak_poly``.  Returns JSON-ready ``d_V (n, 3)``, ``v_V (n, P, 3)``,
+    ``i_A (n, P)``, ``peak_V (n, 3)``, ``ln_ipeak_shift (n,)``.
+    """
+    from cimloc.device.column_fit import peak_poly_features
+    from cimloc.device.columns import column_currents
+
+    ss_d, ss_v = np.random.SeedSequence(seed).spawn(2)
+    dmax = float(peak_poly["d_max_V"])
+    D = np.random.default_rng(ss_d).uniform(-dmax, dmax, (int(n_columns), 3))
+    v = np.random.default_rng(ss_v).uniform(0.0, spec.vdd_V, (int(n_columns), int(points), 3))
+    i = column_currents(spec, np.concatenate([D, D], axis=1), v)
+    F = peak_poly_features(D)
+    ln_shift = (F - peak_poly_features(np.zeros(3))) @ np.asarray(peak_poly["ln_ipeak_coef"])
+    return {
+        "d_V": _round(D),
+        "v_V": _round(v),
+        "i_A": _round(i),
+        "peak_V": _round(F @ np.asarray(peak_poly["peak_coef"]).T),
+        "ln_ipeak_shift": _round(ln_shift),
+        "seed": int(seed),
+    }
+
+
+def fit_column_model(g3, peak0_V, samples: dict):
+    """The column model (:func:`~cimloc.device.column_fit.fit_column`) fitted to every sample of the
+    unprogrammed column's 3-D grid and of the programmed ``samples`` (:func:`column_samples`) with a
+    positive current."""
+    v = np.asarray(samples["v_V"], dtype=float)
+    n, P = v.shape[:2]
+    pts = np.vstack([g3.points(), v.reshape(-1, 3)])
+    i = np.concatenate([g3.i_A.ravel(), np.asarray(samples["i_A"], dtype=float).ravel()])
+    pk = np.vstack(
+        [np.tile(peak0_V, (g3.i_A.size, 1)), np.repeat(np.asarray(samples["peak_V"], dtype=float), P, axis=0)]
+    )
+    shift = np.concatenate([np.zeros(g3.i_A.size), np.repeat(np.asarray(samples["ln_ipeak_shift"]), P)])
+    # far from the peak the supply current is near ngspice's absolute tolerance (1 pA) and can come out
+    # at or below zero: such samples hold no current to fit
+    ok = i > 0
+    return fit_column(pts[ok], i[ok], pk[ok], rel_floor=0.0, ln_i0_shift=shift[ok])
 
 
 def _round(a, digits: int = 7):
@@ -154,6 +207,7 @@ def characterize(
         "transient",
         "sensitivities",
         "3-D peaks",
+        "programmed columns",
         "Monte Carlo",
         "fits",
     ]
@@ -188,18 +242,21 @@ def characterize(
     peaks = peak_data(spec)
     bar.update()
     step(steps[7])
+    csamples = column_samples(spec, peaks["peak_poly"], seed=seed)
+    bar.update()
+    step(steps[8])
     mc_rows = []
     for k, sig in enumerate(mc_sigmas_V if mc_trials else ()):
         mc = an.monte_carlo_vth(sig, mc_trials, seed=seed + k, spec=spec)
         mc_rows.append(mc)
     bar.update()
-    step(steps[8])
+    step(steps[9])
     fit1 = {a: fit_gaussian_like(s.v_V, s.i_A) for a, s in zip(INPUTS, sweeps)}
     tails = tail_slopes(sweeps[0].v_V, sweeps[0].i_A, temp_C=spec.temp_C)
     h3 = fit_hmg(g3.points(), g3.i_A.ravel(), p0=fit1["X"])
     h2 = fit_hmg(s2.points(), s2.i_A.ravel(), p0=h3)
     compact = fit_compact(sweeps[0].v_V, sweeps[0].i_A, spec.vdd_V, spec.temp_C)
-    col = fit_column(g3.points(), g3.i_A.ravel(), peaks["peak0_V"])
+    col = fit_column_model(g3, peaks["peak0_V"], csamples)
     bar.update()
     bar.close()
 
@@ -244,6 +301,7 @@ def characterize(
         "settle_vs_load": {"c_load_F": loads, "settle_ns": [float(x) for x in settle]},
         "monte_carlo": _mc_summary(mc_rows, sens),
         "programming_3d": peaks["grid"],
+        "column_samples": csamples,
     }
     meta = {
         "ngspice": ngspice_version(),
@@ -258,7 +316,8 @@ def characterize(
             "tol": tr.tol,
             "reference": "DC operating point at the final inputs",
         },
-        "fit_region": "samples with I >= 1e-3 of the peak; errors are RMS of log10 I",
+        "fit_region": "samples with I >= 1e-3 of the peak (eq. 10/11 fits); the column model: every sample of "
+        "the 3-D grid and of curves.column_samples (inputs over [0, VDD]); errors are RMS of log10 I",
         "sensitivity_step_V": sens.h_V,
         "peak_sensitivity_step_V": PEAK_SENS_STEP_V,
         "peak": "3-D peak: quadratic fit of ln I over 7^3-sample cubes of +-80 then +-30 mV around it",

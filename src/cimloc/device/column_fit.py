@@ -1,7 +1,8 @@
 """Fits behind the emulator's columns: the column model on a 3-D grid and the programmed 3-D peak.
 
-- :func:`fit_column` -- eq. 11 with per-input widths plus a leakage floor
-  (:class:`ColumnFit`), least squares in ``log10 I`` as the fits of :mod:`cimloc.device.fit`;
+- :func:`fit_column` -- eq. 11 over eq. 10 exponents with per-input, per-side widths,
+  centred at the circuit's 3-D peak, plus a leakage floor (:class:`ColumnFit`), least
+  squares in ``log10 I`` as the fits of :mod:`cimloc.device.fit`;
 - :func:`fit_peak_poly` -- the 3-D peak of a programmed column and its ln current as
   quadratic polynomials of the three pair shifts (:data:`PEAK_POLY_TERMS`), with
   :func:`peak_poly_features` and :func:`peak_poly_jacobian` for evaluating and solving them.
@@ -16,35 +17,35 @@ from scipy.optimize import least_squares
 
 from cimloc.device.errors import DeviceInputError
 from cimloc.device.fit import LN10, fitted_region
-from cimloc.maps.hmg import log_hmg
+from cimloc.device.sided import log_sided_hmg
 
 __all__ = ["ColumnFit", "fit_column", "PEAK_POLY_TERMS", "peak_poly_features", "peak_poly_jacobian", "fit_peak_poly"]
 
 
 @dataclass(frozen=True)
 class ColumnFit:
-    """The column model fitted to a 3-D grid: eq. 11 with per-input widths and a leakage floor.
+    """The column model fitted to programmed columns: eq. 11 over sided eq. 10 exponents, plus a leakage floor.
 
-    ``I(V) = I0 / sum_a exp(g(V_a - mu_a; sigma_a, alpha_a)) + I_leak``, ``g`` the exponent of
-    eq. 10.  The model's maximum is at ``mu`` (its centre); the circuit's 3-D peak is a
-    different point when the current is not symmetric about it, and :attr:`peak_offset_V`
-    says by how much.
+    ``I(V) = I0 / sum_a exp(g_a(V_a - mu_a)) + I_leak``, ``g_a`` the exponent of eq. 10 with
+    one width pair below and one above the peak (:mod:`cimloc.device.sided`, our extension
+    of the paper's symmetric eq. 10).  The centre ``mu`` is the circuit's simulated 3-D
+    peak, not a fitted parameter: the model's maximum is where the circuit's is.
 
     Attributes
     ----------
     i0_A : float
         ``I0`` (A); the current at the centre is ``I0 / 3 + I_leak``.
-    mu_V, sigma_V, alpha_V : numpy.ndarray, shape (3,)
-        Centre and widths per input (V).
+    mu_V : numpy.ndarray, shape (3,)
+        Centre of the reference (unprogrammed) column: its simulated 3-D peak (V).
+    sigma_V, alpha_V : numpy.ndarray, shape (3, 2)
+        Widths per input (rows X, Y, Z), below and above the peak (columns) (V).
     leak_A : float
-        Leakage floor (A): what the stack still conducts far from the peak (subthreshold
-        current of the off transistors, junction and gate leakage).
-    peak_V : numpy.ndarray, shape (3,)
-        The simulated 3-D peak of the reference column (V).
+        Leakage floor (A) that the fit leaves: what the stack still conducts far from the
+        peak beyond what the tails of eq. 10 carry.
     rms_log10, max_log10 : float
         RMS and largest ``|log10|`` error over the fitted samples (decades).
     rms_log10_all : float
-        RMS error over every sample of the grid.
+        RMS error over every sample given.
     n_points : int
         Fitted samples.
     """
@@ -54,42 +55,34 @@ class ColumnFit:
     sigma_V: np.ndarray
     alpha_V: np.ndarray
     leak_A: float
-    peak_V: np.ndarray
     rms_log10: float
     max_log10: float
     rms_log10_all: float
     n_points: int
 
-    @property
-    def peak_offset_V(self) -> np.ndarray:
-        """Simulated 3-D peak minus the model's centre (V)."""
-        return self.peak_V - self.mu_V
-
     def log_current(self, v_V, mu_V=None):
         """ln I (ln A) of the column model at ``v_V`` (..., 3), centred at ``mu_V`` (default its own)."""
         mu = self.mu_V if mu_V is None else mu_V
-        return np.logaddexp(np.log(self.i0_A) + log_hmg(v_V, mu, self.sigma_V, self.alpha_V), np.log(self.leak_A))
+        return np.logaddexp(np.log(self.i0_A) + log_sided_hmg(v_V, mu, self.sigma_V, self.alpha_V), np.log(self.leak_A))
 
     def to_dict(self) -> dict:
         """JSON-ready dictionary."""
         d = asdict(self)
-        for k in ("mu_V", "sigma_V", "alpha_V", "peak_V"):
-            d[k] = [float(x) for x in getattr(self, k)]
+        for k in ("mu_V", "sigma_V", "alpha_V"):
+            d[k] = np.asarray(getattr(self, k), dtype=float).tolist()
         return d
 
 
-def fit_column(v_V, i_A, peak_V, rel_floor: float = 1e-3, ln_i0_shift=0.0, i_ref_A=None) -> ColumnFit:
+def fit_column(v_V, i_A, peak_V, rel_floor: float = 0.0, ln_i0_shift=0.0, i_ref_A=None) -> ColumnFit:
     """Fit the column model (:class:`ColumnFit`) to (V_X, V_Y, V_Z) samples, least squares in log10 I.
 
     The samples may come from several programmed columns: sample k belongs to a column whose
     simulated 3-D peak is ``peak_V[k]`` and whose peak current is ``exp(ln_i0_shift[k])``
-    times the reference column's.  The model of that column is centred at ``peak_V[k] -
-    offset`` with ``I0 exp(ln_i0_shift[k])``; fitted are ``ln I0``, the ``offset`` (the same
-    for every column, so the model moves with the circuit's peak), ``ln sigma_a``,
-    ``ln alpha_a`` (a = X, Y, Z) and ``ln I_leak``, over the samples at or above
-    ``rel_floor`` times their column's reference current ``i_ref_A[k]`` (default: the
-    largest current of all samples).  The returned ``mu_V`` is the reference column's
-    centre, ``peak_V[0] - offset``.
+    times the reference column's.  The model of that column is centred at ``peak_V[k]``
+    with ``I0 exp(ln_i0_shift[k])``; fitted are ``ln I0``, ``ln sigma`` and ``ln alpha`` per
+    input and side, and ``ln I_leak``, over the samples at or above ``rel_floor`` times their
+    column's reference current ``i_ref_A[k]`` (default: the largest current of all samples;
+    ``rel_floor = 0``: every sample).  The returned ``mu_V`` is ``peak_V[0]``.
 
     Parameters
     ----------
@@ -116,24 +109,23 @@ def fit_column(v_V, i_A, peak_V, rel_floor: float = 1e-3, ln_i0_shift=0.0, i_ref
     lnI = np.log(i)
 
     def model(p, idx):
-        return np.logaddexp(
-            p[0] + shift[idx] + log_hmg(v[idx], pk[idx] - p[8:11], np.exp(p[1:4]), np.exp(p[4:7])), p[7]
-        )
+        sig = np.exp(p[1:7]).reshape(3, 2)
+        alp = np.exp(p[7:13]).reshape(3, 2)
+        return np.logaddexp(p[0] + shift[idx] + log_sided_hmg(v[idx], pk[idx], sig, alp), p[13])
 
     def resid(p):
         return (model(p, m) - lnI[m]) / LN10
 
-    start = [np.log(3 * i.max()), *np.log([0.03] * 3), *np.log([0.5] * 3), np.log(i.min()), 0.0, 0.0, 0.0]
-    sol = least_squares(resid, start, method="trf", x_scale=[1.0] * 8 + [0.01] * 3)
+    start = [np.log(3 * i.max()), *np.log([0.03] * 6), *np.log([0.3] * 6), np.log(i.min())]
+    sol = least_squares(resid, start, method="trf")
     r = resid(sol.x)
     r_all = (model(sol.x, slice(None)) - lnI) / LN10
     return ColumnFit(
         float(np.exp(sol.x[0])),
-        np.asarray(pk[0] - sol.x[8:11], dtype=float),
-        np.exp(sol.x[1:4]),
-        np.exp(sol.x[4:7]),
-        float(np.exp(sol.x[7])),
-        pk[0].copy(),
+        np.asarray(pk[0], dtype=float).copy(),
+        np.exp(sol.x[1:7]).reshape(3, 2),
+        np.exp(sol.x[7:13]).reshape(3, 2),
+        float(np.exp(sol.x[13])),
         float(np.sqrt(np.mean(r * r))),
         float(np.abs(r).max()),
         float(np.sqrt(np.mean(r_all * r_all))),
