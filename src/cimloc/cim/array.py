@@ -293,7 +293,8 @@ def program_array(
     config : CimConfig or str, optional
         A config or a preset name; default ``"fgcim45"``.
     seed : int or numpy.random.SeedSequence
-        Seeds the ISPP pulse spread and the V_TH variability (independent streams).
+        Seeds the ISPP pulse spread, the V_TH variability and, with ``noise.enabled``, the
+        read noise of the evaluations (independent streams).
     width_mode : str, optional
         Overrides ``config.width_mode``.
     variability : bool
@@ -314,7 +315,7 @@ def program_array(
     alloc, ln_A = column_budget(view, config)
     layout = bank_layout(view, mapping, alloc, config)
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    ss_prog, ss_var = ss.spawn(2)
+    ss_prog, ss_var, ss_noise = ss.spawn(3)  # the first two streams as before the noise had one
     D_q, prog, residual_V = program_means(view, card, config, mapping, layout, np.random.default_rng(ss_prog))
     sigma_vth = config.variability.sigma_vth_V if variability else None
     # the card's column model in device width mode; the paper's mode (widths in metres) keeps
@@ -378,4 +379,5 @@ def program_array(
         lookup=LookupTables(mapping, columns, readout, config.adc.bits, config.lut.max_MiB),
         info=info,
         peak_residual_V=residual_V,
+        noise_rng=np.random.default_rng(ss_noise) if config.noise.enabled else None,
     )

@@ -356,6 +356,11 @@ class ReadNoiseConfig:
 
     Attributes
     ----------
+    enabled : bool
+        Draw the read noise in every conversion of the array's evaluation (seeded by
+        ``program_array``'s seed, so a run is reproducible).  Off by default: a noisy
+        conversion needs the column currents, i.e. the direct path, which is slower than the
+        lookup tables (which hold noiseless codes).
     temp_C : float
         Temperature of the TIA's feedback resistor (degrees Celsius), 27 C as the card's simulations.
     bandwidth_Hz : float or None
@@ -369,11 +374,13 @@ class ReadNoiseConfig:
         converters (ours: an assumption, not a measurement).
     """
 
+    enabled: bool = False
     temp_C: float = 27.0
     bandwidth_Hz: float | None = None
     adc_sigma_lsb: float = 0.3
 
     def __post_init__(self):
+        check_flag(CimError, "noise", "enabled", self.enabled)
         _num("noise", "temp_C", self.temp_C, -273.15, 500.0, lo_open=True)
         if self.bandwidth_Hz is not None:
             _num("noise", "bandwidth_Hz", self.bandwidth_Hz, 0.0, lo_open=True)

@@ -16,12 +16,20 @@ at the currents of a column (many electrons per sample).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from cimloc.device.model import BOLTZMANN_J_PER_K, ELEMENTARY_CHARGE_C
 
-__all__ = ["settling_bandwidth_Hz", "noise_bandwidth_Hz", "current_noise_A", "noise_log10", "noisy_codes"]
+__all__ = [
+    "settling_bandwidth_Hz",
+    "noise_bandwidth_Hz",
+    "current_noise_A",
+    "noise_log10",
+    "noisy_codes",
+    "with_read_noise",
+]
 
 
 def settling_bandwidth_Hz(t_settle_s: float, tol: float = 0.01) -> float:
@@ -78,3 +86,19 @@ def noisy_codes(currents_A, array, rng: np.random.Generator) -> np.ndarray:
         level = levels * (1.0 + np.log(noisy * gain / v_range) * inv_ln_c)  # eq. 14 before its floor
     level = np.where(noisy > 0.0, level, -np.inf) + cfg.noise.adc_sigma_lsb * rng.standard_normal(i.shape)
     return np.clip(np.floor(level), 0, levels - 1).astype(np.uint16)
+
+
+def with_read_noise(ev, array, rng: np.random.Generator):
+    """The direct path's evaluation ``ev`` with its codes drawn again with read noise (:func:`noisy_codes`).
+
+    The code sums and the rail counts follow the noisy codes; the currents stay the noiseless ones.
+    """
+    codes = noisy_codes(ev.currents_A, array, rng)
+    top = array.readout.top_code
+    return replace(
+        ev,
+        codes=codes,
+        code_sum=codes.sum(axis=1, dtype=np.int64),
+        adc_low=(codes == 0).sum(axis=1),
+        adc_high=(codes == top).sum(axis=1),
+    )

@@ -35,6 +35,7 @@ from cimloc.cim.evaluation import (
 )
 from cimloc.cim.lookup import MAX_TABLE_BITS, LookupTables
 from cimloc.cim.mapping import DacMapping
+from cimloc.cim.noise import with_read_noise
 from cimloc.cim.programming import ProgramResult
 
 __all__ = ["ProgrammedArray"]
@@ -75,6 +76,11 @@ class ProgrammedArray:
         Residual peak error of each column's programming in the card's coupled model (V):
         the solve's residual plus the mean-bit quantization (``info["peak_residual"]``
         summarizes it).
+    noise_rng : numpy.random.Generator, optional
+        With ``config.noise.enabled``: the stream the read noise of every evaluation is drawn
+        from (:func:`cimloc.cim.noise.noisy_codes`); the ``"auto"`` and ``"direct"`` paths
+        then convert the column currents with noise, and the tables (noiseless codes) are not
+        used.  ``None``: noiseless conversions.
     """
 
     config: CimConfig
@@ -92,6 +98,12 @@ class ProgrammedArray:
     lookup: LookupTables
     info: dict
     peak_residual_V: np.ndarray | None = None
+    noise_rng: np.random.Generator | None = None
+
+    @property
+    def read_noise(self) -> bool:
+        """Whether the evaluations draw read noise (``config.noise.enabled``)."""
+        return self.noise_rng is not None
 
     # ---- columns
     @property
@@ -192,6 +204,9 @@ class ProgrammedArray:
             ``"clip"`` (the DACs clip coordinates outside the mapped box onto its faces) or
             ``"floor"`` (such pixels get code 0; :mod:`cimloc.cim.evaluation`).
 
+        With read noise (:attr:`read_noise`) ``"auto"`` is the direct path, whose codes are
+        then drawn with the noise, and ``"lut"`` is refused.
+
         Returns
         -------
         Evaluation
@@ -199,9 +214,16 @@ class ProgrammedArray:
         check_policy(out_of_range)
         p = as_points(points)
         if path == "auto":
-            path = "lut" if self.mapping.bits <= MAX_TABLE_BITS else "direct"
+            path = "lut" if self.mapping.bits <= MAX_TABLE_BITS and not self.read_noise else "direct"
+        if path == "lut" and self.read_noise:
+            raise CimError(
+                "the lookup tables hold noiseless codes; with noise.enabled use path='auto' or 'direct'",
+                field="noise.enabled",
+            )
         if path == "direct":
             ev = evaluate_direct(p, self.mapping, self.columns, self.readout)
+            if self.read_noise:
+                ev = with_read_noise(ev, self, self.noise_rng)
         elif path == "lut":  # the table path applies the floor in its own pass
             return self.lookup.evaluate(p, return_codes, floor=out_of_range == "floor")
         else:

@@ -231,10 +231,10 @@ class CimLikelihood:
         """The table path's per-particle kernel and its parameters (:class:`CompiledBackend`).
 
         ``None`` before the first frame (the chip's activity is simulated on it through
-        :meth:`log_likelihood`), for DACs beyond the tables' resolution and when the tables of
-        all banks do not fit in the memory cap.
+        :meth:`log_likelihood`), with read noise (``noise.enabled``), for DACs beyond the tables'
+        resolution and when the tables of all banks do not fit in the memory cap.
         """
-        if self._activity is None:
+        if self._activity is None or self.array.read_noise:  # the tables hold noiseless codes
             return None
         if self._compiled is None:
             from cimloc.cim.table_kernels import lookup_log_likelihood_nb
