@@ -59,6 +59,7 @@ def rows() -> list[dict]:
             warmup=5,
             N=3072,
             K=100,
+            target="ratio >= 5 (the filter's general path: strict IEEE float32, no fused multiply-add)",
         ),
     ]
     return out
