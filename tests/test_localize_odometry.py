@@ -133,3 +133,21 @@ def test_pixel_stride_keeps_half_a_voxel_at_the_median_depth():
     depth[:, :40] = 0.5  # median 0.5 m: 0.5 cm per pixel
     assert pixel_stride(depth, cam, 0.085) == 8
     assert pixel_stride(np.zeros((48, 64), np.float32), cam, 0.03) == 1
+
+
+def test_icp_rejects_a_registration_that_one_wall_cannot_fix():
+    import open3d as o3d
+
+    from cimloc.localize.odometry import ICP_MIN_CONSTRAINT, icp_increment
+
+    g = np.stack(np.meshgrid(np.linspace(-1, 1, 40), np.linspace(-1, 1, 40)), -1).reshape(-1, 2)
+    wall = np.column_stack([g, np.full(len(g), 2.0)])  # the plane z = 2 m: x and y slide freely
+
+    def cloud(points):
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.2, max_nn=30))
+        return pc
+
+    src, dst = cloud(wall + [0.03, 0.0, 0.0]), cloud(wall)
+    assert icp_increment(o3d, src, dst, np.eye(4), 0.03, min_constraint=0.0) is not None
+    assert icp_increment(o3d, src, dst, np.eye(4), 0.03, min_constraint=ICP_MIN_CONSTRAINT) is None

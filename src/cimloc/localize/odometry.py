@@ -141,8 +141,9 @@ ICP_VOXEL_M = 0.03
 #: Smallest share of the matched normals' energy along any translation direction
 #: (:func:`translation_constraint`) for an ICP increment to be used; below it the scene seen
 #: constrains that direction too little (a bare wall, a corridor) and the motion model
-#: predicts the frame instead.
-ICP_MIN_CONSTRAINT = 0.0
+#: predicts the frame instead.  A cluttered room gives about 0.1-0.2, the frames facing one
+#: wall 0.005; docs/measurements.md ("The demo without the ground truth") has the choice.
+ICP_MIN_CONSTRAINT = 0.01
 
 
 def pixel_stride(depth_m: np.ndarray, camera, voxel_m: float) -> int:
