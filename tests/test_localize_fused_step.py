@@ -20,7 +20,6 @@ from cimloc.localize.backends import CimLikelihood, CompiledBackend, RobustLikel
 from cimloc.localize.filter import FilterConfig, ParticleFilter
 from cimloc.localize.initialization import local_particles
 from cimloc.localize.measure import BLOCK, draw_pixels, frame_points, project_log_likelihood
-from cimloc.localize.motion import RandomWalk
 from cimloc.localize.particles import ParticleSet, normalized_quaternions
 from cimloc.localize.pipeline import build_backend
 from cimloc.localize.resampling import kld_resample, systematic
@@ -57,11 +56,7 @@ def test_fused_and_general_paths_give_the_same_trajectory(world, config, policy)
     K = 600 if config == "global" else 100
     pfs = []
     for backend, fused in zip(backends, (True, False)):
-        # the paper's random walk, the default this test was written for (the filter's default
-        # is now the adaptive model; with it, under the residual configuration, one particle's
-        # log-likelihood of 100 differed between the paths: measure.py says the two projections
-        # are not bit for bit, fastmath against IEEE float32)
-        pf = ParticleFilter(backend, seq.camera, motion=RandomWalk(), config=CONFIGS[config], rng=7, fused=fused)
+        pf = ParticleFilter(backend, seq.camera, config=CONFIGS[config], rng=7, fused=fused)
         pf.initialize(local_particles(K, np.random.default_rng(1), scene.poses[0]))
         pfs.append(pf)
     frames = _frames(seq)
