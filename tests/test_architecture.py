@@ -160,9 +160,6 @@ NOT_NAMED_BY_TESTS: dict[str, str] = {
     "cimloc.cim.programmed": "TODO (cim): a test that names it; ProgrammedArray runs under test_cim_array",
     "cimloc.device.card_checks": "TODO (device): a test that names it; the card checks run under test_device_card",
     "cimloc.localize.plots": "TODO (localize): a test that names it; the run figures run under the report's tests",
-    "cimloc.maps.checks": "TODO (maps): a test that names it; the input checks run under test_maps_models",
-    "cimloc.maps.em": "TODO (maps): a test that names it; run_em and model_score run under test_maps_models",
-    "cimloc.maps.frame": "TODO (maps): a test that names it; the map frame runs under test_map_frame",
     "cimloc.studies.accuracy": "TODO (studies): a study program of minutes per run; a test of a few frames",
     "cimloc.studies.motion_study": "TODO (studies): a study program of minutes per run; a test of a few frames",
 }
