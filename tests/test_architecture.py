@@ -154,8 +154,6 @@ TESTED_IN: dict[str, str] = {
 #: Source modules that no test module imports or names (they run only under other modules' tests):
 #: module -> TODO.  An entry must go once a test names the module.
 NOT_NAMED_BY_TESTS: dict[str, str] = {
-    "cimloc.cim.column_kernels": "TODO (cim): a test that names it; it runs under test_cim_array's direct-path tests",
-    "cimloc.cim.direct_kernels": "TODO (cim): a test that names it; it runs under test_cim_array's direct-path tests",
     "cimloc.cim.lookup": "TODO (cim): a test that names it; it runs under test_cim_array's lookup-table tests",
     "cimloc.cim.programmed": "TODO (cim): a test that names it; ProgrammedArray runs under test_cim_array",
     "cimloc.device.card_checks": "TODO (device): a test that names it; the card checks run under test_device_card",
