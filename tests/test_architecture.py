@@ -154,7 +154,6 @@ TESTED_IN: dict[str, str] = {
 #: Source modules that no test module imports or names (they run only under other modules' tests):
 #: module -> TODO.  An entry must go once a test names the module.
 NOT_NAMED_BY_TESTS: dict[str, str] = {
-    "cimloc.localize.plots": "TODO (localize): a test that names it; the run figures run under the report's tests",
     "cimloc.studies.accuracy": "TODO (studies): a study program of minutes per run; a test of a few frames",
     "cimloc.studies.motion_study": "TODO (studies): a study program of minutes per run; a test of a few frames",
 }
