@@ -155,7 +155,6 @@ TESTED_IN: dict[str, str] = {
 #: module -> TODO.  An entry must go once a test names the module.
 NOT_NAMED_BY_TESTS: dict[str, str] = {
     "cimloc.studies.accuracy": "TODO (studies): a study program of minutes per run; a test of a few frames",
-    "cimloc.studies.motion_study": "TODO (studies): a study program of minutes per run; a test of a few frames",
 }
 
 #: Imports that close a known circle, each to be removed: (importer, imported) -> TODO.
