@@ -153,9 +153,7 @@ TESTED_IN: dict[str, str] = {
 
 #: Source modules that no test module imports or names (they run only under other modules' tests):
 #: module -> TODO.  An entry must go once a test names the module.
-NOT_NAMED_BY_TESTS: dict[str, str] = {
-    "cimloc.studies.accuracy": "TODO (studies): a study program of minutes per run; a test of a few frames",
-}
+NOT_NAMED_BY_TESTS: dict[str, str] = {}
 
 #: Imports that close a known circle, each to be removed: (importer, imported) -> TODO.
 KNOWN_CYCLE_IMPORTS: dict[tuple[str, str], str] = {}
