@@ -170,14 +170,14 @@ def run(args) -> int:
     t0 = time.perf_counter()
     model.fit(points, desc=f"EM {args.model}")
     elapsed = time.perf_counter() - t0
-    if frame is None:
-        log.warning("the map has no gravity (a cloud without --gravity): global localization needs --gravity")
-    else:
+    if frame is not None:
         log.info("map frame: gravity (%s): %s", ", ".join(f"{v:.3f}" for v in frame.gravity_world), frame.note)
         model.set_frame(frame.T_map_world, frame.gravity_world, frame.note)
     model.save(args.output)
     if args.trace:
         write_text(args.trace, trace_csv(model))
+    if frame is None:  # after the writes: a failed write is the one line on stderr
+        log.warning("the map has no gravity (a cloud without --gravity): global localization needs --gravity")
     state = "converged" if model.converged_ else "not converged"
     print(
         f"fit {args.model}: {model.n_components} components on {points.shape[0]} points, "
