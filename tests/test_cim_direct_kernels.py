@@ -2,48 +2,21 @@
 -> float32 sum -> TIA -> log-ADC of eq. 14) and against the lookup-table path, and the out-of-range
 floor against a NumPy mask."""
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
-from cimloc.cim import device_widths_m, load_preset, program_array
 from cimloc.cim.converters import dac_locate, dac_voltage, log_adc_code
 from cimloc.cim.direct_kernels import direct_kernel, floor_outside_kernel
 from cimloc.cim.evaluation import quantizer_args
-from cimloc.device.card import load_default_card
 from cimloc.maps.hmg import gaussian_like_exponent
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [2.0, 1.5, 1.0]])
 
 
 @pytest.fixture(scope="module")
-def arr():
+def arr(small_banked_array):
     """A small banked array (2 x 1 x 1 tiles, 6-bit DACs, device variability) of a 12-component map."""
-    card = load_default_card("nom")
-    cfg = load_preset("fgcim45").with_overrides(
-        {
-            "dac.bits": 6,
-            "columns": 60,
-            "variability.sigma_vth_V": 0.01,
-            "banking.enabled": True,
-            "banking.tiles": [2, 1, 1],
-            "banking.overlap_m": [0.3, 0.0, 0.0],
-            "programming.dvth_max_V": 0.9,
-        }
-    )
-    rng = np.random.default_rng(3)
-    sigma, alpha = device_widths_m(card, BOUNDS, cfg)
-    hm = SimpleNamespace(
-        means_=rng.uniform(BOUNDS[0], BOUNDS[1], (12, 3)),
-        weights_=rng.dirichlet(np.ones(12)),
-        sigma_=np.asarray(sigma),
-        alpha_=np.asarray(alpha),
-        log_norm_=np.zeros(12),
-        bounds_=BOUNDS,
-        width_mode_="device",
-    )
-    return program_array(hm, card, cfg, seed=1)
+    return small_banked_array(BOUNDS, 12, columns=60, map_seed=3, seed=1, overrides={"variability.sigma_vth_V": 0.01})
 
 
 def _run_direct(arr, pts):

@@ -1,48 +1,26 @@
 """The lookup tables: each entry is the direct path's code at that DAC code triple, tables are built
 only for the banks the points touch, sized by hand, and refused with the field to change."""
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
-from cimloc.cim import CimError, device_widths_m, load_preset, program_array
+from cimloc.cim import CimError
 from cimloc.cim.lookup import MAX_TABLE_BITS, LookupTables
-from cimloc.device.card import load_default_card
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [2.0, 1.5, 1.0]])
 
 
-def _array(bits=5, **over):
-    card = load_default_card("nom")
-    cfg = load_preset("fgcim45").with_overrides(
-        {
-            "dac.bits": bits,
-            "columns": 40,
-            "banking.enabled": True,
-            "banking.tiles": [2, 1, 1],
-            "banking.overlap_m": [0.3, 0.0, 0.0],
-            "programming.dvth_max_V": 0.9,
-            **over,
-        }
+@pytest.fixture(scope="module")
+def make_array(small_banked_array):
+    """The module's arrays: an 8-component map on the small banked array, 5-bit DACs unless told."""
+    return lambda bits=5, **over: small_banked_array(
+        BOUNDS, 8, columns=40, map_seed=5, seed=0, bits=bits, overrides=over
     )
-    rng = np.random.default_rng(5)
-    sigma, alpha = device_widths_m(card, BOUNDS, cfg)
-    hm = SimpleNamespace(
-        means_=rng.uniform(BOUNDS[0], BOUNDS[1], (8, 3)),
-        weights_=rng.dirichlet(np.ones(8)),
-        sigma_=np.asarray(sigma),
-        alpha_=np.asarray(alpha),
-        log_norm_=np.zeros(8),
-        bounds_=BOUNDS,
-        width_mode_="device",
-    )
-    return program_array(hm, card, cfg, seed=0)
 
 
 @pytest.fixture(scope="module")
-def arr():
-    return _array()
+def arr(make_array):
+    return make_array()
 
 
 def test_each_table_entry_is_the_direct_code_at_its_dac_code_triple(arr):
@@ -97,18 +75,18 @@ def test_only_touched_banks_are_built_and_the_lookup_equals_the_direct_path(arr)
     assert arr.lookup.evaluate(pts, return_codes=False).codes is None
 
 
-def test_caps_and_resolution_are_refused_with_the_field_to_change():
-    small = _array(bits=6, **{"lut.max_MiB": 0.2})  # a 6-bit table of 8-bit codes is 0.25 MiB
+def test_caps_and_resolution_are_refused_with_the_field_to_change(make_array):
+    small = make_array(bits=6, **{"lut.max_MiB": 0.2})  # a 6-bit table of 8-bit codes is 0.25 MiB
     with pytest.raises(CimError) as e:
         small.lookup.build([0])
     assert e.value.field == "lut.max_MiB" and "over the cap of 0.2 MiB" in str(e.value)
     assert small.lookup.kernel_params(floor=False) is None
-    one = _array(bits=6, **{"lut.max_MiB": 0.3})  # room for one of the two tables
+    one = make_array(bits=6, **{"lut.max_MiB": 0.3})  # room for one of the two tables
     one.lookup.build([0])
     with pytest.raises(CimError, match="more banks than 1 tables"):
         one.lookup.build([1])
     assert one.lookup.kernel_params(floor=False) is None
-    fine = _array(bits=MAX_TABLE_BITS + 1)
+    fine = make_array(bits=MAX_TABLE_BITS + 1)
     with pytest.raises(CimError) as e:
         fine.lookup.build()
     assert e.value.field == "dac.bits" and f"up to {MAX_TABLE_BITS} bits" in str(e.value)

@@ -4,43 +4,19 @@ array cannot be changed."""
 
 import dataclasses
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from cimloc.cim import CimError, device_widths_m, load_preset, program_array
+from cimloc.cim import CimError
 from cimloc.cim.programmed import ProgrammedArray
-from cimloc.device.card import load_default_card
 
 BOUNDS = np.array([[0.0, 0.0, 0.0], [2.0, 1.5, 1.0]])
 
 
 @pytest.fixture(scope="module")
-def arr():
-    card = load_default_card("nom")
-    cfg = load_preset("fgcim45").with_overrides(
-        {
-            "dac.bits": 6,
-            "columns": 40,
-            "banking.enabled": True,
-            "banking.tiles": [2, 1, 1],
-            "banking.overlap_m": [0.3, 0.0, 0.0],
-            "programming.dvth_max_V": 0.9,
-        }
-    )
-    rng = np.random.default_rng(6)
-    sigma, alpha = device_widths_m(card, BOUNDS, cfg)
-    hm = SimpleNamespace(
-        means_=rng.uniform(BOUNDS[0], BOUNDS[1], (8, 3)),
-        weights_=rng.dirichlet(np.ones(8)),
-        sigma_=np.asarray(sigma),
-        alpha_=np.asarray(alpha),
-        log_norm_=np.zeros(8),
-        bounds_=BOUNDS,
-        width_mode_="device",
-    )
-    return program_array(hm, card, cfg, seed=0)
+def arr(small_banked_array):
+    return small_banked_array(BOUNDS, 8, columns=40, map_seed=6, seed=0)
 
 
 @pytest.fixture(scope="module")
