@@ -27,13 +27,12 @@ Rows:
 from __future__ import annotations
 
 import os
-import time
 
 import numba
 import numpy as np
 
 from benchmarks import memory
-from benchmarks.harness import compare, median_time, row
+from benchmarks.harness import compare, load_average, median_time, row, timings
 
 N_PARTICLES, N_PIXELS, N_COMPONENTS, N_COLUMNS = 100, 3072, 256, 512
 
@@ -65,15 +64,6 @@ def _setup():
     return arr, np.ascontiguousarray(pts, dtype=np.float32)
 
 
-def _cpu_s(fn, repeats: int) -> float:
-    """CPU seconds per call (all threads), to read beside wall time on a shared machine."""
-    fn()
-    c = time.process_time()
-    for _ in range(repeats):
-        fn()
-    return (time.process_time() - c) / repeats
-
-
 def _thread_times(fn, repeats: int = 41) -> dict:
     """Median and minimum of ``fn`` with one thread and with all threads forced."""
     from cimloc import threads
@@ -81,12 +71,7 @@ def _thread_times(fn, repeats: int = 41) -> dict:
     out = {}
     for n, label in ((1, "one_thread"), (numba.config.NUMBA_NUM_THREADS, "all_threads")):
         with threads.forced_threads(n):
-            fn()
-            t = []
-            for _ in range(repeats):
-                t0 = time.perf_counter()
-                fn()
-                t.append(time.perf_counter() - t0)
+            t = timings(fn, repeats)[0]
         out[f"{label}_s"] = float(np.median(t))
         out[f"{label}_min_s"] = float(np.min(t))
     return out
@@ -112,11 +97,7 @@ def _limit_row(arr, pts) -> dict:
     table = arr.lookup._tables.reshape(-1)
     n = idx.size
     with threads.forced_threads(1):
-        t = []
-        for _ in range(51):
-            t0 = time.perf_counter()
-            arr.log_likelihood(pts, path="lut")
-            t.append(time.perf_counter() - t0)
+        t = timings(lambda: arr.log_likelihood(pts, path="lut"), 51, warmup=0)[0]
     ours = float(np.min(t))
     gather = memory.gather_ns(table, idx, 1) * 1e-9 * n
     rand = memory.gather_ns(table, np.random.default_rng(0).integers(0, table.size, n), 1)
@@ -141,7 +122,7 @@ def _limit_row(arr, pts) -> dict:
         limit_s=max(gather, stream_s),
         ours_ns_per_point=ours / n * 1e9,
         timing="minimum of 51 calls, one thread",
-        load_average_1min=os.getloadavg()[0],
+        load_average_1min=load_average(),
         target="ratio close to 1 (the kernel as fast as its table reads)",
     )
 
@@ -168,8 +149,8 @@ def rows() -> list[dict]:
             adc_bits=8,
             bit_exact=exact,
             dac_clipped=int(lut.dac_clipped.sum()),
-            cpu_s_per_call=_cpu_s(lambda: arr.log_likelihood(pts, path="lut"), 21),
-            load_average_1min=os.getloadavg()[0],
+            cpu_s_per_call=timings(lambda: arr.log_likelihood(pts, path="lut"), 21)[1],  # all threads, beside wall time
+            load_average_1min=load_average(),
             cpus=os.cpu_count(),
             target="ours_s <= 0.5e-3 on 2 idle cores (one_thread_s <= 1.33e-3) and ratio >= 100",
             **_thread_times(lambda: arr.log_likelihood(pts, path="lut")),
@@ -201,7 +182,7 @@ def rows() -> list[dict]:
             physical_columns=arr.n_columns,
             entries=2**24,
             table_MiB=arr.table_bytes_per_bank / 2**20,
-            load_average_1min=os.getloadavg()[0],
+            load_average_1min=load_average(),
             target="ours_s <= 10",
         )
     )

@@ -20,13 +20,12 @@ score (the GMM against scikit-learn's after the same iterations from the same st
 
 from __future__ import annotations
 
-import os
 import time
 import warnings
 
 import numpy as np
 
-from benchmarks.harness import median_time, row
+from benchmarks.harness import load_average, median_time, row
 
 N_POINTS, N_COMP, ITERS, SK_ITERS = 100_000, 256, 50, 5
 FIT_REPEATS = 3
@@ -90,7 +89,7 @@ def rows() -> list[dict]:
             ).fit(X)
 
     out = []
-    load0 = os.getloadavg()[0]
+    load0 = load_average()
     # seeded: re-seeding of emptied components draws from random_state, so the scores repeat
     fits = _alternating(
         {
@@ -99,7 +98,7 @@ def rows() -> list[dict]:
         },
         FIT_REPEATS,
     )
-    load_fits = os.getloadavg()[0]
+    load_fits = load_average()
     gmm_s, gmm_times, gmm_cpu, gmm = fits["gmm"]
     hmgm_s, hmgm_times, hmgm_cpu, hmgm = fits["hmgm"]
     sk_cpu0 = time.process_time()
@@ -124,7 +123,7 @@ def rows() -> list[dict]:
             score_rel_diff=abs(s_ours - s_sk) / abs(s_sk),
             score_ours_minus_sklearn_at_5=s_ours - s_sk,
             score_ours_at_50=float(gmm.trace_[-1]),
-            load_avg_1min=os.getloadavg()[0],
+            load_avg_1min=load_average(),
             ours_times_s=gmm_times,
             ours_cpu_s=gmm_cpu,
             sklearn_cpu_s=sk_cpu,
@@ -175,7 +174,7 @@ def rows() -> list[dict]:
             sklearn_pc_per_s=pc / sk_ss,
             target="ratio >= 20",
             repeats=5,
-            load_avg_1min=os.getloadavg()[0],
+            load_avg_1min=load_average(),
         )
     )
     hm_ss = median_time(lambda: hmgm.score_samples(X), repeats=5)
@@ -190,7 +189,7 @@ def rows() -> list[dict]:
             sklearn_pc_per_s=pc / sk_ss,
             target="ratio >= 20",
             repeats=5,
-            load_avg_1min=os.getloadavg()[0],
+            load_avg_1min=load_average(),
         )
     )
 
@@ -209,7 +208,7 @@ def rows() -> list[dict]:
             points=N,
             n_components=N_COMP,
             target="float baseline of localization",
-            load_avg_1min=os.getloadavg()[0],
+            load_avg_1min=load_average(),
             repeats=5,
         )
     )

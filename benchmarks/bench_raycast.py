@@ -8,11 +8,9 @@ and at 640x480 at least 100 frames/s with all 16 frames of the batch cast in one
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
-from benchmarks.harness import compare
+from benchmarks.harness import compare, load_average
 from cimloc.datasets import procedural_scene
 from cimloc.datasets.rendering import MeshRaycaster, open3d_available
 from cimloc.geometry import PinholeCamera
@@ -42,6 +40,6 @@ def rows() -> list[dict]:
             target="ratio >= 1" + (" and frames_per_s >= 100" if scale == 1.0 else ""),
         )
         r["params"]["frames_per_s"] = len(scene.poses) / r["ours_s"]
-        r["params"]["load_average_1min"] = os.getloadavg()[0]
+        r["params"]["load_average_1min"] = load_average()
         out.append(r)
     return out

@@ -14,11 +14,11 @@ Each timed run is kept well under a scheduler time slice (a few ms at most) and 
 
 from __future__ import annotations
 
-import time
-
 import numba
 import numpy as np
 from numba import njit, prange
+
+from benchmarks.harness import timings
 
 
 @njit(cache=True, parallel=True)
@@ -54,13 +54,7 @@ def _gather(table, idx, n_chunks):  # pragma: no cover - compiled
 
 
 def _best(fn, repeats: int = 51) -> float:
-    fn()
-    t = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        t.append(time.perf_counter() - t0)
-    return float(np.min(t))
+    return float(timings(fn, repeats)[0].min())
 
 
 def stream_GBps(n_bytes: int, threads: int = 1) -> float:
