@@ -72,7 +72,6 @@ def _install(caching) -> None:
             self._inner = inner
             self._root = root
             self._py_file = inner._py_file
-            self._lineno = getattr(inner, "_lineno", 0)
 
         def ensure_cache_path(self):
             return self._inner.ensure_cache_path()
