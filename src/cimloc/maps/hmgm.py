@@ -44,6 +44,7 @@ from cimloc.maps.errors import MapError
 from cimloc.maps.hmg import gaussian_like_exponent, log_hmg, widths_from_device
 from cimloc.maps.model import MixtureModel
 from cimloc.maps.normalizer import hmg_inverse_exponent, log_hmg_normalizer
+from cimloc.maps.tail_culling import TailGrid, build_tail_grid, tail_off
 
 __all__ = ["HMGM"]
 
@@ -338,11 +339,23 @@ class HMGM(MixtureModel):
         return out, labels
 
     # ------------------------------------------------------------- scoring
+    def _current_tail(self) -> TailGrid:
+        """The tail grid (:mod:`cimloc.maps.tail_culling`) of the current parameters; off with culling off."""
+        if getattr(self, "_tail", None) is None or self._tail_key != self._param_key():
+            off = self._tau <= 0
+            self._tail = tail_off() if off else build_tail_grid(self.means_, self._alp, self._inv_sig, self._logc)
+            self._tail_key = self._param_key()
+        return self._tail
+
     def _score_kernel(self, X, grid):
-        return kernels.hmgm_score_samples(X, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays)
+        return kernels.hmgm_score_samples(
+            X, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays, *self._current_tail().arrays
+        )
 
     def _llsum_kernel(self, P, grid):
-        return kernels.hmgm_log_likelihood_sum(P, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays)
+        return kernels.hmgm_log_likelihood_sum(
+            P, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays, *self._current_tail().arrays
+        )
 
     # --------------------------------------------------------------- files
     def _arrays(self):

@@ -38,12 +38,13 @@ from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
 from cimloc.maps.hmg import _exp_below, gaussian_like_exponent_inv_nb, log_hmg3_nb
+from cimloc.maps.tail_culling import _SKIP, tail_cell_range
 from cimloc.threads import threads_for as _threads_for
 
 R_MIN = 1e-14
 N_PAIRS = 8
 PAIR_R_MIN = 1e-8
-SKIP = 36.04  # e^-36.04 = 2.2e-16: terms this far below the largest change no float sum
+SKIP = _SKIP  # 36.04: e^-36.04 = 2.2e-16: terms this far below the largest change no float sum
 N_STATS = 10  # [sum w r, 3 first-order terms, 6 second-order terms (xx, yy, zz, xy, xz, yz)]
 N_HMGM_STATS = (
     12  # N_STATS, then the M-step objective at the current means over this pass's and the previous pass's pairs
@@ -269,21 +270,30 @@ def _hmgm_point(
     items,
     all_items,
     log_floor,
+    t_origin,
+    t_inv_cell,
+    t_dims,
+    t_start,
+    t_items,
     buf,
     keep,
     aux,
     save,
 ):
-    """``(log p(x), k)`` of one point (:func:`_hmgm_logs`): its cell's components, or all of
-    them when the point is off the grid or its culled density is below ``exp(log_floor)``
-    (where the culling bound would not be small relative to it)."""
-    cand, lo, hi = _candidates(x0, x1, x2, origin, inv_cell, dims, start, items, all_items)
-    lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save)
-    if lp < log_floor and hi - lo < all_items.shape[0]:
-        lp, k = _hmgm_logs(
-            x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, save
-        )
-    return lp, k
+    """``(log p(x), k)`` of one point (:func:`_hmgm_logs`): its cell's components; when the point
+    is off the grid or its culled density is below ``exp(log_floor)`` (where the culling bound
+    would not be small relative to it), the components its cell of the tail grid lists
+    (:mod:`cimloc.maps.tail_culling`: the exhaustive sum's result, bit for bit), or all of
+    them off that grid."""
+    lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
+    if inside and hi > lo:
+        lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, buf, keep, aux, save)
+        if not (lp < log_floor and hi - lo < all_items.shape[0]):
+            return lp, k
+    lo, hi, inside = tail_cell_range(x0, x1, x2, t_origin, t_inv_cell, t_dims, t_start)
+    if inside:
+        return _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, t_items, lo, hi, buf, keep, aux, save)
+    return _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, save)
 
 
 @njit(cache=True, inline="always")
@@ -301,10 +311,14 @@ def _gmm_point(
 
 
 @njit(cache=True, parallel=True)
-def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
+def hmgm_score_samples(
+    X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
+    t_origin, t_inv_cell, t_dims, t_start, t_items,
+):  # fmt: skip
     """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
 
-    ``inv_sig`` is ``1 / sig`` (1/m), for the division-free bounds of :func:`_hmgm_logs`.
+    ``inv_sig`` is ``1 / sig`` (1/m), for the division-free bounds of :func:`_hmgm_logs`;
+    ``tail`` is a :class:`~cimloc.maps.tail_culling.TailGrid`'s arrays.
     """
     n = X.shape[0]
     out = np.empty(n)
@@ -333,6 +347,11 @@ def hmgm_score_samples(X, means, alp, inv_sig, logc, origin, inv_cell, dims, sta
                     items,
                     all_items,
                     log_floor,
+                    t_origin,
+                    t_inv_cell,
+                    t_dims,
+                    t_start,
+                    t_items,
                     buf,
                     keep,
                     aux,
@@ -373,8 +392,12 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
 
 
 @njit(cache=True, parallel=True)
-def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
-    """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,)."""
+def hmgm_log_likelihood_sum(
+    P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
+    t_origin, t_inv_cell, t_dims, t_start, t_items,
+):  # fmt: skip
+    """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,);
+    ``tail`` as in :func:`hmgm_score_samples`."""
     k_n = P.shape[0]
     out = np.empty(k_n)
     m = means.shape[0]
@@ -399,6 +422,11 @@ def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, origin, inv_cell, dims
                 items,
                 all_items,
                 log_floor,
+                t_origin,
+                t_inv_cell,
+                t_dims,
+                t_start,
+                t_items,
                 buf,
                 keep,
                 aux,
@@ -492,6 +520,12 @@ def hmgm_em_pass(
     n = X.shape[0]
     m = means.shape[0]
     check = prev_j.shape[0] == n
+    # no tail grid (cimloc.maps.tail_culling): the means move every pass
+    t_origin = np.zeros(3)
+    t_dims = np.zeros(3, np.int64)
+    t_start = np.zeros(1, np.int64)
+    t_items = np.zeros(0, np.int32)
+    t_inv_cell = t_origin
     n_blocks = (n + BLOCK - 1) // BLOCK
     loglik = np.empty(n)
     acc = np.zeros((n_chunks, m, N_HMGM_STATS))
@@ -525,6 +559,11 @@ def hmgm_em_pass(
                     items,
                     all_items,
                     log_floor,
+                    t_origin,
+                    t_inv_cell,
+                    t_dims,
+                    t_start,
+                    t_items,
                     buf,
                     keep,
                     aux,

@@ -1,0 +1,217 @@
+"""Culling of HMGM components for points anywhere, relative to the point's largest term.
+
+The absolute culling of :mod:`cimloc.maps.culling` drops components below a density
+``tau``; where a point's whole density is near or below that (free space, and everywhere
+off the map), it has to evaluate every component.  A particle in free space projects most
+of its pixels there, so the first frames of global localization spent most of their time
+in that exhaustive sum.
+
+This grid bounds each component *relative to the others*, with the same division-free
+bounds of eq. 10 that the HMGM kernel's first pass uses point by point
+(:func:`cimloc.maps.kernels._hmgm_logs`):
+
+    ub_j(x) = logc_j - max_a (|d_a| - alpha_ja) / sigma_ja   >= log lambda_j f_j(x)
+    lb_j(x) = logc_j - log 3 - max_a |d_a| / sigma_ja       <= log lambda_j f_j(x)
+
+Both are monotone in every ``|d_a|``, so over a cell (a box) ``ub_j`` is largest where each
+``|d_a|`` is smallest and ``lb_j`` smallest where each is largest.  A cell lists component
+``j`` unless ``max_x ub_j(x) < max_i min_x lb_i(x) - SKIP``: a component it leaves out has,
+at every point of the cell, ``ub_j(x)`` below the point's largest lower bound minus
+``SKIP``, which is exactly the test by which the kernel's first pass skips a candidate.
+The component with the largest lower bound at a point is always listed (its ``ub`` is at
+least its ``lb``), so the point's largest lower bound, the candidates that pass, their
+order (ascending component index) and every float operation on them are those of the
+exhaustive sum: the result equals the exhaustive evaluation bit for bit.  Cells are
+enlarged by a relative 1e-9 and the test has a margin of 1e-6 nats, so rounding in the
+point's cell index or in its bounds cannot break that.
+
+The grid covers the components' means' bounding box padded on every side by its largest
+side (points beyond are evaluated exhaustively), with cubic cells of about
+``CELL_SIGMAS`` times the smallest ``sigma`` (a list's slack over the point-wise test is
+about the cell's side over ``sigma``), enlarged to keep at most ``2^18`` cells and ``2^24``
+listed items.  Lists are built coarse-to-fine: a block of cells scans only the components
+its own (valid, larger) block lists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["TailGrid", "build_tail_grid", "tail_cell_range", "tail_off"]
+
+#: Cell side in units of the smallest ``sigma``: a list holds the components within about
+#: ``SKIP + CELL_SIGMAS`` nats of the largest term's bound.
+CELL_SIGMAS = 16.0
+#: Padding of the means' bounding box on every side, as a fraction of its largest side.
+PAD_FRACTION = 1.0
+_MAX_CELLS = 1 << 18
+_MAX_ITEMS = 1 << 24
+_BLOCK = 4  # cells per block side in the coarse pass
+_MARGIN = 1e-6  # nats: keeps a component whose bounds are within rounding of the cut
+_GROW = 1e-9  # relative enlargement of a cell
+_LOG3 = float(np.log(3.0))
+_FMAX = float(np.finfo(np.float64).max)
+_SKIP = 36.04  # the kernels' SKIP (cimloc.maps.kernels imports this module, not the reverse)
+
+
+@dataclass(frozen=True)
+class TailGrid:
+    """Cells of a uniform grid with the components that can be within ``SKIP`` of a point's largest term.
+
+    Attributes
+    ----------
+    origin : (3,) float64, metres
+    inv_cell : (3,) float64, 1/m
+    dims : (3,) int64, cells per axis (all 0 when off)
+    start : (n_cells + 1,) int64, CSR offsets into ``items``
+    items : (n_items,) int32, component indices, ascending in every cell
+    """
+
+    origin: np.ndarray
+    inv_cell: np.ndarray
+    dims: np.ndarray
+    start: np.ndarray
+    items: np.ndarray
+
+    @property
+    def arrays(self):
+        """The tuple passed to the compiled kernels."""
+        return (self.origin, self.inv_cell, self.dims, self.start, self.items)
+
+
+def tail_off() -> TailGrid:
+    """A grid with no cells: every point is evaluated with all components."""
+    return TailGrid(np.zeros(3), np.zeros(3), np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32))
+
+
+@njit(cache=True, inline="always")
+def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out):
+    """Components of ``cand[:n_cand]`` that the box ``[lo, hi]`` lists, into ``out``; returns their count."""
+    big = -np.inf
+    for t in range(n_cand):
+        j = cand[t]
+        f0 = max(abs(lo[0] - means[j, 0]), abs(hi[0] - means[j, 0])) * inv_sig[j, 0]
+        f1 = max(abs(lo[1] - means[j, 1]), abs(hi[1] - means[j, 1])) * inv_sig[j, 1]
+        f2 = max(abs(lo[2] - means[j, 2]), abs(hi[2] - means[j, 2])) * inv_sig[j, 2]
+        lb = (logc[j] - _LOG3) - min(max(f0, max(f1, f2)), _FMAX)
+        if lb > big:
+            big = lb
+    cut = big - _SKIP - _MARGIN
+    n = 0
+    for t in range(n_cand):
+        j = cand[t]
+        d0 = max(0.0, max(lo[0] - means[j, 0], means[j, 0] - hi[0]))
+        d1 = max(0.0, max(lo[1] - means[j, 1], means[j, 1] - hi[1]))
+        d2 = max(0.0, max(lo[2] - means[j, 2], means[j, 2] - hi[2]))
+        n0 = (d0 - alp[j, 0]) * inv_sig[j, 0]
+        near = max(n0, max((d1 - alp[j, 1]) * inv_sig[j, 1], (d2 - alp[j, 2]) * inv_sig[j, 2]))
+        if logc[j] - min(near, _FMAX) >= cut:
+            out[n] = j
+            n += 1
+    return n
+
+
+@njit(cache=True, inline="always")
+def _axis_box(a, c, origin, cell, span, lo, hi):
+    e = _GROW * (cell[a] * span + abs(origin[a]) + 1.0)
+    lo[a] = origin[a] + c * cell[a] - e
+    hi[a] = origin[a] + (c + span) * cell[a] + e
+
+
+@njit(cache=True, inline="always")
+def _cell_box(i, k, l, origin, cell, span, lo, hi):
+    """The box of ``span`` cells from cell ``(i, k, l)``, enlarged by :data:`_GROW`."""
+    _axis_box(0, i, origin, cell, span, lo, hi)
+    _axis_box(1, k, origin, cell, span, lo, hi)
+    _axis_box(2, l, origin, cell, span, lo, hi)
+
+
+@njit(cache=True, parallel=True)
+def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items):
+    """Per cell, count (``fill=False``) or write (``fill=True``, at ``start``) its listed components.
+
+    Blocks of ``_BLOCK^3`` cells run in parallel; each block lists its candidates once, and
+    its cells scan only those.
+    """
+    m = means.shape[0]
+    nb0 = (dims[0] + _BLOCK - 1) // _BLOCK
+    nb1 = (dims[1] + _BLOCK - 1) // _BLOCK
+    nb2 = (dims[2] + _BLOCK - 1) // _BLOCK
+    counts = np.zeros(dims[0] * dims[1] * dims[2], np.int64)
+    all_j = np.arange(m).astype(np.int32)
+    for b in prange(nb0 * nb1 * nb2):
+        bi = b // (nb1 * nb2)
+        bk = (b // nb2) % nb1
+        bl = b % nb2
+        lo = np.empty(3)
+        hi = np.empty(3)
+        block = np.empty(m, np.int32)
+        own = np.empty(m, np.int32)
+        _cell_box(bi * _BLOCK, bk * _BLOCK, bl * _BLOCK, origin, cell, _BLOCK, lo, hi)
+        n_block = _box_lists(lo, hi, means, alp, inv_sig, logc, all_j, m, block)
+        for i in range(bi * _BLOCK, min(dims[0], (bi + 1) * _BLOCK)):
+            for k in range(bk * _BLOCK, min(dims[1], (bk + 1) * _BLOCK)):
+                for l in range(bl * _BLOCK, min(dims[2], (bl + 1) * _BLOCK)):
+                    _cell_box(i, k, l, origin, cell, 1, lo, hi)
+                    n = _box_lists(lo, hi, means, alp, inv_sig, logc, block, n_block, own)
+                    c = (i * dims[1] + k) * dims[2] + l
+                    counts[c] = n
+                    if fill:
+                        items[start[c] : start[c] + n] = own[:n]
+    return counts
+
+
+def build_tail_grid(
+    means: np.ndarray, alp: np.ndarray, inv_sig: np.ndarray, logc: np.ndarray, pad_fraction: float = PAD_FRACTION
+) -> TailGrid:
+    """The grid of an HMGM's components (module docstring).
+
+    Parameters
+    ----------
+    means : (M, 3) float64, metres
+    alp, inv_sig : (M, 3) float64, the eq. 10 widths ``alpha`` (m) and ``1 / sigma`` (1/m)
+    logc : (M,) float64, ``log lambda_j - log Z_j``
+
+    Returns
+    -------
+    TailGrid
+        Off (:func:`tail_off`) when there are no components, a width is not finite, or the
+        lists would not fit the cell and item budgets.
+    """
+    m = means.shape[0]
+    if m == 0 or not (np.all(np.isfinite(inv_sig)) and np.all(np.isfinite(alp)) and np.all(np.isfinite(logc))):
+        return tail_off()
+    box_lo, box_hi = means.min(axis=0), means.max(axis=0)
+    pad = pad_fraction * float(np.max(box_hi - box_lo))
+    origin = box_lo - pad
+    extent = np.maximum(box_hi - box_lo + 2.0 * pad, 1e-9)
+    side = max(CELL_SIGMAS / float(np.max(inv_sig)), float(np.max(extent)) / 512.0)
+    for _ in range(64):
+        dims = np.maximum(np.ceil(extent / side).astype(np.int64), 1)
+        if np.prod(dims) <= _MAX_CELLS:
+            break
+        side *= 1.25
+    cell = np.full(3, side)
+    args = (means, alp, inv_sig, logc, origin, cell, dims)
+    counts = _lists(*args, False, np.zeros(1, np.int64), np.zeros(0, np.int32))
+    if counts.sum() > _MAX_ITEMS:
+        return tail_off()
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    items = np.empty(int(start[-1]), np.int32)
+    _lists(*args, True, start, items)
+    return TailGrid(origin.astype(np.float64), 1.0 / cell, dims, start, items)
+
+
+@njit(cache=True, inline="always")
+def tail_cell_range(x0, x1, x2, origin, inv_cell, dims, start):
+    """``(lo, hi, inside)``: CSR range of the point's cell, ``inside=False`` off the grid (or NaN)."""
+    f0 = (x0 - origin[0]) * inv_cell[0]
+    f1 = (x1 - origin[1]) * inv_cell[1]
+    f2 = (x2 - origin[2]) * inv_cell[2]
+    if not (0.0 <= f0 < dims[0] and 0.0 <= f1 < dims[1] and 0.0 <= f2 < dims[2]):
+        return 0, 0, False
+    c = (int(f0) * dims[1] + int(f1)) * dims[2] + int(f2)
+    return start[c], start[c + 1], True

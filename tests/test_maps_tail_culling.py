@@ -1,0 +1,117 @@
+"""The tail grid of HMGM components: the culled kernels give the exhaustive sum bit for bit, near
+the map, in free space and far off it, for tied and per-component widths; lists really cull."""
+
+import copy
+
+import numpy as np
+import pytest
+
+from cimloc.maps import HMGM, kernels
+from cimloc.maps.hmg import log_hmg
+from cimloc.maps.tail_culling import build_tail_grid, tail_cell_range, tail_off
+
+
+def _map(per_component: bool) -> HMGM:
+    """A 40-component HMGM on two noisy walls and a floor (3 x 2.5 x 4 m), EM-fitted."""
+    rng = np.random.default_rng(5)
+    n = 3000
+    walls = [
+        np.column_stack([rng.uniform(0, 3, n), rng.uniform(0, 2.5, n), np.zeros(n)]),
+        np.column_stack([np.zeros(n), rng.uniform(0, 2.5, n), rng.uniform(0, 4, n)]),
+        np.column_stack([rng.uniform(0, 3, n), np.zeros(n), rng.uniform(0, 4, n)]),
+    ]
+    X = np.concatenate(walls) + rng.normal(0, 0.01, (3 * n, 3))
+    sig = np.linspace(0.02, 0.05, 40)[:, None] * np.array([1.0, 1.3, 0.8]) if per_component else 0.02
+    return HMGM(40, sig, 0.05, max_iter=4, random_state=0).fit(X)
+
+
+@pytest.fixture(scope="module", params=[False, True], ids=["tied", "per-component"])
+def model(request):
+    return _map(request.param)
+
+
+def _points(rng):
+    """Points on the map, in the room's free space, around it, and far beyond the tail grid."""
+    return np.concatenate(
+        [
+            rng.uniform([0, 0, 0], [3, 2.5, 4], (3000, 3)),
+            rng.uniform(-4, 8, (3000, 3)),
+            rng.uniform(-40, 40, (300, 3)),
+            np.array([[0.0, 0.0, 0.0], [1e6, -1e6, 3.0], [-7.5, 1.25, 2.0]]),
+        ]
+    )
+
+
+def _kernel_scores(m: HMGM, X: np.ndarray, tail) -> np.ndarray:
+    """The compiled per-point scores with the absolute culling grid off, so every point takes the tail path."""
+    off = copy.copy(m)
+    off._tau = 0.0
+    grid = off._build_grid()  # tau = 0: no cells, every point goes past the absolute grid
+    assert grid.dims.sum() == 0
+    return kernels.hmgm_score_samples(X, m.means_, m._alp, m._inv_sig, m._logc, *grid.arrays, *tail.arrays)
+
+
+def test_tail_lists_give_the_exhaustive_sum_bit_for_bit(model):
+    X = _points(np.random.default_rng(1))
+    tail = build_tail_grid(model.means_, model._alp, model._inv_sig, model._logc)
+    assert tail.dims.prod() > 0
+    culled = _kernel_scores(model, X, tail)
+    exhaustive = _kernel_scores(model, X, tail_off())
+    np.testing.assert_array_equal(culled, exhaustive)
+    # and both are eq. 11's mixture, evaluated independently in NumPy (log-sum-exp over all components)
+    terms = np.stack(
+        [log_hmg(X, model.means_[j], model._sig[j], model._alp[j]) + model._logc[j] for j in range(40)], axis=1
+    )
+    top = terms.max(axis=1)
+    expected = top + np.log(np.exp(terms - top[:, None]).sum(axis=1))
+    np.testing.assert_allclose(culled, expected, rtol=1e-12, atol=1e-12)
+
+
+def test_model_paths_use_the_tail_grid_and_agree(model):
+    """``score_samples`` and ``log_likelihood_sum`` (absolute grid and tail grid together) against the
+    exhaustive model (culling off): within the absolute grid's bound, and exactly where a point
+    takes the tail path (off the absolute grid)."""
+    from cimloc.maps.culling import REL_BOUND
+
+    X = _points(np.random.default_rng(2))
+    exhaustive = copy.copy(model)
+    exhaustive.cull_tol, exhaustive._tau, exhaustive._grid = 0.0, 0.0, None
+    exact = exhaustive.score_samples(X)
+    assert exhaustive._current_tail().dims.sum() == 0  # culling off: no tail grid either
+    got = model.score_samples(X)
+    assert model._current_tail().items.size > 0
+    assert np.all(exact - got >= -1e-12 * np.abs(exact))
+    assert np.all(exact - got <= np.log1p(REL_BOUND) + 1e-12)
+    g = model._current_grid()
+    off_grid = np.array([not kernels.cell_range(*x, g.origin, g.inv_cell, g.dims, g.start)[2] for x in X])
+    assert off_grid.sum() > 2000
+    np.testing.assert_array_equal(got[off_grid], exact[off_grid])
+    P = X[:6000].reshape(60, 100, 3)
+    np.testing.assert_allclose(model.log_likelihood_sum(P), exact[:6000].reshape(60, 100).sum(axis=1), rtol=1e-12)
+
+
+def test_lists_are_ascending_and_cull(model):
+    tail = build_tail_grid(model.means_, model._alp, model._inv_sig, model._logc)
+    counts = np.diff(tail.start)
+    assert counts.min() >= 1 and counts.mean() < 0.5 * model.n_components
+    for c in np.random.default_rng(0).choice(counts.size, 200, replace=False):
+        assert np.all(np.diff(tail.items[tail.start[c] : tail.start[c + 1]]) > 0)
+    # the grid covers the means' box padded by its largest side on every side
+    lo, hi = model.means_.min(0), model.means_.max(0)
+    pad = np.max(hi - lo)
+    np.testing.assert_allclose(tail.origin, lo - pad)
+    assert np.all(tail.origin + tail.dims / tail.inv_cell >= hi + pad - 1e-9)
+
+
+def test_cell_lookup_refuses_points_off_the_grid():
+    tail = build_tail_grid(
+        np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]), np.full((2, 3), 0.05), np.full((2, 3), 50.0), np.zeros(2)
+    )
+    args = (tail.origin, tail.inv_cell, tail.dims, tail.start)
+    assert tail_cell_range(0.5, 0.5, 0.5, *args)[2]
+    for x in ([np.nan, 0.5, 0.5], [0.5, 0.5, 1e9], [-1.01, 0.5, 0.5], [0.5, 2.5, 0.5]):
+        assert not tail_cell_range(*x, *args)[2]
+    assert not tail_cell_range(0.5, 0.5, 0.5, *tail_off().arrays[:4])[2]
+    # no components, or a non-finite width: no grid
+    assert build_tail_grid(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)).dims.sum() == 0
+    assert build_tail_grid(np.zeros((1, 3)), np.zeros((1, 3)), np.full((1, 3), np.inf), np.zeros(1)).dims.sum() == 0
