@@ -9,9 +9,11 @@ back-projected for 100 particles scattered around it (5 cm, 2 degrees).
 Rows:
 
 - ``cim_lut_loglik``: per-particle log-likelihood of 100 x 3072 points by the lookup
-  table, against the direct path in the same run (the two are checked equal).  Target:
-  at most 1.33 ms (the chip's own frame time for ~185 pixels) and at least 100x the direct
-  path.
+  table, against the direct path in the same run (the two are checked equal), timed after
+  the call site's thread choice has ended its first trial (the steady state; the params
+  carry the calls that took and the choice, and one- and two-thread times).  Target:
+  at most 0.5 ms on 2 idle cores, 1.33 ms on one (the chip's own frame time for ~185
+  pixels), and at least 100x the direct path.
 - ``cim_lut_physical_limit``: the same lookup on one thread against the table reads alone (a
   kernel gathering the same table offsets, :mod:`benchmarks.memory`): the physical limit of
   this access pattern on this machine; ``ratio`` (limit / ours) says how close the kernel
@@ -77,6 +79,29 @@ def _thread_times(fn, repeats: int = 41) -> dict:
     return out
 
 
+def _warm_choice(fn, max_calls: int = 400) -> dict:
+    """Call ``fn`` until the thread choices it uses (:mod:`cimloc.threads`) are out of their first trial.
+
+    A site's first calls are a trial that alternates one and two threads; a row timed inside it
+    measures the trial, not what the site runs from then on.  Returns the calls it took, and
+    per choice ``fn`` uses the thread count it then runs and the trials it has made.
+    """
+    from cimloc import threads
+
+    before = {k: c.calls for k, c in threads._choices.items()}
+    fn()
+    used = [c for k, c in threads._choices.items() if c.calls != before.get(k, 0)]
+    calls = 1
+    while calls < max_calls and any(c.trial_left for c in used):
+        fn()
+        calls += 1
+    return {
+        "warmup_calls": calls,
+        "chosen_threads": [c.current for c in used],
+        "trials_before_timing": [c.trials for c in used],
+    }
+
+
 def _table_offsets(arr, pts) -> np.ndarray:
     """The table offsets the lookup reads for ``pts`` (NumPy: DAC codes, bank, Morton index)."""
     from cimloc.cim.converters import dac_locate
@@ -133,6 +158,7 @@ def rows() -> list[dict]:
     lut = arr.evaluate(pts, path="lut", return_codes=True)
     direct = arr.evaluate(pts, path="direct")
     exact = bool(np.array_equal(lut.codes, direct.codes))
+    warm = _warm_choice(lambda: arr.log_likelihood(pts, path="lut"))  # time the steady state, not the first trial
     out = [
         compare(
             "cim_lut_loglik",
@@ -153,6 +179,7 @@ def rows() -> list[dict]:
             load_average_1min=load_average(),
             cpus=os.cpu_count(),
             target="ours_s <= 0.5e-3 on 2 idle cores (one_thread_s <= 1.33e-3) and ratio >= 100",
+            **warm,
             **_thread_times(lambda: arr.log_likelihood(pts, path="lut")),
         ),
         _limit_row(arr, pts),

@@ -63,6 +63,23 @@ def test_particle_set_normalizes_and_validates():
         ParticleSet(np.zeros((2, 3)), np.tile([1.0, 0, 0, 0], (2, 1)), np.full(2, -np.inf))
 
 
+def test_particle_euler_is_rotmat_to_euler_of_the_rotations_bit_for_bit():
+    """The compiled matrix arithmetic with NumPy's arcsin and arctan2, gimbal-locked rows included,
+    against the NumPy chain, and against the angles the rotations were built from."""
+    from cimloc.geometry import euler_to_rotmat, rotmat_to_quat
+
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(4000, 4))
+    roll, pitch, yaw = rng.uniform(-3, 3, 40), np.pi / 2 * rng.choice([-1.0, 1.0], 40), rng.uniform(-3, 3, 40)
+    q[:40] = rotmat_to_quat(euler_to_rotmat(roll, pitch, yaw))  # gimbal lock: pitch +-90 degrees
+    p = ParticleSet.uniform(np.zeros((4000, 3)), q)
+    got = p.euler()
+    np.testing.assert_array_equal(got, np.stack(rotmat_to_euler(quat_to_rotmat(p.quaternions)), axis=-1))
+    np.testing.assert_allclose(np.abs(got[:40, 1]), np.pi / 2, atol=1e-6)
+    np.testing.assert_allclose(euler_to_rotmat(*got.T), quat_to_rotmat(p.quaternions), atol=1e-9)
+    assert got.shape == (4000, 3) and np.all(np.abs(got[40:, 1]) < np.pi / 2)
+
+
 def test_random_walk_step_statistics():
     rng = np.random.default_rng(1)
     p = ParticleSet.uniform(np.zeros((20000, 3)), np.tile([1.0, 0, 0, 0], (20000, 1)))

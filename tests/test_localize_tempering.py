@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cimloc.geometry import rotmat_to_euler
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.tempering import adaptive_temperature, roughen
 
@@ -61,3 +62,21 @@ def test_roughening_jitters_positions_by_k_E_K_to_the_minus_one_sixth():
     assert np.std(d, axis=0) == pytest.approx(want, rel=0.03)
     assert np.allclose(out.quaternions, q)  # every orientation equal: no spread, no rotation jitter
     assert roughen(ps, 0.0, np.random.default_rng(1)) is ps
+
+
+def test_roughening_is_the_numpy_formula_bit_for_bit():
+    """The compiled ranges and wrap give the NumPy form's jitter: ``ptp`` of the positions and of
+    the Euler angles wrapped by ``np.angle(np.exp(1j * (eul - eul[0])))``, NumPy's draws in order."""
+    rng = np.random.default_rng(4)
+    for K in (2, 7, 5000):
+        q = rng.normal(size=(K, 4))
+        ps = ParticleSet.uniform(rng.normal(0, 2, (K, 3)), q)
+        out = roughen(ps, 0.3, np.random.default_rng(9))
+        draws = np.random.default_rng(9)
+        scale = 0.3 * K ** (-1.0 / 6.0)
+        eul = np.stack(rotmat_to_euler(ps.rotations()), axis=-1)
+        e_rot = np.ptp(np.angle(np.exp(1j * (eul - eul[0]))), axis=0)
+        d_pos = draws.normal(0.0, 1.0, (K, 3)) * (scale * np.ptp(ps.positions, axis=0))
+        want = ps.perturbed(d_pos, draws.normal(0.0, 1.0, (K, 3)) * (scale * float(np.mean(e_rot))))
+        np.testing.assert_array_equal(out.positions, want.positions)
+        np.testing.assert_array_equal(out.quaternions, want.quaternions)

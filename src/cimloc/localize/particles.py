@@ -15,7 +15,13 @@ from numba import njit
 
 from cimloc.errors import InputError
 from cimloc.geometry.poses import pose_from_quat_trans, pose_to_quat_trans
-from cimloc.geometry.rotations import quat_multiply_nb, quat_normalize, quat_to_rotmat, rotmat_to_euler
+from cimloc.geometry.rotations import (
+    quat_multiply_nb,
+    quat_normalize,
+    quat_to_rotmat,
+    quat_to_rotmat_nb,
+    rotmat_to_euler,
+)
 
 #: Smallest quaternion norm accepted (that of :func:`cimloc.geometry.rotations.quat_validate`).
 _EPS_NORM = 1e-12
@@ -50,6 +56,31 @@ def normalize_quats_kernel(q, out):  # pragma: no cover - compiled
             w, x, y, z = -w, -x, -y, -z
         out[k, 0], out[k, 1], out[k, 2], out[k, 3] = w, x, y, z
     return True
+
+
+@njit(cache=True)
+def euler_inputs_kernel(q, out):  # pragma: no cover - compiled
+    """The arguments of :func:`~cimloc.geometry.rotations.rotmat_to_euler`'s ``arcsin`` and
+    ``arctan2`` calls for the rotations of ``q (K, 4)``, bit for bit (``quat_to_rotmat_nb``):
+    ``out (6, K)`` holds ``clip(-R20, -1, 1)``, ``R21``, ``R22``, yaw's ``(R10, R00)`` (or
+    ``(-R01, R11)`` at gimbal lock, ``|R20| > 1 - 1e-12``) and 1 at gimbal lock, else 0.
+    Returns whether any row is at gimbal lock."""
+    lock = False
+    for k in range(q.shape[0]):
+        r00, r01, _, r10, r11, _, r20, r21, r22 = quat_to_rotmat_nb(q[k, 0], q[k, 1], q[k, 2], q[k, 3])
+        out[0, k] = min(max(-r20, -1.0), 1.0)
+        out[1, k] = r21
+        out[2, k] = r22
+        if abs(r20) > 1.0 - 1e-12:
+            lock = True
+            out[3, k] = -r01
+            out[4, k] = r11
+            out[5, k] = 1.0
+        else:
+            out[3, k] = r10
+            out[4, k] = r00
+            out[5, k] = 0.0
+    return lock
 
 
 @njit(cache=True)
@@ -157,8 +188,23 @@ class ParticleSet:
         return quat_to_rotmat(self.quaternions)
 
     def euler(self) -> np.ndarray:
-        """(roll, pitch, yaw) ``(K, 3)`` in radians (:func:`cimloc.geometry.rotations.rotmat_to_euler`)."""
-        return np.stack(rotmat_to_euler(self.rotations()), axis=-1)
+        """(roll, pitch, yaw) ``(K, 3)`` in radians (:func:`cimloc.geometry.rotations.rotmat_to_euler`).
+
+        The matrix arithmetic compiled (:func:`euler_inputs_kernel`), the ``arcsin`` and
+        ``arctan2`` NumPy's (numba's differ in the last bit); the same numbers as
+        ``rotmat_to_euler(self.rotations())``, which gimbal-locked rows still go through.
+        """
+        K = len(self)
+        a = np.empty((6, K))
+        lock = euler_inputs_kernel(self.quaternions, a)
+        out = np.empty((K, 3))
+        out[:, 0] = np.arctan2(a[1], a[2])
+        out[:, 1] = np.arcsin(a[0])
+        out[:, 2] = np.arctan2(a[3], a[4])
+        if lock:
+            rows = a[5] > 0.0
+            out[rows] = np.stack(rotmat_to_euler(quat_to_rotmat(self.quaternions[rows])), axis=-1)
+        return out
 
     def states(self) -> np.ndarray:
         """``(K, 6)`` states ``(x, y, z, roll, pitch, yaw)`` in metres and radians (for binning)."""

@@ -18,6 +18,7 @@ collapses before the truth has been found.  Two standard remedies:
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from cimloc.localize.particles import ParticleSet, logsumexp
 
@@ -56,22 +57,54 @@ def adaptive_temperature(
     return float(np.exp(hi))
 
 
+@njit(cache=True)
+def _spread_kernel(positions, eul, sin_out, cos_out, e_pos):  # pragma: no cover - compiled
+    """``e_pos = ptp(positions, axis=0)``, and the sine and cosine of ``eul - eul[0]`` (K, 3), whose
+    ``arctan2`` is ``np.angle(np.exp(1j * (eul - eul[0])))`` bit for bit (NumPy's complex ``exp`` of
+    an imaginary number is ``cos + i sin``, and numba's ``sin`` and ``cos`` are NumPy's)."""
+    for a in range(3):
+        lo = positions[0, a]
+        hi = positions[0, a]
+        for k in range(positions.shape[0]):
+            v = positions[k, a]
+            lo = min(lo, v)
+            hi = max(hi, v)
+            x = eul[k, a] - eul[0, a]
+            sin_out[k, a] = np.sin(x)
+            cos_out[k, a] = np.cos(x)
+        e_pos[a] = hi - lo
+
+
+@njit(cache=True)
+def _ptp_kernel(d, out):  # pragma: no cover - compiled
+    """``out = ptp(d, axis=0)`` of ``d (K, 3)``."""
+    for a in range(3):
+        lo = d[0, a]
+        hi = d[0, a]
+        for k in range(d.shape[0]):
+            lo = min(lo, d[k, a])
+            hi = max(hi, d[k, a])
+        out[a] = hi - lo
+
+
 def roughen(particles: ParticleSet, k: float, rng: np.random.Generator) -> ParticleSet:
     """Gordon's roughening: jitter positions (world axes) and orientations (camera axes).
 
     The jitter's standard deviation per dimension is ``k * E * K^(-1/6)``, with ``E`` the
     range of the particles' positions along each world axis and, for the rotation, the
-    range of their Euler angles (roll, pitch, yaw, each wrapped) -- the spread the set
-    itself shows, so a converged set is hardly disturbed.
+    range of their Euler angles (roll, pitch, yaw, each wrapped to ``(-pi, pi]`` about the
+    first particle's) -- the spread the set itself shows, so a converged set is hardly
+    disturbed.  The ranges and the wrap's sines and cosines are compiled
+    (:func:`_spread_kernel`), its ``arctan2`` is NumPy's.
     """
     K = len(particles)
     if k <= 0 or K < 2:
         return particles
     scale = k * K ** (-1.0 / 6.0)
-    e_pos = np.ptp(particles.positions, axis=0)
     eul = particles.euler()
-    d = np.angle(np.exp(1j * (eul - eul[0])))
-    e_rot = np.ptp(d, axis=0)
+    s, c, e_pos, e_rot = np.empty((K, 3)), np.empty((K, 3)), np.empty(3), np.empty(3)
+    _spread_kernel(particles.positions, eul, s, c, e_pos)
+    _ptp_kernel(np.arctan2(s, c), e_rot)
     return particles.perturbed(
         rng.normal(0.0, 1.0, (K, 3)) * (scale * e_pos), rng.normal(0.0, 1.0, (K, 3)) * (scale * float(np.mean(e_rot)))
     )
