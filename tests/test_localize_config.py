@@ -9,6 +9,7 @@ from cimloc.errors import CimlocError, InputError
 from cimloc.localize.config import (
     FilterConfig,
     FilterError,
+    HandoverConfig,
     KLDConfig,
     PixelConfig,
     RecoveryConfig,
@@ -31,6 +32,11 @@ def test_local_and_global_constructors_set_the_documented_values():
     assert (g.kld.enabled, g.kld.n_min, g.kld.n_max) == (True, 100, 5000)
     assert FilterConfig.for_global(50).kld.n_min == 50  # never above the initial count
     assert FilterConfig.for_global(1000, 256).pixels.budget == 32 * 1000
+    assert g.handover == HandoverConfig(enabled=True) and not loc.handover.enabled
+    # after the hand-over: local mode's weighting and no roughening, every other group as before
+    t = g.tracking()
+    assert t.weighting == WeightingConfig(min_ess_fraction=None) and t.resampling.roughening == 0.0
+    assert dataclasses.replace(t, weighting=g.weighting, resampling=g.resampling) == g
 
 
 def test_pixels_for_particles_and_temperature_follow_their_formulas():
@@ -73,6 +79,9 @@ BAD = [
     ("recovery.alpha_slow", 0.0),
     ("recovery.alpha_fast", 1.5),
     ("recovery.alpha_slow", 0.5),  # not below alpha_fast
+    ("handover.enabled", "on"),
+    ("handover.spread_fraction", 0.0),
+    ("handover.spread_fraction", 1.5),
 ]
 
 
@@ -108,7 +117,8 @@ def test_good_edge_values_are_accepted():
 def test_round_trip_and_overrides():
     g = FilterConfig.for_global(3000, 192, weighting="eq15", resampler="stratified", recovery=True)
     d = g.to_dict()
-    assert sorted(d) == ["kld", "pixels", "recovery", "resampling", "weighting"]
+    assert sorted(d) == ["handover", "kld", "pixels", "recovery", "resampling", "weighting"]
+    assert d["handover"] == {"enabled": True, "spread_fraction": 0.05}
     kld = {"enabled": True, "epsilon": 0.05, "delta": 0.01, "bin_m": 0.1, "bin_rad": np.deg2rad(10.0)}
     assert d["kld"] == {**kld, "n_min": 100, "n_max": 3000}
     assert FilterConfig.from_dict(d) == g

@@ -305,3 +305,88 @@ def test_recovery_injects_particles_when_the_filter_is_kidnapped(scene):
     assert np.all(np.isfinite(pf.particles.positions))
     with pytest.raises(FilterError, match="injector"):
         ParticleFilter(be, cam, config=cfg)
+
+
+def test_converged_compares_the_spread_with_the_initial_sets(scene):
+    cam, _, _, _ = scene
+    from cimloc.localize.estimates import PoseEstimate
+    from cimloc.localize.initialization import global_particles
+
+    K = 2000
+    pf = ParticleFilter(_Constant(np.zeros(K)), cam, motion=RandomWalk(), config=FilterConfig.for_global(K, 32), rng=0)
+    start = global_particles(K, np.random.default_rng(4), FreeSpace(ROOM))
+    pf.initialize(start)
+    # the initial position spread by hand: per-axis standard deviation of equally weighted positions
+    s_pos = np.sqrt(np.trace(np.cov(start.positions.T, bias=True)) / 3.0)
+    np.testing.assert_allclose(pf._initial_spread[0], s_pos, rtol=1e-9)
+    assert pf._initial_spread[1] > 0.5  # uniform yaw: radians of spread
+
+    def est(pos_std, rot_std, updated=True):
+        cov = np.diag([pos_std**2] * 3 + [rot_std**2] * 3)
+        return PoseEstimate(np.eye(4), np.eye(4), np.zeros(6), np.zeros(6), cov, 1.0, K, updated)
+
+    f = pf.config.handover.spread_fraction
+    s_rot = pf._initial_spread[1]
+    assert pf.converged(est(0.99 * f * s_pos, 0.99 * f * s_rot))
+    assert not pf.converged(est(1.01 * f * s_pos, 0.5 * f * s_rot))  # position still spread
+    assert not pf.converged(est(0.5 * f * s_pos, 1.01 * f * s_rot))  # yaw still ambiguous
+    assert not pf.converged(est(0.0, 0.0, updated=False))  # a frame without depth decides nothing
+    local = ParticleFilter(_Constant(np.zeros(K)), cam, config=FilterConfig.local(32), rng=0)
+    local.initialize(start)
+    assert not local.converged(est(0.0, 0.0))  # local mode never hands over
+
+
+def test_global_localization_hands_over_to_tracking(scene):
+    cam, poses, depths, model = scene
+    from cimloc.localize.motion import AdaptiveMotion
+
+    K = 3000
+    seq = _Seq(cam, poses, depths)
+    be = MapLikelihood(model, "field")
+    fs = FreeSpace(ROOM, model.means_, clearance_m=0.3)
+    handed = {}
+
+    def on_frame(i, fr, pf, est):
+        if pf.handover_frame is not None and not handed:
+            handed.update(frame=i, motion=type(pf.motion), config=pf.config, K=len(pf.particles))
+
+    cfg = FilterConfig.for_global(K, 48)
+    run = localize_sequence(
+        seq,
+        be,
+        settings=RunSettings(mode="global", n_particles=K),
+        config=cfg,
+        seed=2,
+        free_space=fs,
+        on_frame=on_frame,
+    )
+    assert run.extra["handover_frame"] == handed["frame"] < 20
+    # after the hand-over: the adaptive motion model, no tempering, no roughening, the rest as before
+    assert handed["motion"] is AdaptiveMotion
+    assert handed["config"] == cfg.tracking()
+    assert handed["config"].weighting.min_ess_fraction is None and handed["config"].resampling.roughening == 0.0
+    assert (handed["config"].kld, handed["config"].pixels) == (cfg.kld, cfg.pixels)
+    err = position_errors(run.T_est, run.T_gt)
+    assert err[handed["frame"] :].max() < 0.1, err
+    # without the hand-over the run is the search alone to the end
+    off = localize_sequence(
+        seq,
+        be,
+        settings=RunSettings(mode="global", n_particles=K),
+        config=cfg.with_overrides({"handover.enabled": False}),
+        seed=2,
+        free_space=fs,
+        frames=5,
+    )
+    assert off.extra["handover_frame"] is None
+    # nor with odometry: its motion model already follows the camera, and the run records it
+    odo = localize_sequence(
+        seq,
+        be,
+        settings=RunSettings(mode="global", n_particles=K, odometry="simulated"),
+        config=cfg,
+        seed=2,
+        free_space=fs,
+        frames=5,
+    )
+    assert odo.extra["handover_frame"] is None and odo.config["handover"]["enabled"] is False

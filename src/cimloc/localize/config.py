@@ -4,7 +4,8 @@
 and the pixel budget of large sets), :class:`WeightingConfig` (Bayesian or eq. 15 weights,
 temperature, adaptive tempering), :class:`ResamplingConfig` (resampler, ESS trigger,
 roughening), :class:`KLDConfig` (Fox's adaptive particle count) and :class:`RecoveryConfig`
-(random injection when lost).  Each group checks its own fields on construction; a bad value
+(random injection when lost) and :class:`HandoverConfig` (global localization's hand-over
+to tracking once it has converged).  Each group checks its own fields on construction; a bad value
 raises :class:`FilterError` naming the field as ``"group.field"`` (``"kld.n_min"``), as
 :class:`~cimloc.cim.config.CimConfig` does for the array.
 """
@@ -210,12 +211,44 @@ class RecoveryConfig:
             )
 
 
+@dataclass(frozen=True)
+class HandoverConfig:
+    """Global localization's hand-over to tracking, once the particle set has converged.
+
+    While the set spans the map the filter searches (the random walk: the mean is no pose
+    yet, so no velocity can be taken from it; adaptive tempering; roughening).  Once the
+    standard deviations of its positions and of its rotations are both below
+    ``spread_fraction`` of the initial set's (a scale of the map's own free space and of the
+    yaw prior), it tracks as local mode does: the adaptive constant-velocity model takes
+    over from that set, tempering and roughening stop, the KLD count stays (the random walk
+    cannot follow a camera faster than its own spread per frame).  With odometry the motion
+    model already follows the camera: :func:`~cimloc.localize.run.localize_sequence` turns
+    the hand-over off.
+
+    Attributes
+    ----------
+    enabled : bool
+        Hand over (default off; on in :meth:`FilterConfig.for_global`).
+    spread_fraction : float
+        Spread of the converged set per initial spread, in (0, 1] (default 0.05).
+    """
+
+    enabled: bool = False
+    spread_fraction: float = 0.05
+
+    def __post_init__(self):
+        s = "handover"
+        _flag(s, "enabled", self.enabled)
+        _num(s, "spread_fraction", self.spread_fraction, 0.0, 1.0, lo_open=True)
+
+
 _GROUPS = {
     "pixels": PixelConfig,
     "weighting": WeightingConfig,
     "resampling": ResamplingConfig,
     "kld": KLDConfig,
     "recovery": RecoveryConfig,
+    "handover": HandoverConfig,
 }
 
 
@@ -241,6 +274,8 @@ class FilterConfig:
         KLD-adaptive particle count.
     recovery : RecoveryConfig
         Random particle injection.
+    handover : HandoverConfig
+        Global localization's hand-over to tracking once converged.
     """
 
     pixels: PixelConfig = field(default_factory=PixelConfig)
@@ -248,6 +283,7 @@ class FilterConfig:
     resampling: ResamplingConfig = field(default_factory=ResamplingConfig)
     kld: KLDConfig = field(default_factory=KLDConfig)
     recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    handover: HandoverConfig = field(default_factory=HandoverConfig)
 
     def __post_init__(self):
         for name, cls in _GROUPS.items():
@@ -289,7 +325,8 @@ class FilterConfig:
         ``n_pixels // 8`` pixels per particle at the start (so the first frames cost what
         ``n_particles / 8`` fully measured particles cost, and the pixel count grows back to
         ``n_pixels`` as the set shrinks), adaptive tempering to an ESS of 10 % and
-        roughening ``k = 0.2``.
+        roughening ``k = 0.2``, and the hand-over to tracking once the set has converged
+        (:class:`HandoverConfig`).
         """
         _int("pixels", "per_frame", n_pixels, 1)
         _int("kld", "n_max", n_particles, 1)
@@ -300,7 +337,13 @@ class FilterConfig:
             resampling=ResamplingConfig(method=resampler, roughening=0.2),
             kld=KLDConfig(enabled=True, n_min=min(100, K), n_max=K),
             recovery=RecoveryConfig(enabled=recovery),
+            handover=HandoverConfig(enabled=True),
         )
+
+    def tracking(self) -> FilterConfig:
+        """The settings after the hand-over: no adaptive tempering, no roughening, the rest unchanged."""
+        w, r = dataclasses.replace(self.weighting, min_ess_fraction=None), self.resampling
+        return dataclasses.replace(self, weighting=w, resampling=dataclasses.replace(r, roughening=0.0))
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         """The nested plain form: ``{"pixels": {"per_frame": 256, ...}, "kld": {...}, ...}``."""
@@ -349,5 +392,6 @@ __all__ = [
     "ResamplingConfig",
     "KLDConfig",
     "RecoveryConfig",
+    "HandoverConfig",
     "FilterConfig",
 ]

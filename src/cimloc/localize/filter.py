@@ -13,7 +13,10 @@ One frame (:meth:`ParticleFilter.step`):
    the motion model's ``observe`` where it has one (the adaptive model's velocity and noise);
 5. resample when the effective sample size falls below ``resampling.ess_fraction * K``: one of the
    four resamplers, or the KLD-adaptive count with low-variance resampling; then, with
-   recovery on, replace a fraction of particles by global draws (:mod:`.recovery`).
+   recovery on, replace a fraction of particles by global draws (:mod:`.recovery`);
+6. hand over (global mode, ``handover.enabled``): once the set has converged to one compact
+   mode, the tracking motion model takes over and the settings become
+   :meth:`~cimloc.localize.config.FilterConfig.tracking`'s (:meth:`ParticleFilter.hand_over`).
 
 The settings are a :class:`~cimloc.localize.config.FilterConfig` (grouped by concern).
 
@@ -84,6 +87,14 @@ class ParticleFilter:
         project and score the pixels in one compiled pass
         (:func:`~cimloc.localize.measure.project_log_likelihood`) instead of writing the
         ``(K, N, 3)`` world points and calling ``log_likelihood``; same numbers either way.
+    tracking_motion : MotionModel, optional
+        The motion model after the hand-over (``config.handover``); default
+        :class:`~cimloc.localize.motion.AdaptiveMotion`.
+
+    Attributes
+    ----------
+    handover_frame : int or None
+        The frame after which the filter handed over to tracking (None: not yet).
     """
 
     def __init__(
@@ -96,6 +107,7 @@ class ParticleFilter:
         rng: np.random.Generator | int | None = 0,
         injector: Callable[[int, np.random.Generator], ParticleSet] | None = None,
         fused: bool = True,
+        tracking_motion: MotionModel | None = None,
     ):
         if not isinstance(backend, LikelihoodBackend):
             raise FilterError(
@@ -107,7 +119,10 @@ class ParticleFilter:
         self._compiled_backend = fused and isinstance(backend, CompiledBackend)
         self.camera = camera
         self.motion = AdaptiveMotion() if motion is None else motion
+        self.tracking_motion = tracking_motion
         self.config = config or FilterConfig()
+        self._search_config = self.config
+        self._search_motion = self.motion
         self.rng = np.random.default_rng(rng)
         self.injector = injector
         if self.config.recovery.enabled and injector is None:
@@ -120,11 +135,18 @@ class ParticleFilter:
         self.t = 0
         self.info = StepInfo()
         self._buf: np.ndarray | None = None
+        self.handover_frame: int | None = None
+        self._initial_spread: np.ndarray | None = None
 
     def initialize(self, particles: ParticleSet) -> None:
         """Start from ``particles`` (see :mod:`cimloc.localize.initialization`)."""
         self.particles = particles
         self.t = 0
+        self.config, self.motion = self._search_config, self._search_motion
+        self.handover_frame = None
+        self._initial_spread = None
+        if self.config.handover.enabled:
+            self._initial_spread = _spread_std(estimate_pose(particles).covariance)
         reset = getattr(self.motion, "reset", None)  # a motion model with state (AdaptiveMotion)
         if reset is not None:
             reset(particles)
@@ -208,14 +230,41 @@ class ParticleFilter:
         self.particles = ParticleSet.uniform(pos, q)
         return n
 
+    def converged(self, est: PoseEstimate) -> bool:
+        """Whether ``est``'s set is one compact mode: position and rotation spread (standard
+        deviation per axis) both below ``handover.spread_fraction`` of the initial set's."""
+        if self._initial_spread is None or not est.updated:
+            return False
+        return bool(np.all(_spread_std(est.covariance) < self.config.handover.spread_fraction * self._initial_spread))
+
+    def hand_over(self) -> None:
+        """Switch from search to tracking: the tracking motion model, started from the current
+        set and its estimate, and :meth:`FilterConfig.tracking`'s settings."""
+        self.config = self.config.tracking()
+        self.motion = AdaptiveMotion() if self.tracking_motion is None else self.tracking_motion
+        reset = getattr(self.motion, "reset", None)
+        if reset is not None:
+            reset(self.particles)
+        observe = getattr(self.motion, "observe", None)
+        if observe is not None:
+            observe(estimate_pose(self.particles))
+        self.handover_frame = self.t - 1
+
     def step(self, depth_m: np.ndarray | None, u: np.ndarray | None = None) -> PoseEstimate:
         """Process one depth frame (``None`` or all zeros: predict only); return the estimate."""
         if self.particles is None:
             raise FilterError("initialize() the filter with a particle set before step()", field="particles")
+        est = None
         if self._fused and fused_supported(self):
             est = fused_step(self, depth_m, u)
-            if est is not None:
-                return est
+        if est is None:
+            est = self._step(depth_m, u)
+        if self.handover_frame is None and self.converged(est):
+            self.hand_over()
+        return est
+
+    def _step(self, depth_m: np.ndarray | None, u: np.ndarray | None) -> PoseEstimate:
+        """The general (piece-by-piece) step."""
         t0 = time.perf_counter()
         timings = {}
         if self.t > 0:
@@ -256,3 +305,9 @@ class ParticleFilter:
         info.timings_s = timings
         self.info = info
         return est
+
+
+def _spread_std(covariance: np.ndarray) -> np.ndarray:
+    """Per-axis standard deviation of position (m) and rotation (rad) of a pose covariance ``(6, 6)``."""
+    cov = np.asarray(covariance, dtype=np.float64)
+    return np.sqrt(np.maximum([np.trace(cov[:3, :3]) / 3.0, np.trace(cov[3:, 3:]) / 3.0], 0.0))

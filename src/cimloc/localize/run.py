@@ -30,7 +30,7 @@ from cimloc.localize.estimates import estimate_pose
 from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
 from cimloc.localize.metrics import trajectory_metrics
-from cimloc.localize.motion import MOTIONS, NoisyOdometry, RandomWalk
+from cimloc.localize.motion import MOTIONS, NoisyOdometry, RandomWalk, make_motion
 from cimloc.localize.odometry import MAX_GAP_S, SOURCES, odometry_controls
 from cimloc.localize.particles import ParticleSet
 from cimloc.progress import progress
@@ -268,6 +268,8 @@ def localize_sequence(
     if controls is None:
         controls = odometry_controls(settings.odometry, sequence, F, seed=seed, max_gap_s=settings.odometry_max_gap_s)
     controls, odometry_source = controls
+    if controls is not None and config.handover.enabled:  # odometry moves the set: nothing to hand over
+        config = config.with_overrides({"handover.enabled": False})
     motion = _motion_model(settings, controls is not None)
     pf = ParticleFilter(
         backend,
@@ -276,6 +278,7 @@ def localize_sequence(
         config=config,
         rng=np.random.default_rng([int(seed), 0]),
         injector=injector if config.recovery.enabled else None,
+        tracking_motion=make_motion("adaptive"),
     )
     pf.initialize(particles)
     out = {k: [] for k in ("t", "T_est", "T_best", "lo", "hi", "cov", "ess", "K", "N", "sec")}
@@ -325,6 +328,7 @@ def localize_sequence(
             "odometry_source": odometry_source,
             "odometry_missed_frames": None if controls is None else sum(u is None for u in controls[1:F]),
             "motion": type(motion).__name__,
+            "handover_frame": pf.handover_frame,
         },
     )
 
@@ -357,8 +361,6 @@ class _MapFrame:
 
 def _motion_model(settings: RunSettings, odometry: bool):
     """The run's motion model: :class:`AdaptiveMotion`, or the fixed-noise random walk / noisy odometry."""
-    from cimloc.localize.motion import make_motion
-
     if settings.motion == "random-walk" and not odometry:
         return RandomWalk(settings.random_walk_sigma_pos_m, settings.random_walk_sigma_rot_rad)
     return make_motion(settings.motion, odometry=odometry)
