@@ -8,7 +8,7 @@ import pytest
 
 from cimloc.maps import HMGM, kernels
 from cimloc.maps.hmg import log_hmg
-from cimloc.maps.tail_culling import build_tail_grid, tail_cell_range, tail_off
+from cimloc.maps.tail_culling import build_tail_grid, tail_cell, tail_off
 
 
 def _map(per_component: bool) -> HMGM:
@@ -90,6 +90,18 @@ def test_model_paths_use_the_tail_grid_and_agree(model):
     np.testing.assert_allclose(model.log_likelihood_sum(P), exact[:6000].reshape(60, 100).sum(axis=1), rtol=1e-12)
 
 
+def test_cell_bounds_hold_the_density_from_above(model):
+    """Every cell's ``log_ub`` is at least the exhaustive log-density of points anywhere in it."""
+    tail = build_tail_grid(model.means_, model._alp, model._inv_sig, model._logc)
+    X = _points(np.random.default_rng(6))[:6000]
+    cells = np.array([tail_cell(*x, tail.origin, tail.inv_cell, tail.dims) for x in X])
+    inside = cells >= 0
+    assert inside.sum() > 4000
+    exact = _kernel_scores(model, X[inside], tail_off())
+    assert np.all(tail.log_ub[cells[inside]] >= exact)
+    assert np.median(tail.log_ub[cells[inside]] - exact) < 40.0  # and not far above it
+
+
 def test_lists_are_ascending_and_cull(model):
     tail = build_tail_grid(model.means_, model._alp, model._inv_sig, model._logc)
     counts = np.diff(tail.start)
@@ -107,11 +119,14 @@ def test_cell_lookup_refuses_points_off_the_grid():
     tail = build_tail_grid(
         np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]), np.full((2, 3), 0.05), np.full((2, 3), 50.0), np.zeros(2)
     )
-    args = (tail.origin, tail.inv_cell, tail.dims, tail.start)
-    assert tail_cell_range(0.5, 0.5, 0.5, *args)[2]
+    args = (tail.origin, tail.inv_cell, tail.dims)
+    c = tail_cell(0.5, 0.5, 0.5, *args)
+    assert c >= 0 and np.all(
+        np.floor((np.array([0.5, 0.5, 0.5]) - tail.origin) * tail.inv_cell) == np.unravel_index(c, tail.dims)
+    )
     for x in ([np.nan, 0.5, 0.5], [0.5, 0.5, 1e9], [-1.01, 0.5, 0.5], [0.5, 2.5, 0.5]):
-        assert not tail_cell_range(*x, *args)[2]
-    assert not tail_cell_range(0.5, 0.5, 0.5, *tail_off().arrays[:4])[2]
+        assert tail_cell(*x, *args) == -1
+    assert tail_cell(0.5, 0.5, 0.5, *tail_off().arrays[:3]) == -1
     # no components, or a non-finite width: no grid
     assert build_tail_grid(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)).dims.sum() == 0
     assert build_tail_grid(np.zeros((1, 3)), np.zeros((1, 3)), np.full((1, 3), np.inf), np.zeros(1)).dims.sum() == 0

@@ -38,7 +38,7 @@ from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
 from cimloc.maps.hmg import _exp_below, gaussian_like_exponent_inv_nb, log_hmg3_nb
-from cimloc.maps.tail_culling import _SKIP, tail_cell_range
+from cimloc.maps.tail_culling import _SKIP, tail_cell
 from cimloc.threads import threads_for as _threads_for
 
 R_MIN = 1e-14
@@ -120,7 +120,11 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
     1. division-free bounds from ``(|d| - alpha) / sigma <= g(d) <= |d| / sigma`` (eq. 10):
        ``ub_j = logc_j - max_a (|d_a| - alpha_a) / sigma_a`` bounds ``log lambda_j f_j`` from
        above, ``logc_j - log 3 - max_a |d_a| / sigma_a`` from below; ``L`` is the largest
-       lower bound, so the largest term is at least ``L``;
+       lower bound, so the largest term is at least ``L``; without ``save`` (the likelihood
+       paths), the cut is raised to ``u* - SKIP``, ``u*`` the exponent below of the candidate
+       with the largest lower bound (one eq. 10 per point): a candidate below it has
+       ``u_j <= ub_j < U - SKIP`` and would only add an exact 0 to the sum, so the result is the
+       same bit for bit (the EM pass keeps every candidate: its statistics read their terms);
     2. eq. 11 only for the candidates with ``ub_j >= L - SKIP`` (every other term is below
        ``e^-SKIP = 2.3e-16`` times the largest; the candidate with the largest lower bound
        is always kept), as ``log lambda_j f_j = u_j - log e_j`` with ``u_j = logc_j - max_a g_a``
@@ -134,6 +138,7 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
     ``1 / (alpha_a + |d_a|)`` (3:6) and the responsibility ``r_t`` (6).
     """
     big = -np.inf
+    t_big = lo
     for t in range(lo, hi):
         j = cand[t]
         a0 = abs(x0 - means[j, 0])
@@ -151,7 +156,14 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
         lb = (logc[j] - LOG3) - far
         if lb > big:
             big = lb
+            t_big = t
     cut = big - SKIP
+    if not save and hi > lo:  # a tighter cut from the largest lower bound's own term (see the docstring)
+        j = cand[t_big]
+        g0 = gaussian_like_exponent_inv_nb(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])[0]
+        g1 = gaussian_like_exponent_inv_nb(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])[0]
+        g2 = gaussian_like_exponent_inv_nb(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])[0]
+        cut = max(cut, (logc[j] - max(g0, max(g1, g2))) - SKIP - 1e-9)
     top = -np.inf
     k = 0
     for t in range(lo, hi):
@@ -275,6 +287,7 @@ def _hmgm_point(
     t_dims,
     t_start,
     t_items,
+    t_log_ub,
     buf,
     keep,
     aux,
@@ -284,15 +297,19 @@ def _hmgm_point(
     is off the grid or its culled density is below ``exp(log_floor)`` (where the culling bound
     would not be small relative to it), the components its cell of the tail grid lists
     (:mod:`cimloc.maps.tail_culling`: the exhaustive sum's result, bit for bit), or all of
-    them off that grid."""
-    lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
-    if inside and hi > lo:
-        lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, buf, keep, aux, save)
-        if not (lp < log_floor and hi - lo < all_items.shape[0]):
-            return lp, k
-    lo, hi, inside = tail_cell_range(x0, x1, x2, t_origin, t_inv_cell, t_dims, t_start)
-    if inside:
-        return _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, t_items, lo, hi, buf, keep, aux, save)
+    them off that grid.  A point whose tail cell bounds ``log p`` below ``log_floor`` skips
+    the first try (its result would be below the floor)."""
+    c = tail_cell(x0, x1, x2, t_origin, t_inv_cell, t_dims)
+    if c < 0 or not t_log_ub[c] < log_floor - 1e-6:
+        lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
+        if inside and hi > lo:
+            lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, buf, keep, aux, save)
+            if not (lp < log_floor and hi - lo < all_items.shape[0]):
+                return lp, k
+    if c >= 0:
+        return _hmgm_logs(
+            x0, x1, x2, means, alp, inv_sig, logc, t_items, t_start[c], t_start[c + 1], buf, keep, aux, save
+        )
     return _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, save)
 
 
@@ -313,7 +330,7 @@ def _gmm_point(
 @njit(cache=True, parallel=True)
 def hmgm_score_samples(
     X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items,
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub,
 ):  # fmt: skip
     """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
 
@@ -352,6 +369,7 @@ def hmgm_score_samples(
                     t_dims,
                     t_start,
                     t_items,
+                    t_log_ub,
                     buf,
                     keep,
                     aux,
@@ -394,7 +412,7 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
 @njit(cache=True, parallel=True)
 def hmgm_log_likelihood_sum(
     P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items,
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub,
 ):  # fmt: skip
     """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,);
     ``tail`` as in :func:`hmgm_score_samples`."""
@@ -427,6 +445,7 @@ def hmgm_log_likelihood_sum(
                 t_dims,
                 t_start,
                 t_items,
+                t_log_ub,
                 buf,
                 keep,
                 aux,
@@ -526,6 +545,7 @@ def hmgm_em_pass(
     t_start = np.zeros(1, np.int64)
     t_items = np.zeros(0, np.int32)
     t_inv_cell = t_origin
+    t_log_ub = t_origin
     n_blocks = (n + BLOCK - 1) // BLOCK
     loglik = np.empty(n)
     acc = np.zeros((n_chunks, m, N_HMGM_STATS))
@@ -564,6 +584,7 @@ def hmgm_em_pass(
                     t_dims,
                     t_start,
                     t_items,
+                    t_log_ub,
                     buf,
                     keep,
                     aux,

@@ -31,6 +31,10 @@ side (points beyond are evaluated exhaustively), with cubic cells of about
 about the cell's side over ``sigma``), enlarged to keep at most ``2^18`` cells and ``2^24``
 listed items.  Lists are built coarse-to-fine: a block of cells scans only the components
 its own (valid, larger) block lists.
+
+Each cell also keeps an upper bound of ``log p`` over it (the listed components' ``ub`` and
+the left-out ones' common bound); a point whose cell's bound is below the absolute
+culling's floor would fall below it anyway, and goes straight to its tail list.
 """
 
 from __future__ import annotations
@@ -40,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["TailGrid", "build_tail_grid", "tail_cell_range", "tail_off"]
+__all__ = ["TailGrid", "build_tail_grid", "tail_cell", "tail_off"]
 
 #: Cell side in units of the smallest ``sigma``: a list holds the components within about
 #: ``SKIP + CELL_SIGMAS`` nats of the largest term's bound.
@@ -68,6 +72,7 @@ class TailGrid:
     dims : (3,) int64, cells per axis (all 0 when off)
     start : (n_cells + 1,) int64, CSR offsets into ``items``
     items : (n_items,) int32, component indices, ascending in every cell
+    log_ub : (n_cells,) float64, an upper bound of ``log p(x)`` over the cell (1/m^3)
     """
 
     origin: np.ndarray
@@ -75,21 +80,26 @@ class TailGrid:
     dims: np.ndarray
     start: np.ndarray
     items: np.ndarray
+    log_ub: np.ndarray
 
     @property
     def arrays(self):
         """The tuple passed to the compiled kernels."""
-        return (self.origin, self.inv_cell, self.dims, self.start, self.items)
+        return (self.origin, self.inv_cell, self.dims, self.start, self.items, self.log_ub)
 
 
 def tail_off() -> TailGrid:
     """A grid with no cells: every point is evaluated with all components."""
-    return TailGrid(np.zeros(3), np.zeros(3), np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32))
+    z = np.zeros(3)
+    return TailGrid(z, z, np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0))
 
 
 @njit(cache=True, inline="always")
-def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out):
-    """Components of ``cand[:n_cand]`` that the box ``[lo, hi]`` lists, into ``out``; returns their count."""
+def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs):
+    """Components of ``cand[:n_cand]`` that the box ``[lo, hi]`` lists, into ``out`` (their bounds
+    into ``ubs``); returns their count and an upper bound of ``log p`` over the box:
+    ``log(sum_listed exp(ub_j) + M exp(big - SKIP))``, the components left out each below the last term."""
+    m_all = means.shape[0]
     big = -np.inf
     for t in range(n_cand):
         j = cand[t]
@@ -101,6 +111,7 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out):
             big = lb
     cut = big - _SKIP - _MARGIN
     n = 0
+    top = big - _SKIP  # every component left out is below it
     for t in range(n_cand):
         j = cand[t]
         d0 = max(0.0, max(lo[0] - means[j, 0], means[j, 0] - hi[0]))
@@ -108,10 +119,16 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out):
         d2 = max(0.0, max(lo[2] - means[j, 2], means[j, 2] - hi[2]))
         n0 = (d0 - alp[j, 0]) * inv_sig[j, 0]
         near = max(n0, max((d1 - alp[j, 1]) * inv_sig[j, 1], (d2 - alp[j, 2]) * inv_sig[j, 2]))
-        if logc[j] - min(near, _FMAX) >= cut:
+        ub = logc[j] - min(near, _FMAX)
+        if ub >= cut:
             out[n] = j
+            ubs[n] = ub
+            top = max(top, ub)
             n += 1
-    return n
+    s = m_all * np.exp(big - _SKIP - top)
+    for t in range(n):
+        s += np.exp(ubs[t] - top)
+    return n, top + np.log(s)
 
 
 @njit(cache=True, inline="always")
@@ -130,7 +147,7 @@ def _cell_box(i, k, l, origin, cell, span, lo, hi):
 
 
 @njit(cache=True, parallel=True)
-def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items):
+def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items, log_ub):
     """Per cell, count (``fill=False``) or write (``fill=True``, at ``start``) its listed components.
 
     Blocks of ``_BLOCK^3`` cells run in parallel; each block lists its candidates once, and
@@ -150,17 +167,19 @@ def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items):
         hi = np.empty(3)
         block = np.empty(m, np.int32)
         own = np.empty(m, np.int32)
+        ubs = np.empty(m)
         _cell_box(bi * _BLOCK, bk * _BLOCK, bl * _BLOCK, origin, cell, _BLOCK, lo, hi)
-        n_block = _box_lists(lo, hi, means, alp, inv_sig, logc, all_j, m, block)
+        n_block = _box_lists(lo, hi, means, alp, inv_sig, logc, all_j, m, block, ubs)[0]
         for i in range(bi * _BLOCK, min(dims[0], (bi + 1) * _BLOCK)):
             for k in range(bk * _BLOCK, min(dims[1], (bk + 1) * _BLOCK)):
                 for l in range(bl * _BLOCK, min(dims[2], (bl + 1) * _BLOCK)):
                     _cell_box(i, k, l, origin, cell, 1, lo, hi)
-                    n = _box_lists(lo, hi, means, alp, inv_sig, logc, block, n_block, own)
+                    n, bound = _box_lists(lo, hi, means, alp, inv_sig, logc, block, n_block, own, ubs)
                     c = (i * dims[1] + k) * dims[2] + l
                     counts[c] = n
                     if fill:
                         items[start[c] : start[c] + n] = own[:n]
+                        log_ub[c] = bound
     return counts
 
 
@@ -196,22 +215,22 @@ def build_tail_grid(
         side *= 1.25
     cell = np.full(3, side)
     args = (means, alp, inv_sig, logc, origin, cell, dims)
-    counts = _lists(*args, False, np.zeros(1, np.int64), np.zeros(0, np.int32))
+    counts = _lists(*args, False, np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0))
     if counts.sum() > _MAX_ITEMS:
         return tail_off()
     start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     items = np.empty(int(start[-1]), np.int32)
-    _lists(*args, True, start, items)
-    return TailGrid(origin.astype(np.float64), 1.0 / cell, dims, start, items)
+    log_ub = np.empty(counts.size)
+    _lists(*args, True, start, items, log_ub)
+    return TailGrid(origin.astype(np.float64), 1.0 / cell, dims, start, items, log_ub)
 
 
 @njit(cache=True, inline="always")
-def tail_cell_range(x0, x1, x2, origin, inv_cell, dims, start):
-    """``(lo, hi, inside)``: CSR range of the point's cell, ``inside=False`` off the grid (or NaN)."""
+def tail_cell(x0, x1, x2, origin, inv_cell, dims):
+    """The point's cell, ``-1`` off the grid (or NaN)."""
     f0 = (x0 - origin[0]) * inv_cell[0]
     f1 = (x1 - origin[1]) * inv_cell[1]
     f2 = (x2 - origin[2]) * inv_cell[2]
     if not (0.0 <= f0 < dims[0] and 0.0 <= f1 < dims[1] and 0.0 <= f2 < dims[2]):
-        return 0, 0, False
-    c = (int(f0) * dims[1] + int(f1)) * dims[2] + int(f2)
-    return start[c], start[c + 1], True
+        return -1
+    return (int(f0) * dims[1] + int(f1)) * dims[2] + int(f2)
