@@ -5,7 +5,8 @@ within 30 frames in at least 9 of 10 seeds, for the hmgm and cim backends.  The 
 dataset (mesh, cloud, flight) is moved by a random rigid transform with yaw and tilt
 (:func:`rigidly_moved`), so gravity is along no axis of the world; the map is made as
 ``cimloc map`` makes it (the rendered depth frames fused with their poses, gravity and the
-Manhattan frame estimated from them, the HMGM fitted in that frame), and the filter runs
+Manhattan frame estimated from them, the HMGM fitted in that frame in the banked mode, as
+``cimloc map`` fits it by default), and the filter runs
 with the defaults of ``cimloc localize --mode global`` (20,000 particles, 256 pixels, the
 random walk, no odometry, the simulated IMU prior from the map's gravity).  The cim backend
 is the map programmed in the mode it was fitted for at sigma(V_TH) = 20 mV, its V_TH draw
@@ -17,6 +18,7 @@ seeded with the run's seed.
 
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -67,7 +69,8 @@ def rotated_world(
     A = random_rigid(world_seed)
     seq = rigidly_moved(scene, A).sequence(noise=kinect_noise, seed=scene_seed)
     mc = fuse_map_cloud(seq, max_frames=map_frames)
-    hm = fit_map(mc.points, "hmgm", n_components=components, seed=0, desc="fitting the map")
+    # the banked mode is ``cimloc map``'s default (the device card's widths over one tile)
+    hm = fit_map(mc.points, "hmgm", n_components=components, cim_mode="banked", seed=0, desc="fitting the map")
     return seq, hm.set_frame(mc.frame.T_map_world, mc.frame.gravity_world, mc.frame.note), A
 
 
@@ -81,7 +84,7 @@ def global_run(
     """
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
-    from cimloc.localize.metrics import convergence_frame, position_errors
+    from cimloc.localize.metrics import convergence_frame, position_errors, trajectory_metrics
     from cimloc.localize.pipeline import build_backend
     from cimloc.localize.run import RunSettings, localize_sequence
 
@@ -101,6 +104,7 @@ def global_run(
     )
     err = position_errors(run.T_est, run.T_gt)
     conv = convergence_frame(err, TARGET_M)
+    m = trajectory_metrics(run.T_est, run.T_gt, timestamps=run.timestamps)
     return {
         "backend": backend,
         "seed": int(seed),
@@ -110,8 +114,30 @@ def global_run(
         "target_met": conv is not None and conv < TARGET_FRAMES,
         "final_error_m": float(err[-1]),
         "ate_after_convergence_m": None if conv is None else float(np.sqrt(np.mean(err[conv:] ** 2))),
+        "time_to_converge_s": m["time_to_converge_s"],
+        "recall_5cm_5deg": m["recall_5cm_5deg"],
+        "median_position_error_m": m["median_position_error_m"],
+        "median_rotation_error_deg": m["median_rotation_error_deg"],
+        "handover_frame": run.extra["handover_frame"],
         "ms_per_frame": float(1e3 * np.mean(run.seconds)),
+        "load_average": os.getloadavg()[0],
     }
+
+
+def summarize(rows: list[dict]) -> str:
+    """One line of a backend's rows: the target's count, the median frame of convergence, recall and errors."""
+    met = sum(r["target_met"] for r in rows)
+    conv = [r["converged_frame"] for r in rows if r["converged_frame"] is not None]
+
+    def med(key):
+        return float(np.median([r[key] for r in rows])) if rows else float("nan")
+
+    return (
+        f"converged below {TARGET_M} m within {TARGET_FRAMES} frames in {met} of {len(rows)} seeds "
+        f"(converged at all: {len(conv)}, median frame {np.median(conv) if conv else None}); "
+        f"median recall at 5 cm / 5 deg {med('recall_5cm_5deg'):.2f}, median errors "
+        f"{med('median_position_error_m'):.3f} m / {med('median_rotation_error_deg'):.1f} deg"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -143,8 +169,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(rows[-1]), flush=True)
     for backend in a.backends.split(","):
         mine = [r for r in rows if r["backend"] == backend]
-        met = sum(r["target_met"] for r in mine)
-        print(f"{backend}: converged below {TARGET_M} m within {TARGET_FRAMES} frames in {met} of {len(mine)} seeds")
+        print(f"{backend}: {summarize(mine)}")
     return 0
 
 
@@ -152,4 +177,13 @@ if __name__ == "__main__":  # pragma: no cover
     raise SystemExit(main())
 
 
-__all__ = ["TARGET_M", "TARGET_FRAMES", "random_rigid", "rigidly_moved", "rotated_world", "global_run", "main"]
+__all__ = [
+    "TARGET_M",
+    "TARGET_FRAMES",
+    "random_rigid",
+    "rigidly_moved",
+    "rotated_world",
+    "global_run",
+    "summarize",
+    "main",
+]
