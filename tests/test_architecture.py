@@ -143,7 +143,6 @@ TESTED_IN: dict[str, str] = {
     "cimloc.studies.report.model": "test_studies_report_run_figures",
     "cimloc.studies.report.pipeline": "test_studies_report_build",
     "cimloc.studies.report.sweep_figures": "test_studies_report_build",
-    "cimloc.studies.rotated_global": "test_map_frame",
     "cimloc.studies.runner": "test_sweep",
     "cimloc.studies.scenes": "test_studies_evaluation",
     "cimloc.studies.shipping": "test_reliability_sweep",
