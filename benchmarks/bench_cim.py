@@ -11,7 +11,8 @@ Rows:
 - ``cim_lut_loglik``: per-particle log-likelihood of 100 x 3072 points by the lookup
   table, against the direct path in the same run (the two are checked equal), timed after
   the call site's thread choice has ended its first trial (the steady state; the params
-  carry the calls that took and the choice, and one- and two-thread times).  Target:
+  carry the calls that took and the choice, and one- and two-thread times), median of 101
+  calls so that a later trial does not decide it.  Target:
   at most 0.5 ms on 2 idle cores, 1.33 ms on one (the chip's own frame time for ~185
   pixels), and at least 100x the direct path.
 - ``cim_lut_physical_limit``: the same lookup on one thread against the table reads alone (a
@@ -165,7 +166,7 @@ def rows() -> list[dict]:
             lambda: arr.log_likelihood(pts, path="lut"),
             "direct path (column by column, same run)",
             lambda: arr.log_likelihood(pts, path="direct"),
-            repeats=21,
+            repeats=101,  # a later trial of the other choice (about 2 % of the calls) stays off the median
             baseline_repeats=1,
             particles=N_PARTICLES,
             pixels=N_PIXELS,
