@@ -150,6 +150,11 @@ LOCAL_KEYS = (
 )
 GLOBAL_KEYS = (
     "converged_frame",
+    "time_to_converge_frames",
+    "time_to_converge_s",
+    "recall_5cm_5deg",
+    "median_position_error_m",
+    "median_rotation_error_deg",
     "ate_rmse_converged_m",
     "particles_first",
     "particles_last",
