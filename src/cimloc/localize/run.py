@@ -74,7 +74,8 @@ class RunSettings:
         random walk (Thrun's model alone when there is a control input) with the spreads
         below.  None (default): adaptive in local mode, the random walk in global mode,
         where the filter's mean is no pose (the set spans the room) until it converges, so
-        neither a velocity nor corrections can be taken from it.
+        neither a velocity nor corrections can be taken from it; once it has converged the
+        filter hands over to the adaptive model (``FilterConfig.handover``, without odometry).
     odometry_max_gap_s : float
         Largest time between a depth frame and the odometry samples of a file.
     """
