@@ -54,13 +54,17 @@ def test_tum_file_controls_and_their_errors(tmp_path):
         tum_controls(tmp_path / "missing.tum", np.arange(3.0))
 
 
-def test_icp_recovers_the_relative_pose_of_two_rendered_frames():
-    pytest.importorskip("open3d", reason="ICP odometry needs the cimloc[open3d] extra")
-    from cimloc.localize.odometry import icp_odometry
+@pytest.mark.parametrize("method", ["icp", "icp-open3d"])
+def test_icp_recovers_the_relative_pose_of_two_rendered_frames(method):
+    from cimloc.localize.odometry import icp_odometry, open3d_icp_odometry
+
+    if method == "icp-open3d":
+        pytest.importorskip("open3d", reason="Open3D's ICP needs the cimloc[open3d] extra")
+    icp = icp_odometry if method == "icp" else open3d_icp_odometry
 
     scene = procedural_scene(0, n_frames=8, camera=PinholeCamera.rgbd_scenes_v2().scaled(0.5))
     seq = scene.sequence(slice(0, 8, 6))  # frames 0 and 6: about 10 cm apart
-    u = icp_odometry(seq, 2)[1]
+    u = icp(seq, 2)[1]
     truth = pose_inverse(seq.poses[0]) @ seq.poses[1]
     assert np.linalg.norm(truth[:3, 3]) > 0.05
     err = pose_inverse(truth) @ u
@@ -80,10 +84,10 @@ def synthetic_truth(tmp_path_factory):
 ARGV = ["localize", "--dataset", "synthetic", "--frames", str(FRAMES), "--components", "24", "--pixels", "32"]
 
 
-@pytest.mark.parametrize("source", ["none", "simulated", "icp", "file"])
+@pytest.mark.parametrize("source", ["none", "simulated", "icp", "icp-open3d", "file"])
 def test_cli_runs_with_each_odometry_source(tmp_path, capsys, synthetic_truth, source):
-    if source == "icp":
-        pytest.importorskip("open3d", reason="ICP odometry needs the cimloc[open3d] extra")
+    if source == "icp-open3d":
+        pytest.importorskip("open3d", reason="Open3D's ICP needs the cimloc[open3d] extra")
     value = str(synthetic_truth) if source == "file" else source
     rc = main(ARGV + ["--particles", "20", "--odometry", value, "-o", str(tmp_path / "run")])
     assert rc == 0, capsys.readouterr().err
@@ -94,6 +98,15 @@ def test_cli_runs_with_each_odometry_source(tmp_path, capsys, synthetic_truth, s
     assert m["odometry_missed_frames"] == (None if source == "none" else 0)
     assert m["settings"]["odometry"] == value and m["settings"]["motion"] == "adaptive"
     assert f"odometry {m['odometry_source']}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("mode", ["local", "global"])
+def test_cli_default_odometry_is_icp_in_local_mode_and_never_the_ground_truth(tmp_path, mode):
+    extra = ["--particles", "20"] if mode == "local" else ["--particles", "200"]
+    assert main(ARGV + extra + ["--mode", mode, "-o", str(tmp_path / "run")]) == 0
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    want = "icp" if mode == "local" else "none"
+    assert m["odometry_source"] == m["settings"]["odometry"] == want
 
 
 def test_cli_bad_odometry_exits_2_with_one_line(tmp_path, capsys):
@@ -107,21 +120,53 @@ def test_cli_bad_odometry_exits_2_with_one_line(tmp_path, capsys):
     assert not (tmp_path / "r1").exists() and not (tmp_path / "r2").exists()
 
 
-def test_translation_constraint_is_the_weakest_share_of_the_normals():
-    from cimloc.localize.odometry import translation_constraint
+def _numeric_constraint(points, normals):
+    """pose_constraint by finite differences of the point-to-plane residuals under SciPy rotations."""
+    from scipy.spatial.transform import Rotation
+
+    c = points.mean(axis=0)
+    L = np.sqrt(np.mean(np.sum((points - c) ** 2, axis=1)))
+    h = 1e-6
+    cols = []
+    for k in range(6):
+        x = np.zeros(6)
+        x[k] = h
+        moved = Rotation.from_rotvec(x[:3] / L).apply(points - c) + c + x[3:]
+        cols.append(np.sum(normals * (moved - points), axis=1) / h)
+    J = np.column_stack(cols)
+    H = J.T @ J / len(J)
+    return np.linalg.eigvalsh(H)[0] / np.trace(H)
+
+
+def test_pose_constraint_is_the_weakest_share_of_the_point_to_plane_information():
+    from scipy.spatial.transform import Rotation
+
+    from cimloc.localize.odometry import pose_constraint
 
     rng = np.random.default_rng(0)
-    one_plane = np.tile([0.0, 0.0, 1.0], (100, 1))
-    assert translation_constraint(one_plane) == pytest.approx(0.0, abs=1e-15)
-    box = np.repeat(np.eye(3), [50, 30, 20], axis=0)  # three walls at right angles, 50/30/20 matches
-    assert translation_constraint(box) == pytest.approx(0.2, rel=1e-12)
-    # a corridor: two walls; the direction along it is free
-    corridor = np.vstack([np.tile([1.0, 0, 0], (40, 1)), np.tile([0, 0, 1.0], (60, 1))])
-    assert translation_constraint(corridor) == pytest.approx(0.0, abs=1e-15)
-    n = rng.normal(size=(5000, 3))
-    n /= np.linalg.norm(n, axis=1, keepdims=True)  # a cluttered scene: every direction about 1/3
-    assert translation_constraint(n) == pytest.approx(1 / 3, abs=0.02)
-    assert translation_constraint(np.zeros((0, 3))) == 0.0
+    g = rng.uniform(-1, 1, (300, 2))
+    plane = np.column_stack([g, np.full(300, 2.0)])
+    assert pose_constraint(plane, np.tile([0.0, 0, 1], (300, 1))) == pytest.approx(0.0, abs=1e-12)
+    u = rng.normal(size=(400, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)  # a sphere: turning about its centre moves nothing
+    assert pose_constraint(1.5 * u + [0, 0, 3], u) == pytest.approx(0.0, abs=1e-12)
+    a = rng.uniform(0, 2 * np.pi, 400)  # a cylinder: sliding along and turning about its axis
+    radial = np.column_stack([np.cos(a), np.sin(a), np.zeros(400)])
+    assert pose_constraint(radial + np.column_stack([0 * a, 0 * a, rng.uniform(-1, 1, 400)]), radial) == pytest.approx(
+        0.0, abs=1e-12
+    )
+    # a box room's corner seen at a slant: three walls, against SciPy's rotations by finite differences
+    walls = [np.column_stack([np.zeros(100), rng.uniform(0, 3, (100, 2))]), None, None]
+    walls[1] = np.column_stack([rng.uniform(0, 3, 80), np.zeros(80), rng.uniform(0, 3, 80)])
+    walls[2] = np.column_stack([rng.uniform(0, 3, (60, 2)), np.zeros(60)])
+    pts = np.vstack(walls)
+    nrm = np.repeat(np.eye(3), [100, 80, 60], axis=0)
+    value = pose_constraint(pts, nrm)
+    assert value > 0.01
+    assert value == pytest.approx(_numeric_constraint(pts, nrm), rel=1e-5)
+    R = Rotation.random(random_state=1)  # no dependence on the frame or the unit of the points
+    assert pose_constraint(R.apply(pts) * 100 + [5, -2, 7], R.apply(nrm)) == pytest.approx(value, rel=1e-9)
+    assert pose_constraint(np.zeros((3, 3)), np.zeros((3, 3))) == 0.0
 
 
 def test_pixel_stride_keeps_half_a_voxel_at_the_median_depth():

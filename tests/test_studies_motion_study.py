@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cimloc.datasets import read_scene_pair
+from cimloc.localize.odometry import default_odometry
 from cimloc.studies.motion_study import FLIGHT_MEAN_SPEED, TARGETS_M, _row_text, flight, main, scene03_strided
 from cimloc.studies.scenes import rgbd_scenes_cloud
 
@@ -23,7 +24,7 @@ def test_a_tiny_run_writes_the_rows_it_prints_with_steps_targets_and_verdicts_by
     for r, target in zip(rows, (TARGETS_M["gmm"], TARGETS_M["cim"])):
         assert r["sequence"] == "procedural" and r["speed_m_s"] == 1.0 and r["frames"] == 3
         assert r["step_cm_mean"] == pytest.approx(step_cm, rel=1e-12)
-        assert r["motion"] == "adaptive" and r["odometry_source"] == "none"
+        assert r["motion"] == "adaptive" and r["odometry_source"] == default_odometry()  # never the ground truth
         assert r["target_m"] == target
         assert np.isfinite(r["ate_m"]) and 0 <= r["ate_m"] < 1.0
         assert r["met"] == (r["ate_m"] <= target)

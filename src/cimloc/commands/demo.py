@@ -12,7 +12,7 @@ run also as ``localize/hmgm-local.rrd`` for the rerun viewer) and a ``metrics.js
 every run side by side.
 
 No run uses the ground truth beyond the first pose of the local runs: the control input is
-frame-to-frame ICP odometry from the depth alone where Open3D is installed, else none, with
+frame-to-frame ICP odometry from the depth alone, with
 the motion model's default (:func:`demo_odometry`; the procedural flight moves up to 3 cm and
 2 degrees per frame, often sideways along a blank wall, where a motion model alone loses
 track).  Each row of the table names the odometry source and motion model it ran with.
@@ -189,15 +189,15 @@ def stage_array(ctx: dict) -> list:
 
 
 def demo_odometry() -> str:
-    """The demo's odometry source: ICP on the depth frames where Open3D is installed, else none.
+    """The demo's odometry source: local tracking's default, ICP on the depth frames.
 
     The runs' motion model is the default of their mode (adaptive in local mode, the random walk
     in global mode: :class:`cimloc.localize.run.RunSettings`); with ICP odometry both use its
     increments.
     """
-    from cimloc.datasets.rendering import open3d_available
+    from cimloc.localize.odometry import default_odometry
 
-    return "icp" if open3d_available() else "none"
+    return default_odometry()
 
 
 def stage_localize(ctx: dict) -> list:

@@ -92,11 +92,12 @@ def register(subparsers) -> None:
         "--odometry",
         nargs="?",
         const="auto",
-        default="none",
+        default=None,
         metavar="SOURCE",
-        help="control input u_t: none (default: the motion model alone), FILE (a TUM odometry "
-        "trajectory, associated by timestamp), icp (from the depth, needs cimloc[open3d]), recorded "
-        "(a bag's --odometry-topic), simulated (ground truth plus noise); bare: recorded, else simulated",
+        help="control input u_t: icp (default in local mode: projective ICP on the depth alone), none (the "
+        "motion model alone; default in global mode), FILE (a TUM odometry trajectory, associated by timestamp), "
+        "icp-open3d (Open3D's ICP, needs cimloc[open3d]), recorded (a bag's --odometry-topic), simulated "
+        "(ground truth plus noise); bare: recorded, else simulated",
     )
     p.add_argument(
         "--odometry-max-gap",
@@ -166,19 +167,21 @@ def _check_args(args) -> None:
 
 
 def _check_odometry(args) -> None:
-    from cimloc.localize.odometry import SOURCES
+    from cimloc.localize.odometry import SOURCES, default_odometry
 
+    if args.odometry is None:  # ICP on the depth in local mode; global mode's mean is no pose to move by it
+        args.odometry = default_odometry() if args.mode == "local" else "none"
     if args.odometry not in SOURCES and not Path(args.odometry).is_file():
         raise InputError(
             f"odometry file not found (or one of {', '.join(SOURCES)})", path=args.odometry, field="--odometry"
         )
     if args.odometry_max_gap is not None and not args.odometry_max_gap > 0:
         raise InputError(f"{args.odometry_max_gap}; expected a positive time in seconds", field="--odometry-max-gap")
-    if args.odometry == "icp":
+    if args.odometry == "icp-open3d":
         from cimloc.datasets.rendering import open3d_available
 
         if not open3d_available():
-            raise InputError("--odometry icp needs Open3D: pip install 'cimloc[open3d]'", field="--odometry")
+            raise InputError("--odometry icp-open3d needs Open3D: pip install 'cimloc[open3d]'", field="--odometry")
 
 
 def open_input(args):

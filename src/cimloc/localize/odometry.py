@@ -2,16 +2,20 @@
 
 A source is named by a string (``--odometry``, :data:`SOURCES` or a file path):
 
-- ``"none"``: no control input; the motion model predicts alone (the default);
+- ``"none"``: no control input; the motion model predicts alone;
 - a TUM trajectory file (``timestamp tx ty tz qx qy qz qw``, e.g. visual-inertial or wheel
   odometry in its own frame): each depth frame's timestamp is associated with the file
   (:func:`associate_odometry`) and ``u_t`` is the relative motion between associated frames;
-- ``"icp"``: frame-to-frame point-to-plane ICP on the depth alone (Open3D, :func:`icp_odometry`);
+- ``"icp"``: frame-to-frame projective point-to-plane ICP on the depth alone (compiled,
+  :func:`icp_odometry`); ``"icp-open3d"``: Open3D's point-to-plane ICP on voxelized clouds
+  (:func:`open3d_icp_odometry`, needs the ``cimloc[open3d]`` extra);
 - ``"recorded"``: the sequence's own odometry (a ROS bag's Odometry topic, ``sequence.odometry``);
 - ``"simulated"``: the ground-truth increments corrupted once by a motion model's noise (needs
   the ground truth; for experiments only);
 - ``"auto"``: ``"recorded"`` where the sequence has odometry, else ``"simulated"`` (the former
   bare ``--odometry`` flag).
+
+:func:`default_odometry` (``"icp"``) is the default of local tracking.
 
 Only the relative motion between frames is used, so an odometry frame unrelated to the map
 frame is fine.  A frame without a control input (no association, an ICP failure) gets
@@ -28,7 +32,7 @@ from cimloc.errors import InputError
 from cimloc.geometry.poses import pose_compose, pose_interpolate, pose_inverse
 
 #: Named odometry sources (any other value is a TUM file path).
-SOURCES = ("none", "icp", "recorded", "simulated", "auto")
+SOURCES = ("none", "icp", "icp-open3d", "recorded", "simulated", "auto")
 
 #: Default largest time between a depth frame and the odometry samples it is matched to, seconds.
 MAX_GAP_S = 0.02
@@ -41,6 +45,14 @@ class OdometryError(InputError):
 def source_label(source: str) -> str:
     """The name written to ``metrics.json`` (``odometry_source``): the source, or ``"file:PATH"``."""
     return source if source in SOURCES else f"file:{source}"
+
+
+def default_odometry() -> str:
+    """The default source of local tracking: ``"icp"``, from the depth alone (never the ground truth).
+
+    The frames it cannot register fall back to the motion model alone.
+    """
+    return "icp"
 
 
 def associate_odometry(
@@ -113,7 +125,9 @@ def _open3d():
     try:
         import open3d as o3d
     except ImportError:
-        raise OdometryError("--odometry icp needs Open3D: pip install 'cimloc[open3d]'", field="--odometry") from None
+        raise OdometryError(
+            "--odometry icp-open3d needs Open3D: pip install 'cimloc[open3d]'", field="--odometry"
+        ) from None
     return o3d
 
 
@@ -138,11 +152,13 @@ def _depth_cloud(o3d, depth_m, camera, stride: int, voxel_m: float):
 #: normals came from a handful of points and frame-to-frame ICP fell a quarter short of sideways
 #: motion along the walls (docs/localization-outputs.md, odometry).
 ICP_VOXEL_M = 0.03
-#: Smallest share of the matched normals' energy along any translation direction
-#: (:func:`translation_constraint`) for an ICP increment to be used; below it the scene seen
-#: constrains that direction too little (a bare wall, a corridor) and the motion model
-#: predicts the frame instead.  A cluttered room gives about 0.1-0.2, the frames facing one
-#: wall 0.005; docs/measurements.md ("The demo without the ground truth") has the choice.
+#: Smallest share of the point-to-plane information along any direction of the pose
+#: (:func:`pose_constraint`) for an ICP increment to be used; below it the scene seen fixes
+#: some motion too little (a bare wall, a corridor, a wall seen at a slant, where a slide
+#: and a turn trade off) and the motion model predicts the frame instead.  Scene 03's
+#: frames give 0.03-0.09; the procedural flight's frames along one wall 0.002-0.006, where
+#: ICP erred by 1-35 cm (0.02 and up where it erred by under 0.5 cm); docs/measurements.md
+#: ("Local mode without ground-truth odometry") has the choice.
 ICP_MIN_CONSTRAINT = 0.01
 
 
@@ -161,18 +177,30 @@ def pixel_stride(depth_m: np.ndarray, camera, voxel_m: float) -> int:
     return max(1, int(0.5 * voxel_m / footprint))
 
 
-def translation_constraint(normals: np.ndarray) -> float:
-    """How well point-to-plane matches fix the translation: the smallest eigenvalue of ``mean(n n^T)``.
+def pose_constraint(points: np.ndarray, normals: np.ndarray) -> float:
+    """How well point-to-plane matches fix the whole pose: the smallest eigenvalue of ``mean(J J^T)`` over its trace.
 
-    ``normals (P, 3)`` are the unit normals of the matched target points (the translation
-    block of the point-to-plane information matrix, per match).  Its trace is 1, so the
-    value is the share of the normals' energy along the least constrained direction: about
-    1/3 in a cluttered room, 0 facing one plane.
+    ``points, normals (P, 3)`` are the matched target points and their unit normals.  A match
+    constrains a small motion ``(omega, v)`` (rotation about the points' centroid ``c``,
+    translation) by ``J . (omega, v)`` with ``J = ((p - c) x n / L, n)``, the point-to-plane
+    Jacobian; ``L`` (the RMS distance of the points from ``c``) turns the rotation into the
+    arc length it moves the points, so the value does not depend on units or on where the
+    points lie.  It is the share of the information along the least constrained motion:
+    0 for a plane, a sphere about its centre or a cylinder, and up to about 1/6 when every
+    motion is fixed alike.
     """
+    p = np.asarray(points, dtype=np.float64)
     n = np.asarray(normals, dtype=np.float64)
-    if n.shape[0] == 0:
+    if p.shape[0] < 6:
         return 0.0
-    return float(np.linalg.eigvalsh(n.T @ n / n.shape[0])[0])
+    d = p - p.mean(axis=0)
+    L = float(np.sqrt(np.mean(np.sum(d * d, axis=1))))
+    if not L > 0:
+        return 0.0
+    J = np.hstack([np.cross(d, n) / L, n])
+    H = J.T @ J / J.shape[0]
+    tr = float(np.trace(H))
+    return float(np.linalg.eigvalsh(H)[0] / tr) if tr > 0 else 0.0
 
 
 def icp_increment(
@@ -182,8 +210,8 @@ def icp_increment(
 
     Coarse to fine: correspondences within ``8, 3, 1.5 voxel_m``.  ``None`` (the motion model
     then predicts the frame alone) when under a third of the source points find a partner at
-    the finest scale, when the result is not finite, or when the matched normals constrain
-    some translation direction less than ``min_constraint`` (:func:`translation_constraint`).
+    the finest scale, when the result is not finite, or when the matches constrain some
+    motion less than ``min_constraint`` (:func:`pose_constraint`).
     """
     reg = o3d.pipelines.registration
     T = np.asarray(init, dtype=np.float64)
@@ -196,22 +224,56 @@ def icp_increment(
         return None
     if min_constraint > 0:
         pairs = np.asarray(res.correspondence_set)
-        normals = np.asarray(target.normals)[pairs[:, 1]]
-        if translation_constraint(normals) < min_constraint:
+        tgt = pairs[:, 1]
+        if pose_constraint(np.asarray(target.points)[tgt], np.asarray(target.normals)[tgt]) < min_constraint:
             return None
     return T.copy()
 
 
-def icp_odometry(
+def icp_odometry(sequence, F: int, *, min_fitness: float = 1.0 / 3.0) -> list:
+    """Frame-to-frame odometry from the depth alone: projective point-to-plane ICP of each frame onto the previous one.
+
+    Compiled and dependency-free (:func:`cimloc.localize.projective_icp.register`): each frame's
+    vertex and normal maps, ICP from the previous increment (constant velocity), directions
+    the scene does not constrain kept at that guess.  A frame with no depth, or whose final
+    matches cover under ``min_fitness`` of its valid pixels, or a non-finite result, gets
+    ``None`` (the motion model predicts it alone).
+    """
+    from cimloc.localize.projective_icp import depth_maps, register
+
+    out: list[np.ndarray | None] = [None]
+    cam = sequence.camera
+
+    def maps(t):
+        d = sequence[t].depth_m
+        return None if d is None else depth_maps(d, cam)
+
+    prev = maps(0)
+    init = np.eye(4)
+    for t in range(1, F):
+        cur = maps(t)
+        u = None
+        if prev is not None and cur is not None and cur[2].any() and prev[2].any():
+            T, fitness, _, _ = register(cur, prev, cam, init)
+            if fitness >= min_fitness and np.isfinite(T).all():
+                u = T
+        out.append(u)
+        init = init if u is None else u  # after a failed frame, the last registered motion
+        prev = cur
+    return out
+
+
+def open3d_icp_odometry(
     sequence, F: int, *, stride: int | None = None, voxel_m: float = ICP_VOXEL_M, min_constraint=ICP_MIN_CONSTRAINT
 ) -> list:
-    """Frame-to-frame odometry from the depth alone: point-to-plane ICP of each frame onto the previous one.
+    """Frame-to-frame odometry with Open3D's point-to-plane ICP (``--odometry icp-open3d``), for comparison.
 
     Each frame's valid pixels on a ``stride`` grid (default :func:`pixel_stride` of the first
     frame: no coarser than half a voxel at its median depth) are back-projected,
     voxel-downsampled (``voxel_m``) and given normals; ICP starts from the previous increment
     (constant velocity).  A frame ICP cannot register (:func:`icp_increment`) gets ``None``.
     Needs Open3D (the ``cimloc[open3d]`` extra); without it an :class:`OdometryError` says so.
+    Open3D's threaded sums make the last digits differ from run to run.
     """
     o3d = _open3d()
     out: list[np.ndarray | None] = [None]
@@ -250,6 +312,8 @@ def odometry_controls(source: str, sequence, F: int, *, seed: int = 0, max_gap_s
         return simulated_controls(sequence, F, np.random.default_rng([int(seed), 2])), "simulated"
     if source == "icp":
         return icp_odometry(sequence, F), "icp"
+    if source == "icp-open3d":
+        return open3d_icp_odometry(sequence, F), "icp-open3d"
     times = np.array([sequence[i].timestamp for i in range(F)], dtype=np.float64)
     return tum_controls(source, times, max_gap_s=max_gap_s), source_label(source)
 
@@ -277,15 +341,17 @@ __all__ = [
     "MAX_GAP_S",
     "OdometryError",
     "source_label",
+    "default_odometry",
     "associate_odometry",
     "increments",
     "tum_controls",
     "ICP_VOXEL_M",
     "ICP_MIN_CONSTRAINT",
     "pixel_stride",
-    "translation_constraint",
+    "pose_constraint",
     "icp_increment",
     "icp_odometry",
+    "open3d_icp_odometry",
     "odometry_controls",
     "simulated_controls",
 ]

@@ -2,7 +2,9 @@
 
 Two families of sequences, each localized with 100 particles in local mode by gmm, hmgm and
 cim (banked mode, sigma(V_TH) = 20 mV; ``cim-paper``: the paper's mode), the default motion
-model (or ``--motion``) and no odometry:
+model (or ``--motion``) and the default odometry of ``cimloc localize``
+(:func:`cimloc.localize.odometry.default_odometry`: ICP on the depth where Open3D is installed,
+else none; ``--odometry none|icp`` picks one), never the ground truth:
 
 - scene 03 of RGB-D Scenes v2 at trajectory strides 1-4 (every ``stride``-th pose; the
   per-frame motion is in docs/measurements.md).  Depth is splatted from
@@ -117,14 +119,17 @@ def motion_study(
     motion: str = "adaptive",
     seed: int = 0,
     data_dir=None,
-    odometry: str = "none",
+    odometry: str | None = None,
 ) -> list[dict]:
     """Run the study (see the module docstring); writes ``OUT/summary.json`` and returns its rows.
 
-    ``odometry="icp"`` gives every run ICP odometry from the depth (one pass per sequence).
+    ``odometry``: ``"none"``, ``"icp"`` (one ICP pass per sequence, shared by its runs) or
+    None for :func:`~cimloc.localize.odometry.default_odometry`.
     """
     from cimloc.fileio import write_json
-    from cimloc.localize.odometry import odometry_controls
+    from cimloc.localize.odometry import default_odometry, odometry_controls
+
+    odometry = default_odometry() if odometry is None else odometry
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -192,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--components", type=int, default=512)
     ap.add_argument("--motion", default="adaptive", choices=["adaptive", "random-walk"])
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--odometry", default="none", choices=["none", "icp"])
+    ap.add_argument("--odometry", default=None, choices=["none", "icp"], help="default: cimloc localize's")
     a = ap.parse_args(argv)
     motion_study(
         a.out,
