@@ -155,8 +155,22 @@ def test_odometry_frames_take_the_odometry_model_and_missed_frames_the_velocity(
     m.observe(_estimate(np.eye(4)))
     u = _pose([0, 0, 0.02], [0.05, 0, 0])
     out = m.predict(start, np.random.default_rng(3), u)
-    ref = NoisyOdometry().predict(start, np.random.default_rng(3), u)  # bit for bit: same draws, same model
-    assert np.array_equal(out.positions, ref.positions) and np.array_equal(out.quaternions, ref.quaternions)
+    rng = np.random.default_rng(3)
+    ref = NoisyOdometry().predict(start, rng, u)  # bit for bit: same draws, same model
+    rng.standard_normal((50, 3)), rng.standard_normal((50, 3))  # the own-velocity draws (noise 0 here)
+    own = rng.random(50) < m.own_share  # these particles take the filter's own velocity: at rest, at the start
+    assert 0 < own.sum() < 50
+    assert np.array_equal(out.positions[~own], ref.positions[~own])
+    assert np.array_equal(out.quaternions[~own], ref.quaternions[~own])
+    np.testing.assert_array_equal(out.positions[own], 0.0)
+    np.testing.assert_array_equal(out.quaternions[own], np.tile([1.0, 0, 0, 0], (own.sum(), 1)))
+    only = AdaptiveMotion(odometry=NoisyOdometry(), own_share=0.0)
+    only.reset(start)
+    alone = only.predict(start, np.random.default_rng(3), u)
+    ref = NoisyOdometry().predict(start, np.random.default_rng(3), u)
+    assert np.array_equal(alone.positions, ref.positions) and np.array_equal(alone.quaternions, ref.quaternions)
+    with pytest.raises(MotionError, match="own_share"):
+        AdaptiveMotion(own_share=1.5)
     # the estimate lands where the odometry said: no correction, and a velocity of 0.3 of the step
     m.observe(_estimate(u))
     missed = m.predict(_cloud(u, 50), np.random.default_rng(4), None)

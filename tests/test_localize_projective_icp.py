@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from cimloc.datasets import procedural_scene
 from cimloc.geometry import PinholeCamera, backproject
 from cimloc.geometry.poses import pose_inverse
-from cimloc.localize.projective_icp import damped_step, depth_maps, register
+from cimloc.localize.projective_icp import damped_step, depth_maps, register, smooth_depth
 
 CAM = PinholeCamera(80.0, 80.0, 39.5, 29.5, 80, 60, 5000.0)
 
@@ -25,11 +25,24 @@ def test_vertex_and_normal_maps_of_a_tilted_plane_by_hand():
     n = np.array([0.3, -0.2, 1.0])
     n /= np.linalg.norm(n)
     depth = _plane_depth(n, 2.0)
-    V, N, ok = depth_maps(depth, CAM)
+    V, N, ok = depth_maps(depth, CAM, smooth=0)
     assert ok[2:-2, 2:-2].all()
     v, u = np.nonzero(ok)
     np.testing.assert_allclose(V[v, u], backproject(depth, CAM, v, u), rtol=1e-6)
     np.testing.assert_allclose(N[v, u], np.tile(-n, (v.size, 1)), atol=1e-4)  # towards the camera: -n
+
+
+def test_the_depth_filter_averages_within_a_surface_and_keeps_its_edges():
+    d = np.full((4, 5), 2.0)
+    d[:, 3:] = 3.0  # a step of 1 m: beyond the 5 % jump, never mixed
+    d[1, 1] = 2.09  # within 5 %: averaged with its 8 neighbours at 2.0 (the step's 3.0 is beyond)
+    d[3, 0] = 0.0  # no depth: stays none, and is no neighbour
+    out = smooth_depth(d, 1, 0.05)
+    assert out[3, 0] == 0.0
+    np.testing.assert_allclose(out[:, 3:], 3.0)
+    assert out[1, 1] == pytest.approx((8 * 2.0 + 2.09) / 9)
+    assert out[0, 0] == pytest.approx((3 * 2.0 + 2.09) / 4)
+    assert out[3, 1] == pytest.approx(5 * 2.0 / 5)  # its window: (2,0), (2,1), (2,2), (3,1), (3,2); (3,0) has no depth
 
 
 def _rendered_pair(step):

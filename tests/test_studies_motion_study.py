@@ -64,6 +64,7 @@ def test_bad_arguments_exit_2_naming_the_option(tmp_path, capsys):
     for argv, needle in (
         ([str(tmp_path), "--motion", "teleport"], "--motion"),
         ([str(tmp_path), "--odometry", "gps"], "--odometry"),
+        ([str(tmp_path), "--backends", "gmm,tpu"], "--backends"),
         ([str(tmp_path), "--frames", "many"], "--frames"),
         ([], "out"),
     ):

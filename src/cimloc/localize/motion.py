@@ -252,6 +252,13 @@ class AdaptiveMotion:
         Weight of the newest step in the velocity, in (0, 1] (default 0.3).
     odometry : NoisyOdometry, optional
         The noise of frames with a control input (default: the matched noise on every frame).
+    own_share : float
+        With ``odometry``, the chance of each particle to be moved by the filter's own velocity and
+        the matched noise instead of ``u_t`` (default 0.2), so that an increment the odometry got
+        wrong (ICP along a bare wall, where the registration check cannot tell) still leaves
+        particles near the truth for the measurement to pick.  On the procedural flight at
+        0.3 m/s the depth-only ICP erred by up to 4 cm per 1.5 cm step along one wall and the
+        filter was lost (0.17-0.19 m ATE) with 0; docs/measurements.md has the study.
     """
 
     gain: float = 1.0
@@ -259,6 +266,7 @@ class AdaptiveMotion:
     floor: float = 0.5
     smoothing: float = 0.3
     odometry: NoisyOdometry | None = None
+    own_share: float = 0.2
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _vel: np.ndarray | None = field(default=None, init=False, repr=False)
     _inc: np.ndarray | None = field(default=None, init=False, repr=False)
@@ -269,6 +277,8 @@ class AdaptiveMotion:
 
     def __post_init__(self):
         _check_positive(gain=self.gain, rate=self.rate, floor=self.floor, smoothing=self.smoothing)
+        if not 0 <= self.own_share <= 1:
+            raise MotionError(f"own_share = {self.own_share!r}; expected a number in [0, 1]", field="own_share")
         for name in ("rate", "smoothing"):
             v = getattr(self, name)
             if not 0 < v <= 1:
@@ -313,11 +323,22 @@ class AdaptiveMotion:
             if self.odometry is not None:
                 if self._last is not None:
                     self._pred = pose_compose(self._last, inc)
-                return self.odometry.predict(particles, rng, inc)
+                moved = self.odometry.predict(particles, rng, inc)
+                if self.own_share <= 0:
+                    return moved
+                own = self._own_velocity(particles, rng, np.eye(4) if self._inc is None else self._inc)
+                take = rng.random(len(particles)) < self.own_share
+                moved.positions[take] = own.positions[take]
+                moved.quaternions[take] = own.quaternions[take]
+                return moved
         else:
             inc = np.eye(4) if self._inc is None else self._inc
         if self._last is not None:
             self._pred = pose_compose(self._last, inc)
+        return self._own_velocity(particles, rng, inc)
+
+    def _own_velocity(self, particles: ParticleSet, rng: np.random.Generator, inc: np.ndarray) -> ParticleSet:
+        """Every particle moved by ``inc`` with the matched noise (:attr:`sigmas`)."""
         s_pos, s_rot = self.sigmas
         q_inc, t_inc = pose_to_quat_trans(inc)
         K = len(particles)

@@ -3,7 +3,8 @@
 The odometry of ``--odometry icp`` (:func:`cimloc.localize.odometry.icp_odometry`), with no
 optional dependency and the same numbers on every run (serial sums in a fixed order):
 
-- *vertex and normal maps* (:func:`vertex_normal_maps`): every valid pixel back-projected
+- *vertex and normal maps* (:func:`vertex_normal_maps`), after an edge-preserving box filter of
+  the depth (:func:`smooth_depth`): every valid pixel back-projected
   (eq. 5a inverted), its normal the direction of least spread of the valid vertices in a
   ``(2r+1)^2`` window within a depth-jump tolerance, oriented towards the camera;
 - *projective association* (Newcombe et al., KinectFusion, ISMAR 2011; Blais & Levine
@@ -35,6 +36,10 @@ LEVELS = ((4, 0.30, 12), (2, 0.15, 8), (1, 0.06, 6))  # (stride factor, max dist
 MIN_NORMAL_COS = 0.8
 #: Huber threshold of the point-to-plane residual (m).
 HUBER_M = 0.02
+#: Half-width (pixels) of the edge-preserving box filter of the depth before the maps (:func:`smooth_depth`,
+#: KinectFusion filters bilaterally).  On the procedural flight (160x120, Kinect noise) it took the mean
+#: increment error from 0.78 to 0.19 cm at 0.3 m/s and from 0.36 to 0.18 cm at 2 m/s (100 frames).
+SMOOTH_PX = 1
 #: Levenberg damping as a share of the information's trace (:func:`damped_step`).  On the
 #: procedural flight at 2 m/s, frames along one wall (0.2-0.6 % of the information along the
 #: weakest direction) erred by up to 35 cm undamped and 7 cm with that direction dropped
@@ -207,9 +212,34 @@ def _exp_left(x: np.ndarray, T: np.ndarray) -> np.ndarray:
     return D @ T
 
 
-def depth_maps(depth_m: np.ndarray, camera, r: int = 2, jump: float = 0.05):
-    """:func:`vertex_normal_maps` of a depth image with the camera's intrinsics."""
+@njit(cache=True)
+def smooth_depth(depth, r, jump):  # pragma: no cover - compiled
+    """Each valid depth replaced by the mean of the valid depths within ``r`` pixels and ``jump`` of it (relative)."""
+    H, W = depth.shape
+    out = np.zeros((H, W))
+    for v in range(H):
+        for u in range(W):
+            z = depth[v, u]
+            if not (np.isfinite(z) and z > 0):
+                continue
+            acc = 0.0
+            n = 0
+            for vv in range(max(0, v - r), min(H, v + r + 1)):
+                for uu in range(max(0, u - r), min(W, u + r + 1)):
+                    zz = depth[vv, uu]
+                    if np.isfinite(zz) and zz > 0 and abs(zz - z) <= jump * z:
+                        acc += zz
+                        n += 1
+            out[v, u] = acc / n
+    return out
+
+
+def depth_maps(depth_m: np.ndarray, camera, r: int = 2, jump: float = 0.05, smooth: int = SMOOTH_PX):
+    """:func:`vertex_normal_maps` of a depth image (first :func:`smooth_depth` over ``smooth`` pixels) with the
+    camera's intrinsics."""
     d = np.ascontiguousarray(depth_m, dtype=np.float64)
+    if smooth > 0:
+        d = smooth_depth(d, smooth, jump)
     return vertex_normal_maps(d, float(camera.fx), float(camera.fy), float(camera.cx), float(camera.cy), r, jump)
 
 
@@ -257,11 +287,13 @@ def register(source, target, camera, init: np.ndarray, *, damping: float = DAMPI
 
 __all__ = [
     "MAX_SOURCE_PIXELS",
+    "SMOOTH_PX",
     "LEVELS",
     "MIN_NORMAL_COS",
     "HUBER_M",
     "DAMPING_SHARE",
     "vertex_normal_maps",
+    "smooth_depth",
     "accumulate_point_to_plane",
     "damped_step",
     "depth_maps",

@@ -1,7 +1,8 @@
 """Motion-model study: local tracking with defaults and without ground-truth odometry, slow to fast.
 
 Two families of sequences, each localized with 100 particles in local mode by gmm, hmgm and
-cim (banked mode, sigma(V_TH) = 20 mV; ``cim-paper``: the paper's mode), the default motion
+cim (sigma(V_TH) = 20 mV), both on the HMGM fitted in ``cimloc map``'s default mode (banked;
+``hmgm-paper``, ``cim-paper``: on the paper's mode map instead, :data:`ROWS`), the default motion
 model (or ``--motion``) and the default odometry of ``cimloc localize``
 (:func:`cimloc.localize.odometry.default_odometry`: ICP on the depth where Open3D is installed,
 else none; ``--odometry none|icp`` picks one), never the ground truth:
@@ -70,16 +71,27 @@ def flight(speed: float, frames: int, *, seed: int = 0, scale: float = 0.25, noi
 
 
 def fused_maps(sequence, n_components: int, *, seed: int = 0) -> dict:
-    """The maps of one scene fitted on the cloud fused from ``sequence``: gmm, hmgm (paper) and hmgm (banked)."""
+    """The maps of one scene fitted on the cloud fused from ``sequence``: gmm, hmgm (banked, ``cimloc map``'s
+    default mode) and hmgm-paper (the paper's mode)."""
     from cimloc.cim.modes import fit_map
     from cimloc.datasets import fuse_frames
 
     pts = np.asarray(fuse_frames(sequence, voxel_m=0.02, frame_step=4).points, dtype=np.float64)
     return {
         "gmm": fit_map(pts, "gmm", n_components=n_components, seed=seed),
-        "hmgm": fit_map(pts, "hmgm", n_components=n_components, cim_mode="paper", seed=seed),
-        "cim": fit_map(pts, "hmgm", n_components=n_components, cim_mode="banked", seed=seed),
+        "hmgm": fit_map(pts, "hmgm", n_components=n_components, cim_mode="banked", seed=seed),
+        "hmgm-paper": fit_map(pts, "hmgm", n_components=n_components, cim_mode="paper", seed=seed),
     }
+
+
+#: Rows of the study: backend name -> (map of :func:`fused_maps`, likelihood backend, label).
+ROWS = {
+    "gmm": ("gmm", "gmm", "gmm"),
+    "hmgm": ("hmgm", "hmgm", "hmgm (banked map)"),
+    "hmgm-paper": ("hmgm-paper", "hmgm", "hmgm (paper's mode map)"),
+    "cim": ("hmgm", "cim", "cim (banked, 20 mV)"),
+    "cim-paper": ("hmgm-paper", "cim", "cim (paper's mode, 20 mV)"),
+}
 
 
 def run_one(
@@ -140,17 +152,15 @@ def motion_study(
         step_m = float(np.mean(np.linalg.norm(np.diff(steps[:, :3, 3], axis=0), axis=1))) if len(steps) > 1 else 0.0
         ctl = None if odometry == "none" else odometry_controls(odometry, seq, len(seq), seed=seed)
         for b in backends:
-            if b == "cim-paper":  # the paper's mode: the HMGM with widths in metres on the array
-                m = run_one(seq, maps["hmgm"], "cim", seed=seed, motion=motion, controls=ctl)
-            else:
-                m = run_one(seq, maps[b], b, seed=seed, motion=motion, controls=ctl)
+            map_key, backend, label = ROWS[b]
+            m = run_one(seq, maps[map_key], backend, seed=seed, motion=motion, controls=ctl)
             ate = m.get("ate_rmse_m")
             row = {
                 "sequence": seq_name,
                 **knob,
                 "frames": len(seq),
                 "step_cm_mean": 100 * step_m,
-                "backend": {"cim": "cim (banked, 20 mV)", "cim-paper": "cim (paper's mode, 20 mV)"}.get(b, b),
+                "backend": label,
                 "motion": motion,
                 "odometry_source": m.get("odometry_source"),
                 "ate_m": ate,
@@ -199,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--odometry", default=None, choices=["none", "icp"], help="default: cimloc localize's")
     a = ap.parse_args(argv)
+    unknown = sorted(set(a.backends.split(",")) - set(ROWS))
+    if unknown:
+        ap.error(f"--backends: unknown {unknown}; expected some of {sorted(ROWS)}")
     motion_study(
         a.out,
         frames=a.frames or None,
