@@ -14,6 +14,7 @@ from cimloc.localize.motion import (
     make_motion,
     predict_increment_kernel,
 )
+from cimloc.localize.odometry import ICP_OWN_SHARE, own_velocity_share
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.run import RunError, RunSettings, _motion_model
 
@@ -149,7 +150,8 @@ def test_odometry_replaces_the_velocity():
 
 
 def test_odometry_frames_take_the_odometry_model_and_missed_frames_the_velocity():
-    m = make_motion("adaptive", odometry=True)
+    m = make_motion("adaptive", odometry=True, own_share=own_velocity_share("icp"))
+    assert m.own_share == ICP_OWN_SHARE and own_velocity_share("simulated") == 0.0
     start = _cloud(np.eye(4), 50)
     m.reset(start)
     m.observe(_estimate(np.eye(4)))
@@ -164,7 +166,7 @@ def test_odometry_frames_take_the_odometry_model_and_missed_frames_the_velocity(
     assert np.array_equal(out.quaternions[~own], ref.quaternions[~own])
     np.testing.assert_array_equal(out.positions[own], 0.0)
     np.testing.assert_array_equal(out.quaternions[own], np.tile([1.0, 0, 0, 0], (own.sum(), 1)))
-    only = AdaptiveMotion(odometry=NoisyOdometry(), own_share=0.0)
+    only = make_motion("adaptive", odometry=True)  # a source whose noise the model covers: u_t alone
     only.reset(start)
     alone = only.predict(start, np.random.default_rng(3), u)
     ref = NoisyOdometry().predict(start, np.random.default_rng(3), u)

@@ -254,11 +254,10 @@ class AdaptiveMotion:
         The noise of frames with a control input (default: the matched noise on every frame).
     own_share : float
         With ``odometry``, the chance of each particle to be moved by the filter's own velocity and
-        the matched noise instead of ``u_t`` (default 0.2), so that an increment the odometry got
-        wrong (ICP along a bare wall, where the registration check cannot tell) still leaves
-        particles near the truth for the measurement to pick.  On the procedural flight at
-        0.3 m/s the depth-only ICP erred by up to 4 cm per 1.5 cm step along one wall and the
-        filter was lost (0.17-0.19 m ATE) with 0; docs/measurements.md has the study.
+        the matched noise instead of ``u_t`` (default 0), so that an increment the odometry got
+        wrong in a way its noise model does not cover (ICP along a bare wall, where the
+        registration check cannot tell) still leaves particles near the truth for the measurement
+        to pick; :func:`cimloc.localize.odometry.own_velocity_share` gives it per source.
     """
 
     gain: float = 1.0
@@ -266,7 +265,7 @@ class AdaptiveMotion:
     floor: float = 0.5
     smoothing: float = 0.3
     odometry: NoisyOdometry | None = None
-    own_share: float = 0.2
+    own_share: float = 0.0
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _vel: np.ndarray | None = field(default=None, init=False, repr=False)
     _inc: np.ndarray | None = field(default=None, init=False, repr=False)
@@ -352,7 +351,7 @@ class AdaptiveMotion:
         return ParticleSet(pos, q, particles.log_weights.copy())
 
 
-def make_motion(name: str, *, odometry: bool = False) -> MotionModel:
+def make_motion(name: str, *, odometry: bool = False, own_share: float = 0.0) -> MotionModel:
     """The motion model ``name`` of :data:`MOTIONS` for a run with (``odometry``) or without a control input.
 
     Without odometry, ``"adaptive"`` is :class:`AdaptiveMotion` and ``"random-walk"`` the
@@ -362,12 +361,12 @@ def make_motion(name: str, *, odometry: bool = False) -> MotionModel:
     2 mm / 0.002 rad floor; the corrections an adaptive model would match there are
     dominated by the estimate's own jitter, not by the odometry's error, and would widen the
     prediction needlessly) and its own velocity and matched noise on the frames the odometry
-    missed.
+    missed, and on a share ``own_share`` of the particles of the others (:class:`AdaptiveMotion`).
     """
     if name not in MOTIONS:
         raise MotionError(f"motion model {name!r}; expected one of {MOTIONS}", field="motion")
     if odometry:
-        return AdaptiveMotion(odometry=NoisyOdometry()) if name == "adaptive" else NoisyOdometry()
+        return AdaptiveMotion(odometry=NoisyOdometry(), own_share=own_share) if name == "adaptive" else NoisyOdometry()
     return AdaptiveMotion() if name == "adaptive" else RandomWalk()
 
 
