@@ -14,7 +14,6 @@ from cimloc.localize.motion import (
     make_motion,
     predict_increment_kernel,
 )
-from cimloc.localize.odometry import ICP_OWN_SHARE, own_velocity_share
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.run import RunError, RunSettings, _motion_model
 
@@ -150,29 +149,14 @@ def test_odometry_replaces_the_velocity():
 
 
 def test_odometry_frames_take_the_odometry_model_and_missed_frames_the_velocity():
-    m = make_motion("adaptive", odometry=True, own_share=own_velocity_share("icp"))
-    assert m.own_share == ICP_OWN_SHARE and own_velocity_share("simulated") == 0.0
+    m = make_motion("adaptive", odometry=True)
     start = _cloud(np.eye(4), 50)
     m.reset(start)
     m.observe(_estimate(np.eye(4)))
     u = _pose([0, 0, 0.02], [0.05, 0, 0])
     out = m.predict(start, np.random.default_rng(3), u)
-    rng = np.random.default_rng(3)
-    ref = NoisyOdometry().predict(start, rng, u)  # bit for bit: same draws, same model
-    rng.standard_normal((50, 3)), rng.standard_normal((50, 3))  # the own-velocity draws (noise 0 here)
-    own = rng.random(50) < m.own_share  # these particles take the filter's own velocity: at rest, at the start
-    assert 0 < own.sum() < 50
-    assert np.array_equal(out.positions[~own], ref.positions[~own])
-    assert np.array_equal(out.quaternions[~own], ref.quaternions[~own])
-    np.testing.assert_array_equal(out.positions[own], 0.0)
-    np.testing.assert_array_equal(out.quaternions[own], np.tile([1.0, 0, 0, 0], (own.sum(), 1)))
-    only = make_motion("adaptive", odometry=True)  # a source whose noise the model covers: u_t alone
-    only.reset(start)
-    alone = only.predict(start, np.random.default_rng(3), u)
-    ref = NoisyOdometry().predict(start, np.random.default_rng(3), u)
-    assert np.array_equal(alone.positions, ref.positions) and np.array_equal(alone.quaternions, ref.quaternions)
-    with pytest.raises(MotionError, match="own_share"):
-        AdaptiveMotion(own_share=1.5)
+    ref = NoisyOdometry().predict(start, np.random.default_rng(3), u)  # bit for bit: same draws, same model
+    assert np.array_equal(out.positions, ref.positions) and np.array_equal(out.quaternions, ref.quaternions)
     # the estimate lands where the odometry said: no correction, and a velocity of 0.3 of the step
     m.observe(_estimate(u))
     missed = m.predict(_cloud(u, 50), np.random.default_rng(4), None)

@@ -252,12 +252,6 @@ class AdaptiveMotion:
         Weight of the newest step in the velocity, in (0, 1] (default 0.3).
     odometry : NoisyOdometry, optional
         The noise of frames with a control input (default: the matched noise on every frame).
-    own_share : float
-        With ``odometry``, the chance of each particle to be moved by the filter's own velocity and
-        the matched noise instead of ``u_t`` (default 0), so that an increment the odometry got
-        wrong in a way its noise model does not cover (ICP along a bare wall, where the
-        registration check cannot tell) still leaves particles near the truth for the measurement
-        to pick; :func:`cimloc.localize.odometry.own_velocity_share` gives it per source.
     """
 
     gain: float = 1.0
@@ -265,7 +259,6 @@ class AdaptiveMotion:
     floor: float = 0.5
     smoothing: float = 0.3
     odometry: NoisyOdometry | None = None
-    own_share: float = 0.0
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _vel: np.ndarray | None = field(default=None, init=False, repr=False)
     _inc: np.ndarray | None = field(default=None, init=False, repr=False)
@@ -276,8 +269,6 @@ class AdaptiveMotion:
 
     def __post_init__(self):
         _check_positive(gain=self.gain, rate=self.rate, floor=self.floor, smoothing=self.smoothing)
-        if not 0 <= self.own_share <= 1:
-            raise MotionError(f"own_share = {self.own_share!r}; expected a number in [0, 1]", field="own_share")
         for name in ("rate", "smoothing"):
             v = getattr(self, name)
             if not 0 < v <= 1:
@@ -322,22 +313,11 @@ class AdaptiveMotion:
             if self.odometry is not None:
                 if self._last is not None:
                     self._pred = pose_compose(self._last, inc)
-                moved = self.odometry.predict(particles, rng, inc)
-                if self.own_share <= 0:
-                    return moved
-                own = self._own_velocity(particles, rng, np.eye(4) if self._inc is None else self._inc)
-                take = rng.random(len(particles)) < self.own_share
-                moved.positions[take] = own.positions[take]
-                moved.quaternions[take] = own.quaternions[take]
-                return moved
+                return self.odometry.predict(particles, rng, inc)
         else:
             inc = np.eye(4) if self._inc is None else self._inc
         if self._last is not None:
             self._pred = pose_compose(self._last, inc)
-        return self._own_velocity(particles, rng, inc)
-
-    def _own_velocity(self, particles: ParticleSet, rng: np.random.Generator, inc: np.ndarray) -> ParticleSet:
-        """Every particle moved by ``inc`` with the matched noise (:attr:`sigmas`)."""
         s_pos, s_rot = self.sigmas
         q_inc, t_inc = pose_to_quat_trans(inc)
         K = len(particles)
@@ -351,7 +331,7 @@ class AdaptiveMotion:
         return ParticleSet(pos, q, particles.log_weights.copy())
 
 
-def make_motion(name: str, *, odometry: bool = False, own_share: float = 0.0) -> MotionModel:
+def make_motion(name: str, *, odometry: bool = False) -> MotionModel:
     """The motion model ``name`` of :data:`MOTIONS` for a run with (``odometry``) or without a control input.
 
     Without odometry, ``"adaptive"`` is :class:`AdaptiveMotion` and ``"random-walk"`` the
@@ -361,12 +341,12 @@ def make_motion(name: str, *, odometry: bool = False, own_share: float = 0.0) ->
     2 mm / 0.002 rad floor; the corrections an adaptive model would match there are
     dominated by the estimate's own jitter, not by the odometry's error, and would widen the
     prediction needlessly) and its own velocity and matched noise on the frames the odometry
-    missed, and on a share ``own_share`` of the particles of the others (:class:`AdaptiveMotion`).
+    missed.
     """
     if name not in MOTIONS:
         raise MotionError(f"motion model {name!r}; expected one of {MOTIONS}", field="motion")
     if odometry:
-        return AdaptiveMotion(odometry=NoisyOdometry(), own_share=own_share) if name == "adaptive" else NoisyOdometry()
+        return AdaptiveMotion(odometry=NoisyOdometry()) if name == "adaptive" else NoisyOdometry()
     return AdaptiveMotion() if name == "adaptive" else RandomWalk()
 
 

@@ -55,20 +55,6 @@ def default_odometry() -> str:
     return "icp"
 
 
-#: Share of the particles the adaptive motion model moves by its own velocity on a frame with
-#: an ICP increment (:class:`cimloc.localize.motion.AdaptiveMotion`'s ``own_share``): ICP's
-#: errors are not the motion-sized noise of Thrun's model (along a bare wall an increment can be
-#: wrong by more than the step).  On the procedural flight at 0.3 m/s with the unfiltered ICP
-#: (errors up to 4 cm per 1.5 cm step) gmm went from 0.166 to 0.099 m ATE with it.  A file,
-#: a bag's odometry or the simulated source keep 0: their noise is the model's.
-ICP_OWN_SHARE = 0.2
-
-
-def own_velocity_share(source: str) -> float:
-    """The adaptive motion model's ``own_share`` for control inputs from ``source``: :data:`ICP_OWN_SHARE` for ICP."""
-    return ICP_OWN_SHARE if source in ("icp", "icp-open3d") else 0.0
-
-
 def associate_odometry(
     frame_times: np.ndarray, odo_times: np.ndarray, odo_poses: np.ndarray, *, max_gap_s: float = MAX_GAP_S
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -356,8 +342,6 @@ __all__ = [
     "OdometryError",
     "source_label",
     "default_odometry",
-    "ICP_OWN_SHARE",
-    "own_velocity_share",
     "associate_odometry",
     "increments",
     "tum_controls",

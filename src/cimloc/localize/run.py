@@ -31,7 +31,7 @@ from cimloc.localize.filter import ParticleFilter
 from cimloc.localize.initialization import FreeSpace, global_particles, local_particles, simulate_imu_gravity
 from cimloc.localize.metrics import trajectory_metrics
 from cimloc.localize.motion import MOTIONS, NoisyOdometry, RandomWalk, make_motion
-from cimloc.localize.odometry import MAX_GAP_S, SOURCES, odometry_controls, own_velocity_share
+from cimloc.localize.odometry import MAX_GAP_S, SOURCES, odometry_controls
 from cimloc.localize.particles import ParticleSet
 from cimloc.progress import progress
 
@@ -364,7 +364,7 @@ def _motion_model(settings: RunSettings, odometry: bool):
     """The run's motion model: :class:`AdaptiveMotion`, or the fixed-noise random walk / noisy odometry."""
     if settings.motion == "random-walk" and not odometry:
         return RandomWalk(settings.random_walk_sigma_pos_m, settings.random_walk_sigma_rot_rad)
-    return make_motion(settings.motion, odometry=odometry, own_share=own_velocity_share(settings.odometry))
+    return make_motion(settings.motion, odometry=odometry)
 
 
 def _jsonable(d: dict) -> dict:
