@@ -84,23 +84,27 @@ def test_column_current_is_the_cards_column_model():
     x = np.array([[[0.7, 0.9, 0.4]]])
     codes = np.round((x[0, 0] - BOUNDS[0]) / (BOUNDS[1] - BOUNDS[0]) * 255)
     v = codes / 255.0
-    # device columns: per-input, per-side widths and the leakage floor of the card's column model
+    # device columns: the card's 3-D column table, read where each column's programming puts it
     arr = program_array(hm, card, cfg, seed=3)
-    assert arr.info["column_model"] == "device" and arr.info["leak_A"] == card.leak_A
-    np.testing.assert_array_equal(arr.sigma_V, np.broadcast_to(card.column_sigma_V[:, 0], arr.sigma_V.shape))
-    np.testing.assert_array_equal(arr.columns.alpha_hi, np.broadcast_to(card.column_alpha_V[:, 1], arr.sigma_V.shape))
+    assert arr.info["column_model"] == "device" and arr.columns.grid is not None
+    col = arr.columns
+    D_q = col.grid_shift_V
+    offset, ln_shift = col.grid_offset_V, col.grid_ln_shift
+    # the offset is the nominal shift plus the peak's move from ISPP errors and variability, which the
+    # centres carry: mu - programmed_mu(D) (a few mV at sigma(V_TH) = 20 mV)
+    np.testing.assert_allclose(offset - D_q, arr.mu_V - card.programmed_mu(D_q), atol=1e-15)
+    assert 1e-4 < np.abs(offset - D_q).max() < 0.1
 
     def model_sum(v):
-        return sum(
-            np.exp(card.column_log_current(v, arr.mu_V[c], np.log(arr.i0_A[c] / card.column_i0_A)))
-            for c in range(arr.n_columns)
-        )
+        pts = np.broadcast_to(np.asarray(v, dtype=float), (arr.n_columns, 1, 3))
+        return float(np.exp(card.column_log_current(pts, D_q, offset, ln_shift)).sum())
 
     ev = arr.evaluate(x, path="direct")
-    assert ev.currents_A[0, 0] == pytest.approx(model_sum(v), rel=1e-6, abs=0)  # float32 column sums
+    # float32 grids and column sums against the card's float64 interpolation
+    assert ev.currents_A[0, 0] == pytest.approx(model_sum(v), rel=1e-5, abs=0)
     # far from every peak (a corner of the DAC range, below every peak in X, above in Y and Z)
     far = np.array([[[0.0, 2.0, 1.0]]])
-    assert arr.evaluate(far, path="direct").currents_A[0, 0] == pytest.approx(model_sum([0.0, 1.0, 1.0]), rel=1e-6)
+    assert arr.evaluate(far, path="direct").currents_A[0, 0] == pytest.approx(model_sum([0.0, 1.0, 1.0]), rel=1e-5)
     # the map's columns: the separable eq. 11 of the kernels is the card's tied eq. 11 model
     arr = program_array(hm, card, cfg.with_overrides({"column_model": "map"}), seed=3)
     ev = arr.evaluate(x, path="direct")

@@ -17,12 +17,13 @@ def result():
 
 def test_emulator_stays_within_the_stated_bounds(result):
     s = result.summary()
-    # BOUNDS are what the column model achieves (see cimloc.cim.validation); TARGETS the goals.
-    # Peaks: the model's centre is the circuit's 3-D peak, moved by the coupled programming, so
-    # the 10 mV goal is met.  Currents: ~0.55 decade RMS over the DAC range, where the circuit's
-    # current is not separable into one factor per input as eq. 11 is: the 0.1 decade goal is missed.
+    # TARGETS are the goals, BOUNDS what the tests hold (the goals, and 0.1 decade near the peak too).
+    # Peaks: the model's centre is the circuit's 3-D peak, moved by the coupled programming.
+    # Currents: the card's 3-D column table read at V - D, quartic in the shifts; the separable
+    # eq. 11 form of format 3 gave ~0.55 decade RMS over the DAC range.
     assert all(result.within(BOUNDS).values()), s
-    assert result.within(TARGETS) == {"peak_max_mV": True, "current_rms_dec": False}  # stated, not hidden
+    assert result.within(TARGETS) == {"peak_max_mV": True, "current_rms_dec": True}
+    assert s["points_unresolved"] == 0 and s["points_above"] > 10
 
 
 def test_programming_tracks_the_circuit_to_a_few_millivolts(result):

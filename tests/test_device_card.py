@@ -88,8 +88,8 @@ def test_card_model_reproduces_its_own_simulated_curves(cards):
     P = np.asarray(cs["v_V"]).shape[1]
     ln_fit = np.concatenate(
         [
-            card.column_log_current(pts, card.column_mu0_V),
-            card.column_log_current(
+            card.column_fit_log_current(pts, card.column_mu0_V),
+            card.column_fit_log_current(
                 np.asarray(cs["v_V"]).reshape(-1, 3),
                 np.repeat(np.asarray(cs["peak_V"]), P, axis=0),
                 np.repeat(np.asarray(cs["ln_ipeak_shift"]), P),
@@ -101,7 +101,7 @@ def test_card_model_reproduces_its_own_simulated_curves(cards):
     assert rms_log10_error(ln_fit[ok], i_fit[ok], rel_floor=0.0) == pytest.approx(card.column_fit_rms_log10, abs=1e-4)
     assert ok.sum() == card.fits["column"]["n_points"]
     # over the whole grid (every sample, not only those near the peak) better than the tied eq. 11 fit
-    assert rms_log10_error(card.column_log_current(pts, card.column_mu0_V), i, rel_floor=0.0) < rms_log10_error(
+    assert rms_log10_error(card.column_fit_log_current(pts, card.column_mu0_V), i, rel_floor=0.0) < rms_log10_error(
         card.log_current(pts), i, rel_floor=0.0
     )
 
@@ -150,6 +150,18 @@ def test_a_format_2_card_is_one_line_naming_the_file_and_field(tmp_path, cards):
         DeviceCard.load(p)
     msg = str(exc.value)
     assert "\n" not in msg and "v2.json" in msg and "field 'column_sigma_V'" in msg and "cimloc characterize" in msg
+
+
+def test_a_format_3_card_is_one_line_naming_the_file_and_field(tmp_path, cards):
+    d = cards["nom"].to_dict()
+    d["format_version"] = 3
+    del d["column_table"]
+    p = tmp_path / "v3.json"
+    p.write_text(json.dumps(d))
+    with pytest.raises(FormatError) as exc:
+        DeviceCard.load(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and "v3.json" in msg and "field 'column_table'" in msg and "cimloc characterize" in msg
 
 
 def test_an_old_card_is_one_line_naming_the_file_and_field(tmp_path, cards):

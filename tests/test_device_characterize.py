@@ -143,6 +143,9 @@ def test_matches_the_shipped_card(run):
     np.testing.assert_allclose(new.column_sigma_V, old.column_sigma_V, rtol=0.05)
     assert new.leak_A == pytest.approx(old.leak_A, rel=0.1)
     assert new.column_fit_rms_log10 == pytest.approx(old.column_fit_rms_log10, abs=0.01)
+    # the 3-D column table (format version 4): the same ngspice runs, stored as float16
+    np.testing.assert_allclose(new.column_table.ln_i, old.column_table.ln_i, atol=0.02)
+    np.testing.assert_array_equal(new.column_table.shifts_V, old.column_table.shifts_V)
     for a in INPUTS:
         f, g = new.fits[f"eq10_1d_{a}"], old.fits[f"eq10_1d_{a}"]
         assert f["i0_A"] == pytest.approx(g["i0_A"], rel=0.02) and f["mu_V"] == pytest.approx(g["mu_V"], abs=0.002)

@@ -38,6 +38,7 @@ from cimloc.cim.columns import ColumnAllocation, allocate_columns
 from cimloc.cim.config import CimConfig, load_preset
 from cimloc.cim.errors import CimError
 from cimloc.cim.evaluation import Columns, Evaluation, Readout, evaluate_direct
+from cimloc.cim.grid_columns import grid_columns, table_offsets
 from cimloc.cim.lookup import LookupTables
 from cimloc.cim.mapping import DacMapping, array_widths_V, dac_mapping
 from cimloc.cim.programmed import ProgrammedArray
@@ -334,6 +335,19 @@ def program_array(
             "alpha_hi_V": np.ascontiguousarray(np.broadcast_to(card.column_alpha_V[:, 1], (len(comp), 3))),
         }
     i_ref = float(card.column_i0_A if device_columns else card.i0_A)
+    if device_columns:  # the card's 3-D column table, translated with each column's peak
+        offset, ln_shift = table_offsets(card, D_q, mu_V, i0_A)
+        grid, base, inv_step = grid_columns(
+            card.column_table, D_q, offset, ln_shift, mapping.v_lo_V, mapping.v_hi_V, i_ref
+        )
+        hi.update(
+            grid=grid,
+            grid_base_V=base,
+            grid_inv_step=inv_step,
+            grid_shift_V=D_q,
+            grid_offset_V=offset,
+            grid_ln_shift=ln_shift,
+        )
     columns = Columns(
         mu_V=np.ascontiguousarray(mu_V),
         sigma_V=np.ascontiguousarray(sigma_V[comp]),
@@ -342,7 +356,7 @@ def program_array(
         i0_A=np.ascontiguousarray(i0_A * (i_ref / float(card.column_i0_A))),
         bank_start=layout.bank_start,
         i_ref_A=i_ref,
-        leak_A=np.full(len(comp), float(card.leak_A) if device_columns else 0.0),
+        leak_A=np.zeros(len(comp)),  # the grids hold the measured floor; eq. 11's columns have none
     )
     readout = tia_readout(config, mapping, columns, view.means)
     bounds = (

@@ -19,7 +19,17 @@ from numba import njit
 
 from cimloc.device.sided import sided_exponent_nb
 
-__all__ = ["axis_factor_nb", "column_axis_factor_nb", "column_current_nb"]
+__all__ = [
+    "axis_factor_nb",
+    "column_axis_factor_nb",
+    "column_current_nb",
+    "grid_cell_nb",
+    "grid_bilinear_nb",
+    "grid_column_current_nb",
+    "grid_lerp_nb",
+    "exp_nb",
+    "POW2",
+]
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -46,3 +56,71 @@ def column_current_nb(i0, fx, fy, fz, leak):
     equal), written so the table build can reuse ``fx + fy`` across the z codes.
     """
     return i0 / ((fx + fy) + fz) + leak
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_cell_nb(v, base, inv_step, m):
+    """Cell and weight of input ``v`` on a column's grid of ``m`` nodes from ``base`` (V), ``1 / inv_step`` apart.
+
+    Returns ``(i, w)``: the cell's first node, clamped to ``0 .. m - 2`` (outside the grid the outermost cell is
+    extrapolated), and ``w = pos - i`` for ``pos = (v - base) * inv_step``.
+    """
+    pos = (v - base) * inv_step
+    i = np.int64(np.floor(pos))
+    if i < 0:
+        i = np.int64(0)
+    elif i > m - 2:
+        i = np.int64(m - 2)
+    return i, pos - np.float64(i)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_bilinear_nb(S, c, ix, wx, iy, wy, kz):
+    """Bilinear interpolation in (x, y) of column ``c``'s grid ``S (C, m, m, m)`` at z node ``kz`` (float64)."""
+    s00 = np.float64(S[c, ix, iy, kz])
+    s10 = np.float64(S[c, ix + 1, iy, kz])
+    s01 = np.float64(S[c, ix, iy + 1, kz])
+    s11 = np.float64(S[c, ix + 1, iy + 1, kz])
+    c0 = s00 + wx * (s10 - s00)
+    c1 = s01 + wx * (s11 - s01)
+    return c0 + wy * (c1 - c0)
+
+
+#: 2^k for k = -1022 .. 1023 (float64), the scale of :func:`exp_nb`.
+POW2 = np.ldexp(1.0, np.arange(-1022, 1024))
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def exp_nb(x):
+    """``exp(x)`` to a relative 3e-10 (far below float32's 6e-8) in arithmetic that vectorizes (the table build's
+    inner loop; the library's ``exp`` is a call per element): ``x = k ln 2 + r``, ``|r| <= ln 2 / 2``, a degree-8
+    Taylor polynomial of ``exp(r)`` times ``2^k`` from :data:`POW2`.  ``x`` is clamped to +-700."""
+    x = min(max(x, -700.0), 700.0)
+    kf = np.float64(np.int32(x * 1.4426950408889634 + 1024.5)) - 1024.0
+    r = (x - kf * 0.693147180369123816490) - kf * 1.90821492927058770002e-10
+    p = 1.0 + r * (
+        1.0
+        + r
+        * (
+            0.5
+            + r
+            * (
+                1.0 / 6.0
+                + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0 + r * (1.0 / 40320.0)))))
+            )
+        )
+    )
+    return p * POW2[np.int32(kf) + 1022]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_lerp_nb(l0, l1, wz):
+    """The ln current between a grid column's two z nodes ``l0``, ``l1`` at weight ``wz`` (float64)."""
+    return l0 + wz * (l1 - l0)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def grid_column_current_nb(ln_i, leak):
+    """A grid column's current (float32, units of the reference current) from its interpolated ln current ``ln_i``
+    (:func:`grid_bilinear_nb` at the two z nodes, then :func:`grid_lerp_nb`): :func:`exp_nb`, plus ``leak``."""
+    return np.float32(exp_nb(ln_i)) + leak

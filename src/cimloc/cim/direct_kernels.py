@@ -11,10 +11,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cimloc.cim.column_kernels import column_axis_factor_nb, column_current_nb
+from cimloc.cim.column_kernels import (
+    column_axis_factor_nb,
+    column_current_nb,
+    grid_bilinear_nb,
+    grid_cell_nb,
+    grid_column_current_nb,
+    grid_lerp_nb,
+)
 from cimloc.cim.converters import dac_locate_nb, dac_voltage_nb, log_adc_code_nb, nonfinite3_nb
 
-__all__ = ["direct_kernel", "floor_outside_kernel"]
+__all__ = ["direct_kernel", "direct_grid_kernel", "floor_outside_kernel"]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -75,6 +82,71 @@ def direct_kernel(
                 fy = np.float32(column_axis_factor_nb(vy, col, 1, mu, sig, sig_hi, alp, alp_hi))
                 fz = np.float32(column_axis_factor_nb(vz, col, 2, mu, sig, sig_hi, alp, alp_hi))
                 acc += column_current_nb(i0_rel[col], fx, fy, fz, leak_rel[col])
+            cur = np.float64(acc) * i_ref
+            currents[k, n] = cur
+            codes[k, n] = log_adc_code_nb(cur * gain, v_range, inv_ln_c, adc_levels)
+            nclip += k0 | k1 | k2
+            nbad += nonfinite3_nb(x, y, z)
+        dac_clipped[k] = nclip
+        nonfinite[k] = nbad
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def direct_grid_kernel(
+    points,
+    lo,
+    inv_tile,
+    ntiles,
+    max_code,
+    v_lo,
+    lsb,
+    grid,
+    base,
+    inv_step,
+    leak_rel,
+    i_ref,
+    bank_start,
+    gain,
+    v_range,
+    inv_ln_c,
+    adc_levels,
+    codes,
+    currents,
+    dac_clipped,
+    nonfinite,
+):
+    """:func:`direct_kernel` for columns given as grids of their ln current (card format 4's column table).
+
+    ``grid (C, m, m, m)`` holds each column's ln(I / i_ref) at the nodes ``base[c] + step * (i, j, k)`` (V) of its
+    inputs, ``inv_step = 1 / step``; the current at an input triple is the trilinear interpolation
+    (:func:`~cimloc.cim.column_kernels.grid_bilinear_nb` at the two z nodes, then along z), exponentiated, plus
+    ``leak_rel``.  Outputs as :func:`direct_kernel`.
+    """
+    K = points.shape[0]
+    N = points.shape[1]
+    m = grid.shape[1]
+    for k in prange(K):
+        nclip = 0
+        nbad = 0
+        for n in range(N):
+            x = np.float64(points[k, n, 0])
+            y = np.float64(points[k, n, 1])
+            z = np.float64(points[k, n, 2])
+            t0, c0, k0 = dac_locate_nb(x, lo[0], inv_tile[0], ntiles[0], max_code)
+            t1, c1, k1 = dac_locate_nb(y, lo[1], inv_tile[1], ntiles[1], max_code)
+            t2, c2, k2 = dac_locate_nb(z, lo[2], inv_tile[2], ntiles[2], max_code)
+            bank = (t0 * ntiles[1] + t1) * ntiles[2] + t2
+            vx = dac_voltage_nb(c0, v_lo, lsb)
+            vy = dac_voltage_nb(c1, v_lo, lsb)
+            vz = dac_voltage_nb(c2, v_lo, lsb)
+            acc = np.float32(0.0)
+            for col in range(bank_start[bank], bank_start[bank + 1]):
+                ix, wx = grid_cell_nb(vx, base[col, 0], inv_step, m)
+                iy, wy = grid_cell_nb(vy, base[col, 1], inv_step, m)
+                iz, wz = grid_cell_nb(vz, base[col, 2], inv_step, m)
+                l0 = grid_bilinear_nb(grid, col, ix, wx, iy, wy, iz)
+                l1 = grid_bilinear_nb(grid, col, ix, wx, iy, wy, iz + 1)
+                acc += grid_column_current_nb(grid_lerp_nb(l0, l1, wz), leak_rel[col])
             cur = np.float64(acc) * i_ref
             currents[k, n] = cur
             codes[k, n] = log_adc_code_nb(cur * gain, v_range, inv_ln_c, adc_levels)

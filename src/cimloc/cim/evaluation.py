@@ -101,6 +101,20 @@ class Columns:
     sigma_hi_V, alpha_hi_V : numpy.ndarray, shape (C, 3), optional
         Widths above the peak (V) of a sided column model (:mod:`cimloc.device.sided`);
         default the same as below it (eq. 10).
+    grid : numpy.ndarray, shape (C, m, m, m), float32, optional
+        Columns of the card's 3-D column table (:func:`cimloc.cim.grid_columns.grid_columns`):
+        each column's ln(I / i_ref) on its grid, which the kernels then evaluate instead of
+        eq. 10-11 (``mu_V`` and the widths are kept as the columns' summary); ``leak_A`` is
+        added to it.
+    grid_base_V : numpy.ndarray, shape (C, 3), optional
+        Input voltage of each grid's first node (V).
+    grid_inv_step : float
+        1 / the grids' step (1/V).
+    grid_shift_V, grid_offset_V : numpy.ndarray, shape (C, 3), optional
+        What each grid was made from: the column's pair shifts ``D`` and the input offset the
+        card's table is read at (:func:`cimloc.cim.grid_columns.table_offsets`).
+    grid_ln_shift : numpy.ndarray, shape (C,), optional
+        The change of each grid column's ln peak current from programming errors and variability.
     """
 
     mu_V: np.ndarray
@@ -112,6 +126,12 @@ class Columns:
     leak_A: np.ndarray | None = None
     sigma_hi_V: np.ndarray | None = None
     alpha_hi_V: np.ndarray | None = None
+    grid: np.ndarray | None = None
+    grid_base_V: np.ndarray | None = None
+    grid_inv_step: float = 0.0
+    grid_shift_V: np.ndarray | None = None
+    grid_offset_V: np.ndarray | None = None
+    grid_ln_shift: np.ndarray | None = None
 
     @property
     def sigma_hi(self) -> np.ndarray:
@@ -197,26 +217,45 @@ def evaluate_direct(points: np.ndarray, mapping: DacMapping, columns: Columns, r
     cur = np.empty((K, N), dtype=np.float64)
     clipped = np.zeros(K, dtype=np.int64)
     nonfinite = np.empty(K, dtype=np.int64)
-    direct_kernels.direct_kernel(
-        points,
-        *quantizer_args(mapping),
-        mapping.v_lo_V,
-        mapping.lsb_V,
-        columns.mu_V,
-        columns.sigma_V,
-        columns.sigma_hi,
-        columns.alpha_V,
-        columns.alpha_hi,
-        columns.i0_rel,
-        columns.leak_rel,
-        columns.i_ref_A,
-        columns.bank_start,
-        *readout.kernel_args(),
-        codes,
-        cur,
-        clipped,
-        nonfinite,
-    )
+    if columns.grid is not None:
+        direct_kernels.direct_grid_kernel(
+            points,
+            *quantizer_args(mapping),
+            mapping.v_lo_V,
+            mapping.lsb_V,
+            columns.grid,
+            columns.grid_base_V,
+            columns.grid_inv_step,
+            columns.leak_rel,
+            columns.i_ref_A,
+            columns.bank_start,
+            *readout.kernel_args(),
+            codes,
+            cur,
+            clipped,
+            nonfinite,
+        )
+    else:
+        direct_kernels.direct_kernel(
+            points,
+            *quantizer_args(mapping),
+            mapping.v_lo_V,
+            mapping.lsb_V,
+            columns.mu_V,
+            columns.sigma_V,
+            columns.sigma_hi,
+            columns.alpha_V,
+            columns.alpha_hi,
+            columns.i0_rel,
+            columns.leak_rel,
+            columns.i_ref_A,
+            columns.bank_start,
+            *readout.kernel_args(),
+            codes,
+            cur,
+            clipped,
+            nonfinite,
+        )
     check_finite(nonfinite)
     return Evaluation(
         code_sum=codes.sum(axis=1, dtype=np.int64),

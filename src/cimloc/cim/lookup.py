@@ -2,10 +2,11 @@
 
 For DACs of up to 8 bits a bank's table of ``L^3`` codes (``L = 2^bits``) replaces its
 columns: :class:`LookupTables` builds a bank's table the first time a point selects the
-bank (from the per-column axis-factor rows, separable eq. 11, in a compiled, threaded
-kernel), keeps it within the memory cap ``lut.max_MiB`` and reads the codes of the points
-from it.  The tables hold exactly the codes of the direct path
-(:func:`cimloc.cim.evaluation.evaluate_direct`), so the two paths agree bit for bit.
+bank (from the per-column axis-factor rows of separable eq. 11, or from the columns' grids
+of the card's 3-D column table, in a compiled, threaded kernel), keeps it within the
+memory cap ``lut.max_MiB`` and reads the codes of the points from it.  The tables hold
+exactly the codes of the direct path (:func:`cimloc.cim.evaluation.evaluate_direct`), so
+the two paths agree bit for bit.
 Tables are stored in Morton order (:func:`cimloc.cim.table_kernels.morton_index`).
 """
 
@@ -118,24 +119,38 @@ class LookupTables:
                     field="lut.max_MiB",
                 )
             s0, s1 = col.bank_start[b], col.bank_start[b + 1]
-            fac = table_kernels.axis_factor_table(
-                self.mapping.v_lo_V,
-                self.mapping.lsb_V,
-                L,
-                col.mu_V[s0:s1],
-                col.sigma_V[s0:s1],
-                col.sigma_hi[s0:s1],
-                col.alpha_V[s0:s1],
-                col.alpha_hi[s0:s1],
-            )
-            table_kernels.build_table_kernel(
-                fac,
-                col.i0_rel[s0:s1],
-                col.leak_rel[s0:s1],
-                col.i_ref_A,
-                *self.readout.kernel_args(),
-                self._tables[used],
-            )
+            if col.grid is not None:
+                table_kernels.build_grid_table_kernel(
+                    col.grid[s0:s1],
+                    col.grid_base_V[s0:s1],
+                    col.grid_inv_step,
+                    col.leak_rel[s0:s1],
+                    self.mapping.v_lo_V,
+                    self.mapping.lsb_V,
+                    L,
+                    col.i_ref_A,
+                    *self.readout.kernel_args(),
+                    self._tables[used],
+                )
+            else:
+                fac = table_kernels.axis_factor_table(
+                    self.mapping.v_lo_V,
+                    self.mapping.lsb_V,
+                    L,
+                    col.mu_V[s0:s1],
+                    col.sigma_V[s0:s1],
+                    col.sigma_hi[s0:s1],
+                    col.alpha_V[s0:s1],
+                    col.alpha_hi[s0:s1],
+                )
+                table_kernels.build_table_kernel(
+                    fac,
+                    col.i0_rel[s0:s1],
+                    col.leak_rel[s0:s1],
+                    col.i_ref_A,
+                    *self.readout.kernel_args(),
+                    self._tables[used],
+                )
             self._slot_of_bank[b] = used
             built += 1
         return built

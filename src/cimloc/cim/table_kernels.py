@@ -20,13 +20,21 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cimloc.cim.column_kernels import column_axis_factor_nb, column_current_nb
+from cimloc.cim.column_kernels import (
+    column_axis_factor_nb,
+    column_current_nb,
+    grid_bilinear_nb,
+    grid_cell_nb,
+    grid_column_current_nb,
+    grid_lerp_nb,
+)
 from cimloc.cim.converters import dac_code_nb, dac_locate_nb, dac_voltage_nb, log_adc_code_nb, nonfinite3_nb
 from cimloc.compiled import build_as
 
 __all__ = [
     "axis_factor_table",
     "build_table_kernel",
+    "build_grid_table_kernel",
     "lookup_kernel",
     "lookup_kernel_serial",
     "lookup_particle_nb",
@@ -109,6 +117,56 @@ def build_table_kernel(fac, i0_rel, leak_rel, i_ref, gain, v_range, inv_ln_c, ad
             base = sx | (morton_spread_nb(np.int64(j)) << 1)
             for q in range(L):
                 out[base | sz[q]] = log_adc_code_nb(np.float64(acc[q]) * i_ref * gain, v_range, inv_ln_c, adc_levels)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def build_grid_table_kernel(
+    grid, base, inv_step, leak_rel, v_lo, lsb, L, i_ref, gain, v_range, inv_ln_c, adc_levels, out
+):
+    """:func:`build_table_kernel` for columns given as grids of their ln current (card format 4).
+
+    ``grid, base, inv_step, leak_rel`` as in :func:`~cimloc.cim.direct_kernels.direct_grid_kernel`, ``L`` DAC
+    codes per input from ``v_lo`` in steps of ``lsb`` (V), ``out (L^3,)`` in Morton order.  Per x and y
+    code, each column's bilinear interpolation at every z node is computed once (the values the direct path
+    computes at the two z nodes around a point), then interpolated along z for every z code and summed over the
+    columns in the direct path's order; threaded over the x code.
+    """
+    C = grid.shape[0]
+    m = grid.shape[1]
+    cy = np.empty((C, L), dtype=np.int64)
+    wy = np.empty((C, L), dtype=np.float64)
+    cz = np.empty((C, L), dtype=np.int64)
+    wz = np.empty((C, L), dtype=np.float64)
+    for c in range(C):
+        for q in range(L):
+            v = dac_voltage_nb(q, v_lo, lsb)
+            cy[c, q], wy[c, q] = grid_cell_nb(v, base[c, 1], inv_step, m)
+            cz[c, q], wz[c, q] = grid_cell_nb(v, base[c, 2], inv_step, m)
+    for i in prange(L):
+        acc = np.empty(L, dtype=np.float32)
+        line = np.empty(m, dtype=np.float64)
+        val = np.empty(L, dtype=np.float64)
+        sz = np.empty(L, dtype=np.int64)
+        for q in range(L):
+            sz[q] = morton_spread_nb(np.int64(q))
+        sx = morton_spread_nb(np.int64(i)) << 2
+        vx = dac_voltage_nb(i, v_lo, lsb)
+        for j in range(L):
+            for q in range(L):
+                acc[q] = np.float32(0.0)
+            for c in range(C):
+                ix, wx = grid_cell_nb(vx, base[c, 0], inv_step, m)
+                for kz in range(m):
+                    line[kz] = grid_bilinear_nb(grid, c, ix, wx, cy[c, j], wy[c, j], kz)
+                lc = leak_rel[c]
+                for q in range(L):  # the gathers apart from the exponentials, whose loop vectorizes
+                    k = cz[c, q]
+                    val[q] = grid_lerp_nb(line[k], line[k + 1], wz[c, q])
+                for q in range(L):
+                    acc[q] += grid_column_current_nb(val[q], lc)
+            base_ij = sx | (morton_spread_nb(np.int64(j)) << 1)
+            for q in range(L):
+                out[base_ij | sz[q]] = log_adc_code_nb(np.float64(acc[q]) * i_ref * gain, v_range, inv_ln_c, adc_levels)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -8,8 +8,9 @@ ngspice exactly the transistors' programmed threshold shifts and compares
 - the peak: the emulator's column peaks at its model centre ``mu``; ngspice's column at its
   3-D maximum (:func:`cimloc.device.columns.column_peaks`); error in mV per input;
 - the current at random input points uniform over the DAC range (the range the array's
-  inputs take): ``log10`` of the emulator's column current (per-input widths and leakage
-  floor of the card's column model) minus ngspice's, in decades.
+  inputs take): ``log10`` of the emulator's column current (the card's 3-D column table,
+  :mod:`cimloc.device.column_table`, read where the column's programming puts it) minus
+  ngspice's, in decades.
 
 :data:`TARGETS` are the issue's goals; :data:`BOUNDS` what the shipped cards achieve (the
 test suite fails beyond them, see ``tests/test_cim_validation.py``).
@@ -29,12 +30,12 @@ __all__ = ["ColumnValidation", "validate_columns", "TARGETS", "BOUNDS"]
 #: Goals: peaks within 10 mV, currents within 0.1 decade RMS over the DAC range (every input
 #: uniform over ``[dac.v_lo_V, dac.v_hi_V]``, the range the array's inputs take).
 TARGETS = {"peak_max_mV": 10.0, "current_rms_dec": 0.1}
-#: What the column model achieves against ngspice on the shipped nom card, with margin
-#: (``cimloc validate``'s numbers are in docs/hardware-validation.md).  The peak goal is met: the
-#: model's centre is the circuit's 3-D peak.  The current goal is missed: no model of eq. 11's
-#: form -- a sum over the inputs of one factor each, which the lookup tables' separable build
-#: needs -- follows the circuit's non-separable stack over the whole range.
-BOUNDS = {"peak_max_mV": 10.0, "current_rms_dec": 0.7, "current_rms_dec_above": 0.4}
+#: What the test suite holds the shipped nom card to (``cimloc validate``'s numbers are in
+#: docs/hardware-validation.md): the goals themselves, and the same 0.1 decade near the peak.  The
+#: peaks: the model's centre is the circuit's 3-D peak, moved by the coupled programming.  The
+#: currents: the card's 3-D column table (:mod:`cimloc.device.column_table`), not separable into
+#: one factor per input as eq. 11 is (whose best form stayed at 0.55 decade RMS over the range).
+BOUNDS = {"peak_max_mV": 10.0, "current_rms_dec": 0.1, "current_rms_dec_above": 0.1}
 
 
 @dataclass(frozen=True)
@@ -126,7 +127,7 @@ def validate_columns(
     Parameters
     ----------
     card : DeviceCard
-        Card of the emulator's columns (format version 2).
+        Card of the emulator's columns (format version 4).
     config : CimConfig
         Array settings (DAC range, mean bits, ISPP).
     n_columns, points_per_column : int
@@ -143,6 +144,7 @@ def validate_columns(
     ColumnValidation
     """
     from cimloc.cim.array import vary_columns
+    from cimloc.cim.grid_columns import table_offsets
     from cimloc.cim.programming import ispp_program, pair_targets, quantize_shifts
     from cimloc.device.columns import column_currents, column_peaks
     from cimloc.device.spice import InverterSpec
@@ -170,8 +172,8 @@ def validate_columns(
     spice_peak, i_peak = column_peaks(spec, delvto, guess)
     pts = np.random.default_rng(ss_v).uniform(lo, hi, (n, P, 3))
     i_spice = column_currents(spec, delvto, pts)
-    ln_shift = np.log(i0 / card.column_i0_A)
-    ln_emu = card.column_log_current(pts, mu[:, None, :], ln_shift[:, None])
+    offset, ln_shift = table_offsets(card, D_q, mu, i0)
+    ln_emu = card.column_log_current(pts, D_q, offset, ln_shift)
     return ColumnValidation(
         target_V=target,
         mu_V=mu,

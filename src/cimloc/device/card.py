@@ -11,10 +11,15 @@ With every input at its peak the column current is ``I0 / 3``.
 
 Since format version 2 a card also holds what the CIM emulator's columns use:
 
-- the *column model* (format version 3): eq. 11 over eq. 10 exponents with one width pair
-  per input and side of the peak (our extension, :mod:`cimloc.device.sided`), centred at
-  the circuit's 3-D peak, plus a leakage floor, fitted to the 3-D grid and to programmed
-  columns over the whole input range (``column_*`` fields, :meth:`DeviceCard.column_log_current`);
+- the *column table* (format version 4, ``column_table``): the circuit's ln current on a 3-D
+  grid of input offsets with a quadratic correction in the pair shifts, measured in ngspice
+  (:mod:`cimloc.device.column_table`, :meth:`DeviceCard.column_log_current`): the columns the
+  emulator evaluates in device width mode;
+- the separable *column fit* (format version 3, ``column_*`` fields): eq. 11 over eq. 10
+  exponents with one width pair per input and side of the peak (:mod:`cimloc.device.sided`),
+  centred at the circuit's 3-D peak, plus a leakage floor, fitted to the 3-D grid and to
+  programmed columns over the whole input range; kept as the closed-form summary of the
+  column (its widths) and for comparison (:meth:`DeviceCard.column_fit_log_current`);
 - the *3-D peak* of the column (where its current is largest over all three inputs) as a
   function of the three pair shifts ``D``, measured in ngspice on a grid of programmed
   columns and fitted by a quadratic polynomial (``peak_poly``), its Jacobian ``dpeak_dD``
@@ -35,6 +40,7 @@ import numpy as np
 
 from cimloc.device.card_checks import Validator as _Validator
 from cimloc.device.card_checks import check_format_version
+from cimloc.device.column_table import ColumnTable
 from cimloc.device.errors import DeviceInputError
 from cimloc.device.model import hmg_log_current
 from cimloc.device.spice import TRANSISTORS
@@ -42,7 +48,7 @@ from cimloc.errors import FormatError
 from cimloc.fileio import read_json, write_json
 
 KIND = "cimloc.device.DeviceCard"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 #: Fields added in format version 2 (a version-1 card lacks them and must be re-characterized).
 V2_FIELDS = (
@@ -119,6 +125,9 @@ class DeviceCard:
         ``peak_coef`` (3, 10) and ``ln_ipeak_coef`` (10,): quadratic polynomials in D over
         :data:`~cimloc.device.column_fit.PEAK_POLY_TERMS` of the 3-D peak (V) and its ln current, with
         the D range they were measured over (``d_max_V``) and their fit residuals.
+    column_table : ColumnTable
+        The emulator's column model (format 4): ln I over input offsets ``V - D`` with a
+        quadratic correction in ``D`` (:mod:`cimloc.device.column_table`).
     """
 
     pdk: str
@@ -153,6 +162,7 @@ class DeviceCard:
     dpeak_dvth: np.ndarray = field(default_factory=lambda: np.zeros((3, 6)))
     dlnIpeak_dvth: np.ndarray = field(default_factory=lambda: np.zeros(6))
     peak_poly: dict = field(default_factory=dict)
+    column_table: ColumnTable | None = None
     transistors: tuple = TRANSISTORS
 
     # ------------------------------------------------------------------ model
@@ -173,8 +183,21 @@ class DeviceCard:
         """Column current (A) of eq. 11, ``exp(log_current)``."""
         return np.exp(self.log_current(v_V, mu_V))
 
-    def column_log_current(self, v_V, mu_V, ln_i0_shift=0.0):
-        """ln of a column's current (ln A) in the column model, centred at ``mu_V`` (..., 3).
+    def column_log_current(self, v_V, d_V, offset_V=None, ln_i0_shift=0.0):
+        """ln of a column's current (ln A) in the card's column model (the 3-D ``column_table``).
+
+        ``v_V`` (..., P, 3) inputs of columns programmed by pair shifts ``d_V`` (..., 3); the
+        table is read at ``V - offset_V`` (default ``d_V``; ``d_V`` plus the peak move of
+        programming errors and variability translates a column with its peak) and
+        ``ln_i0_shift`` (...) is added (their change of the peak current).
+        """
+        if self.column_table is None:
+            raise DeviceInputError("this card has no column table (format 4); re-characterize", field="column_table")
+        ln = self.column_table.log_current(v_V, d_V, offset_V)
+        return ln + np.asarray(ln_i0_shift, dtype=float)[..., None]
+
+    def column_fit_log_current(self, v_V, mu_V, ln_i0_shift=0.0):
+        """ln of a column's current (ln A) in the separable column fit, centred at ``mu_V`` (..., 3).
 
         ``ln(I0 exp(ln_i0_shift) / sum_a exp(g_a(V_a - mu_a)) + I_leak)`` with the card's
         per-input, per-side widths (:func:`cimloc.device.sided.log_sided_hmg`) and floor.
@@ -274,7 +297,9 @@ class DeviceCard:
         out: dict[str, Any] = {"kind": KIND, "format_version": FORMAT_VERSION}
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, np.ndarray):
+            if isinstance(v, ColumnTable):
+                v = v.to_dict()
+            elif isinstance(v, np.ndarray):
                 v = v.tolist()
             elif isinstance(v, tuple):
                 v = list(v)
@@ -329,6 +354,7 @@ class DeviceCard:
             dpeak_dvth=v.array("dpeak_dvth", (3, 6)),
             dlnIpeak_dvth=v.array("dlnIpeak_dvth", (6,)),
             peak_poly=v.peak_poly("peak_poly"),
+            column_table=ColumnTable.from_dict(d.get("column_table"), path=path),
         )
         tr = d.get("transistors", list(TRANSISTORS))
         if list(tr) != list(TRANSISTORS):

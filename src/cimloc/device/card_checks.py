@@ -94,7 +94,8 @@ def check_format_version(d: dict, path, version: int, v2_fields) -> None:
     """Refuse a card of another format version than ``version``, naming what an old card lacks.
 
     Format 1 has no column model or 3-D peak data (``v2_fields``); format 2 has the
-    symmetric column model (one width per input); both must be re-characterized.
+    symmetric column model (one width per input); format 3 the separable column model
+    without the 3-D column table; all must be re-characterized.
     """
     fv = d.get("format_version")
     if not isinstance(fv, int) or not 1 <= fv <= version:
@@ -109,10 +110,17 @@ def check_format_version(d: dict, path, version: int, v2_fields) -> None:
             path=path,
             field=missing,
         )
+    if fv == 3:
+        raise FormatError(
+            f"a format version 3 card has the separable column model only; format version {version} "
+            "adds the 3-D column table the emulator evaluates: re-characterize it with 'cimloc characterize'",
+            path=path,
+            field="column_table",
+        )
     if fv < version:
         raise FormatError(
             f"a format version {fv} card holds the symmetric column model (one width per input); "
-            f"format version {version} has one width per input and side of the peak: "
+            "format version 3 and later have one width per input and side of the peak: "
             "re-characterize it with 'cimloc characterize'",
             path=path,
             field="column_sigma_V",

@@ -17,6 +17,7 @@ The default design point is the one the shipped cards are made at:
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import sys
 from collections.abc import Sequence
 
@@ -25,6 +26,7 @@ import numpy as np
 from cimloc.device import analyses as an
 from cimloc.device.card import DeviceCard
 from cimloc.device.column_fit import fit_column, fit_peak_poly
+from cimloc.device.column_table import measure_column_table
 from cimloc.device.columns import column_peaks
 from cimloc.device.fit import (
     compact_rms_log10,
@@ -154,6 +156,25 @@ def fit_column_model(g3, peak0_V, samples: dict):
     return fit_column(pts[ok], i[ok], pk[ok], rel_floor=0.0, ln_i0_shift=shift[ok])
 
 
+def column_table_errors(table, samples: dict) -> dict:
+    """The column table's log10 error against the programmed columns of ``samples`` (:func:`column_samples`,
+    which the table is not made from): RMS, mean and largest over the samples with a positive current."""
+    v = np.asarray(samples["v_V"], dtype=float)
+    i = np.asarray(samples["i_A"], dtype=float)
+    ok = i > 0
+    err = (table.log_current(v, np.asarray(samples["d_V"], dtype=float)) - np.log(np.where(ok, i, 1.0))) / math.log(
+        10.0
+    )
+    e = err[ok]
+    return {
+        "on": "curves.column_samples",
+        "rms_log10": float(np.sqrt(np.mean(e * e))),
+        "mean_log10": float(e.mean()),
+        "max_log10": float(np.abs(e).max()),
+        "n_points": int(e.size),
+    }
+
+
 def _round(a, digits: int = 7):
     """Nested lists of ``a`` rounded to ``digits`` significant digits (keeps the JSON small)."""
     arr = np.asarray(a, dtype=float)
@@ -208,6 +229,7 @@ def characterize(
         "sensitivities",
         "3-D peaks",
         "programmed columns",
+        "column table",
         "Monte Carlo",
         "fits",
     ]
@@ -245,12 +267,15 @@ def characterize(
     csamples = column_samples(spec, peaks["peak_poly"], seed=seed)
     bar.update()
     step(steps[8])
+    table = measure_column_table(spec)
+    bar.update()
+    step(steps[9])
     mc_rows = []
     for k, sig in enumerate(mc_sigmas_V if mc_trials else ()):
         mc = an.monte_carlo_vth(sig, mc_trials, seed=seed + k, spec=spec)
         mc_rows.append(mc)
     bar.update()
-    step(steps[9])
+    step(steps[10])
     fit1 = {a: fit_gaussian_like(s.v_V, s.i_A) for a, s in zip(INPUTS, sweeps)}
     tails = tail_slopes(sweeps[0].v_V, sweeps[0].i_A, temp_C=spec.temp_C)
     h3 = fit_hmg(g3.points(), g3.i_A.ravel(), p0=fit1["X"])
@@ -275,6 +300,7 @@ def characterize(
     fits["peaks_1d"] = {a: {"mu_V": s.peak[0], "i_peak_A": s.peak[1]} for a, s in zip(INPUTS, sweeps)}
     fits["column"] = col.to_dict()
     fits["column_on_2d_rms_log10"] = rms_log10_error(col.log_current(s2.points()), s2.i_A.ravel())
+    fits["column_table"] = column_table_errors(table, csamples)
     fits["floor_1d"] = {
         a: {"i_min_A": float(s.i_A.min()), "rel_to_peak": float(s.i_A.min() / s.i_A.max())}
         for a, s in zip(INPUTS, sweeps)
@@ -322,6 +348,13 @@ def characterize(
         "peak_sensitivity_step_V": PEAK_SENS_STEP_V,
         "peak": "3-D peak: quadratic fit of ln I over 7^3-sample cubes of +-80 then +-30 mV around it",
         "seed": seed,
+        "column_table": (
+            "ln I on the grid u = V - D of column_table (nodes lo_V + i step_V per input): for each of the "
+            "pair shifts D of column_table.shifts_V (0, +-d/2 and +-d on each input), one copy of the inverter "
+            "per u_Z node (input offsets D + (0, 0, u_Z), delvto = +D on both transistors of each input), all "
+            "in one ngspice run of 'dc vx <lo> <hi> <step> vy <lo> <hi> <step>'; currents below floor_A set to "
+            "it; the tables of column_table.terms are solved from these samples when the card is read"
+        ),
     }
     return DeviceCard(
         pdk=spec.pdk,
@@ -356,6 +389,7 @@ def characterize(
         dpeak_dvth=peaks["dpeak_dvth"],
         dlnIpeak_dvth=peaks["dlnIpeak_dvth"],
         peak_poly=peaks["peak_poly"],
+        column_table=table,
     )
 
 

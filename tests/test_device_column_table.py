@@ -1,0 +1,131 @@
+"""cimloc.device.column_table: the format-4 column model (ln I on a grid of input offsets, quartic in the shifts)."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.interpolate import RegularGridInterpolator
+
+from cimloc.device.column_table import (
+    TABLE_TERMS,
+    ColumnTable,
+    table_coefficients,
+    table_features,
+    table_shifts,
+    trilinear,
+)
+from cimloc.errors import FormatError
+
+
+@pytest.fixture(scope="module")
+def cards():
+    from cimloc.device.card import load_default_card
+
+    return {c: load_default_card(c) for c in ("nom", "ff", "ss")}
+
+
+def _table(n=6, seed=0):
+    rng = np.random.default_rng(seed)
+    D = table_shifts()
+    coef = rng.normal(size=(len(TABLE_TERMS), n, n, n))
+    ln_i = np.tensordot(table_features(D), coef, axes=(1, 0)) - 20.0
+    return ColumnTable(-0.5, 0.4, D, ln_i.astype(np.float16).astype(np.float32), 1e-12), coef
+
+
+def test_trilinear_is_scipys_linear_grid_interpolation():
+    rng = np.random.default_rng(1)
+    lin = -0.5 + 0.05 * np.arange(9)
+    T = rng.normal(size=(9, 9, 9))
+    u = rng.uniform(lin[0], lin[-1], (200, 3))
+    ref = RegularGridInterpolator((lin, lin, lin), T, method="linear")(u)
+    np.testing.assert_allclose(trilinear(T, lin[0], 0.05, u), ref, rtol=0, atol=1e-12)
+    # beyond the grid the outermost cells extrapolate linearly (scipy's fill_value=None)
+    out = np.array([[-0.6, 0.0, 0.1], [0.0, -0.52, 0.0]])
+    ref_out = RegularGridInterpolator((lin, lin, lin), T, bounds_error=False, fill_value=None)(out)
+    np.testing.assert_allclose(trilinear(T, lin[0], 0.05, out), ref_out, rtol=0, atol=1e-12)
+
+
+def test_the_tables_reproduce_every_sampled_shift_and_a_quartic_between():
+    t, coef = _table()
+    for k, D in enumerate(t.shifts_V):
+        np.testing.assert_allclose(t.combined(D), t.ln_i[k], rtol=0, atol=1e-9)
+    # the shifts fix the 13 terms: a quartic in one shift at a time comes back from its samples
+    np.testing.assert_allclose(table_coefficients(t.shifts_V, t.ln_i), t.coefficients, atol=0)
+    D = np.array([0.13, -0.31, 0.07])
+    by_hand = sum(D[0] ** a * D[1] ** b * D[2] ** c * coef[i] for i, (a, b, c) in enumerate(TABLE_TERMS)) - 20.0
+    np.testing.assert_allclose(t.combined(D), by_hand, atol=0.05)  # the samples' float16 rounding, amplified
+
+
+def test_log_current_reads_the_grid_at_the_offset():
+    t, _ = _table()
+    rng = np.random.default_rng(2)
+    D = np.array([[0.1, -0.2, 0.05], [0.0, 0.3, -0.1]])
+    off = D + np.array([[0.002, -0.001, 0.0], [0.0, 0.0, 0.003]])
+    v = rng.uniform(0.0, 1.0, (2, 5, 3))
+    got = t.log_current(v, D, off)
+    for c in range(2):
+        np.testing.assert_allclose(got[c], trilinear(t.combined(D[c]), t.lo_V, t.step_V, v[c] - off[c]))
+    np.testing.assert_allclose(t.log_current(v, D), np.stack([t.log_current(v[c], D[c]) for c in range(2)]))
+
+
+def test_json_round_trip_is_exact_and_compact():
+    t, _ = _table(n=9)
+    d = json.loads(json.dumps(t.to_dict()))
+    back = ColumnTable.from_dict(d)
+    np.testing.assert_array_equal(back.ln_i, t.ln_i)
+    np.testing.assert_array_equal(back.shifts_V, t.shifts_V)
+    assert (back.lo_V, back.step_V, back.floor_A, back.n) == (t.lo_V, t.step_V, t.floor_A, 9)
+    assert d["terms"] == [list(x) for x in TABLE_TERMS] and d["dtype"] == "<f2"
+
+
+@pytest.mark.parametrize(
+    "change, field",
+    [
+        (lambda d: d.pop("ln_i"), "column_table.ln_i"),
+        (lambda d: d.update(ln_i="not base64!"), "column_table.ln_i"),
+        (lambda d: d.update(n=10), "column_table.ln_i"),
+        (lambda d: d.update(terms=[[0, 0, 0]]), "column_table.terms"),
+        (lambda d: d.update(step_V=0.0), "column_table.step_V"),
+        (lambda d: d.update(shifts_V=[[0.0, 0.0, 0.0]] * 13), "column_table.shifts_V"),
+        (lambda d: d.update(shifts_V=[[0.0, 0.0]]), "column_table.shifts_V"),
+        (lambda d: d.update(dtype="<f8"), "column_table.dtype"),
+    ],
+)
+def test_a_malformed_table_is_refused_by_field(change, field):
+    t, _ = _table(n=4)
+    d = t.to_dict()
+    change(d)
+    with pytest.raises(FormatError) as exc:
+        ColumnTable.from_dict(d, path="card.json")
+    msg = str(exc.value)
+    assert f"field '{field}'" in msg and "card.json" in msg and "\n" not in msg
+
+
+def test_shipped_tables_against_the_cards_own_programmed_columns(cards):
+    # curves.column_samples: 24 programmed columns x 100 points that the tables are not made from
+    for card in cards.values():
+        cs = card.curves["column_samples"]
+        v, i, D = (np.asarray(cs[k], dtype=float) for k in ("v_V", "i_A", "d_V"))
+        ok = i > 0
+        err = (card.column_table.log_current(v, D) - np.log(np.where(ok, i, 1.0)))[ok] / np.log(10.0)
+        rms = float(np.sqrt(np.mean(err**2)))
+        assert rms == pytest.approx(card.fits["column_table"]["rms_log10"], abs=1e-9)
+        assert rms < 0.1
+
+
+def test_measured_samples_are_ngspices_current_at_the_shifted_points():
+    from cimloc.device.column_table import measure_column_table
+    from cimloc.device.columns import column_currents
+    from cimloc.device.spice import InverterSpec
+
+    spec = InverterSpec(corner="nom")
+    t = measure_column_table(spec, lo_V=0.2, step_V=0.3, n=3)  # a 3 x 3 x 3 grid, the 13 shifts
+    lin = 0.2 + 0.3 * np.arange(3)
+    rng = np.random.default_rng(4)
+    for k, (i, j, l) in zip(rng.choice(13, 4, replace=False), rng.integers(0, 3, (4, 3))):
+        D = t.shifts_V[k]
+        # an operating point of its own: the column programmed by D (delvto = +D on both transistors
+        # of each input) at V = u + D
+        ref = column_currents(spec, np.concatenate([D, D])[None], (np.array([lin[i], lin[j], lin[l]]) + D)[None, None])
+        assert t.ln_i[k, i, j, l] == pytest.approx(np.log(max(ref[0, 0], t.floor_A)), abs=0.01)  # float16 storage
+        assert t.log_current(np.array([[lin[i], lin[j], lin[l]]]) + D, D)[0] == pytest.approx(t.ln_i[k, i, j, l])
