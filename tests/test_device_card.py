@@ -152,16 +152,21 @@ def test_a_format_2_card_is_one_line_naming_the_file_and_field(tmp_path, cards):
     assert "\n" not in msg and "v2.json" in msg and "field 'column_sigma_V'" in msg and "cimloc characterize" in msg
 
 
-def test_a_format_3_card_is_one_line_naming_the_file_and_field(tmp_path, cards):
+def test_a_format_3_card_is_read_without_a_column_table(tmp_path, cards):
     d = cards["nom"].to_dict()
     d["format_version"] = 3
     del d["column_table"]
     p = tmp_path / "v3.json"
     p.write_text(json.dumps(d))
+    card = DeviceCard.load(p)
+    assert card.column_table is None and card.to_dict()["format_version"] == 3
+    with pytest.raises(DeviceInputError, match="column table"):
+        card.column_log_current(np.zeros((1, 1, 3)), np.zeros((1, 3)))
+    d["format_version"] = 4  # a format 4 card must have one
+    p.write_text(json.dumps(d))
     with pytest.raises(FormatError) as exc:
         DeviceCard.load(p)
-    msg = str(exc.value)
-    assert "\n" not in msg and "v3.json" in msg and "field 'column_table'" in msg and "cimloc characterize" in msg
+    assert "field 'column_table'" in str(exc.value) and "v3.json" in str(exc.value)
 
 
 def test_an_old_card_is_one_line_naming_the_file_and_field(tmp_path, cards):

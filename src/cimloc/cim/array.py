@@ -335,7 +335,8 @@ def program_array(
             "alpha_hi_V": np.ascontiguousarray(np.broadcast_to(card.column_alpha_V[:, 1], (len(comp), 3))),
         }
     i_ref = float(card.column_i0_A if device_columns else card.i0_A)
-    if device_columns:  # the card's 3-D column table, translated with each column's peak
+    grids = device_columns and card.column_table is not None
+    if grids:  # the card's 3-D column table, translated with each column's peak
         offset, ln_shift = table_offsets(card, D_q, mu_V, i0_A)
         grid, base, inv_step = grid_columns(
             card.column_table, D_q, offset, ln_shift, mapping.v_lo_V, mapping.v_hi_V, i_ref
@@ -356,7 +357,8 @@ def program_array(
         i0_A=np.ascontiguousarray(i0_A * (i_ref / float(card.column_i0_A))),
         bank_start=layout.bank_start,
         i_ref_A=i_ref,
-        leak_A=np.zeros(len(comp)),  # the grids hold the measured floor; eq. 11's columns have none
+        # the grids hold the measured floor; a format 3 card's separable fit has its own; the map's columns none
+        leak_A=np.full(len(comp), float(card.leak_A) if device_columns and not grids else 0.0),
     )
     readout = tia_readout(config, mapping, columns, view.means)
     bounds = (

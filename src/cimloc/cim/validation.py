@@ -172,8 +172,11 @@ def validate_columns(
     spice_peak, i_peak = column_peaks(spec, delvto, guess)
     pts = np.random.default_rng(ss_v).uniform(lo, hi, (n, P, 3))
     i_spice = column_currents(spec, delvto, pts)
-    offset, ln_shift = table_offsets(card, D_q, mu, i0)
-    ln_emu = card.column_log_current(pts, D_q, offset, ln_shift)
+    if card.column_table is not None:
+        offset, ln_shift = table_offsets(card, D_q, mu, i0)
+        ln_emu = card.column_log_current(pts, D_q, offset, ln_shift)
+    else:  # a format 3 card: the separable fit
+        ln_emu = card.column_fit_log_current(pts, mu[:, None, :], np.log(i0 / card.column_i0_A)[:, None])
     return ColumnValidation(
         target_V=target,
         mu_V=mu,

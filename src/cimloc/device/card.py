@@ -125,9 +125,10 @@ class DeviceCard:
         ``peak_coef`` (3, 10) and ``ln_ipeak_coef`` (10,): quadratic polynomials in D over
         :data:`~cimloc.device.column_fit.PEAK_POLY_TERMS` of the 3-D peak (V) and its ln current, with
         the D range they were measured over (``d_max_V``) and their fit residuals.
-    column_table : ColumnTable
-        The emulator's column model (format 4): ln I over input offsets ``V - D`` with a
-        quadratic correction in ``D`` (:mod:`cimloc.device.column_table`).
+    column_table : ColumnTable or None
+        The emulator's column model (format 4): ln I over input offsets ``V - D``, quartic
+        in ``D`` (:mod:`cimloc.device.column_table`); ``None`` for a format 3 card, whose
+        columns are the separable fit.
     """
 
     pdk: str
@@ -294,9 +295,11 @@ class DeviceCard:
     # ------------------------------------------------------------------ IO
     def to_dict(self) -> dict:
         """JSON-ready dictionary (arrays as lists), with ``kind`` and ``format_version``."""
-        out: dict[str, Any] = {"kind": KIND, "format_version": FORMAT_VERSION}
+        out: dict[str, Any] = {"kind": KIND, "format_version": FORMAT_VERSION if self.column_table is not None else 3}
         for f in fields(self):
             v = getattr(self, f.name)
+            if f.name == "column_table" and v is None:
+                continue  # a format 3 card, written back as read
             if isinstance(v, ColumnTable):
                 v = v.to_dict()
             elif isinstance(v, np.ndarray):
@@ -354,7 +357,7 @@ class DeviceCard:
             dpeak_dvth=v.array("dpeak_dvth", (3, 6)),
             dlnIpeak_dvth=v.array("dlnIpeak_dvth", (6,)),
             peak_poly=v.peak_poly("peak_poly"),
-            column_table=ColumnTable.from_dict(d.get("column_table"), path=path),
+            column_table=_column_table(d, path),
         )
         tr = d.get("transistors", list(TRANSISTORS))
         if list(tr) != list(TRANSISTORS):
@@ -371,6 +374,15 @@ class DeviceCard:
     def load(cls, path: str | os.PathLike) -> DeviceCard:
         """Read and validate a card written by :meth:`save`."""
         return cls.from_dict(read_json(path), path=path)
+
+
+def _column_table(d: dict, path) -> ColumnTable | None:
+    """The card's column table; a format 3 card has none (its columns are the separable fit)."""
+    if d.get("format_version") == 3:
+        return None
+    if "column_table" not in d:
+        raise FormatError("missing", path=path, field="column_table")
+    return ColumnTable.from_dict(d["column_table"], path=path)
 
 
 def default_card_path(corner: str = "nom", pdk: str = "freepdk45") -> Path:

@@ -110,13 +110,8 @@ def check_format_version(d: dict, path, version: int, v2_fields) -> None:
             path=path,
             field=missing,
         )
-    if fv == 3:
-        raise FormatError(
-            f"a format version 3 card has the separable column model only; format version {version} "
-            "adds the 3-D column table the emulator evaluates: re-characterize it with 'cimloc characterize'",
-            path=path,
-            field="column_table",
-        )
+    if fv == 3:  # the separable column model without the 3-D column table: still read (the emulator falls back)
+        return
     if fv < version:
         raise FormatError(
             f"a format version {fv} card holds the symmetric column model (one width per input); "

@@ -76,23 +76,32 @@ def table_shifts(d_V: float = TABLE_SHIFT_V) -> np.ndarray:
     return np.array(rows)
 
 
-def shifted_grid_currents(spec, D, lin_V, timeout_s: float = 3000.0) -> np.ndarray:
+def shifted_grid_currents(spec, D, lin_V, timeout_s: float = 3000.0, workers: int | None = None) -> np.ndarray:
     """ngspice: supply current (A) of the column programmed by ``D[k]`` at ``V = u + D[k]``, u on ``lin_V^3``.
 
-    One run: a copy of the inverter per shift and grid value of ``u_Z`` (input offsets
+    Per shift one run: a copy of the inverter per grid value of ``u_Z`` (input offsets
     ``D + (0, 0, u_Z)``, ``delvto = +D`` on both transistors of each input), a nested DC
-    sweep of ``V_X`` (inner) and ``V_Y`` over ``lin_V``.  Returns (k, n, n, n), indexed
-    ``[shift, u_X, u_Y, u_Z]``.
+    sweep of ``V_X`` (inner) and ``V_Y`` over ``lin_V``; ``workers`` runs at a time
+    (default: the CPU count).  Returns (k, n, n, n), indexed ``[shift, u_X, u_Y, u_Z]``.
     """
-    from cimloc.device.errors import SpiceError
-    from cimloc.device.spice import SpiceDeck
+    import os
+    from concurrent.futures import ThreadPoolExecutor
 
     D = np.atleast_2d(np.asarray(D, dtype=float))
     lin = np.asarray(lin_V, dtype=float)
-    n, k = len(lin), len(D)
-    offs = np.repeat(D, n, axis=0)
-    offs[:, 2] += np.tile(lin, k)
-    deck = SpiceDeck(spec, delvtos=np.concatenate([np.repeat(D, n, axis=0)] * 2, axis=1), offsets=offs)
+    with ThreadPoolExecutor(max_workers=max(1, int(workers or os.cpu_count() or 1))) as pool:
+        return np.stack(list(pool.map(lambda d: _shifted_grid(spec, d, lin, timeout_s), D)))
+
+
+def _shifted_grid(spec, d, lin, timeout_s: float) -> np.ndarray:
+    """One shift of :func:`shifted_grid_currents`: (n, n, n)."""
+    from cimloc.device.errors import SpiceError
+    from cimloc.device.spice import SpiceDeck
+
+    n = len(lin)
+    offs = np.repeat(d[None], n, axis=0)
+    offs[:, 2] += lin
+    deck = SpiceDeck(spec, delvtos=np.tile(np.concatenate([d, d]), (n, 1)), offsets=offs)
     deck.set_inputs([0.0, 0.0, 0.0])
     step = float(lin[1] - lin[0])
     stop = float(lin[-1]) + 0.25 * step  # rounding of the step must not drop the last sample
@@ -100,7 +109,7 @@ def shifted_grid_currents(spec, D, lin_V, timeout_s: float = 3000.0) -> np.ndarr
     t = deck.run(timeout_s)[name]
     if t.shape[0] != n * n:
         raise SpiceError(f"column table: ngspice returned {t.shape[0]} points, expected {n * n}")
-    return t[:, 1:].reshape(n, n, k, n).transpose(2, 1, 0, 3)  # rows: x fastest, then y; copies: shift, z
+    return t[:, 1:].reshape(n, n, n).transpose(1, 0, 2)  # rows: x fastest, then y; copies: z
 
 
 def table_coefficients(D, ln_i) -> np.ndarray:
