@@ -60,3 +60,17 @@ def test_column_current_keeps_float32_inputs_in_float32():
     cur = column_current_nb(f(1.0), f(1.5), f(2.25), f(4.0), f(0.0))
     assert isinstance(cur, np.float32 | float)
     assert np.float32(cur) == np.float32(1.0) / ((np.float32(1.5) + np.float32(2.25)) + np.float32(4.0))
+
+
+def test_exp_nb_is_numpys_exp_to_float64_rounding_scale():
+    from numba import njit
+
+    from cimloc.cim.column_kernels import exp_nb, grid_cell_nb
+
+    x = np.concatenate([np.linspace(-60.0, 5.0, 20001), [0.0, -700.0, 700.0]])
+    got = njit(lambda a: np.array([exp_nb(v) for v in a]))(x)
+    np.testing.assert_allclose(got, np.exp(x), rtol=1e-9, atol=0)
+    # the grid cell: first node clamped into the grid, the weight extrapolates outside it
+    cell = njit(lambda v: grid_cell_nb(v, 0.1, 20.0, 5))
+    assert cell(0.1) == (0, 0.0) and cell(0.175)[0] == 1 and cell(0.175)[1] == pytest.approx(0.5)
+    assert cell(0.0) == (0, pytest.approx(-2.0)) and cell(0.4)[0] == 3 and cell(0.4)[1] == pytest.approx(3.0)

@@ -11,15 +11,12 @@ With every input at its peak the column current is ``I0 / 3``.
 
 Since format version 2 a card also holds what the CIM emulator's columns use:
 
-- the *column table* (format version 4, ``column_table``): the circuit's ln current on a 3-D
-  grid of input offsets with a quadratic correction in the pair shifts, measured in ngspice
-  (:mod:`cimloc.device.column_table`, :meth:`DeviceCard.column_log_current`): the columns the
-  emulator evaluates in device width mode;
-- the separable *column fit* (format version 3, ``column_*`` fields): eq. 11 over eq. 10
-  exponents with one width pair per input and side of the peak (:mod:`cimloc.device.sided`),
-  centred at the circuit's 3-D peak, plus a leakage floor, fitted to the 3-D grid and to
-  programmed columns over the whole input range; kept as the closed-form summary of the
-  column (its widths) and for comparison (:meth:`DeviceCard.column_fit_log_current`);
+- the *column table* (format version 4): the circuit's ln current over input offsets
+  ``V - D``, quartic in the pair shifts, from ngspice (:mod:`cimloc.device.column_table`):
+  the columns the emulator evaluates in device width mode;
+- the separable *column fit* (format version 3, ``column_*`` fields): eq. 11 over sided
+  eq. 10 exponents (:mod:`cimloc.device.sided`) centred at the 3-D peak, plus a leakage
+  floor (:meth:`DeviceCard.column_fit_log_current`), the column's closed-form summary;
 - the *3-D peak* of the column (where its current is largest over all three inputs) as a
   function of the three pair shifts ``D``, measured in ngspice on a grid of programmed
   columns and fitted by a quadratic polynomial (``peak_poly``), its Jacobian ``dpeak_dD``
@@ -126,9 +123,8 @@ class DeviceCard:
         :data:`~cimloc.device.column_fit.PEAK_POLY_TERMS` of the 3-D peak (V) and its ln current, with
         the D range they were measured over (``d_max_V``) and their fit residuals.
     column_table : ColumnTable or None
-        The emulator's column model (format 4): ln I over input offsets ``V - D``, quartic
-        in ``D`` (:mod:`cimloc.device.column_table`); ``None`` for a format 3 card, whose
-        columns are the separable fit.
+        The column model of format 4 (:mod:`cimloc.device.column_table`); ``None`` for a
+        format 3 card, whose columns are the separable fit.
     """
 
     pdk: str
@@ -166,7 +162,6 @@ class DeviceCard:
     column_table: ColumnTable | None = None
     transistors: tuple = TRANSISTORS
 
-    # ------------------------------------------------------------------ model
     def log_current(self, v_V, mu_V=None):
         """ln of the column current (ln A) of eq. 11 with this card's ``I0, sigma, alpha``.
 
@@ -185,12 +180,10 @@ class DeviceCard:
         return np.exp(self.log_current(v_V, mu_V))
 
     def column_log_current(self, v_V, d_V, offset_V=None, ln_i0_shift=0.0):
-        """ln of a column's current (ln A) in the card's column model (the 3-D ``column_table``).
+        """ln I (ln A) of the ``column_table`` at inputs ``v_V`` (..., P, 3) of columns programmed by ``d_V`` (..., 3).
 
-        ``v_V`` (..., P, 3) inputs of columns programmed by pair shifts ``d_V`` (..., 3); the
-        table is read at ``V - offset_V`` (default ``d_V``; ``d_V`` plus the peak move of
-        programming errors and variability translates a column with its peak) and
-        ``ln_i0_shift`` (...) is added (their change of the peak current).
+        Read at ``V - offset_V`` (default ``d_V``), plus ``ln_i0_shift`` (...): a peak move and
+        current change of programming errors and variability (:func:`cimloc.cim.grid_columns.table_offsets`).
         """
         if self.column_table is None:
             raise DeviceInputError("this card has no column table (format 4); re-characterize", field="column_table")
@@ -198,19 +191,11 @@ class DeviceCard:
         return ln + np.asarray(ln_i0_shift, dtype=float)[..., None]
 
     def column_fit_log_current(self, v_V, mu_V, ln_i0_shift=0.0):
-        """ln of a column's current (ln A) in the separable column fit, centred at ``mu_V`` (..., 3).
-
-        ``ln(I0 exp(ln_i0_shift) / sum_a exp(g_a(V_a - mu_a)) + I_leak)`` with the card's
-        per-input, per-side widths (:func:`cimloc.device.sided.log_sided_hmg`) and floor.
-        """
+        """ln I (ln A) of the separable column fit (sided eq. 10/11 and floor) centred at ``mu_V`` (..., 3)."""
         from cimloc.device.sided import log_sided_hmg
 
-        ln_main = (
-            math.log(self.column_i0_A)
-            + np.asarray(ln_i0_shift)
-            + log_sided_hmg(v_V, mu_V, self.column_sigma_V, self.column_alpha_V)
-        )
-        return np.logaddexp(ln_main, math.log(self.leak_A))
+        sided = log_sided_hmg(v_V, mu_V, self.column_sigma_V, self.column_alpha_V)
+        return np.logaddexp(math.log(self.column_i0_A) + np.asarray(ln_i0_shift) + sided, math.log(self.leak_A))
 
     def peak_at(self, d_V):
         """The 3-D peak (V) of a column programmed by pair shifts ``d_V`` (..., 3), by ``peak_poly``."""
@@ -357,7 +342,7 @@ class DeviceCard:
             dpeak_dvth=v.array("dpeak_dvth", (3, 6)),
             dlnIpeak_dvth=v.array("dlnIpeak_dvth", (6,)),
             peak_poly=v.peak_poly("peak_poly"),
-            column_table=_column_table(d, path),
+            column_table=ColumnTable.from_card(d, path),
         )
         tr = d.get("transistors", list(TRANSISTORS))
         if list(tr) != list(TRANSISTORS):
@@ -374,15 +359,6 @@ class DeviceCard:
     def load(cls, path: str | os.PathLike) -> DeviceCard:
         """Read and validate a card written by :meth:`save`."""
         return cls.from_dict(read_json(path), path=path)
-
-
-def _column_table(d: dict, path) -> ColumnTable | None:
-    """The card's column table; a format 3 card has none (its columns are the separable fit)."""
-    if d.get("format_version") == 3:
-        return None
-    if "column_table" not in d:
-        raise FormatError("missing", path=path, field="column_table")
-    return ColumnTable.from_dict(d["column_table"], path=path)
 
 
 def default_card_path(corner: str = "nom", pdk: str = "freepdk45") -> Path:

@@ -17,7 +17,6 @@ The default design point is the one the shipped cards are made at:
 from __future__ import annotations
 
 import datetime as _dt
-import math
 import sys
 from collections.abc import Sequence
 
@@ -25,8 +24,8 @@ import numpy as np
 
 from cimloc.device import analyses as an
 from cimloc.device.card import DeviceCard
-from cimloc.device.column_fit import fit_column, fit_peak_poly
-from cimloc.device.column_table import measure_column_table
+from cimloc.device.column_fit import fit_column_model, fit_peak_poly
+from cimloc.device.column_table import TABLE_ANALYSIS, measure_column_table, sample_errors
 from cimloc.device.columns import column_peaks
 from cimloc.device.fit import (
     compact_rms_log10,
@@ -135,43 +134,6 @@ def column_samples(
         "peak_V": _round(F @ np.asarray(peak_poly["peak_coef"]).T),
         "ln_ipeak_shift": _round(ln_shift),
         "seed": int(seed),
-    }
-
-
-def fit_column_model(g3, peak0_V, samples: dict):
-    """The column model (:func:`~cimloc.device.column_fit.fit_column`) fitted to every sample of the
-    unprogrammed column's 3-D grid and of the programmed ``samples`` (:func:`column_samples`) with a
-    positive current."""
-    v = np.asarray(samples["v_V"], dtype=float)
-    n, P = v.shape[:2]
-    pts = np.vstack([g3.points(), v.reshape(-1, 3)])
-    i = np.concatenate([g3.i_A.ravel(), np.asarray(samples["i_A"], dtype=float).ravel()])
-    pk = np.vstack(
-        [np.tile(peak0_V, (g3.i_A.size, 1)), np.repeat(np.asarray(samples["peak_V"], dtype=float), P, axis=0)]
-    )
-    shift = np.concatenate([np.zeros(g3.i_A.size), np.repeat(np.asarray(samples["ln_ipeak_shift"]), P)])
-    # far from the peak the supply current is near ngspice's absolute tolerance (1 pA) and can come out
-    # at or below zero: such samples hold no current to fit
-    ok = i > 0
-    return fit_column(pts[ok], i[ok], pk[ok], rel_floor=0.0, ln_i0_shift=shift[ok])
-
-
-def column_table_errors(table, samples: dict) -> dict:
-    """The column table's log10 error against the programmed columns of ``samples`` (:func:`column_samples`,
-    which the table is not made from): RMS, mean and largest over the samples with a positive current."""
-    v = np.asarray(samples["v_V"], dtype=float)
-    i = np.asarray(samples["i_A"], dtype=float)
-    ok = i > 0
-    err = (table.log_current(v, np.asarray(samples["d_V"], dtype=float)) - np.log(np.where(ok, i, 1.0))) / math.log(
-        10.0
-    )
-    e = err[ok]
-    return {
-        "on": "curves.column_samples",
-        "rms_log10": float(np.sqrt(np.mean(e * e))),
-        "mean_log10": float(e.mean()),
-        "max_log10": float(np.abs(e).max()),
-        "n_points": int(e.size),
     }
 
 
@@ -300,7 +262,7 @@ def characterize(
     fits["peaks_1d"] = {a: {"mu_V": s.peak[0], "i_peak_A": s.peak[1]} for a, s in zip(INPUTS, sweeps)}
     fits["column"] = col.to_dict()
     fits["column_on_2d_rms_log10"] = rms_log10_error(col.log_current(s2.points()), s2.i_A.ravel())
-    fits["column_table"] = column_table_errors(table, csamples)
+    fits["column_table"] = sample_errors(table, csamples)
     fits["floor_1d"] = {
         a: {"i_min_A": float(s.i_A.min()), "rel_to_peak": float(s.i_A.min() / s.i_A.max())}
         for a, s in zip(INPUTS, sweeps)
@@ -348,13 +310,7 @@ def characterize(
         "peak_sensitivity_step_V": PEAK_SENS_STEP_V,
         "peak": "3-D peak: quadratic fit of ln I over 7^3-sample cubes of +-80 then +-30 mV around it",
         "seed": seed,
-        "column_table": (
-            "ln I on the grid u = V - D of column_table (nodes lo_V + i step_V per input): for each of the "
-            "pair shifts D of column_table.shifts_V (0, +-d/2 and +-d on each input), one copy of the inverter "
-            "per u_Z node (input offsets D + (0, 0, u_Z), delvto = +D on both transistors of each input), all "
-            "in one ngspice run of 'dc vx <lo> <hi> <step> vy <lo> <hi> <step>'; currents below floor_A set to "
-            "it; the tables of column_table.terms are solved from these samples when the card is read"
-        ),
+        "column_table": TABLE_ANALYSIS,
     }
     return DeviceCard(
         pdk=spec.pdk,

@@ -19,7 +19,15 @@ from cimloc.device.errors import DeviceInputError
 from cimloc.device.fit import LN10, fitted_region
 from cimloc.device.sided import log_sided_hmg
 
-__all__ = ["ColumnFit", "fit_column", "PEAK_POLY_TERMS", "peak_poly_features", "peak_poly_jacobian", "fit_peak_poly"]
+__all__ = [
+    "ColumnFit",
+    "fit_column",
+    "fit_column_model",
+    "PEAK_POLY_TERMS",
+    "peak_poly_features",
+    "peak_poly_jacobian",
+    "fit_peak_poly",
+]
 
 
 @dataclass(frozen=True)
@@ -194,3 +202,21 @@ def fit_peak_poly(D, peak_V, ln_ipeak) -> dict:
         "ln_ipeak_rms": float(np.sqrt(np.mean(rl**2))),
         "n_points": int(len(F)),
     }
+
+
+def fit_column_model(g3, peak0_V, samples: dict):
+    """The column model (:func:`~cimloc.device.column_fit.fit_column`) fitted to every sample of the
+    unprogrammed column's 3-D grid and of the programmed ``samples`` (:func:`column_samples`) with a
+    positive current."""
+    v = np.asarray(samples["v_V"], dtype=float)
+    n, P = v.shape[:2]
+    pts = np.vstack([g3.points(), v.reshape(-1, 3)])
+    i = np.concatenate([g3.i_A.ravel(), np.asarray(samples["i_A"], dtype=float).ravel()])
+    pk = np.vstack(
+        [np.tile(peak0_V, (g3.i_A.size, 1)), np.repeat(np.asarray(samples["peak_V"], dtype=float), P, axis=0)]
+    )
+    shift = np.concatenate([np.zeros(g3.i_A.size), np.repeat(np.asarray(samples["ln_ipeak_shift"]), P)])
+    # far from the peak the supply current is near ngspice's absolute tolerance (1 pA) and can come out
+    # at or below zero: such samples hold no current to fit
+    ok = i > 0
+    return fit_column(pts[ok], i[ok], pk[ok], rel_floor=0.0, ln_i0_shift=shift[ok])

@@ -43,6 +43,8 @@ __all__ = [
     "shifted_grid_currents",
     "table_coefficients",
     "measure_column_table",
+    "sample_errors",
+    "TABLE_ANALYSIS",
     "trilinear",
 ]
 
@@ -55,6 +57,14 @@ TABLE_SHIFT_V = 0.4
 #: Grid of the tables (V): ``u = V - D`` from -0.5 to 1.5 V in 50 mV steps, enough for inputs over
 #: [0, VDD] = [0, 1] V and shifts up to +-0.5 V; the interpolation error at this step is in the docs.
 TABLE_LO_V, TABLE_STEP_V, TABLE_NODES = -0.5, 0.05, 41
+#: The analysis behind a card's table, as its ``meta.column_table`` records it.
+TABLE_ANALYSIS = (
+    "ln I on the grid u = V - D of column_table (nodes lo_V + i step_V per input): for each of the "
+    "pair shifts D of column_table.shifts_V (0, +-d/2 and +-d on each input), one copy of the inverter "
+    "per u_Z node (input offsets D + (0, 0, u_Z), delvto = +D on both transistors of each input), one "
+    "ngspice run per shift of 'dc vx <lo> <hi> <step> vy <lo> <hi> <step>'; currents below floor_A set to "
+    "it; the tables of column_table.terms are solved from these samples when the card is read"
+)
 #: Currents at or below ngspice's absolute tolerance (ABSTOL, 1 pA) are not resolved and set to it.
 TABLE_FLOOR_A = 1e-12
 
@@ -227,6 +237,15 @@ class ColumnTable:
         }
 
     @classmethod
+    def from_card(cls, d: dict, path=None) -> ColumnTable | None:
+        """The table of card dictionary ``d``; ``None`` for a format 3 card (its columns are the separable fit)."""
+        if d.get("format_version") == 3:
+            return None
+        if "column_table" not in d:
+            raise FormatError("missing", path=path, field="column_table")
+        return cls.from_dict(d["column_table"], path=path)
+
+    @classmethod
     def from_dict(cls, d, path=None, field: str = "column_table") -> ColumnTable:
         """Read :meth:`to_dict` output, refusing a malformed one with a :class:`~cimloc.errors.FormatError`."""
 
@@ -283,3 +302,20 @@ def measure_column_table(
     ln_i = np.log(np.maximum(shifted_grid_currents(spec, D, lin), TABLE_FLOOR_A))
     # rounded to the stored float16, so that a card in memory and the card read back are the same
     return ColumnTable(float(lo_V), float(step_V), D, ln_i.astype(np.float16).astype(np.float32), TABLE_FLOOR_A)
+
+
+def sample_errors(table: ColumnTable, samples: dict) -> dict:
+    """The column table's log10 error against the programmed columns of ``samples`` (:func:`column_samples`,
+    which the table is not made from): RMS, mean and largest over the samples with a positive current."""
+    v = np.asarray(samples["v_V"], dtype=float)
+    i = np.asarray(samples["i_A"], dtype=float)
+    ok = i > 0
+    err = (table.log_current(v, np.asarray(samples["d_V"], dtype=float)) - np.log(np.where(ok, i, 1.0))) / np.log(10.0)
+    e = err[ok]
+    return {
+        "on": "curves.column_samples",
+        "rms_log10": float(np.sqrt(np.mean(e * e))),
+        "mean_log10": float(e.mean()),
+        "max_log10": float(np.abs(e).max()),
+        "n_points": int(e.size),
+    }
