@@ -81,11 +81,12 @@ def test_mappings_default_to_empty_and_curve_problems_name_their_entry():
 
 def test_format_versions_name_what_an_old_card_lacks():
     v2 = ("column_model", "peak_3d")
-    check_format_version({"format_version": 3}, PATH, 3, v2)  # the current version passes
-    for fv in (None, 0, 4, "3", 2.0):
-        _refused(lambda fv=fv: check_format_version({"format_version": fv}, PATH, 3, v2), "format_version", f"{fv!r}")
-    msg = _refused(lambda: check_format_version({"format_version": 1, "column_model": {}}, PATH, 3, v2), "peak_3d", "")
+    check_format_version({"format_version": 4}, PATH, 4, v2)  # the current version passes
+    check_format_version({"format_version": 3}, PATH, 4, v2)  # read without a column table (its separable fit)
+    for fv in (None, 0, 5, "3", 2.0):
+        _refused(lambda fv=fv: check_format_version({"format_version": fv}, PATH, 4, v2), "format_version", f"{fv!r}")
+    msg = _refused(lambda: check_format_version({"format_version": 1, "column_model": {}}, PATH, 4, v2), "peak_3d", "")
     assert "format version 1 card has no column model" in msg and "cimloc characterize" in msg
-    _refused(lambda: check_format_version({"format_version": 1}, PATH, 3, v2), "column_model", "missing")
-    msg = _refused(lambda: check_format_version({"format_version": 2}, PATH, 3, v2), "column_sigma_V", "symmetric")
-    assert "format version 3 has one width per input and side" in msg
+    _refused(lambda: check_format_version({"format_version": 1}, PATH, 4, v2), "column_model", "missing")
+    msg = _refused(lambda: check_format_version({"format_version": 2}, PATH, 4, v2), "column_sigma_V", "symmetric")
+    assert "format version 3 and later have one width per input and side" in msg
