@@ -274,7 +274,7 @@ def _run(seq, hm, mode, seed):
     return localize_sequence(
         seq,
         build_backend("hmgm", hm),
-        settings=RunSettings(mode=mode, n_particles=K, odometry=True, gravity_world=tuple(hm.gravity_world_)),
+        settings=RunSettings(mode=mode, n_particles=K, odometry="simulated", gravity_world=tuple(hm.gravity_world_)),
         config=FilterConfig.local(256) if mode == "local" else FilterConfig.for_global(K, 128),
         seed=seed,
         free_space=FreeSpace(hm.bounds_, hm.means_),

@@ -97,7 +97,7 @@ def register(subparsers) -> None:
         help="control input u_t: icp (default in local mode: projective ICP on the depth alone), none (the "
         "motion model alone; default in global mode), FILE (a TUM odometry trajectory, associated by timestamp), "
         "icp-open3d (Open3D's ICP, needs cimloc[open3d]), recorded (a bag's --odometry-topic), simulated "
-        "(ground truth plus noise); bare: recorded, else simulated",
+        "(ground truth plus noise); bare: recorded, else icp",
     )
     p.add_argument(
         "--odometry-max-gap",

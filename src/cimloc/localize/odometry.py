@@ -12,8 +12,8 @@ A source is named by a string (``--odometry``, :data:`SOURCES` or a file path):
 - ``"recorded"``: the sequence's own odometry (a ROS bag's Odometry topic, ``sequence.odometry``);
 - ``"simulated"``: the ground-truth increments corrupted once by a motion model's noise (needs
   the ground truth; for experiments only);
-- ``"auto"``: ``"recorded"`` where the sequence has odometry, else ``"simulated"`` (the former
-  bare ``--odometry`` flag).
+- ``"auto"`` (the bare ``--odometry`` flag): ``"recorded"`` where the sequence has odometry of
+  its own, else ``"icp"``; never the ground truth, which only ``"simulated"`` names.
 
 :func:`default_odometry` (``"icp"``) is the default of local tracking.
 
@@ -301,7 +301,7 @@ def odometry_controls(source: str, sequence, F: int, *, seed: int = 0, max_gap_s
         return None, "none"
     recorded = getattr(sequence, "odometry", None)
     if source == "auto":
-        source = "recorded" if recorded is not None else "simulated"
+        source = "recorded" if recorded is not None else "icp"
     if source == "recorded":
         if recorded is None:
             raise OdometryError(

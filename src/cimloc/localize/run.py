@@ -65,7 +65,7 @@ class RunSettings:
         ``"none"`` (default: the motion model alone), ``"icp"`` (from the depth),
         ``"recorded"`` (``sequence.odometry``, e.g. a ROS bag's odometry topic),
         ``"simulated"`` (the ground-truth increments corrupted once by noise), ``"auto"``
-        (recorded where the sequence has it, else simulated) or a TUM file path.  ``True`` /
+        (recorded where the sequence has it, else icp) or a TUM file path.  ``True`` /
         ``False`` stand for ``"auto"`` / ``"none"``.
     motion : {"adaptive", "random-walk"} or None
         The motion model (:func:`cimloc.localize.motion.make_motion`): the adaptive constant
