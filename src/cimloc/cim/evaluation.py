@@ -217,30 +217,12 @@ def evaluate_direct(points: np.ndarray, mapping: DacMapping, columns: Columns, r
     cur = np.empty((K, N), dtype=np.float64)
     clipped = np.zeros(K, dtype=np.int64)
     nonfinite = np.empty(K, dtype=np.int64)
-    if columns.grid is not None:
-        direct_kernels.direct_grid_kernel(
-            points,
-            *quantizer_args(mapping),
-            mapping.v_lo_V,
-            mapping.lsb_V,
-            columns.grid,
-            columns.grid_base_V,
-            columns.grid_inv_step,
-            columns.leak_rel,
-            columns.i_ref_A,
-            columns.bank_start,
-            *readout.kernel_args(),
-            codes,
-            cur,
-            clipped,
-            nonfinite,
-        )
-    else:
-        direct_kernels.direct_kernel(
-            points,
-            *quantizer_args(mapping),
-            mapping.v_lo_V,
-            mapping.lsb_V,
+    if columns.grid is not None:  # card format 4: each column's grid of its ln current
+        kernel = direct_kernels.direct_grid_kernel
+        column_args = (columns.grid, columns.grid_base_V, columns.grid_inv_step, columns.leak_rel)
+    else:  # the separable eq. 10/11 columns
+        kernel = direct_kernels.direct_kernel
+        column_args = (
             columns.mu_V,
             columns.sigma_V,
             columns.sigma_hi,
@@ -248,14 +230,21 @@ def evaluate_direct(points: np.ndarray, mapping: DacMapping, columns: Columns, r
             columns.alpha_hi,
             columns.i0_rel,
             columns.leak_rel,
-            columns.i_ref_A,
-            columns.bank_start,
-            *readout.kernel_args(),
-            codes,
-            cur,
-            clipped,
-            nonfinite,
         )
+    kernel(
+        points,
+        *quantizer_args(mapping),
+        mapping.v_lo_V,
+        mapping.lsb_V,
+        *column_args,
+        columns.i_ref_A,
+        columns.bank_start,
+        *readout.kernel_args(),
+        codes,
+        cur,
+        clipped,
+        nonfinite,
+    )
     check_finite(nonfinite)
     return Evaluation(
         code_sum=codes.sum(axis=1, dtype=np.int64),
