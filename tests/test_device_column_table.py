@@ -1,19 +1,25 @@
 """cimloc.device.column_table: the format-4 column model (ln I on a grid of input offsets, quartic in the shifts)."""
 
+import base64
 import json
+import lzma
+import zlib
 
 import numpy as np
 import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 from cimloc.device.column_table import (
+    TABLE_QUANTUM,
     TABLE_TERMS,
     ColumnTable,
+    quantize_ln_i,
     table_coefficients,
     table_features,
     table_shifts,
     trilinear,
 )
+from cimloc.device.errors import DeviceInputError
 from cimloc.errors import FormatError
 
 
@@ -29,7 +35,7 @@ def _table(n=6, seed=0):
     D = table_shifts()
     coef = rng.normal(size=(len(TABLE_TERMS), n, n, n))
     ln_i = np.tensordot(table_features(D), coef, axes=(1, 0)) - 20.0
-    return ColumnTable(-0.5, 0.4, D, ln_i.astype(np.float16).astype(np.float32), 1e-12), coef
+    return ColumnTable(-0.5, 0.4, D, quantize_ln_i(ln_i), 1e-12), coef
 
 
 def test_trilinear_is_scipys_linear_grid_interpolation():
@@ -53,7 +59,7 @@ def test_the_tables_reproduce_every_sampled_shift_and_a_quartic_between():
     np.testing.assert_allclose(table_coefficients(t.shifts_V, t.ln_i), t.coefficients, atol=0)
     D = np.array([0.13, -0.31, 0.07])
     by_hand = sum(D[0] ** a * D[1] ** b * D[2] ** c * coef[i] for i, (a, b, c) in enumerate(TABLE_TERMS)) - 20.0
-    np.testing.assert_allclose(t.combined(D), by_hand, atol=0.05)  # the samples' float16 rounding, amplified
+    np.testing.assert_allclose(t.combined(D), by_hand, atol=0.02)  # the samples' 1/256 nat rounding, amplified
 
 
 def test_log_current_reads_the_grid_at_the_offset():
@@ -75,7 +81,45 @@ def test_json_round_trip_is_exact_and_compact():
     np.testing.assert_array_equal(back.ln_i, t.ln_i)
     np.testing.assert_array_equal(back.shifts_V, t.shifts_V)
     assert (back.lo_V, back.step_V, back.floor_A, back.n) == (t.lo_V, t.step_V, t.floor_A, 9)
-    assert d["terms"] == [list(x) for x in TABLE_TERMS] and d["dtype"] == "<f2"
+    assert d["terms"] == [list(x) for x in TABLE_TERMS]
+    assert (d["dtype"], d["quantum"], d["encoding"]) == ("<i2", 1 / 256, "delta3+lzma+base64")
+    # by hand: int16 quanta, differenced along u_Z, xz, base64
+    q = np.cumsum(np.frombuffer(lzma.decompress(base64.b64decode(d["ln_i"])), "<i2").reshape(t.ln_i.shape), axis=-1)
+    np.testing.assert_array_equal(q / 256, t.ln_i)
+    assert back.to_dict() == d
+
+
+def test_the_stored_quantum_is_what_the_samples_are_rounded_to():
+    ln_i = np.array([-20.0, -20.0 + 1 / 512 - 1e-9, -20.0 - 3 / 512 - 1e-9, -12.2, -27.63])
+    q = quantize_ln_i(ln_i)
+    want = [-20.0, -20.0, -20.0 - 2 / 256, round(-12.2 * 256) / 256, round(-27.63 * 256) / 256]
+    np.testing.assert_array_equal(q, want)
+    assert np.abs(q - ln_i).max() <= TABLE_QUANTUM / 2
+    t, _ = _table(n=3)
+    off = ColumnTable(t.lo_V, t.step_V, t.shifts_V, t.ln_i + np.float32(1 / 1024), t.floor_A)
+    with pytest.raises(DeviceInputError, match="quantize_ln_i"):
+        off.to_dict()  # it could not store them exactly
+
+
+def test_the_first_format_4_encoding_float16_in_zlib_is_still_read():
+    t, _ = _table(n=5)
+    d = t.to_dict()
+    old = {k: v for k, v in d.items() if k != "quantum"}
+    f16 = np.ascontiguousarray(t.ln_i, dtype="<f2")
+    old.update(dtype="<f2", encoding="zlib+base64", ln_i=base64.b64encode(zlib.compress(f16.tobytes(), 9)).decode())
+    back = ColumnTable.from_dict(json.loads(json.dumps(old)))
+    np.testing.assert_array_equal(back.ln_i, f16.astype(np.float32))
+    # float16 of ln I below -4 is a multiple of 1/128 nat: written again in the new encoding, exactly
+    np.testing.assert_array_equal(ColumnTable.from_dict(back.to_dict()).ln_i, back.ln_i)
+
+
+def _xz_of_garbage(d):
+    d["ln_i"] = base64.b64encode(b"not xz data at all").decode()
+
+
+def _bytes_short(d):
+    raw = lzma.decompress(base64.b64decode(d["ln_i"]))
+    d["ln_i"] = base64.b64encode(lzma.compress(raw[:-2])).decode()
 
 
 @pytest.mark.parametrize(
@@ -89,6 +133,13 @@ def test_json_round_trip_is_exact_and_compact():
         (lambda d: d.update(shifts_V=[[0.0, 0.0, 0.0]] * 13), "column_table.shifts_V"),
         (lambda d: d.update(shifts_V=[[0.0, 0.0]]), "column_table.shifts_V"),
         (lambda d: d.update(dtype="<f8"), "column_table.dtype"),
+        (lambda d: d.update(dtype="<f2"), "column_table.dtype"),
+        (lambda d: d.update(encoding="delta3+bz2+base64"), "column_table.encoding"),
+        (lambda d: d.pop("quantum"), "column_table.quantum"),
+        (lambda d: d.update(quantum=0.0), "column_table.quantum"),
+        (_xz_of_garbage, "column_table.ln_i"),
+        (_bytes_short, "column_table.ln_i"),
+        (lambda d: d.update(encoding="zlib+base64", dtype="<f2"), "column_table.ln_i"),
     ],
 )
 def test_a_malformed_table_is_refused_by_field(change, field):
@@ -128,5 +179,6 @@ def test_measured_samples_are_ngspices_current_at_the_shifted_points():
         # an operating point of its own: the column programmed by D (delvto = +D on both transistors
         # of each input) at V = u + D
         ref = column_currents(spec, np.concatenate([D, D])[None], (np.array([lin[i], lin[j], lin[l]]) + D)[None, None])
-        assert t.ln_i[k, i, j, l] == pytest.approx(np.log(max(ref[0, 0], t.floor_A)), abs=0.01)  # float16 storage
+        want = np.log(max(ref[0, 0], t.floor_A))
+        assert t.ln_i[k, i, j, l] == pytest.approx(want, abs=TABLE_QUANTUM / 2 + 1e-6)  # stored quantum
         assert t.log_current(np.array([[lin[i], lin[j], lin[l]]]) + D, D)[0] == pytest.approx(t.ln_i[k, i, j, l])

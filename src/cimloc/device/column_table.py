@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import base64
 import functools
+import lzma
 import zlib
 from dataclasses import dataclass
 
@@ -43,6 +44,8 @@ __all__ = [
     "shifted_grid_currents",
     "table_coefficients",
     "measure_column_table",
+    "quantize_ln_i",
+    "TABLE_QUANTUM",
     "sample_errors",
     "TABLE_ANALYSIS",
     "trilinear",
@@ -67,6 +70,14 @@ TABLE_ANALYSIS = (
 )
 #: Currents at or below ngspice's absolute tolerance (ABSTOL, 1 pA) are not resolved and set to it.
 TABLE_FLOOR_A = 1e-12
+#: Step (nats) to which the samples ``ln_i`` are rounded and stored: integers of 1/256 nat (a 0.1 %
+#: current step, below ngspice's relative tolerance) in int16 hold the floor ln 1 pA = -27.6 to ln 0.1 mA
+#: = -9.2 with room, and every value the older float16 cards hold below -4 (multiples of 1/128 there).
+TABLE_QUANTUM = 1.0 / 256.0
+#: How a card's ``column_table.ln_i`` is stored, by ``encoding``: the dtype it names.  ``delta3+lzma+base64``
+#: (written): the samples in units of ``quantum`` as little-endian int16, differenced along the last axis
+#: (u_Z, first value kept), xz-compressed, base64; ``zlib+base64`` (read, the first format 4 cards): float16.
+TABLE_ENCODINGS = {"delta3+lzma+base64": "<i2", "zlib+base64": "<f2"}
 
 
 def table_features(D) -> np.ndarray:
@@ -172,7 +183,7 @@ class ColumnTable:
         Pair shifts of the sampled columns (:func:`table_shifts`).
     ln_i : numpy.ndarray, shape (T, n, n, n), float32
         ln I (ln A) of the column programmed by ``shifts_V[k]`` at ``V = u + shifts_V[k]``,
-        rounded to float16 as the card stores it (0.008 nats at ln I ~ -20).
+        integers of :data:`TABLE_QUANTUM` as the card stores them (:func:`quantize_ln_i`).
     floor_A : float
         Currents at or below it (ngspice's absolute tolerance) were set to it before the log.
     """
@@ -221,9 +232,28 @@ class ColumnTable:
             out[c] = trilinear(self.combined(Ds[c]), self.lo_V, self.step_V, vv[c] - offs[c])
         return out.reshape(v.shape[:-1])
 
+    @functools.cached_property
+    def _ln_i_b64(self) -> str:
+        """``ln_i`` in the encoding ``delta3+lzma+base64`` (:data:`TABLE_ENCODINGS`; seconds of xz at its
+        strongest preset, so kept; a table read in this encoding keeps the text it was read from)."""
+        a = np.asarray(self.ln_i, dtype=float)
+        q = np.rint(a / TABLE_QUANTUM)
+        if not np.array_equal(q * TABLE_QUANTUM, a) or np.abs(q).max(initial=0) > np.iinfo(np.int16).max:
+            raise DeviceInputError(
+                f"ln_i holds values that are not int16 multiples of {TABLE_QUANTUM!r} nats: round them with "
+                "quantize_ln_i",
+                field="column_table.ln_i",
+            )
+        delta = np.diff(q.astype(np.int64), axis=-1, prepend=0)
+        if np.abs(delta).max(initial=0) > np.iinfo(np.int16).max:
+            raise DeviceInputError("ln_i changes by more than int16 holds between nodes", field="column_table.ln_i")
+        raw = np.ascontiguousarray(delta, dtype="<i2").tobytes()
+        return base64.b64encode(lzma.compress(raw, preset=9 | lzma.PRESET_EXTREME)).decode("ascii")
+
     def to_dict(self) -> dict:
-        """JSON-ready: grid, shifts, terms, and the samples as base64 of zlib-compressed little-endian float16."""
-        raw = np.ascontiguousarray(self.ln_i, dtype="<f2").tobytes()
+        """JSON-ready: grid, shifts, terms, and the samples in the encoding ``delta3+lzma+base64``
+        (:data:`TABLE_ENCODINGS`); refuses samples that are not integers of :data:`TABLE_QUANTUM` (it
+        could not store them exactly: :func:`quantize_ln_i` rounds them)."""
         return {
             "lo_V": self.lo_V,
             "step_V": self.step_V,
@@ -231,9 +261,10 @@ class ColumnTable:
             "shifts_V": np.asarray(self.shifts_V, dtype=float).tolist(),
             "terms": [list(t) for t in TABLE_TERMS],
             "floor_A": self.floor_A,
-            "dtype": "<f2",
-            "encoding": "zlib+base64",
-            "ln_i": base64.b64encode(zlib.compress(raw, 9)).decode("ascii"),
+            "dtype": "<i2",
+            "quantum": TABLE_QUANTUM,
+            "encoding": "delta3+lzma+base64",
+            "ln_i": self._ln_i_b64,
         }
 
     @classmethod
@@ -259,8 +290,11 @@ class ColumnTable:
                 raise bad("missing", k)
         if d["terms"] != [list(t) for t in TABLE_TERMS]:
             raise bad(f"terms {d['terms']!r} are not {[list(t) for t in TABLE_TERMS]}", "terms")
-        if d["dtype"] != "<f2" or d["encoding"] != "zlib+base64":
-            raise bad(f"expected '<f2' in 'zlib+base64', got {d['dtype']!r} in {d['encoding']!r}", "dtype")
+        enc = d["encoding"]
+        if not isinstance(enc, str) or enc not in TABLE_ENCODINGS:
+            raise bad(f"expected one of {sorted(TABLE_ENCODINGS)}, got {enc!r}", "encoding")
+        if d["dtype"] != TABLE_ENCODINGS[enc]:
+            raise bad(f"expected {TABLE_ENCODINGS[enc]!r} in {enc!r}, got {d['dtype']!r}", "dtype")
         n = d["n"]
         if isinstance(n, bool) or not isinstance(n, int) or n < 2:
             raise bad(f"expected an integer >= 2, got {n!r}", "n")
@@ -275,17 +309,12 @@ class ColumnTable:
             D = None
         if D is None or D.shape != (T, 3) or not np.all(np.isfinite(D)):
             raise bad(f"expected ({T}, 3) finite pair shifts (V)", "shifts_V")
-        try:
-            raw = zlib.decompress(base64.b64decode(d["ln_i"], validate=True))
-        except (TypeError, ValueError, zlib.error):
-            raise bad("not zlib-compressed base64", "ln_i") from None
-        shape = (T, n, n, n)
-        if len(raw) != 2 * int(np.prod(shape)):
-            raise bad(f"holds {len(raw)} bytes, expected {2 * int(np.prod(shape))} for {shape} float16", "ln_i")
-        a = np.frombuffer(raw, dtype="<f2").reshape(shape).astype(np.float32)
+        a = _decode_ln_i(d, enc, (T, n, n, n), bad)
         if not np.all(np.isfinite(a)):
             raise bad("holds non-finite values", "ln_i")
         out = cls(float(d["lo_V"]), float(d["step_V"]), D, a, float(d["floor_A"]))
+        if enc == "delta3+lzma+base64" and d["quantum"] == TABLE_QUANTUM:
+            out.__dict__["_ln_i_b64"] = d["ln_i"]  # it decodes to ln_i: written back as read
         try:
             _ = out.coefficients
         except DeviceInputError:
@@ -293,15 +322,47 @@ class ColumnTable:
         return out
 
 
+def _decode_ln_i(d: dict, enc: str, shape: tuple, bad) -> np.ndarray:
+    """The samples ``d["ln_i"]`` of a table dictionary in encoding ``enc`` (:data:`TABLE_ENCODINGS`), float32."""
+    if enc == "zlib+base64":
+        unpack, itemsize, what = zlib.decompress, 2, "float16"
+    else:
+        unpack, itemsize, what = lzma.decompress, 2, "int16"
+        qu = d.get("quantum")
+        if isinstance(qu, bool) or not isinstance(qu, (int, float)) or not np.isfinite(qu) or qu <= 0:
+            raise bad(f"expected a finite positive number (nats), got {qu!r}", "quantum")
+    try:
+        raw = unpack(base64.b64decode(d["ln_i"], validate=True))
+    except (TypeError, ValueError, zlib.error, lzma.LZMAError):
+        raise bad(f"not {enc.rsplit('+', 2)[-2]}-compressed base64", "ln_i") from None
+    if len(raw) != itemsize * int(np.prod(shape)):
+        raise bad(f"holds {len(raw)} bytes, expected {itemsize * int(np.prod(shape))} for {shape} {what}", "ln_i")
+    if enc == "zlib+base64":
+        return np.frombuffer(raw, dtype="<f2").reshape(shape).astype(np.float32)
+    q = np.cumsum(np.frombuffer(raw, dtype="<i2").reshape(shape).astype(np.int64), axis=-1)
+    return (q * float(qu)).astype(np.float32)
+
+
+def quantize_ln_i(ln_i) -> np.ndarray:
+    """ln I samples rounded to integers of :data:`TABLE_QUANTUM` (nats), float32, as a card stores them."""
+    return (np.rint(np.asarray(ln_i, dtype=float) / TABLE_QUANTUM) * TABLE_QUANTUM).astype(np.float32)
+
+
 def measure_column_table(
-    spec, d_V: float = TABLE_SHIFT_V, lo_V: float = TABLE_LO_V, step_V: float = TABLE_STEP_V, n: int = TABLE_NODES
+    spec,
+    d_V: float = TABLE_SHIFT_V,
+    lo_V: float = TABLE_LO_V,
+    step_V: float = TABLE_STEP_V,
+    n: int = TABLE_NODES,
+    workers: int | None = None,
 ) -> ColumnTable:
-    """The :class:`ColumnTable` of ``spec`` from ngspice (:func:`shifted_grid_currents` at :func:`table_shifts`)."""
+    """The :class:`ColumnTable` of ``spec`` from ngspice (:func:`shifted_grid_currents` at :func:`table_shifts`,
+    ``workers`` runs at a time)."""
     lin = np.round(lo_V + step_V * np.arange(n), 9)
     D = table_shifts(d_V)
-    ln_i = np.log(np.maximum(shifted_grid_currents(spec, D, lin), TABLE_FLOOR_A))
-    # rounded to the stored float16, so that a card in memory and the card read back are the same
-    return ColumnTable(float(lo_V), float(step_V), D, ln_i.astype(np.float16).astype(np.float32), TABLE_FLOOR_A)
+    ln_i = np.log(np.maximum(shifted_grid_currents(spec, D, lin, workers=workers), TABLE_FLOOR_A))
+    # rounded to the stored quantum, so that a card in memory and the card read back are the same
+    return ColumnTable(float(lo_V), float(step_V), D, quantize_ln_i(ln_i), TABLE_FLOOR_A)
 
 
 def sample_errors(table: ColumnTable, samples: dict) -> dict:
