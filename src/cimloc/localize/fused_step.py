@@ -42,9 +42,10 @@ from cimloc.localize.measure import (
     project_log_likelihood,
     valid_pixel_offsets,
 )
-from cimloc.localize.motion import RandomWalk
+from cimloc.localize.motion import AdaptiveMotion, RandomWalk
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.step_kernels import (
+    adaptive_predict_kernel,
     bayes_shift_kernel,
     estimate_kernel,
     normalize_kernel,
@@ -77,6 +78,8 @@ def fused_supported(pf) -> bool:
 
 
 def _predict(pf, p: ParticleSet, u) -> ParticleSet:
+    if type(pf.motion) is AdaptiveMotion:
+        return _predict_adaptive(pf, p, u)
     if type(pf.motion) is not RandomWalk:
         return pf.motion.predict(p, pf.rng, u)
     K = len(p)
@@ -86,6 +89,24 @@ def _predict(pf, p: ParticleSet, u) -> ParticleSet:
     out_q = np.empty((K, 4))
     if not predict_kernel(p.positions, p.quaternions, d_pos, d_rot, out_pos, out_q):
         return p.perturbed(d_pos, d_rot)  # raises the error of the bad particle
+    return _trusted_set(out_pos, out_q, p.log_weights - _logsumexp(p.log_weights))
+
+
+def _predict_adaptive(pf, p: ParticleSet, u) -> ParticleSet:
+    """``AdaptiveMotion.predict`` with the children checked and normalized in its kernel's call."""
+    plan = pf.motion.increment(u)
+    if plan is None:
+        return pf.motion.odometry.predict(p, pf.rng, u)
+    q_inc, t_inc, s_pos, s_rot = plan
+    K = len(p)
+    noise_pos = pf.rng.standard_normal((K, 3))
+    noise_rot = pf.rng.standard_normal((K, 3))
+    out_pos = np.empty((K, 3))
+    out_q = np.empty((K, 4))
+    if not adaptive_predict_kernel(
+        p.positions, p.quaternions, t_inc, q_inc, s_pos, s_rot, noise_pos, noise_rot, out_pos, out_q
+    ):
+        return ParticleSet(out_pos, out_q, p.log_weights.copy())  # raises the error of the bad particle
     return _trusted_set(out_pos, out_q, p.log_weights - _logsumexp(p.log_weights))
 
 

@@ -18,6 +18,7 @@ statistics (see the class).  It keeps state between frames: one instance per fil
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -25,7 +26,7 @@ import numpy as np
 from numba import njit
 
 from cimloc.errors import InputError
-from cimloc.geometry.poses import pose_compose, pose_from_quat_trans, pose_inverse, pose_to_quat_trans
+from cimloc.geometry.poses import pose_compose, pose_inverse, pose_to_quat_trans, pose_validate
 from cimloc.geometry.rotations import (
     quat_from_rotvec,
     quat_multiply,
@@ -33,6 +34,7 @@ from cimloc.geometry.rotations import (
     quat_to_rotmat,
     quat_to_rotvec,
 )
+from cimloc.localize.motion_kernels import compose_kernel, observe_kernel, pose_quat_trans_kernel
 from cimloc.localize.particles import ParticleSet
 
 #: Names of the motion models of ``--motion`` (the first is the default).
@@ -197,10 +199,10 @@ def _spread(particles: ParticleSet) -> np.ndarray:
     return np.array([np.trace(cov[:3, :3]) / 3.0, np.trace(cov[3:, 3:]) / 3.0])
 
 
-def _pose_log(T: np.ndarray) -> tuple[float, float]:
-    """Squared translation (m^2) and squared rotation angle (rad^2) of a pose ``(4, 4)``."""
-    q, t = pose_to_quat_trans(T)
-    return float(t @ t), float(np.sum(quat_to_rotvec(q) ** 2))
+_ZERO2 = np.zeros(2)
+_ZERO6 = np.zeros(6)
+_EYE4 = np.eye(4)
+_IDENTITY_QT = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])  # [q, t] of the identity
 
 
 @dataclass
@@ -262,6 +264,7 @@ class AdaptiveMotion:
     _last: np.ndarray | None = field(default=None, init=False, repr=False)
     _vel: np.ndarray | None = field(default=None, init=False, repr=False)
     _inc: np.ndarray | None = field(default=None, init=False, repr=False)
+    _inc_qt: np.ndarray | None = field(default=None, init=False, repr=False)  # _inc as [q, t]
     _pred: np.ndarray | None = field(default=None, init=False, repr=False)
     _ms: np.ndarray | None = field(default=None, init=False, repr=False)  # mean square correction (pos, rot)
     _spread: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False, repr=False)
@@ -276,50 +279,74 @@ class AdaptiveMotion:
 
     def reset(self, particles: ParticleSet | None = None) -> None:
         """Forget the velocity and the noise statistics (a new run starting from ``particles``)."""
-        self._last = self._inc = self._pred = self._ms = self._vel = None
+        self._last = self._inc = self._inc_qt = self._pred = self._ms = self._vel = None
         self._spread = np.zeros(2) if particles is None else _spread(particles)
         self._start = self._spread.copy()
 
     @property
     def sigmas(self) -> tuple[float, float]:
         """The noise of the next prediction: per-axis position (m) and rotation (rad) standard deviations."""
-        floor2 = self.floor**2 * self._spread
+        f2 = self.floor**2
+        floor2 = (f2 * float(self._spread[0]), f2 * float(self._spread[1]))
         if self._ms is None:
-            return tuple(float(v) for v in np.sqrt(np.maximum(self._start, floor2)))
-        return tuple(float(v) for v in np.sqrt(self.gain**2 * self._ms + floor2))
+            return tuple(math.sqrt(max(float(s), f)) for s, f in zip(self._start, floor2, strict=True))
+        g2 = self.gain**2
+        return tuple(math.sqrt(g2 * float(m) + f) for m, f in zip(self._ms, floor2, strict=True))
 
     def observe(self, estimate) -> None:
         """Take the filter's estimate of the frame just processed (a :class:`~.estimates.PoseEstimate`)."""
-        T = np.asarray(estimate.T_mean, dtype=np.float64)
-        cov = np.asarray(estimate.covariance, dtype=np.float64)
-        self._spread = np.array([np.trace(cov[:3, :3]) / 3.0, np.trace(cov[3:, 3:]) / 3.0])
-        if self._pred is not None and getattr(estimate, "updated", True):
-            c2 = np.array(_pose_log(pose_compose(pose_inverse(self._pred), T))) / 3.0  # per axis
-            self._ms = c2 if self._ms is None else (1.0 - self.rate) * self._ms + self.rate * c2
-        if self._last is not None:
-            q, t = pose_to_quat_trans(pose_compose(pose_inverse(self._last), T))
-            step = np.concatenate([t, quat_to_rotvec(q)])
-            vel = np.zeros(6) if self._vel is None else self._vel  # starts at rest
-            self._vel = (1.0 - self.smoothing) * vel + self.smoothing * step
-            self._inc = pose_from_quat_trans(quat_from_rotvec(self._vel[3:]), self._vel[:3])
+        T = np.ascontiguousarray(estimate.T_mean, dtype=np.float64)
+        cov = np.ascontiguousarray(estimate.covariance, dtype=np.float64)
+        correct = self._pred is not None and getattr(estimate, "updated", True)
+        step = self._last is not None
+        spread, ms, vel, inc, qt = np.empty(2), np.empty(2), np.empty(6), np.empty((4, 4)), np.empty(7)
+        observe_kernel(
+            T, cov, self._pred if correct else T, correct, self._last if step else T, step,
+            _ZERO6 if self._vel is None else self._vel, self._vel is not None,
+            _ZERO2 if self._ms is None else self._ms, self._ms is not None,
+            self.rate, self.smoothing, spread, ms, vel, inc, qt,
+        )  # fmt: skip
+        self._spread = spread
+        if correct:
+            self._ms = ms
+        if step:
+            self._vel, self._inc, self._inc_qt = vel, inc, qt
         self._last = T
 
-    def predict(self, particles: ParticleSet, rng: np.random.Generator, u: np.ndarray | None = None) -> ParticleSet:
-        """Children of ``particles``: the increment (``u`` if given, else the filter's velocity) plus noise."""
+    def increment(self, u: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float, float] | None:
+        """The next prediction's body-frame increment ``(q (4,), t (3,))`` and noise ``(sigma_pos, sigma_rot)``.
+
+        The increment is ``u`` where given, else the filter's velocity; records the predicted
+        mean (``E_{t-1} inc``) for the next :meth:`observe`.  None where ``u`` is given and the
+        :attr:`odometry` model predicts (then call its ``predict``).
+        """
         if u is not None:
             inc = np.asarray(u, dtype=np.float64)
             if inc.shape != (4, 4) or not np.isfinite(inc).all():
                 raise MotionError(f"control input u must be a finite (4, 4) pose, got shape {inc.shape}", field="u")
-            if self.odometry is not None:
-                if self._last is not None:
-                    self._pred = pose_compose(self._last, inc)
-                return self.odometry.predict(particles, rng, inc)
+            inc = np.ascontiguousarray(pose_validate(inc, where="control input u"))
+            qt = None
+        elif self._inc is None:
+            inc, qt = _EYE4, _IDENTITY_QT
         else:
-            inc = np.eye(4) if self._inc is None else self._inc
+            inc, qt = self._inc, self._inc_qt
         if self._last is not None:
-            self._pred = pose_compose(self._last, inc)
+            self._pred = np.empty((4, 4))
+            compose_kernel(self._last, inc, self._pred)
+        if u is not None and self.odometry is not None:
+            return None
+        if qt is None:
+            qt = np.empty(7)
+            pose_quat_trans_kernel(inc, qt)
         s_pos, s_rot = self.sigmas
-        q_inc, t_inc = pose_to_quat_trans(inc)
+        return qt[:4], qt[4:], s_pos, s_rot
+
+    def predict(self, particles: ParticleSet, rng: np.random.Generator, u: np.ndarray | None = None) -> ParticleSet:
+        """Children of ``particles``: the increment (``u`` if given, else the filter's velocity) plus noise."""
+        plan = self.increment(u)
+        if plan is None:
+            return self.odometry.predict(particles, rng, u)
+        q_inc, t_inc, s_pos, s_rot = plan
         K = len(particles)
         noise_pos = rng.standard_normal((K, 3))
         noise_rot = rng.standard_normal((K, 3))

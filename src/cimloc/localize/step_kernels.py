@@ -12,6 +12,7 @@ import numpy as np
 from numba import njit
 
 from cimloc.localize.estimates import _pose_kernel, _tangent_kernel, _weighted_quantile_kernel
+from cimloc.localize.motion import predict_increment_kernel
 from cimloc.localize.particles import normalize_quats_kernel, rotate_body_kernel
 
 _QUANTILES = np.array([0.025, 0.975])
@@ -101,6 +102,21 @@ def predict_kernel(pos, quats, d_pos, d_rot, out_pos, out_q):  # pragma: no cove
             v = pos[k, a] + d_pos[k, a]
             out_pos[k, a] = v
             ok &= np.isfinite(v)
+    return normalize_quats_kernel(out_q, out_q) and ok
+
+
+@njit(cache=True)
+def adaptive_predict_kernel(
+    pos, quats, t_inc, q_inc, sigma_pos, sigma_rot, noise_pos, noise_rot, out_pos, out_q
+):  # pragma: no cover - compiled
+    """The adaptive model's children (:func:`~cimloc.localize.motion.predict_increment_kernel`) as
+    the ``ParticleSet`` it returns holds them: quaternions normalized once more; False when a
+    position is not finite or a quaternion cannot be normalized (the caller lets ``ParticleSet`` raise)."""
+    predict_increment_kernel(pos, quats, t_inc, q_inc, sigma_pos, sigma_rot, noise_pos, noise_rot, out_pos, out_q)
+    ok = True
+    for k in range(out_pos.shape[0]):
+        for a in range(3):
+            ok &= np.isfinite(out_pos[k, a])
     return normalize_quats_kernel(out_q, out_q) and ok
 
 
