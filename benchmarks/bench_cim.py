@@ -21,7 +21,16 @@ Rows:
   is.  The params carry the estimate from first principles: per point 12 bytes of
   coordinates streamed (float32 x, y, z) and one table byte gathered from a 16 MiB table
   (a 64-byte line when it misses), against the measured read bandwidth, the load-to-use
-  latency of a chase through 16 MiB and the cost of independent random gathers.
+  latency of a chase through 16 MiB and the cost of independent random gathers; the
+  gathers' working set (the distinct 64-byte lines and 4 KiB pages the workload's offsets
+  touch: nearby particles see nearby codes, and the Morton order keeps them in few lines),
+  and the quantization alone (the lookup's first loop, DAC codes and offsets without the
+  gather: the arithmetic's own cost).  Measured on the 2-core EPYC at load 10-11, one
+  thread: points streamed 0.33-0.48 ms; the gathers' working set 13,100 lines (0.8 MiB,
+  481 pages: it stays in the 1 MiB L2), a plain serial gather of the offsets 0.11 ms (the
+  threaded gather kernel of :mod:`benchmarks.memory` 0.37-0.46 ms); quantization alone
+  0.34 ms; the lookup 0.5-0.6 ms (kernel) to 0.67 ms (the call): bound by reading and
+  quantizing the points, not by the table.
 - ``cim_lut_build``: building the table (2^24 ADC codes) for the 256-component map.
   Target: at most 10 s.  Baseline: the direct path over all 2^24 DAC code triples, timed on
   one x-code plane (65,536 triples) and scaled by 256.
@@ -36,6 +45,8 @@ import numpy as np
 
 from benchmarks import memory
 from benchmarks.harness import compare, load_average, median_time, row, timings
+from cimloc.cim.converters import dac_code_nb, nonfinite3_nb
+from cimloc.cim.table_kernels import morton_spread_nb
 
 N_PARTICLES, N_PIXELS, N_COMPONENTS, N_COLUMNS = 100, 3072, 256, 512
 
@@ -116,6 +127,38 @@ def _table_offsets(arr, pts) -> np.ndarray:
     return np.ascontiguousarray(base + morton_index(*(c for _, c, _ in loc)), dtype=np.int64)
 
 
+@numba.njit(cache=True, error_model="numpy")
+def _quantize_only(points, lo, inv_tile, max_code, idx):  # pragma: no cover - compiled
+    """The lookup's quantizing loop alone (one tile per axis): codes and Morton offsets, no gather."""
+    K, N = points.shape[0], points.shape[1]
+    tot = 0
+    for k in range(K):
+        pf = points[k].reshape(3 * N)
+        nclip = 0
+        for n in range(N):
+            x = np.float64(pf[3 * n])
+            y = np.float64(pf[3 * n + 1])
+            z = np.float64(pf[3 * n + 2])
+            c0, k0 = dac_code_nb(x, lo[0], inv_tile[0], max_code)
+            c1, k1 = dac_code_nb(y, lo[1], inv_tile[1], max_code)
+            c2, k2 = dac_code_nb(z, lo[2], inv_tile[2], max_code)
+            idx[n] = (morton_spread_nb(c0) << 2) | (morton_spread_nb(c1) << 1) | morton_spread_nb(c2)
+            nclip += (k0 | k1 | k2) + nonfinite3_nb(x, y, z)
+        tot += nclip + idx[N // 2]
+    return tot
+
+
+def _quantize_s(arr, pts) -> float | None:
+    """Best of 51 of :func:`_quantize_only` on the workload (None for a banked array)."""
+    from cimloc.cim.evaluation import quantizer_args
+
+    lo, inv_tile, tiles, max_code = quantizer_args(arr.mapping)
+    if np.any(tiles != 1):
+        return None
+    idx = np.empty(pts.shape[1], dtype=np.int64)
+    return float(timings(lambda: _quantize_only(pts, lo, inv_tile, max_code, idx), 51)[0].min())
+
+
 def _limit_row(arr, pts) -> dict:
     from cimloc import threads
 
@@ -147,6 +190,9 @@ def _limit_row(arr, pts) -> dict:
         latency_bound_s_if_serial=chase * 1e-9 * n,
         limit_s=max(gather, stream_s),
         ours_ns_per_point=ours / n * 1e9,
+        working_set_lines=int(np.unique(idx >> 6).size),
+        working_set_pages_4KiB=int(np.unique(idx >> 12).size),
+        quantize_only_s=_quantize_s(arr, pts),
         timing="minimum of 51 calls, one thread",
         load_average_1min=load_average(),
         target="ratio close to 1 (the kernel as fast as its table reads)",

@@ -1,6 +1,6 @@
 """The whole particle-filter step: the paper's workload against the chip, 100 x 3072 pixels, global mode.
 
-One step = predict (random walk), draw the frame's non-zero pixels and back-project them
+One step = predict (the default adaptive motion model: its velocity and matched noise), draw the frame's non-zero pixels and back-project them
 (eq. 5a), move them into the world for every particle (eq. 5b), the likelihood, the
 Bayesian weights, the estimate (mean, bounds, covariance) and resampling.  The CIM backend
 is the emulated FG-CIM array (``fgcim45``, paper's mode, 8-bit DACs and ADC) by its
@@ -134,6 +134,7 @@ def _step_rows(T, cam, depth, backends) -> list[dict]:
             components=256,
             image="640x480",
             path=fused.info.path,
+            motion=type(fused.motion).__name__,
             min_s=float(t_fused.min()),
             cpu_s_per_step=cpu_fused,
             frames_per_s=1.0 / ours,
