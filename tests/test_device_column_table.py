@@ -182,3 +182,21 @@ def test_measured_samples_are_ngspices_current_at_the_shifted_points():
         want = np.log(max(ref[0, 0], t.floor_A))
         assert t.ln_i[k, i, j, l] == pytest.approx(want, abs=TABLE_QUANTUM / 2 + 1e-6)  # stored quantum
         assert t.log_current(np.array([[lin[i], lin[j], lin[l]]]) + D, D)[0] == pytest.approx(t.ln_i[k, i, j, l])
+
+
+def test_adding_the_table_to_a_card_is_the_table_step_of_characterize(cards):
+    from dataclasses import replace
+
+    from cimloc.device.characterize import add_column_table
+    from cimloc.device.column_table import TABLE_ANALYSIS, sample_errors
+
+    nom = cards["nom"]
+    old = replace(nom, column_table=None, fits={k: v for k, v in nom.fits.items() if k != "column_table"})
+    assert old.to_dict()["format_version"] == 3
+    new = add_column_table(old, nom.column_table)
+    assert new.to_dict()["format_version"] == 4 and new.column_table is nom.column_table
+    assert new.fits["column_table"] == sample_errors(nom.column_table, nom.curves["column_samples"])
+    for k, v in nom.fits["column_table"].items():  # what characterize stored
+        assert new.fits["column_table"][k] == (v if isinstance(v, str) else pytest.approx(v, rel=1e-12))
+    assert new.meta["column_table"] == TABLE_ANALYSIS == nom.meta["column_table"]
+    assert {k: v for k, v in new.fits.items() if k != "column_table"} == old.fits  # the rest stays

@@ -19,6 +19,7 @@ from __future__ import annotations
 import datetime as _dt
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -40,7 +41,7 @@ from cimloc.device.pdk import model_library_path
 from cimloc.device.spice import INPUTS, InverterSpec, ngspice_version
 from cimloc.progress import progress
 
-__all__ = ["characterize", "DEFAULT_SPEC", "MC_SIGMAS_V"]
+__all__ = ["characterize", "add_column_table", "DEFAULT_SPEC", "MC_SIGMAS_V"]
 
 DEFAULT_SPEC = InverterSpec(vdd_V=1.0, w_m=90e-9, l_m=50e-9, corner="nom", c_load_F=10e-15)
 #: sigma(V_TH) values of the Monte Carlo summary in the card (V), the paper's Fig. 11 range.
@@ -217,7 +218,9 @@ def characterize(
     step(steps[4])
     tr = an.transient_step(spec)
     loads = sorted(set(float(c) for c in settle_loads_F) | {spec.c_load_F})
-    settle = [tr.settle_ns if c == spec.c_load_F else an.transient_step(_with_load(spec, c)).settle_ns for c in loads]
+    settle = [
+        tr.settle_ns if c == spec.c_load_F else an.transient_step(replace(spec, c_load_F=c)).settle_ns for c in loads
+    ]
     bar.update()
     step(steps[5])
     sens = an.vth_sensitivities(spec)
@@ -262,7 +265,6 @@ def characterize(
     fits["peaks_1d"] = {a: {"mu_V": s.peak[0], "i_peak_A": s.peak[1]} for a, s in zip(INPUTS, sweeps)}
     fits["column"] = col.to_dict()
     fits["column_on_2d_rms_log10"] = rms_log10_error(col.log_current(s2.points()), s2.i_A.ravel())
-    fits["column_table"] = sample_errors(table, csamples)
     fits["floor_1d"] = {
         a: {"i_min_A": float(s.i_A.min()), "rel_to_peak": float(s.i_A.min() / s.i_A.max())}
         for a, s in zip(INPUTS, sweeps)
@@ -310,9 +312,8 @@ def characterize(
         "peak_sensitivity_step_V": PEAK_SENS_STEP_V,
         "peak": "3-D peak: quadratic fit of ln I over 7^3-sample cubes of +-80 then +-30 mV around it",
         "seed": seed,
-        "column_table": TABLE_ANALYSIS,
     }
-    return DeviceCard(
+    card = DeviceCard(
         pdk=spec.pdk,
         corner=spec.corner,
         vdd_V=spec.vdd_V,
@@ -345,14 +346,22 @@ def characterize(
         dpeak_dvth=peaks["dpeak_dvth"],
         dlnIpeak_dvth=peaks["dlnIpeak_dvth"],
         peak_poly=peaks["peak_poly"],
-        column_table=table,
     )
+    return add_column_table(card, table)
 
 
-def _with_load(spec: InverterSpec, c_F: float) -> InverterSpec:
-    from dataclasses import replace
+def add_column_table(card: DeviceCard, table=None, workers: int | None = None) -> DeviceCard:
+    """``card`` with the column table of its design point (format 4), the table step of :func:`characterize`.
 
-    return replace(spec, c_load_F=c_F)
+    ``table`` (default: :func:`measure_column_table` in ngspice, ``workers`` runs at a time), its errors on
+    the card's ``curves.column_samples`` in ``fits.column_table``, its analysis in ``meta.column_table``;
+    also for a card an earlier characterize made without the step (format 3), whose other fields stay.
+    """
+    keys = ("pdk", "corner", "vdd_V", "w_m", "l_m", "c_load_F", "temp_C")
+    if table is None:
+        table = measure_column_table(replace(DEFAULT_SPEC, **{k: getattr(card, k) for k in keys}), workers=workers)
+    fits = {**card.fits, "column_table": sample_errors(table, card.curves["column_samples"])}
+    return replace(card, column_table=table, fits=fits, meta={**card.meta, "column_table": TABLE_ANALYSIS})
 
 
 def _line_points(s: an.Sweep1D) -> np.ndarray:

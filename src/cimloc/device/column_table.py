@@ -44,6 +44,8 @@ __all__ = [
     "shifted_grid_currents",
     "table_coefficients",
     "measure_column_table",
+    "table_grid",
+    "table_from_currents",
     "quantize_ln_i",
     "TABLE_QUANTUM",
     "sample_errors",
@@ -358,11 +360,22 @@ def measure_column_table(
 ) -> ColumnTable:
     """The :class:`ColumnTable` of ``spec`` from ngspice (:func:`shifted_grid_currents` at :func:`table_shifts`,
     ``workers`` runs at a time)."""
-    lin = np.round(lo_V + step_V * np.arange(n), 9)
     D = table_shifts(d_V)
-    ln_i = np.log(np.maximum(shifted_grid_currents(spec, D, lin, workers=workers), TABLE_FLOOR_A))
-    # rounded to the stored quantum, so that a card in memory and the card read back are the same
-    return ColumnTable(float(lo_V), float(step_V), D, quantize_ln_i(ln_i), TABLE_FLOOR_A)
+    i_A = shifted_grid_currents(spec, D, table_grid(lo_V, step_V, n), workers=workers)
+    return table_from_currents(i_A, D, lo_V, step_V)
+
+
+def table_grid(lo_V: float = TABLE_LO_V, step_V: float = TABLE_STEP_V, n: int = TABLE_NODES) -> np.ndarray:
+    """The nodes of the table's grid on each input (V)."""
+    return np.round(lo_V + step_V * np.arange(n), 9)
+
+
+def table_from_currents(i_A, D, lo_V: float = TABLE_LO_V, step_V: float = TABLE_STEP_V) -> ColumnTable:
+    """The :class:`ColumnTable` of the currents ``i_A`` (T, n, n, n) (A) that :func:`shifted_grid_currents`
+    measured at shifts ``D`` on :func:`table_grid`: floored at :data:`TABLE_FLOOR_A`, ln, rounded to the stored
+    quantum (so that a card in memory and the card read back are the same)."""
+    ln_i = np.log(np.maximum(np.asarray(i_A, dtype=float), TABLE_FLOOR_A))
+    return ColumnTable(float(lo_V), float(step_V), np.asarray(D, dtype=float), quantize_ln_i(ln_i), TABLE_FLOOR_A)
 
 
 def sample_errors(table: ColumnTable, samples: dict) -> dict:
