@@ -94,8 +94,11 @@ def check_format_version(d: dict, path, version: int, v2_fields) -> None:
     """Refuse a card of another format version than ``version``, naming what an old card lacks.
 
     Format 1 has no column model or 3-D peak data (``v2_fields``); format 2 has the
-    symmetric column model (one width per input); format 3 the separable column model
-    without the 3-D column table; all must be re-characterized.
+    symmetric column model (one width per input); both must be re-characterized.  Format 3
+    has the separable column model without the 3-D column table: it is still read (the
+    emulator then uses the separable fit), and
+    :func:`cimloc.device.characterize.add_column_table` makes it format 4, as it made the
+    shipped cards.
     """
     fv = d.get("format_version")
     if not isinstance(fv, int) or not 1 <= fv <= version:
@@ -110,7 +113,7 @@ def check_format_version(d: dict, path, version: int, v2_fields) -> None:
             path=path,
             field=missing,
         )
-    if fv == 3:  # the separable column model without the 3-D column table: still read (the emulator falls back)
+    if fv == 3:  # the separable column model without the 3-D column table: read, the emulator falls back to it
         return
     if fv < version:
         raise FormatError(

@@ -327,9 +327,9 @@ class ColumnTable:
 def _decode_ln_i(d: dict, enc: str, shape: tuple, bad) -> np.ndarray:
     """The samples ``d["ln_i"]`` of a table dictionary in encoding ``enc`` (:data:`TABLE_ENCODINGS`), float32."""
     if enc == "zlib+base64":
-        unpack, itemsize, what = zlib.decompress, 2, "float16"
+        unpack, what = zlib.decompress, "float16"
     else:
-        unpack, itemsize, what = lzma.decompress, 2, "int16"
+        unpack, what = lzma.decompress, "int16"
         qu = d.get("quantum")
         if isinstance(qu, bool) or not isinstance(qu, (int, float)) or not np.isfinite(qu) or qu <= 0:
             raise bad(f"expected a finite positive number (nats), got {qu!r}", "quantum")
@@ -337,8 +337,8 @@ def _decode_ln_i(d: dict, enc: str, shape: tuple, bad) -> np.ndarray:
         raw = unpack(base64.b64decode(d["ln_i"], validate=True))
     except (TypeError, ValueError, zlib.error, lzma.LZMAError):
         raise bad(f"not {enc.rsplit('+', 2)[-2]}-compressed base64", "ln_i") from None
-    if len(raw) != itemsize * int(np.prod(shape)):
-        raise bad(f"holds {len(raw)} bytes, expected {itemsize * int(np.prod(shape))} for {shape} {what}", "ln_i")
+    if len(raw) != 2 * int(np.prod(shape)):  # both 2 bytes a sample
+        raise bad(f"holds {len(raw)} bytes, expected {2 * int(np.prod(shape))} for {shape} {what}", "ln_i")
     if enc == "zlib+base64":
         return np.frombuffer(raw, dtype="<f2").reshape(shape).astype(np.float32)
     q = np.cumsum(np.frombuffer(raw, dtype="<i2").reshape(shape).astype(np.int64), axis=-1)
