@@ -1,13 +1,14 @@
 """The whole particle-filter step: the paper's workload against the chip, 100 x 3072 pixels, global mode.
 
-One step = predict (the default adaptive motion model: its velocity and matched noise), draw the frame's non-zero pixels and back-project them
-(eq. 5a), move them into the world for every particle (eq. 5b), the likelihood, the
-Bayesian weights, the estimate (mean, bounds, covariance) and resampling.  The CIM backend
-is the emulated FG-CIM array (``fgcim45``, paper's mode, 8-bit DACs and ADC) by its
-lookup-table path, through the filter's fused step (projection and table lookups in one
-compiled pass); the float baseline is the same step with the float HMGM likelihood
-(``HMGM.log_likelihood_sum``, compiled, with spatial culling).  Map: a 256-component HMGM
-of the real scene 03 cloud; frames: scene 03's first poses rendered at 640x480.
+One step = predict (the default adaptive motion model: its velocity and matched noise), draw
+the frame's non-zero pixels and back-project them (eq. 5a), move them into the world for
+every particle (eq. 5b), the likelihood, the Bayesian weights, the estimate (mean, bounds,
+covariance) and resampling. The CIM backend is the emulated FG-CIM array (``fgcim45``,
+paper's mode, 8-bit DACs and ADC) by its lookup-table path, through the filter's fused step
+(projection and table lookups in one compiled pass); the float baseline is the same step
+with the float HMGM likelihood (``HMGM.log_likelihood_sum``, compiled, with spatial
+culling). Map: a 256-component HMGM of the real scene 03 cloud; frames: scene 03's first
+poses rendered at 640x480.
 
 Rows:
 
