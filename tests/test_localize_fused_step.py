@@ -140,6 +140,25 @@ def test_pixel_draw_equals_flatnonzero_of_the_valid_mask(shape):
         np.testing.assert_array_equal(v * shape[1] + c, ref)
 
 
+@pytest.mark.parametrize("shape", [(48, 64), (120, 160), (3, 5 * BLOCK - 7)])
+def test_pixel_draw_in_frames_with_full_blocks_and_large_holes(shape):
+    """Whole valid blocks, empty blocks and large invalid regions (a band, a corner): the block
+    search starts from a uniform-density guess, far from the pixel where the density is not."""
+    rng = np.random.default_rng(shape[1])
+    depth = rng.uniform(0.3, 4.0, shape).astype(np.float32)
+    depth[: shape[0] // 3] = 0.0  # the top third invalid
+    depth[shape[0] // 2 :, : shape[1] // 2] = np.nan  # a corner
+    depth[rng.random(shape) < 0.02] = 0.0  # and a few scattered holes
+    flat = np.flatnonzero(np.isfinite(depth) & (depth > 0))
+    v, c = draw_pixels(depth, 2000, np.random.default_rng(3))
+    ref = flat[np.random.default_rng(3).integers(0, flat.size, 2000)]
+    np.testing.assert_array_equal(v * shape[1] + c, ref)
+    one = np.zeros(shape, dtype=np.float32)
+    one.flat[-1] = 1.0  # a single valid pixel, in the last block
+    v, c = draw_pixels(one, 5, np.random.default_rng(0))
+    assert np.all(v * shape[1] + c == one.size - 1)
+
+
 def test_pixel_draw_of_integer_depths_and_an_empty_frame():
     depth = np.array([[0, 3, 0], [7, 0, 1]], dtype=np.uint16)
     v, u = draw_pixels(depth, 1000, np.random.default_rng(0))

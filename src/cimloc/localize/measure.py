@@ -88,19 +88,44 @@ def _valid_offsets_kernel(bits, one, limit, offsets):  # pragma: no cover - comp
 
 @njit(cache=True)
 def _select_kernel(flat, offsets, r, out):  # pragma: no cover - compiled
-    """``out[j]``: flat index of the ``r[j]``-th valid pixel (0-based, in image order)."""
+    """``out[j]``: flat index of the ``r[j]``-th valid pixel (0-based, in image order).
+
+    The pixel's block is the one ``b`` with ``offsets[b] <= r[j] < offsets[b + 1]``, searched
+    from the block a uniform density would put it in, by doubling steps then halving them
+    (a few loads of ``offsets`` where the density is near uniform, at most twice the
+    binary search's elsewhere); in a block of only valid pixels the pixel is the block's
+    ``left``-th, else the block is scanned.  3072 draws on scene 03's first 640x480 frame
+    (85 % of its blocks full): 0.30 ms with a binary search over all blocks and a scan of
+    every block, 0.056 ms so (load 12, 2 cores).
+    """
     nb = offsets.shape[0] - 1
+    total = offsets[nb]
     for j in range(r.shape[0]):
         rj = r[j]
-        lo, hi = 0, nb - 1  # last block b with offsets[b] <= rj
-        while lo < hi:
-            mid = (lo + hi + 1) // 2
+        g = min(rj * nb // total, nb - 1)  # offsets[0] = 0 <= rj < total = offsets[nb]
+        if offsets[g] <= rj:  # offsets[lo] <= rj < offsets[hi]
+            lo, step = g, 1
+            while lo + step < nb and offsets[lo + step] <= rj:
+                lo += step
+                step *= 2
+            hi = min(lo + step, nb)
+        else:
+            hi, step = g, 1
+            while hi - step > 0 and offsets[hi - step] > rj:
+                hi -= step
+                step *= 2
+            lo = max(hi - step, 0)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
             if offsets[mid] <= rj:
                 lo = mid
             else:
-                hi = mid - 1
+                hi = mid
         left = rj - offsets[lo]
         i = lo * BLOCK
+        if offsets[lo + 1] - offsets[lo] == BLOCK:  # every pixel of the block is valid
+            out[j] = i + left
+            continue
         while True:
             if _valid_nb(flat[i]):
                 if left == 0:
