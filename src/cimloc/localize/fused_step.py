@@ -7,7 +7,9 @@ paper's workload (100 particles x 185 pixels) that glue costs more than the arit
 :func:`fused_step` runs the same step as a handful of compiled kernels
 (:mod:`cimloc.localize.step_kernels`):
 
-- predict (the random walk: ``predict_kernel``), or the motion model's own ``predict``;
+- predict (the random walk: ``predict_kernel``; the default adaptive model: its compiled
+  increment, :meth:`~cimloc.localize.motion.AdaptiveMotion.increment`, and
+  ``adaptive_predict_kernel``), or the motion model's own ``predict``;
 - measure: the valid-pixel counts, then the pixel selection, back-projection, projection and
   the backend's compiled likelihood in one pass when the work is small enough for one thread
   (:func:`~cimloc.localize.measure.measure_log_likelihood`), else
