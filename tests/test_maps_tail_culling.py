@@ -130,3 +130,56 @@ def test_cell_lookup_refuses_points_off_the_grid():
     # no components, or a non-finite width: no grid
     assert build_tail_grid(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)).dims.sum() == 0
     assert build_tail_grid(np.zeros((1, 3)), np.zeros((1, 3)), np.full((1, 3), np.inf), np.zeros(1)).dims.sum() == 0
+
+
+def test_cell_order_changes_no_bit(model):
+    """From ``ORDER_MIN`` points on the kernels evaluate in the tail grid's cell order: the same
+    values as batches below it (given order), and per-particle sums equal to the direct loop's."""
+    X = _points(np.random.default_rng(7))[:6000]
+    assert X.shape[0] >= kernels.ORDER_MIN
+    big = model.score_samples(X)
+    pieces = np.concatenate([model.score_samples(X[i : i + 1000]) for i in range(0, X.shape[0], 1000)])
+    np.testing.assert_array_equal(big, pieces)
+    P = np.ascontiguousarray(X.reshape(60, 100, 3))
+    args = (model.means_, model._alp, model._inv_sig, model._logc, *model._current_grid().arrays)
+    direct = kernels._hmgm_llsum_direct(P, *args, *model._current_tail().arrays)
+    np.testing.assert_array_equal(model.log_likelihood_sum(P), direct)
+
+
+@pytest.mark.parametrize("rtol", [1e-6, 1e-3])
+def test_likelihood_rtol_is_a_one_sided_bound(model, rtol):
+    """``likelihood_rtol`` drops terms provably below its share: every density at most ``rtol``
+    relative below the exact path's, never above; 0 restores the exact path bit for bit."""
+    X = _points(np.random.default_rng(8))
+    m = copy.copy(model)
+    exact = m.score_samples(X)
+    m.likelihood_rtol = rtol
+    assert m._skip == kernels.skip_for_rtol(rtol, m.n_components) < kernels.SKIP
+    got = m.score_samples(X)
+    assert m._current_tail().skip == m._skip
+    diff = exact - got
+    assert diff.min() >= 0.0
+    assert diff.max() <= -np.log1p(-rtol)
+    assert (diff > 0).any()  # something was dropped
+    P = np.ascontiguousarray(X[:6000].reshape(60, 100, 3))
+    np.testing.assert_allclose(m.log_likelihood_sum(P), got[:6000].reshape(60, 100).sum(axis=1), rtol=1e-12)
+    m.likelihood_rtol = 0.0
+    np.testing.assert_array_equal(m.score_samples(X), exact)
+
+
+def test_likelihood_rtol_checks_and_round_trips(tmp_path, model):
+    from cimloc.maps.errors import MapError
+
+    assert kernels.skip_for_rtol(0.0, 40) == kernels.SKIP
+    assert kernels.skip_for_rtol(1e-300, 40) == kernels.SKIP  # beyond the exact sum's own resolution
+    np.testing.assert_allclose(kernels.skip_for_rtol(1e-6, 40), np.log(3 * 40 / 1e-6))
+    m = copy.copy(model)
+    for bad in (-1e-9, 0.5, np.nan, None):
+        with pytest.raises(MapError, match="likelihood_rtol"):
+            m.likelihood_rtol = bad
+    m.likelihood_rtol = 1e-5
+    m.save(tmp_path / "m.npz")
+    back = HMGM.load(tmp_path / "m.npz")
+    assert back.likelihood_rtol == 1e-5
+    X = _points(np.random.default_rng(9))[:500]
+    np.testing.assert_array_equal(back.score_samples(X), m.score_samples(X))

@@ -88,6 +88,12 @@ class HMGM(MixtureModel):
         E-step culling tolerance, dimensionless (see :mod:`cimloc.maps.culling`); 0 = exhaustive.
         It sets how far the component boxes reach (the error bound is relative, 1e-8,
         whatever its value); 1e-22 suits the linear tails of eq. 10 (GMM: 1e-15).
+    likelihood_rtol : float
+        Tolerance of the likelihood paths (:meth:`score_samples`, :meth:`log_likelihood_sum`),
+        in ``[0, 0.01]``: 0 (default) is the exact sum; ``rtol > 0`` drops the terms whose
+        share is provably below it (:func:`~cimloc.maps.kernels.skip_for_rtol`), so each
+        density is at most ``rtol`` relative below the exact one's (``log p`` at most
+        ``-log(1 - rtol)`` below) and never above it.  Fitting always uses the exact E-step.
 
     Attributes
     ----------
@@ -115,8 +121,10 @@ class HMGM(MixtureModel):
         init: Any = "k-means++",
         random_state=None,
         cull_tol: float = 1e-22,
+        likelihood_rtol: float = 0.0,
     ):
         super().__init__(n_components, max_iter, tol, init, random_state, cull_tol)
+        self.likelihood_rtol = likelihood_rtol
         self.sigma = _widths(sigma, "sigma", self.n_components, True)
         self.alpha = _widths(alpha, "alpha", self.n_components, False)
         if self.sigma.shape != self.alpha.shape and (self.sigma.ndim == 2 or self.alpha.ndim == 2):
@@ -150,6 +158,19 @@ class HMGM(MixtureModel):
         return model
 
     # ------------------------------------------------------------- parameters
+    @property
+    def likelihood_rtol(self) -> float:
+        """Relative tolerance of the likelihood paths (0: exact); see the class docstring."""
+        return self._likelihood_rtol
+
+    @likelihood_rtol.setter
+    def likelihood_rtol(self, value) -> None:
+        try:
+            self._skip = kernels.skip_for_rtol(float(value), self.n_components)
+        except (TypeError, ValueError):
+            raise MapError(f"likelihood_rtol must be in [0, 0.01], got {value!r}", field="likelihood_rtol") from None
+        self._likelihood_rtol = float(value)
+
     @property
     def tied_widths(self) -> bool:
         """True when all components share ``sigma``, ``alpha`` (the paper's implementation)."""
@@ -341,10 +362,13 @@ class HMGM(MixtureModel):
     # ------------------------------------------------------------- scoring
     def _current_tail(self) -> TailGrid:
         """The tail grid (:mod:`cimloc.maps.tail_culling`) of the current parameters; off with culling off."""
-        if getattr(self, "_tail", None) is None or self._tail_key != self._param_key():
-            off = self._tau <= 0
-            self._tail = tail_off() if off else build_tail_grid(self.means_, self._alp, self._inv_sig, self._logc)
-            self._tail_key = self._param_key()
+        key = (self._skip, *self._param_key())
+        if getattr(self, "_tail", None) is None or self._tail_key != key:
+            if self._tau <= 0:
+                self._tail = tail_off(self._skip)
+            else:
+                self._tail = build_tail_grid(self.means_, self._alp, self._inv_sig, self._logc, skip=self._skip)
+            self._tail_key = key
         return self._tail
 
     def _score_kernel(self, X, grid):
@@ -366,7 +390,7 @@ class HMGM(MixtureModel):
             "alpha": self.alpha_,
             "log_norm": self.log_norm_,
         }
-        meta = {"width_mode": self.width_mode, "device": self.device_}
+        meta = {"width_mode": self.width_mode, "device": self.device_, "likelihood_rtol": self.likelihood_rtol}
         return arrays, meta
 
     @classmethod
@@ -382,6 +406,7 @@ class HMGM(MixtureModel):
             tol=float(meta["tol"]),
             random_state=meta.get("random_state"),
             cull_tol=float(meta["cull_tol"]),
+            likelihood_rtol=float(meta.get("likelihood_rtol", 0.0)),
         )
         if meta.get("width_mode") not in ("metres", "device"):
             raise ValueError(f"width_mode {meta.get('width_mode')!r} is not 'metres' or 'device'")

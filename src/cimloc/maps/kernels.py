@@ -17,6 +17,11 @@ find those terms before evaluating eq. 11, from division-free bounds of eq. 10
 (:func:`_hmgm_logs`), and their E-step keeps what the M-step's Newton statistics need
 (axis softmax, ``1 / (alpha + |d|)``, responsibilities), so those cost no exponential or
 division of their own.
+The HMGM likelihood paths take an optional relative tolerance (:func:`skip_for_rtol`,
+``HMGM.likelihood_rtol``): terms provably below that share of a point's density are
+dropped as well, with a one-sided bound on the result; 0 is the exact sum.  Large batches
+of points are evaluated in the order of their tail-grid cells (:func:`_cell_order`), which
+changes no bit.
 Points are split into chunks processed in parallel (``prange``), each with its own
 accumulators, summed at the end, so results do not depend on the thread count beyond
 float summation order (the EM passes' chunks are interleaved blocks of points,
@@ -63,6 +68,23 @@ def threads_for(work: float):
     """:func:`cimloc.threads.threads_for` with :data:`PARALLEL_PAIRS`, timed per caller of this function."""
     f = sys._getframe(1)
     return _threads_for(work, PARALLEL_PAIRS, site=(f.f_code, f.f_lineno))
+
+
+def skip_for_rtol(rtol: float, n_components: int) -> float:
+    """Nats below a point's largest term from which the HMGM likelihood paths drop terms.
+
+    ``rtol = 0``: :data:`SKIP`, the exact sum (every dropped term would add an exact 0).
+    ``rtol > 0``: ``T = log(3 M / rtol)`` (at most :data:`SKIP`).  Every term the tail grid,
+    the first pass's cut or the sum drops is then below ``3 e^-T`` times the point's largest
+    term (the cut compares bounds of ``u_j = logc_j - max_a g_a``, which exceeds the term's
+    log by at most ``log 3``), at most ``M`` of them, so the density is at most ``rtol``
+    relative below the exact one: ``0 <= log p - log p_rtol <= -log(1 - rtol)``.
+    """
+    if not (np.isfinite(rtol) and 0.0 <= rtol <= 1e-2):
+        raise ValueError(f"rtol must be in [0, 0.01], got {rtol!r}")
+    if rtol == 0.0:
+        return SKIP
+    return float(min(SKIP, np.log(3.0 * max(int(n_components), 1) / rtol)))
 
 
 #: Points per block of the HMGM kernels' chunks (see :func:`_block_range`).
@@ -112,7 +134,7 @@ def _axis_exp(g, gm):
 
 
 @njit(cache=True, inline="always")
-def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save):
+def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, save, skip):
     """Log weighted component densities of one point; returns ``(log p(x), k)``.
 
     Two passes over the candidates ``cand[lo:hi]``:
@@ -136,6 +158,9 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
     terms, their components in ``keep[:k]``.  With ``save``, ``aux[t]`` receives what the
     M-step statistics reuse: the axis softmax ``exp(g_a - max g) / e`` (0:3),
     ``1 / (alpha_a + |d_a|)`` (3:6) and the responsibility ``r_t`` (6).
+
+    ``skip`` stands for ``SKIP`` in the cuts above: :data:`SKIP` itself for the exact sum (the
+    EM pass always), or a likelihood tolerance's (:func:`skip_for_rtol`).
     """
     big = -np.inf
     t_big = lo
@@ -157,13 +182,13 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
         if lb > big:
             big = lb
             t_big = t
-    cut = big - SKIP
+    cut = big - skip
     if not save and hi > lo:  # a tighter cut from the largest lower bound's own term (see the docstring)
         j = cand[t_big]
         g0 = gaussian_like_exponent_inv_nb(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])[0]
         g1 = gaussian_like_exponent_inv_nb(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])[0]
         g2 = gaussian_like_exponent_inv_nb(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])[0]
-        cut = max(cut, (logc[j] - max(g0, max(g1, g2))) - SKIP - 1e-9)
+        cut = max(cut, (logc[j] - max(g0, max(g1, g2))) - skip - 1e-9)
     top = -np.inf
     k = 0
     for t in range(lo, hi):
@@ -176,7 +201,7 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
         gm = max(g0, max(g1, g2))
         u = logc[j] - gm
         e = 0.0
-        if u > top - SKIP:  # else dropped below: no exponentials
+        if u > top - skip:  # else dropped below: no exponentials
             if u > top:
                 top = u
             e0 = _axis_exp(g0, gm)
@@ -198,7 +223,7 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
     ssum = 0.0
     for t in range(k):
         du = buf[t, 0] - top
-        ex = np.exp(du) / buf[t, 1] if du > -SKIP else 0.0
+        ex = np.exp(du) / buf[t, 1] if du > -skip else 0.0
         ssum += ex
         if save:
             aux[t, 6] = ex
@@ -288,6 +313,7 @@ def _hmgm_point(
     t_start,
     t_items,
     t_log_ub,
+    t_skip,
     buf,
     keep,
     aux,
@@ -303,14 +329,16 @@ def _hmgm_point(
     if c < 0 or not t_log_ub[c] < log_floor - 1e-6:
         lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
         if inside and hi > lo:
-            lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, buf, keep, aux, save)
+            lp, k = _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, buf, keep, aux, save, t_skip)
             if not (lp < log_floor and hi - lo < all_items.shape[0]):
                 return lp, k
     if c >= 0:
         return _hmgm_logs(
-            x0, x1, x2, means, alp, inv_sig, logc, t_items, t_start[c], t_start[c + 1], buf, keep, aux, save
+            x0, x1, x2, means, alp, inv_sig, logc, t_items, t_start[c], t_start[c + 1], buf, keep, aux, save, t_skip
         )
-    return _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, save)
+    return _hmgm_logs(
+        x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, save, t_skip
+    )
 
 
 @njit(cache=True, inline="always")
@@ -327,19 +355,64 @@ def _gmm_point(
     return lp, cand, k, s
 
 
+#: Points from which the HMGM likelihood paths evaluate in the tail grid's cell order
+#: (:func:`_cell_order`); below it, in the given order.
+ORDER_MIN = 4096
+
+
+@njit(cache=True)
+def _cell_order(X, t_origin, t_inv_cell, t_dims):
+    """The points' indices sorted by their tail-grid cell (a stable counting sort), off-grid points last.
+
+    Points of a cell read the same list and the same components: evaluated in this order,
+    the global frame's scattered pixels (particles all over the map) hit the cache instead
+    of memory.  Identity when the grid is off.
+    """
+    n = X.shape[0]
+    n_cells = t_dims[0] * t_dims[1] * t_dims[2]
+    key = np.empty(n, np.int64)
+    counts = np.zeros(n_cells + 2, np.int64)
+    for i in range(n):
+        c = tail_cell(X[i, 0], X[i, 1], X[i, 2], t_origin, t_inv_cell, t_dims)
+        if c < 0:
+            c = n_cells
+        key[i] = c
+        counts[c + 1] += 1
+    for c in range(n_cells + 1):
+        counts[c + 1] += counts[c]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        c = key[i]
+        order[counts[c]] = i
+        counts[c] += 1
+    return order
+
+
 @njit(cache=True, parallel=True)
 def hmgm_score_samples(
     X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub,
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
 ):  # fmt: skip
     """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
 
     ``inv_sig`` is ``1 / sig`` (1/m), for the division-free bounds of :func:`_hmgm_logs`;
-    ``tail`` is a :class:`~cimloc.maps.tail_culling.TailGrid`'s arrays.
+    ``tail`` is a :class:`~cimloc.maps.tail_culling.TailGrid`'s arrays (and its ``skip``).
+    From :data:`ORDER_MIN` points on, the points are evaluated in the tail grid's cell
+    order (:func:`_cell_order`); every point's value is computed on its own, so the order
+    changes no bit of the result.
     """
     n = X.shape[0]
-    out = np.empty(n)
     m = means.shape[0]
+    sort = n >= ORDER_MIN
+    if sort:
+        order = _cell_order(X, t_origin, t_inv_cell, t_dims)
+        Xs = np.empty((n, 3))
+        for s in range(n):  # gathered once: the evaluation then reads its points in order
+            Xs[s] = X[order[s]]
+    else:
+        order = np.zeros(0, np.int64)
+        Xs = X
+    vals = np.empty(n)
     n_chunks = max(1, min(n // 256, 64))
     n_blocks = (n + BLOCK - 1) // BLOCK
     for c in prange(n_chunks):
@@ -349,10 +422,10 @@ def hmgm_score_samples(
         for b in range(c, n_blocks, n_chunks):
             i0, i1 = _block_range(b, n)
             for i in range(i0, i1):
-                out[i] = _hmgm_point(
-                    X[i, 0],
-                    X[i, 1],
-                    X[i, 2],
+                vals[i] = _hmgm_point(
+                    Xs[i, 0],
+                    Xs[i, 1],
+                    Xs[i, 2],
                     means,
                     alp,
                     inv_sig,
@@ -370,11 +443,17 @@ def hmgm_score_samples(
                     t_start,
                     t_items,
                     t_log_ub,
+                    t_skip,
                     buf,
                     keep,
                     aux,
                     False,
                 )[0]
+    if not sort:
+        return vals
+    out = np.empty(n)
+    for s in range(n):
+        out[order[s]] = vals[s]
     return out
 
 
@@ -410,12 +489,22 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
 
 
 @njit(cache=True, parallel=True)
-def hmgm_log_likelihood_sum(
+def _sum_rows(V):
+    """``V.sum(axis=1)`` of a (K, N) array, each row summed in order."""
+    out = np.empty(V.shape[0])
+    for k in prange(V.shape[0]):
+        acc = 0.0
+        for i in range(V.shape[1]):
+            acc += V[k, i]
+        out[k] = acc
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _hmgm_llsum_direct(
     P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub,
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
 ):  # fmt: skip
-    """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,);
-    ``tail`` as in :func:`hmgm_score_samples`."""
     k_n = P.shape[0]
     out = np.empty(k_n)
     m = means.shape[0]
@@ -446,6 +535,7 @@ def hmgm_log_likelihood_sum(
                 t_start,
                 t_items,
                 t_log_ub,
+                t_skip,
                 buf,
                 keep,
                 aux,
@@ -453,6 +543,27 @@ def hmgm_log_likelihood_sum(
             )[0]
         out[k] = acc
     return out
+
+
+@njit(cache=True)
+def hmgm_log_likelihood_sum(
+    P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
+):  # fmt: skip
+    """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,);
+    ``tail`` as in :func:`hmgm_score_samples`.
+
+    From :data:`ORDER_MIN` points on, the points' log-densities come from
+    :func:`hmgm_score_samples` (in the tail grid's cell order) and each particle's are then
+    summed in pixel order, so the sums are those of the particle-by-particle loop bit for bit.
+    """
+    k_n, n_px = P.shape[0], P.shape[1]
+    args = (means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor)
+    tail = (t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip)
+    if k_n * n_px < ORDER_MIN:
+        return _hmgm_llsum_direct(P, *args, *tail)
+    V = hmgm_score_samples(P.reshape(k_n * n_px, 3), *args, *tail)
+    return _sum_rows(V.reshape(k_n, n_px))
 
 
 @njit(cache=True, parallel=True)
@@ -585,6 +696,7 @@ def hmgm_em_pass(
                     t_start,
                     t_items,
                     t_log_ub,
+                    SKIP,
                     buf,
                     keep,
                     aux,

@@ -73,6 +73,10 @@ class TailGrid:
     start : (n_cells + 1,) int64, CSR offsets into ``items``
     items : (n_items,) int32, component indices, ascending in every cell
     log_ub : (n_cells,) float64, an upper bound of ``log p(x)`` over the cell (1/m^3)
+    skip : float, nats: a cell leaves out the components whose bound is more than ``skip``
+        below its largest lower bound, and the kernels drop terms that far below a point's
+        largest: :data:`_SKIP` for the exact sum, larger tolerances by
+        :func:`cimloc.maps.kernels.skip_for_rtol`
     """
 
     origin: np.ndarray
@@ -81,21 +85,22 @@ class TailGrid:
     start: np.ndarray
     items: np.ndarray
     log_ub: np.ndarray
+    skip: float = _SKIP
 
     @property
     def arrays(self):
         """The tuple passed to the compiled kernels."""
-        return (self.origin, self.inv_cell, self.dims, self.start, self.items, self.log_ub)
+        return (self.origin, self.inv_cell, self.dims, self.start, self.items, self.log_ub, float(self.skip))
 
 
-def tail_off() -> TailGrid:
-    """A grid with no cells: every point is evaluated with all components."""
+def tail_off(skip: float = _SKIP) -> TailGrid:
+    """A grid with no cells: every point is evaluated with all components (``skip`` as in :class:`TailGrid`)."""
     z = np.zeros(3)
-    return TailGrid(z, z, np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0))
+    return TailGrid(z, z, np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0), skip)
 
 
 @njit(cache=True, inline="always")
-def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs):
+def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs, skip):
     """Components of ``cand[:n_cand]`` that the box ``[lo, hi]`` lists, into ``out`` (their bounds
     into ``ubs``); returns their count and an upper bound of ``log p`` over the box:
     ``log(sum_listed exp(ub_j) + M exp(big - SKIP))``, the components left out each below the last term."""
@@ -109,9 +114,9 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs):
         lb = (logc[j] - _LOG3) - min(max(f0, max(f1, f2)), _FMAX)
         if lb > big:
             big = lb
-    cut = big - _SKIP - _MARGIN
+    cut = big - skip - _MARGIN
     n = 0
-    top = big - _SKIP  # every component left out is below it
+    top = big - skip  # every component left out is below it
     for t in range(n_cand):
         j = cand[t]
         d0 = max(0.0, max(lo[0] - means[j, 0], means[j, 0] - hi[0]))
@@ -125,7 +130,7 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs):
             ubs[n] = ub
             top = max(top, ub)
             n += 1
-    s = m_all * np.exp(big - _SKIP - top)
+    s = m_all * np.exp(big - skip - top)
     for t in range(n):
         s += np.exp(ubs[t] - top)
     return n, top + np.log(s)
@@ -147,7 +152,7 @@ def _cell_box(i, k, l, origin, cell, span, lo, hi):
 
 
 @njit(cache=True, parallel=True)
-def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items, log_ub):
+def _lists(means, alp, inv_sig, logc, origin, cell, dims, skip, fill, start, items, log_ub):
     """Per cell, count (``fill=False``) or write (``fill=True``, at ``start``) its listed components.
 
     Blocks of ``_BLOCK^3`` cells run in parallel; each block lists its candidates once, and
@@ -169,12 +174,12 @@ def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items, lo
         own = np.empty(m, np.int32)
         ubs = np.empty(m)
         _cell_box(bi * _BLOCK, bk * _BLOCK, bl * _BLOCK, origin, cell, _BLOCK, lo, hi)
-        n_block = _box_lists(lo, hi, means, alp, inv_sig, logc, all_j, m, block, ubs)[0]
+        n_block = _box_lists(lo, hi, means, alp, inv_sig, logc, all_j, m, block, ubs, skip)[0]
         for i in range(bi * _BLOCK, min(dims[0], (bi + 1) * _BLOCK)):
             for k in range(bk * _BLOCK, min(dims[1], (bk + 1) * _BLOCK)):
                 for l in range(bl * _BLOCK, min(dims[2], (bl + 1) * _BLOCK)):
                     _cell_box(i, k, l, origin, cell, 1, lo, hi)
-                    n, bound = _box_lists(lo, hi, means, alp, inv_sig, logc, block, n_block, own, ubs)
+                    n, bound = _box_lists(lo, hi, means, alp, inv_sig, logc, block, n_block, own, ubs, skip)
                     c = (i * dims[1] + k) * dims[2] + l
                     counts[c] = n
                     if fill:
@@ -184,7 +189,12 @@ def _lists(means, alp, inv_sig, logc, origin, cell, dims, fill, start, items, lo
 
 
 def build_tail_grid(
-    means: np.ndarray, alp: np.ndarray, inv_sig: np.ndarray, logc: np.ndarray, pad_fraction: float = PAD_FRACTION
+    means: np.ndarray,
+    alp: np.ndarray,
+    inv_sig: np.ndarray,
+    logc: np.ndarray,
+    pad_fraction: float = PAD_FRACTION,
+    skip: float = _SKIP,
 ) -> TailGrid:
     """The grid of an HMGM's components (module docstring).
 
@@ -193,6 +203,9 @@ def build_tail_grid(
     means : (M, 3) float64, metres
     alp, inv_sig : (M, 3) float64, the eq. 10 widths ``alpha`` (m) and ``1 / sigma`` (1/m)
     logc : (M,) float64, ``log lambda_j - log Z_j``
+    skip : float, nats
+        How far below a cell's largest lower bound a component may be left out:
+        :data:`_SKIP` (the exact sum) or a tolerance's (:func:`cimloc.maps.kernels.skip_for_rtol`).
 
     Returns
     -------
@@ -202,7 +215,7 @@ def build_tail_grid(
     """
     m = means.shape[0]
     if m == 0 or not (np.all(np.isfinite(inv_sig)) and np.all(np.isfinite(alp)) and np.all(np.isfinite(logc))):
-        return tail_off()
+        return tail_off(skip)
     box_lo, box_hi = means.min(axis=0), means.max(axis=0)
     pad = pad_fraction * float(np.max(box_hi - box_lo))
     origin = box_lo - pad
@@ -214,15 +227,15 @@ def build_tail_grid(
             break
         side *= 1.25
     cell = np.full(3, side)
-    args = (means, alp, inv_sig, logc, origin, cell, dims)
+    args = (means, alp, inv_sig, logc, origin, cell, dims, float(skip))
     counts = _lists(*args, False, np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0))
     if counts.sum() > _MAX_ITEMS:
-        return tail_off()
+        return tail_off(skip)
     start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     items = np.empty(int(start[-1]), np.int32)
     log_ub = np.empty(counts.size)
     _lists(*args, True, start, items, log_ub)
-    return TailGrid(origin.astype(np.float64), 1.0 / cell, dims, start, items, log_ub)
+    return TailGrid(origin.astype(np.float64), 1.0 / cell, dims, start, items, log_ub, float(skip))
 
 
 @njit(cache=True, inline="always")
