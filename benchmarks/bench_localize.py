@@ -28,6 +28,9 @@ Rows:
   tempering, roughening), the mean time per frame over the first 4 frames from the same
   start, against the float HMGM's (the float HMGM's row: against the same frames by the
   step piece by piece).  Targets: >= 30 frames/s for the CIM path, >= 10 for the float HMGM.
+- ``global_first_frames_hmgm_rtol``: the float HMGM's with ``HMGM.likelihood_rtol = 1e-6``
+  (each pixel's density at most 1e-6 relative below the exact one, never above), against the
+  exact float HMGM's frames.  Target: >= 10 frames/s.
 
 Every row carries the one-minute load average measured right after it: on a shared
 machine the medians move with the load, the minima much less.
@@ -48,6 +51,7 @@ PAPER_CHIP_FRAME_S = 1.33e-3
 
 GLOBAL_PARTICLES = 20_000
 GLOBAL_FRAMES = 4
+GLOBAL_RTOL = 1e-6  # the float HMGM's likelihood tolerance in the rtol row (cimloc.maps.HMGM.likelihood_rtol)
 
 
 _load = load_average
@@ -205,20 +209,24 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
 
     load_start = _load()
     res = {}
-    for name in ("cim", "hmgm"):
-        run(backends[name])  # compile, build the tables
-        runs = [run(backends[name]) for _ in range(3 if name == "cim" else 2)]
+    for name in ("cim", "hmgm", "hmgm_rtol"):
+        hmgm.likelihood_rtol = GLOBAL_RTOL if name == "hmgm_rtol" else 0.0
+        backend = backends[name.removesuffix("_rtol")]
+        run(backend)  # compile, build the tables
+        runs = [run(backend) for _ in range(2 if name == "hmgm" else 3)]
         per = np.array([r[0] for r in runs])
         pieces = {k: float(np.median([v for r in runs for v in r[3][k]])) * 1e3 for k in runs[0][3]}
         cpu = np.array([r[4] for r in runs])
         res[name] = (per, runs[0][1], runs[0][2], pieces, cpu)
+    hmgm.likelihood_rtol = 0.0
     out = []
     general = float(run(backends["hmgm"], fused=False)[0].mean())  # one run: a frame takes seconds
     baselines = {
         "cim": ("same frames, float HMGM likelihood", float(np.median(res["hmgm"][0].mean(axis=1)))),
         "hmgm": ("same frames and likelihood, the step piece by piece (the general path)", general),
+        "hmgm_rtol": ("same frames, exact float HMGM likelihood", float(np.median(res["hmgm"][0].mean(axis=1)))),
     }
-    for name, fps in (("cim", 30), ("hmgm", 10)):
+    for name, fps in (("cim", 30), ("hmgm", 10), ("hmgm_rtol", 10)):
         per, kept, path, pieces, cpu = res[name]
         mean = float(np.median(per.mean(axis=1)))
         cpu_mean = float(np.median(cpu.mean(axis=1)))
@@ -241,6 +249,7 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
                 load_average_start=load_start,
                 load_average_1min=_load(),
                 cpus=os.cpu_count(),
+                likelihood_rtol=GLOBAL_RTOL if name == "hmgm_rtol" else 0.0,
                 target=f"frames_per_s >= {fps}",
             )
         )
