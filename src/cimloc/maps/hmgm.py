@@ -127,8 +127,6 @@ class HMGM(MixtureModel):
         self.likelihood_rtol = likelihood_rtol
         self.sigma = _widths(sigma, "sigma", self.n_components, True)
         self.alpha = _widths(alpha, "alpha", self.n_components, False)
-        if self.sigma.shape != self.alpha.shape and (self.sigma.ndim == 2 or self.alpha.ndim == 2):
-            pass  # a (3,) one broadcasts against an (M, 3) one
         self.width_mode = "metres"
         self.device_: dict | None = None
         self._set_widths(self.sigma, self.alpha)
@@ -165,10 +163,7 @@ class HMGM(MixtureModel):
 
     @likelihood_rtol.setter
     def likelihood_rtol(self, value) -> None:
-        try:
-            self._skip = kernels.skip_for_rtol(float(value), self.n_components)
-        except (TypeError, ValueError):
-            raise MapError(f"likelihood_rtol must be in [0, 0.01], got {value!r}", field="likelihood_rtol") from None
+        self._skip = kernels.skip_for_rtol(value, self.n_components)
         self._likelihood_rtol = float(value)
 
     @property
@@ -228,27 +223,15 @@ class HMGM(MixtureModel):
         none = (np.zeros((0, kernels.N_PAIRS), np.int32), np.zeros((0, kernels.N_PAIRS)))
         prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else none
         cur = self._pair_bufs[1] if prev[0] is self._pair_bufs[0][0] else self._pair_bufs[0]
-        out = kernels.hmgm_em_pass(
-            X, w, self.means_, self._sig, self._alp, self._inv_sig, self._logc, *grid.arrays, n_chunks, *prev, *cur
-        )
+        widths = (self._sig, self._alp, self._inv_sig, self._logc)
+        out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *prev, *cur)
         if prop is not None:
             back = prop["good"] & (out[1][:, 11] < prop["q0"])
             if back.any():
                 self.n_backoffs_ += int(back.sum())
                 self.means_ = self._back_off(prop, back, X)
-                out = kernels.hmgm_em_pass(
-                    X,
-                    w,
-                    self.means_,
-                    self._sig,
-                    self._alp,
-                    self._inv_sig,
-                    self._logc,
-                    *self._current_grid().arrays,
-                    n_chunks,
-                    *none,
-                    *cur,
-                )
+                grid = self._current_grid()
+                out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *none, *cur)
         self._pair_j, self._pair_wr = cur
         return out
 
@@ -298,16 +281,8 @@ class HMGM(MixtureModel):
         """
         old, step = prop["means"], prop["step"]
         trials = np.clip(old[None] + _BACKOFF[:, None, None] * step[None], self.bounds_[0], self.bounds_[1])
-        q = kernels.hmgm_q_pairs(
-            X,
-            prop["pair_j"],
-            prop["pair_wr"],
-            self._sig,
-            self._alp,
-            np.ascontiguousarray(trials),
-            back,
-            kernels.n_chunks_for(X.shape[0]),
-        )
+        pairs, n_chunks = (prop["pair_j"], prop["pair_wr"]), kernels.n_chunks_for(X.shape[0])
+        q = kernels.hmgm_q_pairs(X, *pairs, self._sig, self._alp, np.ascontiguousarray(trials), back, n_chunks)
         best = np.argmax(np.concatenate([prop["q0"][:, None], q], axis=1), axis=1)
         means = self.means_.copy()
         idx = np.flatnonzero(back)

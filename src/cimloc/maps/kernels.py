@@ -42,6 +42,7 @@ import numpy as np
 from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
+from cimloc.maps.errors import MapError
 from cimloc.maps.hmg import _exp_below, gaussian_like_exponent_inv_nb, log_hmg3_nb
 from cimloc.maps.tail_culling import _SKIP, tail_cell
 from cimloc.threads import threads_for as _threads_for
@@ -80,8 +81,8 @@ def skip_for_rtol(rtol: float, n_components: int) -> float:
     log by at most ``log 3``), at most ``M`` of them, so the density is at most ``rtol``
     relative below the exact one: ``0 <= log p - log p_rtol <= -log(1 - rtol)``.
     """
-    if not (np.isfinite(rtol) and 0.0 <= rtol <= 1e-2):
-        raise ValueError(f"rtol must be in [0, 0.01], got {rtol!r}")
+    if not (isinstance(rtol, (int, float, np.number)) and np.isfinite(rtol) and 0.0 <= rtol <= 1e-2):
+        raise MapError(f"likelihood_rtol must be in [0, 0.01], got {rtol!r}", field="likelihood_rtol")
     if rtol == 0.0:
         return SKIP
     return float(min(SKIP, np.log(3.0 * max(int(n_components), 1) / rtol)))
