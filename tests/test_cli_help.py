@@ -130,7 +130,8 @@ def test_parser_choices_and_defaults_are_the_librarys():
     assert loc["--backend"].choices == list(pipeline.BACKENDS)
     assert loc["--cim-mode"].choices == mp["--cim-mode"].choices == list(modes.CIM_MODES)
     assert mp["--model"].choices == list(modes.MODELS)
-    assert loc["--components"].default == mp["--components"].default == modes.DEFAULT_COMPONENTS
+    assert loc["--components"].default == modes.DEFAULT_COMPONENTS
+    assert mp["--components"].default is None  # cimloc map sizes an HMGM by its surface (maps.init)
     assert (mp["--sigma-m"].default, mp["--alpha-m"].default, mp["--tile-m"].default) == (
         modes.PAPER_SIGMA_M,
         modes.PAPER_ALPHA_M,

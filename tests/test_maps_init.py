@@ -90,3 +90,24 @@ def test_expected_potential_matches_sklearn(data):
     # and it is far above the 4! * prod(shares) of four draws by weight alone
     share = np.bincount(np.repeat(np.arange(4), SIZES), weights=w) / w.sum()
     assert hit_o > 5 * 24 * np.prod(share)
+
+
+def test_surface_components_counts_one_per_16_cm_square_of_a_voxelized_wall():
+    """A 4 m x 2.56 m wall sampled densely and voxelized at 2 cm holds 10.24 m^2: 400 components."""
+    from cimloc.datasets.pointcloud import voxel_downsample
+    from cimloc.maps.errors import MapError
+    from cimloc.maps.init import SURFACE_PER_COMPONENT_M2, surface_components
+
+    rng = np.random.default_rng(0)
+    wall = np.column_stack([rng.uniform(0, 4.0, 400_000), np.zeros(400_000), rng.uniform(0, 2.56, 400_000)])
+    voxels = voxel_downsample(wall, 0.02).points
+    assert abs(len(voxels) - 200 * 128) <= 200  # the plane fills its voxels: area / voxel^2
+    assert SURFACE_PER_COMPONENT_M2 == pytest.approx(0.0256)
+    assert surface_components(len(voxels), 0.02) == pytest.approx(4.0 * 2.56 / 0.0256, abs=3)
+    # the same surface at 4 cm voxels gives the same count
+    assert surface_components(len(voxel_downsample(wall, 0.04).points), 0.04) == pytest.approx(400, abs=3)
+    assert surface_components(0, 0.02) == 1
+    for bad, field in (((-1, 0.02), "n_voxels"), ((2.5, 0.02), "n_voxels"), ((10, 0.0), "voxel_m")):
+        with pytest.raises(MapError) as e:
+            surface_components(*bad)
+        assert e.value.field == field

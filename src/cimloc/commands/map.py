@@ -5,7 +5,10 @@ an HMGM (for the ``hmgm`` and ``cim`` backends, fitted for the paper's mode or t
 physically consistent mode) or a GMM (the ``gmm`` backend).  It is fitted in the scene's own
 frame (gravity from the fused cloud's horizontal planes, checked against the camera's mean
 down axis, and the dominant vertical planes; :mod:`cimloc.datasets.scene_frame`), which the
-file stores with the gravity; ``--gravity X,Y,Z`` gives the gravity instead.
+file stores with the gravity; ``--gravity X,Y,Z`` gives the gravity instead.  An HMGM gets
+one component per 16 cm square of the fused surface by default
+(:func:`cimloc.maps.init.surface_components`: its widths are fixed, so a larger room needs
+more of them), a GMM 512.
 """
 
 from __future__ import annotations
@@ -53,7 +56,13 @@ def register(subparsers) -> None:
         help="HMGM widths: 'banked' (default: the device card over one tile) or 'paper' (chosen in metres); "
         "see docs/cim-modes.md",
     )
-    p.add_argument("--components", type=int, default=DEFAULT_COMPONENTS, help="mixture components")
+    p.add_argument(
+        "--components",
+        type=int,
+        default=None,
+        help="mixture components (default: an HMGM one per 16 cm square of the fused surface, "
+        f"maps.init.surface_components; a GMM {DEFAULT_COMPONENTS})",
+    )
     p.add_argument("--sigma-m", type=float, default=PAPER_SIGMA_M, help="paper's mode sigma of eq. 10 (m)")
     p.add_argument("--alpha-m", type=float, default=PAPER_ALPHA_M, help="paper's mode alpha of eq. 10 (m)")
     p.add_argument("--tile-m", type=float, default=BANK_TILE_M, help="banked mode tile edge (m)")
@@ -74,13 +83,14 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from cimloc.cim.modes import fit_map
+    from cimloc.cim.modes import DEFAULT_COMPONENTS, fit_map
     from cimloc.commands._bag_options import bag_options
     from cimloc.datasets import open_sequence
     from cimloc.datasets.fusion import fuse_map_cloud
     from cimloc.datasets.scene_frame import parse_gravity
+    from cimloc.maps.init import surface_components
 
-    if args.components < 1:
+    if args.components is not None and args.components < 1:
         raise InputError(f"{args.components}; expected a positive number of components", field="--components")
     if not args.voxel_m > 0:
         raise InputError(f"{args.voxel_m}; expected a positive voxel size in metres", field="--voxel-m")
@@ -99,6 +109,8 @@ def run(args) -> int:
     frame = cloud.frame
     g = ", ".join(f"{v:.3f}" for v in frame.gravity_world)
     (log.info if frame.gravity_source != "trajectory" else log.warning)(f"map frame: gravity ({g}): {frame.note}")
+    if args.components is None:  # an HMGM's fixed widths cover a surface only with enough components
+        args.components = DEFAULT_COMPONENTS if args.model == "gmm" else surface_components(len(cloud), args.voxel_m)
     if len(cloud) < args.components:
         raise InputError(
             f"the fused cloud has {len(cloud)} points, fewer than the {args.components} components "

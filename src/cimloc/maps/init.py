@@ -1,11 +1,42 @@
-"""Seeded k-means++-style initialization of mixture means (D^2 sampling with sample weights)."""
+"""How many components a map starts with and where: the surface's count, and seeded k-means++ means.
+
+:func:`surface_components` sizes an HMGM by the surface it has to cover;
+:func:`kmeans_pp_means` places the initial means (D^2 sampling with sample weights).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["kmeans_pp_means"]
+from cimloc.maps.errors import MapError
+
+__all__ = ["SURFACE_PER_COMPONENT_M2", "kmeans_pp_means", "surface_components"]
+
+#: Surface (m^2) one HMGM component stands for: a square of 16 cm, about three times the
+#: components' flat width alpha (5 cm in the paper's mode, ~6 cm in the banked mode over a
+#: 0.5 m tile).  An HMGM's widths are fixed, not fitted, so its components cannot stretch
+#: along a wall as a GMM's do: where they lie further apart the mixture is a pattern of
+#: blobs on the wall, and a frame that sees only the wall scores best shifted onto them.  On
+#: the procedural room's 55 m^2 (512 components, 32 cm apart) the truth was beaten by poses
+#: 7-14 cm off along a bare wall by up to 0.2 nats per pixel; with 2048 (16 cm apart) by
+#: 0.03 at most (docs/measurements.md, the rotated procedural world).
+SURFACE_PER_COMPONENT_M2 = 0.16**2
+
+
+def surface_components(n_voxels: int, voxel_m: float) -> int:
+    """Components for a fused cloud of ``n_voxels`` occupied voxels of edge ``voxel_m``: one per
+    :data:`SURFACE_PER_COMPONENT_M2` of its surface, at least 1.
+
+    A surface sampled densely occupies about ``area / voxel_m^2`` voxels (exactly for a
+    plane along the voxel grid, as the walls are in a Manhattan map frame; up to sqrt(3)
+    more at a slant), so the area is taken as ``n_voxels * voxel_m**2``.
+    """
+    if not (int(n_voxels) == n_voxels and n_voxels >= 0):
+        raise MapError(f"{n_voxels!r}; expected a count of voxels", field="n_voxels")
+    if not voxel_m > 0:
+        raise MapError(f"{voxel_m!r}; expected a positive voxel edge in metres", field="voxel_m")
+    return max(1, int(round(int(n_voxels) * float(voxel_m) ** 2 / SURFACE_PER_COMPONENT_M2)))
 
 
 @njit(cache=True, parallel=True)
