@@ -82,6 +82,8 @@ BAD = [
     ("handover.enabled", "on"),
     ("handover.spread_fraction", 0.0),
     ("handover.spread_fraction", 1.5),
+    ("handover.frames", 0),
+    ("handover.frames", 2.5),
 ]
 
 
@@ -118,7 +120,7 @@ def test_round_trip_and_overrides():
     g = FilterConfig.for_global(3000, 192, weighting="eq15", resampler="stratified", recovery=True)
     d = g.to_dict()
     assert sorted(d) == ["handover", "kld", "pixels", "recovery", "resampling", "weighting"]
-    assert d["handover"] == {"enabled": True, "spread_fraction": 0.05}
+    assert d["handover"] == {"enabled": True, "spread_fraction": 0.05, "frames": 3}
     kld = {"enabled": True, "epsilon": 0.05, "delta": 0.01, "bin_m": 0.1, "bin_rad": np.deg2rad(10.0)}
     assert d["kld"] == {**kld, "n_min": 100, "n_max": 3000}
     assert FilterConfig.from_dict(d) == g

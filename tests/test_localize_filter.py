@@ -336,9 +336,34 @@ def test_converged_compares_the_spread_with_the_initial_sets(scene):
     assert not local.converged(est(0.0, 0.0))  # local mode never hands over
 
 
+def test_hand_over_waits_for_handover_frames_compact_frames_in_a_row(scene, monkeypatch):
+    """A set compact on fewer than ``handover.frames`` consecutive frames keeps searching."""
+    cam, _, depths, _ = scene
+    from cimloc.localize.initialization import global_particles
+
+    K = 200
+    for n, verdicts, handed in (
+        (3, [True, True, False, True, True, False, True, True, True, True], 8),
+        (1, [False, True, False], 1),
+        (3, [True, True, False, True, True], None),
+    ):
+        cfg = FilterConfig.for_global(K, 16).with_overrides({"handover.frames": n})
+        pf = ParticleFilter(_Constant(np.zeros(K)), cam, motion=RandomWalk(), config=cfg, rng=0)
+        pf.initialize(global_particles(K, np.random.default_rng(4), FreeSpace(ROOM)))
+        script = iter(verdicts)
+        monkeypatch.setattr(pf, "converged", lambda est, script=script: next(script))
+        for _ in verdicts:
+            if pf.handover_frame is not None:
+                break
+            pf.step(depths[0])
+        assert pf.handover_frame == handed, (n, verdicts)
+        # the search's settings until then, the tracking's after
+        assert pf.config == (cfg if handed is None else cfg.tracking())
+
+
 def test_global_localization_hands_over_to_tracking(scene):
     cam, poses, depths, model = scene
-    from cimloc.localize.motion import AdaptiveMotion
+    from cimloc.localize.motion import AdaptiveMotion, NoisyOdometry
 
     K = 3000
     seq = _Seq(cam, poses, depths)
@@ -348,7 +373,9 @@ def test_global_localization_hands_over_to_tracking(scene):
 
     def on_frame(i, fr, pf, est):
         if pf.handover_frame is not None and not handed:
-            handed.update(frame=i, motion=type(pf.motion), config=pf.config, K=len(pf.particles))
+            handed.update(
+                frame=i, motion=type(pf.motion), odometry=pf.motion.odometry, config=pf.config, K=len(pf.particles)
+            )
 
     cfg = FilterConfig.for_global(K, 48)
     run = localize_sequence(
@@ -362,7 +389,7 @@ def test_global_localization_hands_over_to_tracking(scene):
     )
     assert run.extra["handover_frame"] == handed["frame"] < 20
     # after the hand-over: the adaptive motion model, no tempering, no roughening, the rest as before
-    assert handed["motion"] is AdaptiveMotion
+    assert handed["motion"] is AdaptiveMotion and handed["odometry"] is None
     assert handed["config"] == cfg.tracking()
     assert handed["config"].weighting.min_ess_fraction is None and handed["config"].resampling.roughening == 0.0
     assert (handed["config"].kld, handed["config"].pixels) == (cfg.kld, cfg.pixels)
@@ -379,7 +406,8 @@ def test_global_localization_hands_over_to_tracking(scene):
         frames=5,
     )
     assert off.extra["handover_frame"] is None
-    # nor with odometry: its motion model already follows the camera, and the run records it
+    # with odometry the search follows the camera by its increments, and so does the tracking
+    handed.clear()
     odo = localize_sequence(
         seq,
         be,
@@ -387,6 +415,8 @@ def test_global_localization_hands_over_to_tracking(scene):
         config=cfg,
         seed=2,
         free_space=fs,
-        frames=5,
+        on_frame=on_frame,
     )
-    assert odo.extra["handover_frame"] is None and odo.config["handover"]["enabled"] is False
+    assert odo.extra["handover_frame"] == handed["frame"] < 20 and odo.config["handover"]["enabled"] is True
+    assert handed["motion"] is AdaptiveMotion and handed["config"] == cfg.tracking()
+    assert isinstance(handed["odometry"], NoisyOdometry)  # the increments' noise, as local mode's

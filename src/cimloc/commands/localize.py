@@ -94,8 +94,8 @@ def register(subparsers) -> None:
         const="auto",
         default=None,
         metavar="SOURCE",
-        help="control input u_t: icp (default in local mode: projective ICP on the depth alone), none (the "
-        "motion model alone; default in global mode), FILE (a TUM odometry trajectory, associated by timestamp), "
+        help="control input u_t: icp (default: projective ICP on the depth alone, local and global), none (the "
+        "motion model alone), FILE (a TUM odometry trajectory, associated by timestamp), "
         "icp-open3d (Open3D's ICP, needs cimloc[open3d]), recorded (a bag's --odometry-topic), simulated "
         "(ground truth plus noise); bare: recorded, else icp",
     )
@@ -169,8 +169,8 @@ def _check_args(args) -> None:
 def _check_odometry(args) -> None:
     from cimloc.localize.odometry import SOURCES, default_odometry
 
-    if args.odometry is None:  # ICP on the depth in local mode; global mode's mean is no pose to move by it
-        args.odometry = default_odometry() if args.mode == "local" else "none"
+    if args.odometry is None:  # ICP on the depth: its increments move every particle in its own frame
+        args.odometry = default_odometry()
     if args.odometry not in SOURCES and not Path(args.odometry).is_file():
         raise InputError(
             f"odometry file not found (or one of {', '.join(SOURCES)})", path=args.odometry, field="--odometry"

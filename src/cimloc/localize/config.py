@@ -221,9 +221,15 @@ class HandoverConfig:
     ``spread_fraction`` of the initial set's (a scale of the map's own free space and of the
     yaw prior), it tracks as local mode does: the adaptive constant-velocity model takes
     over from that set, tempering and roughening stop, the KLD count stays (the random walk
-    cannot follow a camera faster than its own spread per frame).  With odometry the motion
-    model already follows the camera: :func:`~cimloc.localize.run.localize_sequence` turns
-    the hand-over off.
+    cannot follow a camera faster than its own spread per frame).  With odometry the search
+    moves every particle by the increment already, and the tracking model takes the same
+    increments (:func:`~cimloc.localize.motion.make_motion` with ``odometry``).
+
+    The set must pass the spread test on ``frames`` frames in a row: a compact set that
+    one frame's pixels happen to favour in a wrong place (cim seed 7 of the rotated
+    procedural world handed over at frame 29 onto a mode 2 m and 93 degrees off) has to
+    keep explaining new frames, seen from poses the motion has moved it to, before the
+    search stops.
 
     Attributes
     ----------
@@ -231,15 +237,19 @@ class HandoverConfig:
         Hand over (default off; on in :meth:`FilterConfig.for_global`).
     spread_fraction : float
         Spread of the converged set per initial spread, in (0, 1] (default 0.05).
+    frames : int
+        Consecutive frames the set must pass the spread test on, at least 1 (default 3).
     """
 
     enabled: bool = False
     spread_fraction: float = 0.05
+    frames: int = 3
 
     def __post_init__(self):
         s = "handover"
         _flag(s, "enabled", self.enabled)
         _num(s, "spread_fraction", self.spread_fraction, 0.0, 1.0, lo_open=True)
+        _int(s, "frames", self.frames, 1)
 
 
 _GROUPS = {

@@ -15,7 +15,7 @@ One frame (:meth:`ParticleFilter.step`):
    four resamplers, or the KLD-adaptive count with low-variance resampling; then, with
    recovery on, replace a fraction of particles by global draws (:mod:`.recovery`);
 6. hand over (global mode, ``handover.enabled``): once the set has converged to one compact
-   mode, the tracking motion model takes over and the settings become
+   mode on ``handover.frames`` frames in a row, the tracking motion model takes over and the settings become
    :meth:`~cimloc.localize.config.FilterConfig.tracking`'s (:meth:`ParticleFilter.hand_over`).
 
 The settings are a :class:`~cimloc.localize.config.FilterConfig` (grouped by concern).
@@ -137,6 +137,7 @@ class ParticleFilter:
         self._buf: np.ndarray | None = None
         self.handover_frame: int | None = None
         self._initial_spread: np.ndarray | None = None
+        self._converged_frames = 0
 
     def initialize(self, particles: ParticleSet) -> None:
         """Start from ``particles`` (see :mod:`cimloc.localize.initialization`)."""
@@ -145,6 +146,7 @@ class ParticleFilter:
         self.config, self.motion = self._search_config, self._search_motion
         self.handover_frame = None
         self._initial_spread = None
+        self._converged_frames = 0
         if self.config.handover.enabled:
             self._initial_spread = _spread_std(estimate_pose(particles).covariance)
         reset = getattr(self.motion, "reset", None)  # a motion model with state (AdaptiveMotion)
@@ -259,8 +261,10 @@ class ParticleFilter:
             est = fused_step(self, depth_m, u)
         if est is None:
             est = self._step(depth_m, u)
-        if self.handover_frame is None and self.converged(est):
-            self.hand_over()
+        if self.handover_frame is None:  # a compact set on ``handover.frames`` frames in a row
+            self._converged_frames = self._converged_frames + 1 if self.converged(est) else 0
+            if self._converged_frames >= self.config.handover.frames:
+                self.hand_over()
         return est
 
     def _step(self, depth_m: np.ndarray | None, u: np.ndarray | None) -> PoseEstimate:
