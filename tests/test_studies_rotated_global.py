@@ -44,7 +44,7 @@ def test_one_global_run_row_and_the_summary():
     hm = fit_map(scene.cloud.points, "hmgm", n_components=48, max_iter=5, seed=0).set_frame(
         np.eye(4), np.array([0.0, 0.0, -1.0])
     )
-    row = rg.global_run(seq, hm, "hmgm", 0, frames=6, particles=500)
+    row = rg.global_run(seq, hm, "hmgm", 0, frames=6, particles=500, odometry="none")
     assert (row["backend"], row["seed"], row["frames"], row["odometry"]) == ("hmgm", 0, 6, "none")
     assert row["target_met"] == (row["converged_frame"] is not None and row["converged_frame"] < rg.TARGET_FRAMES)
     assert 0.0 <= row["recall_5cm_5deg"] <= 1.0 and row["load_average"] >= 0.0

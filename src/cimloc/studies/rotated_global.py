@@ -6,13 +6,15 @@ dataset (mesh, cloud, flight) is moved by a random rigid transform with yaw and 
 (:func:`rigidly_moved`), so gravity is along no axis of the world; the map is made as
 ``cimloc map`` makes it (the rendered depth frames fused with their poses, gravity and the
 Manhattan frame estimated from them, the HMGM fitted in that frame in the banked mode, as
-``cimloc map`` fits it by default), and the filter runs
-with the defaults of ``cimloc localize --mode global`` (20,000 particles, 256 pixels, the
-random walk, no odometry, the simulated IMU prior from the map's gravity).  The cim backend
+``cimloc map`` fits it by default, with as many components as ``cimloc map`` gives the
+fused surface, :func:`cimloc.maps.init.surface_components`), and the filter runs with the
+defaults of ``cimloc localize --mode global`` (20,000 particles, 256 pixels, the search's
+noisy odometry model fed by ICP on the depth, ``--odometry icp``, the hand-over to the
+adaptive model once converged, the simulated IMU prior from the map's gravity).  The cim backend
 is the map programmed in the mode it was fitted for at sigma(V_TH) = 20 mV, its V_TH draw
 seeded with the run's seed.
 
-``python -m cimloc.studies.rotated_global OUT [--seeds 10] [--frames 60]`` writes
+``python -m cimloc.studies.rotated_global OUT [--seeds 10] [--frames 60] [--odometry none]`` writes
 ``summary.json`` (one row per backend and seed) under OUT and prints the counts.
 """
 
@@ -27,6 +29,8 @@ import numpy as np
 #: Position error (m) below which a global run has converged, and the frames it may take.
 TARGET_M = 0.10
 TARGET_FRAMES = 30
+#: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
+MAP_VOXEL_M = 0.02
 
 
 def random_rigid(seed: int) -> np.ndarray:
@@ -57,30 +61,50 @@ def rigidly_moved(scene, A: np.ndarray):
 
 
 def rotated_world(
-    world_seed: int = 0, *, scene_seed: int = 0, scale: float = 0.25, map_frames: int = 150, components: int = 512
+    world_seed: int = 0,
+    *,
+    scene_seed: int = 0,
+    scale: float = 0.25,
+    map_frames: int = 150,
+    components: int | None = None,
 ):
-    """The moved scene's sequence and its map made as ``cimloc map`` does: ``(sequence, hmgm, A)``."""
+    """The moved scene's sequence and its map made as ``cimloc map`` does: ``(sequence, hmgm, A)``.
+
+    ``components`` defaults to ``cimloc map``'s: one per 16 cm square of the fused surface.
+    """
     from cimloc.cim.modes import fit_map
     from cimloc.datasets import kinect_noise, procedural_scene
     from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.maps.init import surface_components
 
     scene = procedural_scene(scene_seed)
     scene = replace(scene, camera=scene.camera.scaled(scale))
     A = random_rigid(world_seed)
     seq = rigidly_moved(scene, A).sequence(noise=kinect_noise, seed=scene_seed)
-    mc = fuse_map_cloud(seq, max_frames=map_frames)
+    mc = fuse_map_cloud(seq, voxel_m=MAP_VOXEL_M, max_frames=map_frames)
+    components = surface_components(len(mc), MAP_VOXEL_M) if components is None else components
     # the banked mode is ``cimloc map``'s default (the device card's widths over one tile)
     hm = fit_map(mc.points, "hmgm", n_components=components, cim_mode="banked", seed=0, desc="fitting the map")
     return seq, hm.set_frame(mc.frame.T_map_world, mc.frame.gravity_world, mc.frame.note), A
 
 
 def global_run(
-    seq, hm, backend: str, seed: int, *, frames: int = 60, particles: int = 20000, odometry: bool = False
+    seq,
+    hm,
+    backend: str,
+    seed: int,
+    *,
+    frames: int = 60,
+    particles: int = 20000,
+    odometry: str = "icp",
+    controls=None,
 ) -> dict:
     """One global run with the defaults; its convergence to :data:`TARGET_M` and its errors.
 
-    ``odometry`` swaps the default random walk for the noisy odometry model fed with
-    increments simulated from the ground truth (a diagnostic, not the target's setting).
+    ``odometry`` is the control source (``cimloc localize``'s default ``"icp"``; ``"none"``
+    leaves the search to the random walk until the hand-over); ``controls`` are its
+    increments already computed for ``seq`` (:func:`cimloc.localize.odometry.odometry_controls`),
+    so that the seeds share one ICP pass.
     """
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
@@ -101,6 +125,7 @@ def global_run(
         frames=frames,
         desc=f"global {backend} seed {seed}",
         T_map_world=hm.T_map_world_,
+        controls=controls,
     )
     err = position_errors(run.T_est, run.T_gt)
     conv = convergence_frame(err, TARGET_M)
@@ -154,18 +179,33 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--particles", type=int, default=20000)
     ap.add_argument("--world-seed", type=int, default=0)
     ap.add_argument("--backends", default="hmgm,cim")
-    ap.add_argument("--odometry", action="store_true", help="simulated odometry instead of the random walk")
+    ap.add_argument("--odometry", default="icp", help="control source (default icp, as cimloc localize's)")
     a = ap.parse_args(argv)
     path = a.out / "summary.json"
     rows = json.loads(path.read_text())["runs"] if path.is_file() else []
     done = {(r["backend"], r["seed"]) for r in rows}
+    from cimloc.localize.odometry import odometry_controls
+
     seq, hm, A = rotated_world(a.world_seed)
+    controls = odometry_controls(a.odometry, seq, min(a.frames, len(seq)))
     for backend in a.backends.split(","):
         for seed in range(a.seeds):
             if (backend, seed) in done:
                 continue
-            rows.append(global_run(seq, hm, backend, seed, frames=a.frames, particles=a.particles, odometry=a.odometry))
-            write_json(path, {"world": A.tolist(), "map_frame_note": hm.frame_note_, "runs": rows})
+            rows.append(
+                global_run(
+                    seq,
+                    hm,
+                    backend,
+                    seed,
+                    frames=a.frames,
+                    particles=a.particles,
+                    odometry=a.odometry,
+                    controls=controls,
+                )
+            )
+            meta = {"world": A.tolist(), "map_frame_note": hm.frame_note_, "map_components": hm.n_components}
+            write_json(path, {**meta, "runs": rows})
             print(json.dumps(rows[-1]), flush=True)
     for backend in a.backends.split(","):
         mine = [r for r in rows if r["backend"] == backend]
@@ -180,6 +220,7 @@ if __name__ == "__main__":  # pragma: no cover
 __all__ = [
     "TARGET_M",
     "TARGET_FRAMES",
+    "MAP_VOXEL_M",
     "random_rigid",
     "rigidly_moved",
     "rotated_world",
