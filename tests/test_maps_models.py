@@ -281,3 +281,23 @@ def test_bad_hyperparameters_and_unfitted():
         GMM(4).score_samples(np.zeros((2, 3)))
     with pytest.raises(MapError, match="sample_weight"):
         GMM(1).fit(np.zeros((5, 3)), sample_weight=np.ones(4))
+
+
+def test_hmgm_fit_rtol_stays_within_its_tolerance(truth):
+    """``fit_rtol`` drops E-step terms below that share of a point's density: 0 is the exact fit
+    bit for bit, 1e-6 moves the fit by no more than the tolerance allows."""
+    _, X = truth
+    kw = dict(max_iter=8, tol=0, init="k-means++", random_state=4)
+    exact = HMGM(6, SIGMA, ALPHA, **kw).fit(X)
+    zero = HMGM(6, SIGMA, ALPHA, fit_rtol=0.0, **kw).fit(X)
+    np.testing.assert_array_equal(zero.means_, exact.means_)
+    np.testing.assert_array_equal(zero.trace_, exact.trace_)
+    approx = HMGM(6, SIGMA, ALPHA, fit_rtol=1e-6, **kw).fit(X)
+    assert approx._fit_skip < exact._fit_skip
+    np.testing.assert_allclose(approx.means_, exact.means_, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(approx.weights_, exact.weights_, rtol=0, atol=1e-6)
+    # the trace is the approximate E-step's score: at most rtol low against the exact score of the same model
+    assert 0.0 <= approx.score(X) - approx.trace_[-1] <= -np.log1p(-1e-6)
+    assert approx.score(X) == pytest.approx(exact.score(X), abs=1e-6)
+    with pytest.raises(MapError, match="fit_rtol"):
+        HMGM(6, SIGMA, ALPHA, fit_rtol=0.5)

@@ -1,4 +1,4 @@
-"""The input checks of the maps layer: training or query points and sample weights."""
+"""The input checks of the maps layer: training or query points, sample weights and HMGM widths."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from cimloc.maps.errors import MapError
 
-__all__ = ["check_points", "check_weights"]
+__all__ = ["check_points", "check_weights", "check_widths"]
 
 
 def check_points(points, *, field: str = "points", min_points: int = 1) -> np.ndarray:
@@ -42,3 +42,19 @@ def check_weights(sample_weight, n: int) -> np.ndarray:
     if not w.sum() > 0:
         raise MapError("weights sum to zero", field="sample_weight")
     return np.ascontiguousarray(w)
+
+
+def check_widths(value, name: str, m: int, positive: bool) -> np.ndarray:
+    """Eq. 10 widths (m) as a (3,) or (M, 3) float64 array from a scalar, (3,) or (M, 3) ``value``, or raise."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(3, float(a))
+    if a.shape not in ((3,), (m, 3)):
+        raise MapError(f"{name} must be a scalar, a (3,) array or an ({m}, 3) array, got shape {a.shape}", field=name)
+    ok = np.isfinite(a) & ((a > 0) if positive else (a >= 0))
+    if not ok.all():
+        raise MapError(
+            f"{name} must be finite and {'> 0' if positive else '>= 0'} metres, got {a[~ok].ravel()[:3].tolist()}",
+            field=name,
+        )
+    return a

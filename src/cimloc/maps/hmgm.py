@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from cimloc.maps import kernels
+from cimloc.maps.checks import check_widths
 from cimloc.maps.errors import MapError
 from cimloc.maps.hmg import gaussian_like_exponent, log_hmg, widths_from_device
 from cimloc.maps.model import MixtureModel
@@ -50,21 +51,6 @@ __all__ = ["HMGM"]
 
 _TINY = 1e-300
 _BACKOFF = np.array([0.5, 0.25, 0.125])  # fractions of the Newton step tried when the full step fails
-
-
-def _widths(value, name: str, m: int, positive: bool) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float64)
-    if a.ndim == 0:
-        a = np.full(3, float(a))
-    if a.shape not in ((3,), (m, 3)):
-        raise MapError(f"{name} must be a scalar, a (3,) array or an ({m}, 3) array, got shape {a.shape}", field=name)
-    ok = np.isfinite(a) & ((a > 0) if positive else (a >= 0))
-    if not ok.all():
-        raise MapError(
-            f"{name} must be finite and {'> 0' if positive else '>= 0'} metres, got {a[~ok].ravel()[:3].tolist()}",
-            field=name,
-        )
-    return a
 
 
 class HMGM(MixtureModel):
@@ -93,7 +79,11 @@ class HMGM(MixtureModel):
         in ``[0, 0.01]``: 0 (default) is the exact sum; ``rtol > 0`` drops the terms whose
         share is provably below it (:func:`~cimloc.maps.kernels.skip_for_rtol`), so each
         density is at most ``rtol`` relative below the exact one's (``log p`` at most
-        ``-log(1 - rtol)`` below) and never above it.  Fitting always uses the exact E-step.
+        ``-log(1 - rtol)`` below) and never above it.
+    fit_rtol : float
+        The same tolerance for the E-step of :meth:`fit` (default 0, the exact E-step): each
+        point's density and so the model score at most ``rtol`` relative low, every
+        responsibility within ``rtol / (1 - rtol)`` of the exact one.
 
     Attributes
     ----------
@@ -122,11 +112,14 @@ class HMGM(MixtureModel):
         random_state=None,
         cull_tol: float = 1e-22,
         likelihood_rtol: float = 0.0,
+        fit_rtol: float = 0.0,
     ):
         super().__init__(n_components, max_iter, tol, init, random_state, cull_tol)
         self.likelihood_rtol = likelihood_rtol
-        self.sigma = _widths(sigma, "sigma", self.n_components, True)
-        self.alpha = _widths(alpha, "alpha", self.n_components, False)
+        self._fit_skip = kernels.skip_for_rtol(fit_rtol, self.n_components, "fit_rtol")
+        self.fit_rtol = float(fit_rtol)
+        self.sigma = check_widths(sigma, "sigma", self.n_components, True)
+        self.alpha = check_widths(alpha, "alpha", self.n_components, False)
         self.width_mode = "metres"
         self.device_: dict | None = None
         self._set_widths(self.sigma, self.alpha)
@@ -224,14 +217,15 @@ class HMGM(MixtureModel):
         prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else none
         cur = self._pair_bufs[1] if prev[0] is self._pair_bufs[0][0] else self._pair_bufs[0]
         widths = (self._sig, self._alp, self._inv_sig, self._logc)
-        out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *prev, *cur)
+        out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *prev, *cur, self._fit_skip)
         if prop is not None:
             back = prop["good"] & (out[1][:, 11] < prop["q0"])
             if back.any():
                 self.n_backoffs_ += int(back.sum())
                 self.means_ = self._back_off(prop, back, X)
                 grid = self._current_grid()
-                out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *none, *cur)
+                args = (*grid.arrays, n_chunks, *none, *cur, self._fit_skip)
+                out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *args)
         self._pair_j, self._pair_wr = cur
         return out
 
@@ -366,6 +360,7 @@ class HMGM(MixtureModel):
             "log_norm": self.log_norm_,
         }
         meta = {"width_mode": self.width_mode, "device": self.device_, "likelihood_rtol": self.likelihood_rtol}
+        meta["fit_rtol"] = self.fit_rtol
         return arrays, meta
 
     @classmethod
@@ -382,6 +377,7 @@ class HMGM(MixtureModel):
             random_state=meta.get("random_state"),
             cull_tol=float(meta["cull_tol"]),
             likelihood_rtol=float(meta.get("likelihood_rtol", 0.0)),
+            fit_rtol=float(meta.get("fit_rtol", 0.0)),
         )
         if meta.get("width_mode") not in ("metres", "device"):
             raise ValueError(f"width_mode {meta.get('width_mode')!r} is not 'metres' or 'device'")

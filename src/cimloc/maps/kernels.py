@@ -71,7 +71,7 @@ def threads_for(work: float):
     return _threads_for(work, PARALLEL_PAIRS, site=(f.f_code, f.f_lineno))
 
 
-def skip_for_rtol(rtol: float, n_components: int) -> float:
+def skip_for_rtol(rtol: float, n_components: int, name: str = "likelihood_rtol") -> float:
     """Nats below a point's largest term from which the HMGM likelihood paths drop terms.
 
     ``rtol = 0``: :data:`SKIP`, the exact sum (every dropped term would add an exact 0).
@@ -82,7 +82,7 @@ def skip_for_rtol(rtol: float, n_components: int) -> float:
     relative below the exact one: ``0 <= log p - log p_rtol <= -log(1 - rtol)``.
     """
     if not (isinstance(rtol, (int, float, np.number)) and np.isfinite(rtol) and 0.0 <= rtol <= 1e-2):
-        raise MapError(f"likelihood_rtol must be in [0, 0.01], got {rtol!r}", field="likelihood_rtol")
+        raise MapError(f"{name} must be in [0, 0.01], got {rtol!r}", field=name)
     if rtol == 0.0:
         return SKIP
     return float(min(SKIP, np.log(3.0 * max(int(n_components), 1) / rtol)))
@@ -623,6 +623,7 @@ def hmgm_em_pass(
     prev_wr,
     pair_j,
     pair_wr,
+    skip,
 ):
     """One E-step of HMGM EM with the statistics of one Newton step for every mean.
 
@@ -638,7 +639,8 @@ def hmgm_em_pass(
     ``prev_j, prev_wr`` (column 11: the previous M-step's objective at its new means, for
     its check; ``prev_j`` of shape (0, N_PAIRS) when there is none).  The pairs are
     written to ``pair_j, pair_wr`` (N, N_PAIRS), given by the caller so that two buffers
-    can alternate between passes; a row ends at its first ``-1``.  Both objectives come from
+    can alternate between passes; a row ends at its first ``-1``.  ``skip``: :data:`SKIP` for the
+    exact E-step, or a fitting tolerance's (:func:`skip_for_rtol`, ``HMGM.fit_rtol``).  Both objectives come from
     this pass's own eq. 11 values, or :func:`~cimloc.maps.hmg.log_hmg3_nb` for a previous
     pair whose component this pass dropped.
 
@@ -697,7 +699,7 @@ def hmgm_em_pass(
                     t_start,
                     t_items,
                     t_log_ub,
-                    SKIP,
+                    skip,
                     buf,
                     keep,
                     aux,
