@@ -15,7 +15,10 @@ of CPU seconds, which a busy machine disturbs less than the wall-clock one).
 
 Targets (issue 15, item 5): our full-covariance GMM fit at least 50 times faster than
 scikit-learn's, the HMGM fit no slower than our GMM fit, both at an equal or better model
-score (the GMM against scikit-learn's after the same iterations from the same start).
+score (the GMM against scikit-learn's after the same iterations from the same start).  The
+HMGM is fitted twice in the same alternation: with the exact E-step (``hmgm_fit_100k_256``)
+and with ``HMGM(fit_rtol=FIT_RTOL)`` (``hmgm_fit_100k_256_rtol``: the E-step drops terms below
+1e-6 of a point's density), whose row also gives its exact model score against the exact fit's.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ from benchmarks.harness import load_average, median_time, row
 
 N_POINTS, N_COMP, ITERS, SK_ITERS = 100_000, 256, 50, 5
 FIT_REPEATS = 3
+FIT_RTOL = 1e-6  # the HMGM E-step tolerance of the rtol row (cimloc.maps.HMGM fit_rtol)
 SIGMA, ALPHA = 0.0125, 0.05  # HMGM widths (m): e^-2 half-width 5 cm, shape ratio of the 0.6 V card
 
 
@@ -95,12 +99,16 @@ def rows() -> list[dict]:
         {
             "gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0, random_state=0).fit(X),
             "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0).fit(X),
+            "hmgm_rtol": lambda: HMGM(
+                N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0, fit_rtol=FIT_RTOL
+            ).fit(X),
         },
         FIT_REPEATS,
     )
     load_fits = load_average()
     gmm_s, gmm_times, gmm_cpu, gmm = fits["gmm"]
     hmgm_s, hmgm_times, hmgm_cpu, hmgm = fits["hmgm"]
+    rtol_s, rtol_times, rtol_cpu, hmgm_rtol = fits["hmgm_rtol"]
     sk_cpu0 = time.process_time()
     sk_s, sk_model = _once(lambda: sk(SK_ITERS))
     sk_cpu = time.process_time() - sk_cpu0
@@ -155,6 +163,33 @@ def rows() -> list[dict]:
             load_avg_1min_before=load0,
             load_avg_1min_after=load_fits,
             target="ratio >= 1 (HMGM fit no slower than our GMM fit)",
+            repeats=FIT_REPEATS,
+            alternated=True,
+        )
+    )
+    out.append(
+        row(
+            "hmgm_fit_100k_256_rtol",
+            rtol_s,
+            "cimloc GMM(full), same data and iterations",
+            gmm_s,
+            n_points=N_POINTS,
+            n_components=N_COMP,
+            iterations=ITERS,
+            fit_rtol=FIT_RTOL,
+            score_hmgm_rtol_exact=float(hmgm_rtol.score(X)),
+            score_hmgm_exact=float(hmgm.score(X)),
+            score_hmgm_rtol_trace=float(hmgm_rtol.trace_[-1]),
+            score_gmm=float(gmm.trace_[-1]),
+            exact_hmgm_s=hmgm_s,
+            hmgm_rtol_times_s=rtol_times,
+            gmm_times_s=gmm_times,
+            hmgm_rtol_cpu_s=rtol_cpu,
+            cpu_ratio=float(np.median(gmm_cpu) / np.median(rtol_cpu)),
+            hmgm_backoffs=int(hmgm_rtol.n_backoffs_),
+            load_avg_1min_before=load0,
+            load_avg_1min_after=load_fits,
+            target="ratio >= 1 and score_hmgm_rtol_exact >= score_hmgm_exact (the exact E-step's fit) up to 1e-9",
             repeats=FIT_REPEATS,
             alternated=True,
         )
