@@ -218,18 +218,11 @@ class HandoverConfig:
     While the set spans the map the filter searches (the random walk: the mean is no pose
     yet, so no velocity can be taken from it; adaptive tempering; roughening).  Once the
     standard deviations of its positions and of its rotations are both below
-    ``spread_fraction`` of the initial set's (a scale of the map's own free space and of the
-    yaw prior), it tracks as local mode does: the adaptive constant-velocity model takes
-    over from that set, tempering and roughening stop, the KLD count stays (the random walk
-    cannot follow a camera faster than its own spread per frame).  With odometry the search
-    moves every particle by the increment already, and the tracking model takes the same
-    increments (:func:`~cimloc.localize.motion.make_motion` with ``odometry``).
-
-    The set must pass the spread test on ``frames`` frames in a row: a compact set that
-    one frame's pixels happen to favour in a wrong place (cim seed 7 of the rotated
-    procedural world handed over at frame 29 onto a mode 2 m and 93 degrees off) has to
-    keep explaining new frames, seen from poses the motion has moved it to, before the
-    search stops.
+    ``spread_fraction`` of the initial set's (a scale of the map's free space and of the yaw
+    prior) on ``frames`` frames in a row (a compact wrong mode must keep explaining new
+    frames), it tracks as local mode does: the adaptive constant-velocity model takes over
+    from that set (with odometry, on its increments: :func:`~cimloc.localize.motion.make_motion`),
+    tempering and roughening stop, the KLD count stays.
 
     Attributes
     ----------
