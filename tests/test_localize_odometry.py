@@ -101,12 +101,11 @@ def test_cli_runs_with_each_odometry_source(tmp_path, capsys, synthetic_truth, s
 
 
 @pytest.mark.parametrize("mode", ["local", "global"])
-def test_cli_default_odometry_is_icp_in_local_mode_and_never_the_ground_truth(tmp_path, mode):
+def test_cli_default_odometry_is_icp_in_both_modes_and_never_the_ground_truth(tmp_path, mode):
     extra = ["--particles", "20"] if mode == "local" else ["--particles", "200"]
     assert main(ARGV + extra + ["--mode", mode, "-o", str(tmp_path / "run")]) == 0
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
-    want = "icp" if mode == "local" else "none"
-    assert m["odometry_source"] == m["settings"]["odometry"] == want
+    assert m["odometry_source"] == m["settings"]["odometry"] == "icp"
 
 
 def test_cli_bad_odometry_exits_2_with_one_line(tmp_path, capsys):
