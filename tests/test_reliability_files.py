@@ -242,6 +242,7 @@ def test_the_cell_estimate_covers_every_kind_from_its_defaults():
 
 
 def test_a_sweep_bigger_than_a_cluster_workers_memory_limit_is_refused_before_any_file(tmp_path):
+    import dask
     from distributed import Client, LocalCluster
 
     from cimloc.resources import ResourceError
@@ -249,7 +250,12 @@ def test_a_sweep_bigger_than_a_cluster_workers_memory_limit_is_refused_before_an
 
     big = Sweep(kind="kmeans-check", grid={"k": (2,)}, scenes=("none",), settings={"n_points": 10**7})
     small = Sweep(kind="kmeans-check", grid={"k": (2,)}, scenes=("none",), settings={"n_points": 200})
+    # the worker is in this process, so its memory monitor would measure the whole test session (over 1 GB
+    # late in a run) against the 400 MB and pause it, and the small sweep would wait for ever: the limit is
+    # only what cimloc reads, the monitor's thresholds are off
+    off = {f"distributed.worker.memory.{k}": False for k in ("target", "spill", "pause", "terminate")}
     with (
+        dask.config.set(off),
         LocalCluster(
             n_workers=1, threads_per_worker=2, processes=False, memory_limit="400MB", dashboard_address=None
         ) as cluster,
