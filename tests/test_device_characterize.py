@@ -1,7 +1,8 @@
 """``cimloc characterize`` (cimloc.device.characterize) for real with ngspice: the curves' physics, the fits, the card.
 
 One module-scoped run of the command (no Monte Carlo, no load sweep, which the shipped
-card's own tests cover) feeds every test here.
+card's own tests cover, and the column table at twice the shipped grid step: an eighth of
+its ngspice time, every other node of the same grid) feeds every test here.
 """
 
 from __future__ import annotations
@@ -35,6 +36,8 @@ def run(tmp_path_factory):
             "--mc-trials",
             "0",
             "--no-load-sweep",
+            "--table-step",
+            "0.1",
         ]
     )
     assert rc == 0
@@ -143,9 +146,18 @@ def test_matches_the_shipped_card(run):
     np.testing.assert_allclose(new.column_sigma_V, old.column_sigma_V, rtol=0.05)
     assert new.leak_A == pytest.approx(old.leak_A, rel=0.1)
     assert new.column_fit_rms_log10 == pytest.approx(old.column_fit_rms_log10, abs=0.01)
-    # the 3-D column table (format version 4): the same ngspice runs, stored as float16
-    np.testing.assert_allclose(new.column_table.ln_i, old.column_table.ln_i, atol=0.02)
-    np.testing.assert_array_equal(new.column_table.shifts_V, old.column_table.shifts_V)
+    # the 3-D column table (format version 4), sampled at every other node of the shipped grid: the same
+    # currents where ngspice resolves them (the stored quantum is 0.004 nat); within a few ABSTOL of the
+    # 1 pA floor the DC sweep's continuation from the previous point (0.1 V away instead of 0.05 V) lands
+    # on another unresolved value, so there the currents agree only within ABSTOL
+    nt, ot = new.column_table, old.column_table
+    np.testing.assert_array_equal(nt.shifts_V, ot.shifts_V)
+    assert (nt.lo_V, nt.step_V, nt.n) == (ot.lo_V, 2 * ot.step_V, (ot.n + 1) // 2)
+    a, b = nt.ln_i, ot.ln_i[:, ::2, ::2, ::2]
+    resolved = np.minimum(a, b) > np.log(100 * ot.floor_A)
+    assert resolved.mean() > 0.6  # 69 % of the shipped samples are above 100 pA
+    np.testing.assert_allclose(a[resolved], b[resolved], atol=0.02)
+    np.testing.assert_allclose(np.exp(a[~resolved]), np.exp(b[~resolved]), atol=3 * ot.floor_A)
     for a in INPUTS:
         f, g = new.fits[f"eq10_1d_{a}"], old.fits[f"eq10_1d_{a}"]
         assert f["i0_A"] == pytest.approx(g["i0_A"], rel=0.02) and f["mu_V"] == pytest.approx(g["mu_V"], abs=0.002)

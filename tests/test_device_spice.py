@@ -121,6 +121,9 @@ def test_cli_bad_input_exits_2_with_one_line_and_no_file(tmp_path, capsys, monke
     assert cli.main(["characterize", "--corner", "tt", "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown corner 'tt'" in err[0] and "nom, ff, ss" in err[0]
+    assert cli.main(["characterize", "--table-step", "0.07", "-o", str(out)]) == 2  # 0.07 V does not divide 2 V
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'--table-step'" in err[0] and "0.07" in err[0]
     monkeypatch.setenv("CIMLOC_PDK_MODEL", str(tmp_path / "gone.spi"))
     assert cli.main(["characterize", "-o", str(out), "--plots", str(tmp_path / "plots")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

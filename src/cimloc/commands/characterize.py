@@ -41,6 +41,13 @@ def register(subparsers) -> None:
         help="Monte Carlo trials per sigma(V_TH) (default 30, 0 skips the Monte Carlo)",
     )
     p.add_argument("--seed", type=int, default=20240611, help="seed of the Monte Carlo offsets")
+    p.add_argument(
+        "--table-step",
+        type=float,
+        default=None,
+        help="grid step of the 3-D column table in V (default 0.05, as the shipped cards; 0.1 takes an eighth of "
+        "the ngspice time)",
+    )
     p.add_argument("--no-load-sweep", action="store_true", help="skip the settling-time sweep over loads of 1-30 fF")
     p.set_defaults(func=run)
 
@@ -70,6 +77,11 @@ def run(args: argparse.Namespace) -> int:
     }
     spec = InverterSpec(**{**_fields(DEFAULT_SPEC), **over, "pdk": args.pdk, "corner": args.corner})
     kw = {} if not args.no_load_sweep else {"settle_loads_F": ()}
+    if args.table_step is not None:
+        from cimloc.device.column_table import table_nodes
+
+        table_nodes(args.table_step)  # a step that does not divide the grid's span: refused before any simulation
+        kw["table_step_V"] = args.table_step
     card = characterize(spec, mc_trials=args.mc_trials, seed=args.seed, command=_command_line(args), **kw)
     if args.plots is not None:
         from cimloc.device.plots import draw_figures
@@ -102,6 +114,8 @@ def _command_line(args: argparse.Namespace) -> str:
         if value is not None:
             parts += [flag, str(value)]
     parts += ["--mc-trials", str(args.mc_trials), "--seed", str(args.seed)]
+    if args.table_step is not None:
+        parts += ["--table-step", str(args.table_step)]
     if args.no_load_sweep:
         parts.append("--no-load-sweep")
     return " ".join(shlex.quote(p) for p in parts)

@@ -26,7 +26,7 @@ import numpy as np
 from cimloc.device import analyses as an
 from cimloc.device.card import DeviceCard
 from cimloc.device.column_fit import fit_column_model, fit_peak_poly
-from cimloc.device.column_table import TABLE_ANALYSIS, measure_column_table, sample_errors
+from cimloc.device.column_table import TABLE_ANALYSIS, TABLE_STEP_V, measure_column_table, sample_errors, table_nodes
 from cimloc.device.columns import column_peaks
 from cimloc.device.fit import (
     compact_rms_log10,
@@ -153,6 +153,7 @@ def characterize(
     seed: int = 20240611,
     grid3d_step_V: float = 0.1,
     grid2d_step_V: float = 0.025,
+    table_step_V: float = TABLE_STEP_V,
     settle_loads_F: Sequence[float] = SETTLE_LOADS_F,
     command: str | None = None,
     show_progress: bool = True,
@@ -172,6 +173,10 @@ def characterize(
         Seed of the Monte Carlo offsets.
     grid3d_step_V, grid2d_step_V : float
         Steps of the 3-D grid (eq. 11 fit) and of the 2-D sweep (Fig. 3d-e) (V).
+    table_step_V : float
+        Grid step of the column table (V; :func:`~cimloc.device.column_table.table_nodes`): the
+        shipped cards use the default; a coarser step (0.1 V) costs an eighth of the ngspice
+        time and samples every other node of the same grid.
     settle_loads_F : sequence of float
         Extra loads for the settling-time sweep (F); empty skips it.
     command : str, optional
@@ -232,7 +237,7 @@ def characterize(
     csamples = column_samples(spec, peaks["peak_poly"], seed=seed)
     bar.update()
     step(steps[8])
-    table = measure_column_table(spec)
+    table = measure_column_table(spec, step_V=table_step_V, n=table_nodes(table_step_V))
     bar.update()
     step(steps[9])
     mc_rows = []

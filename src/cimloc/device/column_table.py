@@ -40,6 +40,7 @@ __all__ = [
     "TABLE_TERMS",
     "TABLE_SHIFT_V",
     "table_features",
+    "table_nodes",
     "table_shifts",
     "shifted_grid_currents",
     "table_coefficients",
@@ -80,6 +81,19 @@ TABLE_QUANTUM = 1.0 / 256.0
 #: (written): the samples in units of ``quantum`` as little-endian int16, differenced along the last axis
 #: (u_Z, first value kept), xz-compressed, base64; ``zlib+base64`` (read, the first format 4 cards): float16.
 TABLE_ENCODINGS = {"delta3+lzma+base64": "<i2", "zlib+base64": "<f2"}
+
+
+def table_nodes(step_V: float) -> int:
+    """Nodes per input of a table grid over the span of :data:`TABLE_LO_V` .. ``TABLE_LO_V + (TABLE_NODES - 1)
+    TABLE_STEP_V`` (-0.5 .. 1.5 V) at ``step_V`` (V), which must divide the span into whole steps."""
+    span = (TABLE_NODES - 1) * TABLE_STEP_V
+    k = span / step_V if isinstance(step_V, (int, float)) and np.isfinite(step_V) and step_V > 0 else float("nan")
+    if not (np.isfinite(k) and abs(k - round(k)) < 1e-6 and 2 <= round(k) <= 400):
+        raise DeviceInputError(
+            f"expected a step that divides the table's {span:g} V span into 2 to 400 steps, got {step_V!r}",
+            field="--table-step",
+        )
+    return int(round(k)) + 1
 
 
 def table_features(D) -> np.ndarray:
