@@ -32,6 +32,19 @@ def test_offsets_put_each_copy_at_its_own_point():
             assert got[c, p] == pytest.approx(deck.run()[name][0, 1], rel=1e-6)
 
 
+def test_runs_split_and_in_parallel_give_the_currents_of_one_run(monkeypatch):
+    import cimloc.device.columns as columns
+
+    rng = np.random.default_rng(1)
+    d = rng.uniform(-0.1, 0.1, (3, 6))
+    pts = rng.uniform(0.2, 0.8, (3, 4, 3))
+    one = column_currents(SPEC, d, pts, workers=1)  # 12 points, one run
+    monkeypatch.setattr(columns, "OP_COPIES", 5)  # three runs: 5, 5 and 2 copies
+    np.testing.assert_array_equal(column_currents(SPEC, d, pts, workers=1), column_currents(SPEC, d, pts, workers=3))
+    # another split is another set of Newton iterations: within ngspice's RELTOL (1e-3)
+    np.testing.assert_allclose(column_currents(SPEC, d, pts, workers=2), one, rtol=2e-3)
+
+
 def test_3d_peak_is_where_every_input_sweep_through_it_peaks():
     d = np.array([[0.0] * 6, [0.2, -0.1, 0.05, 0.2, -0.1, 0.05]])
     pk, ip = column_peaks(SPEC, d, [[0.5, 0.5, 0.5], [0.7, 0.4, 0.5]])
