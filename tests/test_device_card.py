@@ -29,6 +29,9 @@ def test_shipped_cards_are_package_data_with_every_field(cards):
         assert card.transistors == TRANSISTORS
         assert card.meta["ngspice"].startswith("ngspice-") and "characterize" in card.meta["command"]
         assert 0 < card.settle_ns < 50 and 0 < card.fit_rms_log10 < 0.25
+        # format 4: the column table, measured at the card's own design point
+        assert card.column_table is not None and card.to_dict()["format_version"] == 4
+        assert card.column_table.shifts_V.shape == (13, 3) and card.meta["column_table"]
 
 
 def test_the_three_corners_give_distinct_cards(cards):

@@ -154,8 +154,7 @@ def test_a_malformed_table_is_refused_by_field(change, field):
 
 def test_shipped_tables_against_the_cards_own_programmed_columns(cards):
     # curves.column_samples: 24 programmed columns x 100 points that the tables are not made from
-    assert cards["nom"].column_table is not None and cards["ff"].column_table is not None  # ss: format 3 still
-    for card in (c for c in cards.values() if c.column_table is not None):
+    for card in cards.values():  # every shipped card is format 4
         cs = card.curves["column_samples"]
         v, i, D = (np.asarray(cs[k], dtype=float) for k in ("v_V", "i_A", "d_V"))
         ok = i > 0
