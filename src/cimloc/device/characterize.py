@@ -1,7 +1,6 @@
 """Characterize one inverter design point with ngspice and turn it into a :class:`DeviceCard`.
 
 The default design point is the one the shipped cards are made at:
-
 - FreePDK45 ``NMOS_VTG``/``PMOS_VTG``, W = 90 nm (the PDK's minimum width), L = 50 nm
   (drawn gate length of the 45 nm node), 27 C;
 - VDD = 1.0 V, the nominal supply of the PTM-45 cards FreePDK45's models derive from.
@@ -174,9 +173,7 @@ def characterize(
     grid3d_step_V, grid2d_step_V : float
         Steps of the 3-D grid (eq. 11 fit) and of the 2-D sweep (Fig. 3d-e) (V).
     table_step_V : float
-        Grid step of the column table (V; :func:`~cimloc.device.column_table.table_nodes`): the
-        shipped cards use the default; a coarser step (0.1 V) costs an eighth of the ngspice
-        time and samples every other node of the same grid.
+        Grid step of the column table (V); 0.1 V samples every other node of the shipped cards' grid.
     settle_loads_F : sequence of float
         Extra loads for the settling-time sweep (F); empty skips it.
     command : str, optional

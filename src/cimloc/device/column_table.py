@@ -1,25 +1,22 @@
 """The column model of card format 4: the circuit's ln current on a 3-D grid, translated by programming.
 
-A column programmed by pair shifts ``D`` (``delvto = +D`` on both transistors of each
-input) behaves, to first order, like the unprogrammed column with its gates moved by
-``D``.  The rest (what a threshold shift does beyond a gate shift: mobility degradation,
-the body effect of the stacked transistors, DIBL) is a smooth function of ``D`` at a fixed
-offset ``u = V - D`` from the shifts.  The model is therefore
+A column programmed by pair shifts ``D`` (``delvto = +D`` on both transistors of each input) behaves, to first
+order, like the unprogrammed column with its gates moved by ``D``.  The rest (what a threshold shift does beyond a
+gate shift: mobility degradation, the body effect of the stacked transistors, DIBL) is a smooth function of ``D`` at
+a fixed offset ``u = V - D`` from the shifts.  The model is therefore
 
     ln I_D(V) = sum_t D^e_t  T_t(u),    u = V - D,
 
-the monomials ``D^e_t`` of :data:`TABLE_TERMS` (1 and D_a .. D_a^4: a quartic in each
-shift, without cross terms between the inputs, which did not improve the held-out error,
-docs/hardware-validation.md) and ``T_t`` tables over a regular grid of ``u`` with trilinear
-interpolation between the nodes.  The tables come from ngspice (:func:`shifted_grid_currents`):
-the column at thirteen pair shifts (0, and +-d/2, +-d on each input), each sampled at
-``V = u + D`` on the grid; the card stores these samples (``ln_i``), and the thirteen
-monomials at these shifts are solved for the thirteen tables when it is read (exact at the
-sampled shifts).
+the monomials ``D^e_t`` of :data:`TABLE_TERMS` (1 and D_a .. D_a^4: a quartic in each shift, without cross terms
+between the inputs, which did not improve the held-out error, docs/hardware-validation.md) and ``T_t`` tables over a
+regular grid of ``u`` with trilinear interpolation between the nodes.  The tables come from ngspice
+(:func:`shifted_grid_currents`): the column at thirteen pair shifts (0, and +-d/2, +-d on each input), each sampled
+at ``V = u + D`` on the grid; the card stores these samples (``ln_i``), and the thirteen monomials at these shifts
+are solved for the thirteen tables when it is read (exact at the sampled shifts).
 
-No separable form: where along one input the current falls depends on the other two, as
-in the circuit.  The leakage floor is in the samples (what the stack conducts far from the
-peak); samples at or below ngspice's absolute tolerance (``floor_A``) are set to it.
+No separable form: where along one input the current falls depends on the other two, as in the circuit.  The leakage
+floor is in the samples (what the stack conducts far from the peak); samples at or below ngspice's absolute
+tolerance (``floor_A``) are set to it.
 """
 
 from __future__ import annotations
@@ -54,14 +51,12 @@ __all__ = [
     "trilinear",
 ]
 
-#: Monomials of the pair shifts (D_X, D_Y, D_Z) the tables multiply: 1, then D_a^p for p = 1 .. 4 and each
-#: input a (exponents per term).
+#: Monomials of the pair shifts (D_X, D_Y, D_Z) the tables multiply: 1, then D_a^p, p = 1 .. 4, input a (exponents).
 TABLE_TERMS = ((0, 0, 0),) + tuple(tuple(p if b == a else 0 for b in range(3)) for p in (1, 2, 3, 4) for a in range(3))
-#: The largest pair shift ``d`` (V) of the programmed columns the tables are solved from: the
-#: programmed peaks of the array's DAC range 0 .. 1 V need up to about +-0.45 V.
+#: The largest pair shift ``d`` (V) of the columns the tables are solved from (peaks over 0 .. 1 V need ~+-0.45 V).
 TABLE_SHIFT_V = 0.4
-#: Grid of the tables (V): ``u = V - D`` from -0.5 to 1.5 V in 50 mV steps, enough for inputs over
-#: [0, VDD] = [0, 1] V and shifts up to +-0.5 V; the interpolation error at this step is in the docs.
+#: Grid of the tables (V): ``u = V - D`` from -0.5 to 1.5 V in 50 mV steps, enough for inputs over [0, VDD] = [0, 1]
+#: V and shifts up to +-0.5 V; the interpolation error at this step is in the docs.
 TABLE_LO_V, TABLE_STEP_V, TABLE_NODES = -0.5, 0.05, 41
 #: The analysis behind a card's table, as its ``meta.column_table`` records it.
 TABLE_ANALYSIS = (
@@ -84,15 +79,11 @@ TABLE_ENCODINGS = {"delta3+lzma+base64": "<i2", "zlib+base64": "<f2"}
 
 
 def table_nodes(step_V: float) -> int:
-    """Nodes per input of a table grid over the span of :data:`TABLE_LO_V` .. ``TABLE_LO_V + (TABLE_NODES - 1)
-    TABLE_STEP_V`` (-0.5 .. 1.5 V) at ``step_V`` (V), which must divide the span into whole steps."""
-    span = (TABLE_NODES - 1) * TABLE_STEP_V
-    k = span / step_V if isinstance(step_V, (int, float)) and np.isfinite(step_V) and step_V > 0 else float("nan")
+    """Nodes per input of a grid at ``step_V`` (V) over the shipped grid's -0.5 .. 1.5 V, which it must divide."""
+    k = (TABLE_NODES - 1) * TABLE_STEP_V / step_V if isinstance(step_V, (int, float)) and step_V > 0 else np.nan
     if not (np.isfinite(k) and abs(k - round(k)) < 1e-6 and 2 <= round(k) <= 400):
-        raise DeviceInputError(
-            f"expected a step that divides the table's {span:g} V span into 2 to 400 steps, got {step_V!r}",
-            field="--table-step",
-        )
+        msg = f"expected a step that divides the table's 2 V span into 2 to 400 steps, got {step_V!r}"
+        raise DeviceInputError(msg, field="--table-step")
     return int(round(k)) + 1
 
 
