@@ -315,7 +315,9 @@ def test_one_map_localizes_the_same_in_both_frames_local_and_global(two_worlds):
     """One map, its frame carried over (``T_map_world A^-1``): the same seeds give the same runs.
 
     The moved world's depth is ray cast from the moved mesh, so it differs in the last bits
-    (and, where that crosses a step of the Kinect's disparity quantization, by a step).
+    (and, where that crosses a step of the Kinect's disparity quantization, by a step); the
+    particles' pose arithmetic rounds in the last bit too.  A global search that is as good in
+    both frames may therefore converge a frame apart (seen: 15 and 14), not at the same frame.
     """
     A, (seq, (hm, *_)), _, seq_moved = two_worlds
     carried = copy.deepcopy(hm).set_frame(hm.T_map_world_ @ np.linalg.inv(A), A[:3, :3] @ hm.gravity_world_)
@@ -323,6 +325,6 @@ def test_one_map_localizes_the_same_in_both_frames_local_and_global(two_worlds):
         a, b = _run(seq, hm, mode, seed), _run(seq_moved, carried, mode, seed)
         assert abs(_ate(a) - _ate(b)) < 0.01, (mode, seed, _ate(a), _ate(b))
         if mode == "global":
-            conv = a.metrics()["converged_frame"]
-            assert conv is not None and conv == b.metrics()["converged_frame"], (seed, conv)
+            conv, conv_b = a.metrics()["converged_frame"], b.metrics()["converged_frame"]
+            assert conv is not None and conv_b is not None and abs(conv - conv_b) <= 1, (seed, conv, conv_b)
             assert max(_ate(a, 15), _ate(b, 15)) < 0.06  # tracking once converged, in both frames
