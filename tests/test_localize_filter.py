@@ -363,7 +363,7 @@ def test_hand_over_waits_for_handover_frames_compact_frames_in_a_row(scene, monk
 
 def test_global_localization_hands_over_to_tracking(scene):
     cam, poses, depths, model = scene
-    from cimloc.localize.motion import AdaptiveMotion, NoisyOdometry
+    from cimloc.localize.motion import AdaptiveMotion
 
     K = 3000
     seq = _Seq(cam, poses, depths)
@@ -406,8 +406,7 @@ def test_global_localization_hands_over_to_tracking(scene):
         frames=5,
     )
     assert off.extra["handover_frame"] is None
-    # with odometry the search follows the camera by its increments, and so does the tracking
-    handed.clear()
+    # nor with odometry: its increments move every particle already, and the run records it
     odo = localize_sequence(
         seq,
         be,
@@ -415,8 +414,6 @@ def test_global_localization_hands_over_to_tracking(scene):
         config=cfg,
         seed=2,
         free_space=fs,
-        on_frame=on_frame,
+        frames=5,
     )
-    assert odo.extra["handover_frame"] == handed["frame"] < 20 and odo.config["handover"]["enabled"] is True
-    assert handed["motion"] is AdaptiveMotion and handed["config"] == cfg.tracking()
-    assert isinstance(handed["odometry"], NoisyOdometry)  # the increments' noise, as local mode's
+    assert odo.extra["handover_frame"] is None and odo.config["handover"]["enabled"] is False

@@ -75,8 +75,8 @@ class RunSettings:
         below.  None (default): adaptive in local mode, the random walk in global mode,
         where the filter's mean is no pose (the set spans the room) until it converges, so
         neither a velocity nor corrections can be taken from it; once it has converged the
-        filter hands over to the adaptive model (``FilterConfig.handover``; with odometry, the
-        adaptive model taking its increments).
+        filter hands over to the adaptive model (``FilterConfig.handover``; not with odometry,
+        whose increments move every particle already).
     odometry_max_gap_s : float
         Largest time between a depth frame and the odometry samples of a file.
     """
@@ -270,6 +270,10 @@ def localize_sequence(
     if controls is None:
         controls = odometry_controls(settings.odometry, sequence, F, seed=seed, max_gap_s=settings.odometry_max_gap_s)
     controls, odometry_source = controls
+    if controls is not None and config.handover.enabled:  # odometry moves the set: nothing to hand over
+        # (handing over to the adaptive model on the same increments tracked worse once converged:
+        # 0.107 m against under 0.06 m after frame 15 in test_map_frame's global run)
+        config = config.with_overrides({"handover.enabled": False})
     motion = _motion_model(settings, controls is not None)
     pf = ParticleFilter(
         backend,
@@ -278,7 +282,7 @@ def localize_sequence(
         config=config,
         rng=np.random.default_rng([int(seed), 0]),
         injector=injector if config.recovery.enabled else None,
-        tracking_motion=make_motion("adaptive", odometry=controls is not None),
+        tracking_motion=make_motion("adaptive"),
     )
     pf.initialize(particles)
     out = {k: [] for k in ("t", "T_est", "T_best", "lo", "hi", "cov", "ess", "K", "N", "sec")}
