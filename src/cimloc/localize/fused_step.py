@@ -32,6 +32,7 @@ random draws are NumPy's, in the same order.
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -51,10 +52,18 @@ from cimloc.localize.step_kernels import (
     bayes_shift_kernel,
     estimate_kernel,
     normalize_kernel,
+    outer_kernel,
     predict_kernel,
+    shift_max_kernel,
     systematic_take_kernel,
+    weights_kernel,
 )
 from cimloc.localize.tempering import roughen
+
+try:  # np.linalg.eigh's LAPACK call without its wrapper's checks (half its 5 us); same numbers
+    from numpy.linalg._umath_linalg import eigh_lo as _eigh_lo
+except ImportError:  # pragma: no cover - another NumPy layout
+    _eigh_lo = None
 
 
 def _logsumexp(x: np.ndarray) -> float:
@@ -65,6 +74,29 @@ def _logsumexp(x: np.ndarray) -> float:
     if not np.isfinite(m):
         return float(m)
     return float(m + np.log(np.add.reduce(np.exp(x - m))))
+
+
+_LOG_K: dict[int, float] = {}
+
+
+def _log_k(K: int) -> float:
+    """NumPy's ``log K`` (the log-sum-exp of K equal log-weights less their value), kept per K."""
+    v = _LOG_K.get(K)
+    if v is None:
+        v = _LOG_K[K] = float(np.log(np.add.reduce(np.exp(np.zeros(K)))))
+    return v
+
+
+def _eigvecs(M: np.ndarray) -> np.ndarray:
+    """The eigenvectors of ``np.linalg.eigh(M)`` (a symmetric 4x4), by its gufunc where NumPy has it."""
+    if _eigh_lo is None:  # pragma: no cover - another NumPy layout
+        return np.linalg.eigh(M)[1]
+    return _eigh_lo(M, signature="d->dd")[1]
+
+
+def _normalized(p: ParticleSet, uniform: bool, out_lw: np.ndarray) -> np.ndarray:
+    """The predicted set's log-weights, normalized: by the kernel where they were uniform."""
+    return out_lw if uniform else p.log_weights - _logsumexp(p.log_weights)
 
 
 def _trusted_set(pos: np.ndarray, q: np.ndarray, lw: np.ndarray) -> ParticleSet:
@@ -89,9 +121,13 @@ def _predict(pf, p: ParticleSet, u) -> ParticleSet:
     d_rot = pf.rng.normal(0.0, pf.motion.sigma_rot_rad, (K, 3))
     out_pos = np.empty((K, 3))
     out_q = np.empty((K, 4))
-    if not predict_kernel(p.positions, p.quaternions, d_pos, d_rot, out_pos, out_q):
+    out_lw = np.empty(K)
+    ok, uniform = predict_kernel(
+        p.positions, p.quaternions, d_pos, d_rot, out_pos, out_q, p.log_weights, _log_k(K), out_lw
+    )
+    if not ok:
         return p.perturbed(d_pos, d_rot)  # raises the error of the bad particle
-    return _trusted_set(out_pos, out_q, p.log_weights - _logsumexp(p.log_weights))
+    return _trusted_set(out_pos, out_q, _normalized(p, uniform, out_lw))
 
 
 def _predict_adaptive(pf, p: ParticleSet, u) -> ParticleSet:
@@ -101,15 +137,16 @@ def _predict_adaptive(pf, p: ParticleSet, u) -> ParticleSet:
         return pf.motion.odometry.predict(p, pf.rng, u)
     q_inc, t_inc, s_pos, s_rot = plan
     K = len(p)
-    noise_pos = pf.rng.standard_normal((K, 3))
-    noise_rot = pf.rng.standard_normal((K, 3))
+    noise = pf.rng.standard_normal((2, K, 3))  # the position draws, then the rotation draws: one call
     out_pos = np.empty((K, 3))
     out_q = np.empty((K, 4))
-    if not adaptive_predict_kernel(
-        p.positions, p.quaternions, t_inc, q_inc, s_pos, s_rot, noise_pos, noise_rot, out_pos, out_q
-    ):
+    out_lw = np.empty(K)
+    ok, uniform = adaptive_predict_kernel(
+        p.positions, p.quaternions, t_inc, q_inc, s_pos, s_rot, noise, out_pos, out_q, p.log_weights, _log_k(K), out_lw
+    )
+    if not ok:
         return ParticleSet(out_pos, out_q, p.log_weights.copy())  # raises the error of the bad particle
-    return _trusted_set(out_pos, out_q, p.log_weights - _logsumexp(p.log_weights))
+    return _trusted_set(out_pos, out_q, _normalized(p, uniform, out_lw))
 
 
 def _measure(pf, p: ParticleSet, depth_m, entry):
@@ -150,34 +187,59 @@ def _checked(ll: np.ndarray, nonfinite: int) -> np.ndarray:
     return ll
 
 
-def _weigh(pf, p: ParticleSet, ll: np.ndarray, n_pixels: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``ParticleFilter.weigh``: the weighted set's quaternions and normalized log-weights, and its weights."""
+def _weigh(pf, p: ParticleSet, ll: np.ndarray, n_pixels: int) -> tuple[np.ndarray, ...]:
+    """``ParticleFilter.weigh``: the weighted set's quaternions and normalized log-weights, its
+    weights and the quaternion mean's matrix of the two (:func:`~.step_kernels.outer_kernel`).
+
+    The Bayesian rule at a fixed temperature: the reductions and divisions in kernels, the
+    ``exp`` and ``log`` in NumPy between them (``_logsumexp``'s steps, one by one)."""
     cfg = pf.config.weighting
     K = ll.shape[0]
+    M = np.empty((4, 4))
     if cfg.rule == "bayesian" and cfg.min_ess_fraction is None:
         T = cfg.temperature(n_pixels)
-        shifted = np.empty(K)
-        m = bayes_shift_kernel(ll, p.log_weights, T, shifted)
-        if np.isfinite(m):
+        buf = np.empty(K)
+        m = bayes_shift_kernel(ll, p.log_weights, T, buf)
+        if math.isfinite(m):
             pf.info.temperature = T
-            e = np.exp(shifted)
-            w = e / np.add.reduce(e)
-            if np.minimum.reduce(w) > 0.0:
+            e = np.exp(buf)
+            w = np.empty(K)
+            if weights_kernel(e, w) > 0.0:
                 lw = np.log(w)
             else:  # weights that underflow to 0: log 0 = -inf without the warning
                 with np.errstate(divide="ignore"):
                     lw = np.log(w)
-            lw = lw - _logsumexp(lw)
+            m = shift_max_kernel(lw, buf)
+            lse = m if not math.isfinite(m) else m + np.log(np.add.reduce(np.exp(buf)))
+            lw = lw - lse
             e = np.exp(lw)
-            w = np.empty(K)
             q = np.empty((K, 4))
-            if normalize_kernel(e, p.quaternions, w, q):
-                return q, lw, w
+            if normalize_kernel(e, p.quaternions, w, q, M):
+                return q, lw, w, M
     pf.particles = p
     pf.weigh(ll, n_pixels)  # eq. 15, adaptive tempering, the corner cases and their errors
     q, lw = pf.particles.quaternions, pf.particles.log_weights
     e = np.exp(lw)
-    return q, lw, e / e.sum()
+    w = e / e.sum()
+    outer_kernel(w, q, M)
+    return q, lw, w, M
+
+
+def _estimate(out: np.ndarray, K: int, updated: bool) -> PoseEstimate:
+    """The :class:`PoseEstimate` of :func:`~.step_kernels.estimate_kernel`'s ``out``, its fields
+    set directly (the frozen dataclass's ``__init__`` costs 2 us, for eight assignments)."""
+    est = object.__new__(PoseEstimate)
+    est.__dict__.update(
+        T_mean=out[0:16].reshape(4, 4),
+        T_best=out[16:32].reshape(4, 4),
+        lower=out[32:38],
+        upper=out[38:44],
+        covariance=out[44:80].reshape(6, 6),
+        ess=float(out[80]),
+        n_particles=K,
+        updated=updated,
+    )
+    return est
 
 
 def fused_step(pf, depth_m, u=None) -> PoseEstimate | None:
@@ -206,27 +268,20 @@ def fused_step(pf, depth_m, u=None) -> PoseEstimate | None:
         info.path = "fused" if entry is not None else "general"
         info.n_pixels = pts.shape[0]
         info.loglik = ll
-        q_w, lw, w = _weigh(pf, p, ll, pts.shape[0])
+        q_w, lw, w, M = _weigh(pf, p, ll, pts.shape[0])
         timings["weigh"] = time.perf_counter() - t2
     else:
         q_w, lw = p.quaternions, p.log_weights
         e = np.exp(lw)
         w = e / e.sum()
+        M = np.empty((4, 4))
+        outer_kernel(w, q_w, M)
     t_w = time.perf_counter()
     weighted = _trusted_set(p.positions, q_w, lw)
-    vec = np.linalg.eigh(np.einsum("k,ki,kj->ij", w, q_w, q_w))[1][:, -1]
     out = np.empty(82)
-    estimate_kernel(p.positions, q_w, lw, w, np.ascontiguousarray(vec), out)
-    est = PoseEstimate(
-        T_mean=out[0:16].reshape(4, 4),
-        T_best=out[16:32].reshape(4, 4),
-        lower=out[32:38],
-        upper=out[38:44],
-        covariance=out[44:80].reshape(6, 6),
-        ess=float(out[80]),
-        n_particles=K,
-        updated=updated,
-    )
+    if not estimate_kernel(p.positions, q_w, lw, w, _eigvecs(M), out):
+        estimate_kernel(p.positions, q_w, lw, w, np.linalg.eigh(M)[1], out)  # raises where LAPACK failed
+    est = _estimate(out, K, updated)
     info.weighted = weighted
     pf.particles = weighted
     observe = getattr(pf.motion, "observe", None)
@@ -256,7 +311,7 @@ def _resample(pf, p: ParticleSet, w: np.ndarray, ess: float) -> bool:
     out_q = np.empty((K, 4))
     out_lw = np.empty(K)
     u = pf.rng.random()
-    if not systematic_take_kernel(w, u, p.positions, p.quaternions, np.log(K), out_pos, out_q, out_lw):
+    if not systematic_take_kernel(w, u, p.positions, p.quaternions, _log_k(K), out_pos, out_q, out_lw):
         raise AssertionError("resampled quaternions of a normalized set failed to normalize")
     pf.particles = roughen(_trusted_set(out_pos, out_q, out_lw), rs.roughening, pf.rng)
     return True

@@ -287,11 +287,14 @@ class AdaptiveMotion:
     def sigmas(self) -> tuple[float, float]:
         """The noise of the next prediction: per-axis position (m) and rotation (rad) standard deviations."""
         f2 = self.floor**2
-        floor2 = (f2 * float(self._spread[0]), f2 * float(self._spread[1]))
+        s0, s1 = self._spread.tolist()
+        fp, fr = f2 * s0, f2 * s1
         if self._ms is None:
-            return tuple(math.sqrt(max(float(s), f)) for s, f in zip(self._start, floor2, strict=True))
+            a, b = self._start.tolist()
+            return math.sqrt(max(a, fp)), math.sqrt(max(b, fr))
         g2 = self.gain**2
-        return tuple(math.sqrt(g2 * float(m) + f) for m, f in zip(self._ms, floor2, strict=True))
+        m0, m1 = self._ms.tolist()
+        return math.sqrt(g2 * m0 + fp), math.sqrt(g2 * m1 + fr)
 
     def observe(self, estimate) -> None:
         """Take the filter's estimate of the frame just processed (a :class:`~.estimates.PoseEstimate`)."""

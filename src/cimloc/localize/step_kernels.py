@@ -90,11 +90,30 @@ def pairwise_sum(a):  # pragma: no cover - compiled
     return 0.0 + vals[0]
 
 
+@njit(cache=True, inline="always")
+def _uniform_shift_nb(log_w, log_k, out_lw):  # pragma: no cover - compiled
+    """``log_w - logsumexp(log_w)`` into ``out_lw`` when every entry is the same finite number
+    (the set a resampling left): the log-sum-exp is then ``m + log K`` exactly (``exp(0)`` is 1
+    and K ones sum to K), ``log_k`` being NumPy's ``log K``; False (nothing written) otherwise."""
+    m = log_w[0]
+    if not np.isfinite(m):
+        return False
+    for k in range(log_w.shape[0]):
+        if log_w[k] != m:
+            return False
+    lse = m + log_k
+    for k in range(log_w.shape[0]):
+        out_lw[k] = log_w[k] - lse
+    return True
+
+
 @njit(cache=True)
-def predict_kernel(pos, quats, d_pos, d_rot, out_pos, out_q):  # pragma: no cover - compiled
+def predict_kernel(pos, quats, d_pos, d_rot, out_pos, out_q, log_w, log_k, out_lw):  # pragma: no cover - compiled
     """The random walk's children as ``ParticleSet.perturbed`` builds them: ``pos + d_pos`` and
-    the normalized ``q exp(d_rot)``; False when a position is not finite or a quaternion
-    cannot be normalized (the caller then lets ``ParticleSet`` raise its error)."""
+    the normalized ``q exp(d_rot)``; returns ``(ok, uniform)``: ``ok`` False when a position is
+    not finite or a quaternion cannot be normalized (the caller then lets ``ParticleSet``
+    raise its error), ``uniform`` when the log-weights were normalized into ``out_lw``
+    (:func:`_uniform_shift_nb`; else the caller normalizes them)."""
     rotate_body_kernel(quats, d_rot, out_q)
     ok = True
     for k in range(pos.shape[0]):
@@ -102,22 +121,25 @@ def predict_kernel(pos, quats, d_pos, d_rot, out_pos, out_q):  # pragma: no cove
             v = pos[k, a] + d_pos[k, a]
             out_pos[k, a] = v
             ok &= np.isfinite(v)
-    return normalize_quats_kernel(out_q, out_q) and ok
+    ok = normalize_quats_kernel(out_q, out_q) and ok
+    return ok, _uniform_shift_nb(log_w, log_k, out_lw)
 
 
 @njit(cache=True)
 def adaptive_predict_kernel(
-    pos, quats, t_inc, q_inc, sigma_pos, sigma_rot, noise_pos, noise_rot, out_pos, out_q
+    pos, quats, t_inc, q_inc, sigma_pos, sigma_rot, noise, out_pos, out_q, log_w, log_k, out_lw
 ):  # pragma: no cover - compiled
-    """The adaptive model's children (:func:`~cimloc.localize.motion.predict_increment_kernel`) as
-    the ``ParticleSet`` it returns holds them: quaternions normalized once more; False when a
-    position is not finite or a quaternion cannot be normalized (the caller lets ``ParticleSet`` raise)."""
-    predict_increment_kernel(pos, quats, t_inc, q_inc, sigma_pos, sigma_rot, noise_pos, noise_rot, out_pos, out_q)
+    """The adaptive model's children (:func:`~cimloc.localize.motion.predict_increment_kernel`,
+    ``noise (2, K, 3)``: the position draws, then the rotation draws) as the ``ParticleSet`` it
+    returns holds them: quaternions normalized once more; returns ``(ok, uniform)`` as
+    :func:`predict_kernel`."""
+    predict_increment_kernel(pos, quats, t_inc, q_inc, sigma_pos, sigma_rot, noise[0], noise[1], out_pos, out_q)
     ok = True
     for k in range(out_pos.shape[0]):
         for a in range(3):
             ok &= np.isfinite(out_pos[k, a])
-    return normalize_quats_kernel(out_q, out_q) and ok
+    ok = normalize_quats_kernel(out_q, out_q) and ok
+    return ok, _uniform_shift_nb(log_w, log_k, out_lw)
 
 
 @njit(cache=True)
@@ -140,20 +162,72 @@ def bayes_shift_kernel(loglik, log_prior, temperature, out):  # pragma: no cover
     return m
 
 
+@njit(cache=True, inline="always")
+def _outer_nb(w, q, out_m):  # pragma: no cover - compiled
+    """``out_m (4, 4) = np.einsum("k,ki,kj->ij", w, q, q)`` bit for bit: NumPy's loop sums
+    ``(w_k q_ki) q_kj`` over k in order, from 0 (the matrix of Markley's quaternion mean)."""
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for k in range(w.shape[0]):
+                acc += w[k] * q[k, i] * q[k, j]
+            out_m[i, j] = acc
+
+
 @njit(cache=True)
-def normalize_kernel(e, q, out_w, out_q):  # pragma: no cover - compiled
-    """``e / np.sum(e)`` into ``out_w`` and the quaternions normalized again into ``out_q``
-    (what constructing the weighted set does); False when one cannot be normalized."""
+def outer_kernel(w, q, out_m):  # pragma: no cover - compiled
+    """:func:`_outer_nb` on its own (the step's paths that weigh in NumPy)."""
+    _outer_nb(w, q, out_m)
+
+
+@njit(cache=True)
+def weights_kernel(e, out_w):  # pragma: no cover - compiled
+    """``e / np.sum(e)`` into ``out_w``; returns the smallest weight."""
+    s = pairwise_sum(e)
+    lo = np.inf
+    for k in range(e.shape[0]):
+        v = e[k] / s
+        out_w[k] = v
+        lo = min(lo, v)
+    return lo
+
+
+@njit(cache=True)
+def shift_max_kernel(x, out):  # pragma: no cover - compiled
+    """The first half of :func:`~cimloc.localize.fused_step._logsumexp`: returns ``m = max(x)``
+    (NaN if an entry is NaN, as ``np.maximum.reduce``) and, when it is finite, writes ``x - m``."""
+    m = x[0]
+    for k in range(x.shape[0]):
+        v = x[k]
+        if np.isnan(v):
+            return np.nan
+        if v > m:
+            m = v
+    if np.isfinite(m):
+        for k in range(x.shape[0]):
+            out[k] = x[k] - m
+    return m
+
+
+@njit(cache=True)
+def normalize_kernel(e, q, out_w, out_q, out_m):  # pragma: no cover - compiled
+    """``e / np.sum(e)`` into ``out_w``, the quaternions normalized again into ``out_q`` (what
+    constructing the weighted set does) and the quaternion mean's matrix of the two into
+    ``out_m`` (:func:`_outer_nb`); False when a quaternion cannot be normalized."""
     s = pairwise_sum(e)
     for k in range(e.shape[0]):
         out_w[k] = e[k] / s
-    return normalize_quats_kernel(q, out_q)
+    ok = normalize_quats_kernel(q, out_q)
+    _outer_nb(out_w, out_q, out_m)
+    return ok
 
 
 @njit(cache=True)
-def estimate_kernel(pos, quats, log_w, w, mean_vec, out):  # pragma: no cover - compiled
-    """Everything of :func:`~cimloc.localize.estimates.estimate_pose` after the quaternion mean's
-    eigenvector ``mean_vec`` and the ESS of the resampling test, in the same kernels.
+def estimate_kernel(pos, quats, log_w, w, vecs, out):  # pragma: no cover - compiled
+    """Everything of :func:`~cimloc.localize.estimates.estimate_pose` after the eigenvectors
+    ``vecs (4, 4)`` of the quaternion mean's matrix (its mean: the last column) and the ESS of
+    the resampling test, in the same kernels; False (nothing written) when that vector is not
+    finite (the caller then lets ``np.linalg.eigh`` raise).
 
     ``out`` receives ``[T_mean (16), T_best (16), lower (6), upper (6), covariance (36), ess,
     resampling's ess]``.
@@ -161,7 +235,11 @@ def estimate_kernel(pos, quats, log_w, w, mean_vec, out):  # pragma: no cover - 
     K = pos.shape[0]
     qm = np.empty((1, 4))
     qv = np.empty((1, 4))
-    qv[0, :] = mean_vec
+    for a in range(4):
+        v = vecs[a, 3]
+        if not np.isfinite(v):
+            return False
+        qv[0, a] = v
     normalize_quats_kernel(qv, qm)
     p_mean = np.empty(3)
     cov = np.empty((6, 6))
@@ -178,6 +256,7 @@ def estimate_kernel(pos, quats, log_w, w, mean_vec, out):  # pragma: no cover - 
     out[80] = 1.0 / pairwise_sum(w * w)
     w2 = w / pairwise_sum(w)
     out[81] = 1.0 / pairwise_sum(w2 * w2)
+    return True
 
 
 @njit(cache=True)
