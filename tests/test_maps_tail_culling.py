@@ -6,7 +6,7 @@ import copy
 import numpy as np
 import pytest
 
-from cimloc.maps import HMGM, kernels
+from cimloc.maps import HMGM, hmgm_likelihood, kernels
 from cimloc.maps.hmg import log_hmg
 from cimloc.maps.tail_culling import build_tail_grid, tail_cell, tail_off
 
@@ -48,7 +48,7 @@ def _kernel_scores(m: HMGM, X: np.ndarray, tail) -> np.ndarray:
     off._tau = 0.0
     grid = off._build_grid()  # tau = 0: no cells, every point goes past the absolute grid
     assert grid.dims.sum() == 0
-    return kernels.hmgm_score_samples(X, m.means_, m._alp, m._inv_sig, m._logc, *grid.arrays, *tail.arrays)
+    return hmgm_likelihood.hmgm_score_samples(X, m.means_, m._alp, m._inv_sig, m._logc, grid.arrays, tail.arrays)
 
 
 def test_tail_lists_give_the_exhaustive_sum_bit_for_bit(model):
@@ -136,13 +136,15 @@ def test_cell_order_changes_no_bit(model):
     """From ``ORDER_MIN`` points on the kernels evaluate in the tail grid's cell order: the same
     values as batches below it (given order), and per-particle sums equal to the direct loop's."""
     X = _points(np.random.default_rng(7))[:6000]
-    assert X.shape[0] >= kernels.ORDER_MIN
+    assert X.shape[0] >= hmgm_likelihood.ORDER_MIN
     big = model.score_samples(X)
     pieces = np.concatenate([model.score_samples(X[i : i + 1000]) for i in range(0, X.shape[0], 1000)])
     np.testing.assert_array_equal(big, pieces)
     P = np.ascontiguousarray(X.reshape(60, 100, 3))
-    args = (model.means_, model._alp, model._inv_sig, model._logc, *model._current_grid().arrays)
-    direct = kernels._hmgm_llsum_direct(P, *args, *model._current_tail().arrays)
+    direct = np.zeros(60)  # each particle's 100 points (below ORDER_MIN: the given order), summed in order
+    for k in range(60):
+        for v in model.score_samples(P[k]):
+            direct[k] += v
     np.testing.assert_array_equal(model.log_likelihood_sum(P), direct)
 
 

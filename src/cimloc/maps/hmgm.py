@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from cimloc.maps import kernels
+from cimloc.maps import hmgm_likelihood, kernels
 from cimloc.maps.checks import check_widths
 from cimloc.maps.errors import MapError
 from cimloc.maps.hmg import gaussian_like_exponent, log_hmg, widths_from_device
@@ -341,14 +341,12 @@ class HMGM(MixtureModel):
         return self._tail
 
     def _score_kernel(self, X, grid):
-        return kernels.hmgm_score_samples(
-            X, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays, *self._current_tail().arrays
-        )
+        widths = (self.means_, self._alp, self._inv_sig, self._logc)
+        return hmgm_likelihood.hmgm_score_samples(X, *widths, grid.arrays, self._current_tail().arrays)
 
     def _llsum_kernel(self, P, grid):
-        return kernels.hmgm_log_likelihood_sum(
-            P, self.means_, self._alp, self._inv_sig, self._logc, *grid.arrays, *self._current_tail().arrays
-        )
+        widths = (self.means_, self._alp, self._inv_sig, self._logc)
+        return hmgm_likelihood.hmgm_log_likelihood_sum(P, *widths, grid.arrays, self._current_tail().arrays)
 
     # --------------------------------------------------------------- files
     def _arrays(self):

@@ -1,6 +1,6 @@
 """Compiled hot loops of the maps layer: per-point mixture log-densities, EM sufficient
-statistics and the batched particle log-likelihood, all with grid culling
-(:mod:`cimloc.maps.culling`).
+statistics and the batched particle log-likelihood (GMM; the HMGM's is in
+:mod:`cimloc.maps.hmgm_likelihood`), all with grid culling (:mod:`cimloc.maps.culling`).
 
 One pass over the points does everything one EM iteration needs: for every point it
 evaluates the components listed in its grid cell, the log-density ``log p(x_i)`` (the
@@ -19,9 +19,7 @@ find those terms before evaluating eq. 11, from division-free bounds of eq. 10
 division of their own.
 The HMGM likelihood paths take an optional relative tolerance (:func:`skip_for_rtol`,
 ``HMGM.likelihood_rtol``): terms provably below that share of a point's density are
-dropped as well, with a one-sided bound on the result; 0 is the exact sum.  Large batches
-of points are evaluated in the order of their tail-grid cells (:func:`_cell_order`), which
-changes no bit.
+dropped as well, with a one-sided bound on the result; 0 is the exact sum.
 Points are split into chunks processed in parallel (``prange``), each with its own
 accumulators, summed at the end, so results do not depend on the thread count beyond
 float summation order (the EM passes' chunks are interleaved blocks of points,
@@ -143,9 +141,10 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
     1. division-free bounds from ``(|d| - alpha) / sigma <= g(d) <= |d| / sigma`` (eq. 10):
        ``ub_j = logc_j - max_a (|d_a| - alpha_a) / sigma_a`` bounds ``log lambda_j f_j`` from
        above, ``logc_j - log 3 - max_a |d_a| / sigma_a`` from below; ``L`` is the largest
-       lower bound, so the largest term is at least ``L``; without ``save`` (the likelihood
-       paths), the cut is raised to ``u* - SKIP``, ``u*`` the exponent below of the candidate
-       with the largest lower bound (one eq. 10 per point): a candidate below it has
+       lower bound, so the largest term is at least ``L``; without ``save`` (the scalar
+       reference of :mod:`cimloc.maps.hmgm_likelihood`'s passes), the cut is raised to
+       ``u* - SKIP``, ``u*`` the exponent below of the candidate with the largest lower bound
+       (one eq. 10 per point): a candidate below it has
        ``u_j <= ub_j < U - SKIP`` and would only add an exact 0 to the sum, so the result is the
        same bit for bit (the EM pass keeps every candidate: its statistics read their terms);
     2. eq. 11 only for the candidates with ``ub_j >= L - SKIP`` (every other term is below
@@ -356,108 +355,6 @@ def _gmm_point(
     return lp, cand, k, s
 
 
-#: Points from which the HMGM likelihood paths evaluate in the tail grid's cell order
-#: (:func:`_cell_order`); below it, in the given order.
-ORDER_MIN = 4096
-
-
-@njit(cache=True)
-def _cell_order(X, t_origin, t_inv_cell, t_dims):
-    """The points' indices sorted by their tail-grid cell (a stable counting sort), off-grid points last.
-
-    Points of a cell read the same list and the same components: evaluated in this order,
-    the global frame's scattered pixels (particles all over the map) hit the cache instead
-    of memory.  Identity when the grid is off.
-    """
-    n = X.shape[0]
-    n_cells = t_dims[0] * t_dims[1] * t_dims[2]
-    key = np.empty(n, np.int64)
-    counts = np.zeros(n_cells + 2, np.int64)
-    for i in range(n):
-        c = tail_cell(X[i, 0], X[i, 1], X[i, 2], t_origin, t_inv_cell, t_dims)
-        if c < 0:
-            c = n_cells
-        key[i] = c
-        counts[c + 1] += 1
-    for c in range(n_cells + 1):
-        counts[c + 1] += counts[c]
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        c = key[i]
-        order[counts[c]] = i
-        counts[c] += 1
-    return order
-
-
-@njit(cache=True, parallel=True)
-def hmgm_score_samples(
-    X, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
-):  # fmt: skip
-    """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
-
-    ``inv_sig`` is ``1 / sig`` (1/m), for the division-free bounds of :func:`_hmgm_logs`;
-    ``tail`` is a :class:`~cimloc.maps.tail_culling.TailGrid`'s arrays (and its ``skip``).
-    From :data:`ORDER_MIN` points on, the points are evaluated in the tail grid's cell
-    order (:func:`_cell_order`); every point's value is computed on its own, so the order
-    changes no bit of the result.
-    """
-    n = X.shape[0]
-    m = means.shape[0]
-    sort = n >= ORDER_MIN
-    if sort:
-        order = _cell_order(X, t_origin, t_inv_cell, t_dims)
-        Xs = np.empty((n, 3))
-        for s in range(n):  # gathered once: the evaluation then reads its points in order
-            Xs[s] = X[order[s]]
-    else:
-        order = np.zeros(0, np.int64)
-        Xs = X
-    vals = np.empty(n)
-    n_chunks = max(1, min(n // 256, 64))
-    n_blocks = (n + BLOCK - 1) // BLOCK
-    for c in prange(n_chunks):
-        buf = np.empty((m, 2))
-        keep = np.empty(m, np.int32)
-        aux = np.empty((1, N_AUX))
-        for b in range(c, n_blocks, n_chunks):
-            i0, i1 = _block_range(b, n)
-            for i in range(i0, i1):
-                vals[i] = _hmgm_point(
-                    Xs[i, 0],
-                    Xs[i, 1],
-                    Xs[i, 2],
-                    means,
-                    alp,
-                    inv_sig,
-                    logc,
-                    origin,
-                    inv_cell,
-                    dims,
-                    start,
-                    items,
-                    all_items,
-                    log_floor,
-                    t_origin,
-                    t_inv_cell,
-                    t_dims,
-                    t_start,
-                    t_items,
-                    t_log_ub,
-                    t_skip,
-                    buf,
-                    keep,
-                    aux,
-                    False,
-                )[0]
-    if not sort:
-        return vals
-    out = np.empty(n)
-    for s in range(n):
-        out[order[s]] = vals[s]
-    return out
-
-
 @njit(cache=True, parallel=True)
 def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor):
     """Per-point GMM log-density ``log sum_j lambda_j N(x_i; mu_j, Sigma_j)``, (N,)."""
@@ -487,84 +384,6 @@ def gmm_score_samples(X, means, prec_chol, logc, origin, inv_cell, dims, start, 
                 near,
             )[0]
     return out
-
-
-@njit(cache=True, parallel=True)
-def _sum_rows(V):
-    """``V.sum(axis=1)`` of a (K, N) array, each row summed in order."""
-    out = np.empty(V.shape[0])
-    for k in prange(V.shape[0]):
-        acc = 0.0
-        for i in range(V.shape[1]):
-            acc += V[k, i]
-        out[k] = acc
-    return out
-
-
-@njit(cache=True, parallel=True)
-def _hmgm_llsum_direct(
-    P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
-):  # fmt: skip
-    k_n = P.shape[0]
-    out = np.empty(k_n)
-    m = means.shape[0]
-    for k in prange(k_n):
-        buf = np.empty((m, 2))
-        keep = np.empty(m, np.int32)
-        aux = np.empty((1, N_AUX))
-        acc = 0.0
-        for i in range(P.shape[1]):
-            acc += _hmgm_point(
-                P[k, i, 0],
-                P[k, i, 1],
-                P[k, i, 2],
-                means,
-                alp,
-                inv_sig,
-                logc,
-                origin,
-                inv_cell,
-                dims,
-                start,
-                items,
-                all_items,
-                log_floor,
-                t_origin,
-                t_inv_cell,
-                t_dims,
-                t_start,
-                t_items,
-                t_log_ub,
-                t_skip,
-                buf,
-                keep,
-                aux,
-                False,
-            )[0]
-        out[k] = acc
-    return out
-
-
-@njit(cache=True)
-def hmgm_log_likelihood_sum(
-    P, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
-):  # fmt: skip
-    """eq. 12 per particle: ``sum_i log sum_j lambda_j f_j(x_ki)`` for P (K, N, 3) -> (K,);
-    ``tail`` as in :func:`hmgm_score_samples`.
-
-    From :data:`ORDER_MIN` points on, the points' log-densities come from
-    :func:`hmgm_score_samples` (in the tail grid's cell order) and each particle's are then
-    summed in pixel order, so the sums are those of the particle-by-particle loop bit for bit.
-    """
-    k_n, n_px = P.shape[0], P.shape[1]
-    args = (means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor)
-    tail = (t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip)
-    if k_n * n_px < ORDER_MIN:
-        return _hmgm_llsum_direct(P, *args, *tail)
-    V = hmgm_score_samples(P.reshape(k_n * n_px, 3), *args, *tail)
-    return _sum_rows(V.reshape(k_n, n_px))
 
 
 @njit(cache=True, parallel=True)

@@ -1,0 +1,267 @@
+"""The HMGM likelihood paths: per-point log-densities (eq. 11-12) and their per-particle sums.
+
+The global mode's first frames evaluate 20,000 particles x 32 pixels, most of them in free
+space, where a point's density is a sum of some 30 linear tails of eq. 10 within ``SKIP``
+nats of the largest (on a 653-component map of scene 03), each with three divisions and
+up to four exponentials.  The scalar loop of :func:`cimloc.maps.kernels._hmgm_logs` spent
+about half its time in the C library's ``exp``, one call at a time.  Here a point is
+evaluated in passes over short arrays that the compiler turns into vector instructions:
+
+1. the division-free bounds of every candidate (as the EM kernel's first pass: ``ub_j``,
+   and the lower bounds whose largest ``L`` sets the cut ``L - skip``, raised to
+   ``u* - skip`` by the exponent of the candidate with the largest lower bound);
+2. the candidates past the cut, compacted in ascending order without a branch;
+3. eq. 10 on every axis of those, ``u_j = logc_j - max_a g_a`` and the axis gaps
+   ``g_a - max_a g_a``;
+4. each term ``exp(u_j - U) / sum_a exp(g_a - max g)`` (``U = max_j u_j``; terms with
+   ``u_j - U <= -skip`` and axis gaps ``<= -SKIP`` are 0, as in the EM kernel), by
+   :func:`exp_nonpositive`, then summed in order: ``log p = U + log sum``.
+
+The terms kept, their order and every operation but the exponential are those of
+:func:`~cimloc.maps.kernels._hmgm_logs` (the same dropped terms, so the tail grid of
+:mod:`cimloc.maps.tail_culling` still gives the exhaustive sum bit for bit, and the
+tolerance ``skip`` of :func:`~cimloc.maps.kernels.skip_for_rtol` keeps its one-sided bound);
+:func:`exp_nonpositive` is within one unit in the last place of NumPy's ``exp`` on
+``[-60, 0]`` (tested), so every density is the exact mixture sum to float rounding.
+
+Points: the absolute culling grid's list first, the tail grid's list below its floor (the
+rule of :func:`~cimloc.maps.kernels._hmgm_point`); from :data:`ORDER_MIN` points on they are
+evaluated in the order of their tail-grid cells (:func:`_cell_order`), which changes no bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from cimloc.maps.culling import cell_range
+from cimloc.maps.kernels import BLOCK, LOG3, SKIP, _block_range
+from cimloc.maps.tail_culling import tail_cell
+
+__all__ = ["ORDER_MIN", "exp_nonpositive", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
+
+_FMAX = float(np.finfo(np.float64).max)
+_LN2_HI = 0.693145751953125  # 17 significant bits: k * _LN2_HI is exact for the k used here
+_LN2_LO = 1.42860682030941723212e-06  # ln 2 - _LN2_HI
+_INV_LN2 = 1.4426950408889634074
+_EXP_MIN = -60.0  # arguments below are clamped (they are masked out by the callers)
+_DEN_MIN = 1e-300  # alpha + |d| floor: 1 / den stays finite (alpha = 0 at d = 0 gives g = 0)
+
+#: Points from which the likelihood paths evaluate in the tail grid's cell order.
+ORDER_MIN = 4096
+
+
+@njit(cache=True, inline="always")
+def exp_nonpositive(x):
+    """``exp(x)`` for ``-60 <= x <= 0`` without a branch or a call (so loops of it vectorize).
+
+    ``x = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite: ``ln 2`` in two parts), ``exp(r)``
+    by its Taylor polynomial of degree 13 (truncation below 4e-18 relative) and ``2^-k``
+    (``0 <= k <= 87``) as a product of exact powers of two.
+    """
+    kf = np.floor(x * _INV_LN2 + 0.5)
+    r = (x - kf * _LN2_HI) - kf * _LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    k = -int(kf)
+    s = 0.5 if k & 1 else 1.0
+    s *= 0.25 if k & 2 else 1.0
+    s *= 0.0625 if k & 4 else 1.0
+    s *= 0.00390625 if k & 8 else 1.0
+    s *= 1.52587890625e-05 if k & 16 else 1.0
+    s *= 2.3283064365386963e-10 if k & 32 else 1.0
+    s *= 5.421010862427522e-20 if k & 64 else 1.0
+    return p * s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _g(d, inv_s, al):
+    """Eq. 10's exponent ``(|d| / (al + |d|)) (|d| / s)`` as in
+    :func:`~cimloc.maps.hmg.gaussian_like_exponent_inv_nb` (its reciprocal form), branch-free."""
+    ad = abs(d)
+    return min((ad * (1.0 / max(al + ad, _DEN_MIN))) * (ad * inv_s), _FMAX)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _logp(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, w, sel, skip):
+    """``log p(x)`` of one point over the candidates ``cand[lo:hi]`` (module docstring);
+    ``w`` (4, M) and ``sel`` (M,) are scratch."""
+    n = hi - lo
+    for t in range(n):  # 1. bounds: ub into w[0], lower bound into w[1]
+        j = cand[lo + t]
+        a0 = abs(x0 - means[j, 0])
+        a1 = abs(x1 - means[j, 1])
+        a2 = abs(x2 - means[j, 2])
+        far = min(max(a0 * inv_sig[j, 0], max(a1 * inv_sig[j, 1], a2 * inv_sig[j, 2])), _FMAX)
+        near = min(
+            max(
+                (a0 - alp[j, 0]) * inv_sig[j, 0],
+                max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2]),
+            ),
+            _FMAX,
+        )
+        w[0, t] = logc[j] - near
+        w[1, t] = (logc[j] - LOG3) - far
+    big = -np.inf
+    t_big = 0
+    for t in range(n):
+        if w[1, t] > big:
+            big = w[1, t]
+            t_big = t
+    cut = big - skip
+    if n > 0:  # the largest lower bound's own term raises the cut
+        j = cand[lo + t_big]
+        g0 = _g(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
+        g1 = _g(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
+        g2 = _g(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
+        cut = max(cut, (logc[j] - max(g0, max(g1, g2))) - skip - 1e-9)
+    k = 0
+    for t in range(n):  # 2. the candidates past the cut, in order
+        sel[k] = cand[lo + t]
+        k += not (w[0, t] < cut)
+    for q in range(k):  # 3. eq. 10 on every axis: u into w[0], the axis gaps into w[1:4]
+        j = sel[q]
+        g0 = _g(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
+        g1 = _g(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
+        g2 = _g(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
+        gm = max(g0, max(g1, g2))
+        w[0, q] = logc[j] - gm
+        w[1, q] = g0 - gm
+        w[2, q] = g1 - gm
+        w[3, q] = g2 - gm
+    top = -np.inf
+    for q in range(k):
+        top = max(top, w[0, q])
+    for q in range(k):  # 4. the terms (into w[1]), then their sum in order
+        du = w[0, q] - top
+        g0 = w[1, q]
+        g1 = w[2, q]
+        g2 = w[3, q]
+        e0 = exp_nonpositive(max(g0, _EXP_MIN))
+        e1 = exp_nonpositive(max(g1, _EXP_MIN))
+        e2 = exp_nonpositive(max(g2, _EXP_MIN))
+        e = 1.0 if g0 == 0.0 else (e0 if g0 > -SKIP else 0.0)
+        e += 1.0 if g1 == 0.0 else (e1 if g1 > -SKIP else 0.0)
+        e += 1.0 if g2 == 0.0 else (e2 if g2 > -SKIP else 0.0)
+        ex = exp_nonpositive(max(du, _EXP_MIN)) / e
+        w[1, q] = ex if du > -skip else 0.0
+    s = 0.0
+    for q in range(k):
+        s += w[1, q]
+    return top + np.log(s)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _point(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, w, sel):
+    """``log p(x)``: the absolute grid's list, or the tail grid's (or all components off it)
+    when the point is off the first or its density below its floor (:func:`~cimloc.maps.kernels._hmgm_point`)."""
+    origin, inv_cell, dims, start, items, all_items, log_floor = grid
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip = tail
+    c = tail_cell(x0, x1, x2, t_origin, t_inv_cell, t_dims)
+    if c < 0 or not t_log_ub[c] < log_floor - 1e-6:
+        lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
+        if inside and hi > lo:
+            lp = _logp(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, w, sel, t_skip)
+            if not (lp < log_floor and hi - lo < all_items.shape[0]):
+                return lp
+    if c >= 0:
+        return _logp(x0, x1, x2, means, alp, inv_sig, logc, t_items, t_start[c], t_start[c + 1], w, sel, t_skip)
+    return _logp(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], w, sel, t_skip)
+
+
+@njit(cache=True)
+def _cell_order(X, t_origin, t_inv_cell, t_dims):
+    """The points' indices sorted by their tail-grid cell (a stable counting sort), off-grid points last.
+
+    Points of a cell read the same list and the same components: evaluated in this order,
+    the global frame's scattered pixels (particles all over the map) hit the cache instead
+    of memory.  Identity when the grid is off.
+    """
+    n = X.shape[0]
+    n_cells = t_dims[0] * t_dims[1] * t_dims[2]
+    key = np.empty(n, np.int64)
+    counts = np.zeros(n_cells + 2, np.int64)
+    for i in range(n):
+        c = tail_cell(X[i, 0], X[i, 1], X[i, 2], t_origin, t_inv_cell, t_dims)
+        if c < 0:
+            c = n_cells
+        key[i] = c
+        counts[c + 1] += 1
+    for c in range(n_cells + 1):
+        counts[c + 1] += counts[c]
+    order = np.empty(n, np.int64)
+    for i in range(n):
+        c = key[i]
+        order[counts[c]] = i
+        counts[c] += 1
+    return order
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _score(X, means, alp, inv_sig, logc, grid, tail, out):
+    """``out[i] = log p(X[i])``, in chunks of interleaved blocks (:func:`~cimloc.maps.kernels._block_range`)."""
+    n = out.shape[0]
+    m = means.shape[0]
+    n_chunks = max(1, min(n // 256, 64))
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    for c in prange(n_chunks):
+        w = np.empty((4, m))
+        sel = np.empty(m, np.int32)
+        for b in range(c, n_blocks, n_chunks):
+            i0, i1 = _block_range(b, n)
+            for i in range(i0, i1):
+                out[i] = _point(X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, grid, tail, w, sel)
+
+
+def hmgm_score_samples(X, means, alp, inv_sig, logc, grid: tuple, tail: tuple) -> np.ndarray:
+    """Per-point HMGM log-density ``log sum_j lambda_j f_j(x_i)`` (summand of eq. 12), (N,).
+
+    ``X`` (N, 3) float64; ``alp``, ``inv_sig`` (M, 3) the widths ``alpha`` and ``1 / sigma``;
+    ``logc_j = log lambda_j - log Z_j``; ``grid`` a :class:`~cimloc.maps.culling.ComponentGrid`'s
+    arrays, ``tail`` a :class:`~cimloc.maps.tail_culling.TailGrid`'s (with its ``skip``).
+    """
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    n = X.shape[0]
+    grid, tail = tuple(grid), tuple(tail)
+    if n < ORDER_MIN:
+        out = np.empty(n)
+        _score(X, means, alp, inv_sig, logc, grid, tail, out)
+        return out
+    order = _cell_order(X, *tail[:3])
+    vals = np.empty(n)
+    _score(X[order], means, alp, inv_sig, logc, grid, tail, vals)
+    out = np.empty(n)
+    out[order] = vals
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _sum_rows(V):
+    """``V.sum(axis=1)`` of a (K, N) array, each row summed in order."""
+    out = np.empty(V.shape[0])
+    for k in prange(V.shape[0]):
+        acc = 0.0
+        for i in range(V.shape[1]):
+            acc += V[k, i]
+        out[k] = acc
+    return out
+
+
+def hmgm_log_likelihood_sum(P, means, alp, inv_sig, logc, grid: tuple, tail: tuple) -> np.ndarray:
+    """Eq. 12 per particle: ``sum_i log p(x_ki)`` for ``P`` (K, N, 3) -> (K,), each particle's
+    log-densities (:func:`hmgm_score_samples`) summed in pixel order."""
+    k_n, n_px = P.shape[0], P.shape[1]
+    V = hmgm_score_samples(P.reshape(k_n * n_px, 3), means, alp, inv_sig, logc, grid, tail)
+    return _sum_rows(V.reshape(k_n, n_px))
