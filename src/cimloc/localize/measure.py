@@ -50,15 +50,17 @@ def _valid_nb(v):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _valid_bits_nb(bits, one, limit):  # pragma: no cover - compiled
+def _valid_bits_nb(bits, zero, limit):  # pragma: no cover - compiled
     """:func:`_valid_nb` on the float's bits as an unsigned integer: ``0 < v < inf`` holds
     exactly for the bit patterns ``1 .. bits(inf) - 1`` (zero, negatives, ``inf`` and NaN
-    lie outside), one subtraction and one unsigned comparison (``limit = bits(inf) - 1``)."""
-    return (bits - one) < limit
+    lie outside), two comparisons of the bits in their own width (``limit = bits(inf) - 1``;
+    a subtraction would be widened to 64 bits, halving the lanes of the counting loop:
+    scene 03's 640x480 frame counted in 21 us so, 16 us with the comparisons, load 14)."""
+    return (bits != zero) & (bits <= limit)
 
 
 @njit(cache=True)
-def _valid_offsets_kernel(bits, one, limit, offsets):  # pragma: no cover - compiled
+def _valid_offsets_kernel(bits, zero, limit, offsets):  # pragma: no cover - compiled
     """``offsets[b]``: valid pixels (:func:`_valid_bits_nb`) before block ``b``; ``offsets[-1]`` the total.
 
     The full blocks are counted first into an int32 row by a loop of fixed trip count,
@@ -71,12 +73,12 @@ def _valid_offsets_kernel(bits, one, limit, offsets):  # pragma: no cover - comp
         c = np.int32(0)
         base = b * BLOCK
         for i in range(BLOCK):
-            c += np.int32(_valid_bits_nb(bits[base + i], one, limit))
+            c += np.int32(_valid_bits_nb(bits[base + i], zero, limit))
         counts[b] = c
     if full < counts.shape[0]:
         c = np.int32(0)
         for i in range(full * BLOCK, n):
-            c += np.int32(_valid_bits_nb(bits[i], one, limit))
+            c += np.int32(_valid_bits_nb(bits[i], zero, limit))
         counts[full] = c
     total = 0
     for b in range(counts.shape[0]):
@@ -147,9 +149,9 @@ def valid_pixel_offsets(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     flat = _flat_depth(depth)
     offsets = np.empty(-(-flat.size // BLOCK) + 1, dtype=np.int64)
     if flat.dtype == np.float32:
-        _valid_offsets_kernel(flat.view(np.uint32), np.uint32(1), np.uint32(0x7F7FFFFF), offsets)
+        _valid_offsets_kernel(flat.view(np.uint32), np.uint32(0), np.uint32(0x7F7FFFFF), offsets)
     else:
-        _valid_offsets_kernel(flat.view(np.uint64), np.uint64(1), np.uint64(0x7FEFFFFFFFFFFFFF), offsets)
+        _valid_offsets_kernel(flat.view(np.uint64), np.uint64(0), np.uint64(0x7FEFFFFFFFFFFFFF), offsets)
     return flat, offsets
 
 
