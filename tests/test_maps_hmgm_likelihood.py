@@ -6,13 +6,12 @@ import pytest
 from numba import njit
 
 from cimloc.maps import HMGM, hmgm_likelihood, kernels
-from cimloc.maps.hmg import exp_nonpositive
 
 
 @njit(cache=True)
 def _exp_all(x, out):
     for i in range(x.shape[0]):
-        out[i] = exp_nonpositive(x[i])
+        out[i] = hmgm_likelihood.exp_nonpositive(x[i])
 
 
 @njit(cache=True)

@@ -13,9 +13,7 @@ Two flavours of each function:
 - numba ``@njit`` scalar kernels (:func:`gaussian_like_exponent_nb`,
   :func:`log_hmg3_nb`) for compiled callers (the EM kernels here, the device fit, the
   CIM emulator).  Both flavours share the same formula; the NumPy functions are tested
-  against the kernels.  :func:`g_branch_free` and :func:`exp_nonpositive` (``exp`` on
-  ``[-60, 0]`` within one ulp of NumPy's) have no branch or call, for the loops of the HMGM
-  passes that vectorize (:mod:`cimloc.maps.hmgm_likelihood`, the EM pass).
+  against the kernels.
 
 Widths ``sigma`` and ``alpha`` have the unit of ``d`` (volts on the device, metres in a
 map).  :func:`widths_from_device` converts the device's widths in volts to metres for
@@ -30,11 +28,6 @@ from numba import njit
 from cimloc.maps.errors import MapError
 
 _FMAX = float(np.finfo(np.float64).max)
-_LN2_HI = 0.693145751953125  # 17 significant bits: k * _LN2_HI is exact for the k used here
-_LN2_LO = 1.42860682030941723212e-06  # ln 2 - _LN2_HI
-_INV_LN2 = 1.4426950408889634074
-EXP_MIN = -60.0  # arguments below are clamped (they are masked out by the callers)
-DEN_MIN = 1e-300  # alpha + |d| floor: 1 / den stays finite (alpha = 0 at d = 0 gives g = 0)
 
 __all__ = [
     "gaussian_like_exponent",
@@ -43,8 +36,6 @@ __all__ = [
     "gaussian_like_exponent_nb",
     "gaussian_like_exponent_inv_nb",
     "log_hmg3_nb",
-    "g_branch_free",
-    "exp_nonpositive",
     "widths_from_device",
 ]
 
@@ -178,50 +169,6 @@ def log_hmg3_nb(d0, d1, d2, s0, s1, s2, a0, a1, a2):
     g2 = gaussian_like_exponent_nb(d2, s2, a2)
     m = max(g0, max(g1, g2))
     return -(m + np.log(_exp_below(g0, m) + _exp_below(g1, m) + _exp_below(g2, m)))
-
-
-@njit(cache=True, inline="always")
-def exp_nonpositive(x):
-    """``exp(x)`` for ``-60 <= x <= 0`` without a branch or a call (so loops of it vectorize).
-
-    ``x = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite: ``ln 2`` in two parts), ``exp(r)``
-    by its Taylor polynomial of degree 13 (truncation below 4e-18 relative) and ``2^-k``
-    (``0 <= k <= 87``) as a product of exact powers of two.
-    """
-    kf = np.floor(x * _INV_LN2 + 0.5)
-    r = (x - kf * _LN2_HI) - kf * _LN2_LO
-    p = 1.0 / 6227020800.0
-    p = p * r + 1.0 / 479001600.0
-    p = p * r + 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
-    p = p * r + 1.0
-    p = p * r + 1.0
-    k = -int(kf)
-    s = 0.5 if k & 1 else 1.0
-    s *= 0.25 if k & 2 else 1.0
-    s *= 0.0625 if k & 4 else 1.0
-    s *= 0.00390625 if k & 8 else 1.0
-    s *= 1.52587890625e-05 if k & 16 else 1.0
-    s *= 2.3283064365386963e-10 if k & 32 else 1.0
-    s *= 5.421010862427522e-20 if k & 64 else 1.0
-    return p * s
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def g_branch_free(d, inv_s, al):
-    """Eq. 10's exponent ``(|d| / (al + |d|)) (|d| / s)`` as :func:`gaussian_like_exponent_inv_nb`
-    computes it (its reciprocal form), without a branch: ``al + |d|`` floored at 1e-300, so that
-    ``al = d = 0`` gives 0 and a loop of it vectorizes."""
-    ad = abs(d)
-    return min((ad * (1.0 / max(al + ad, DEN_MIN))) * (ad * inv_s), _FMAX)
 
 
 def widths_from_device(sigma_V, alpha_V, scale_V_per_m):

@@ -4,7 +4,7 @@ The global mode's first frames evaluate 20,000 particles x 32 pixels, most of th
 space, where a point's density is a sum of some 30 linear tails of eq. 10 within ``SKIP``
 nats of the largest (on a 653-component map of scene 03), each with three divisions and
 up to four exponentials.  The scalar loop of :func:`cimloc.maps.kernels._hmgm_logs` spent
-about half its time in the C library's ``exp``, one call at a time (2026-12-25).  Here a point is
+about half its time in the C library's ``exp``, one call at a time.  Here a point is
 evaluated in passes over short arrays that the compiler turns into vector instructions:
 
 1. the division-free bounds of every candidate (as the EM kernel's first pass: ``ub_j``,
@@ -15,13 +15,13 @@ evaluated in passes over short arrays that the compiler turns into vector instru
    ``g_a - max_a g_a``;
 4. each term ``exp(u_j - U) / sum_a exp(g_a - max g)`` (``U = max_j u_j``; terms with
    ``u_j - U <= -skip`` and axis gaps ``<= -SKIP`` are 0, as in the EM kernel), by
-   :func:`~cimloc.maps.hmg.exp_nonpositive`, then summed in order: ``log p = U + log sum``.
+   :func:`exp_nonpositive`, then summed in order: ``log p = U + log sum``.
 
 The terms kept, their order and every operation but the exponential are those of
 :func:`~cimloc.maps.kernels._hmgm_logs` (the same dropped terms, so the tail grid of
 :mod:`cimloc.maps.tail_culling` still gives the exhaustive sum bit for bit, and the
 tolerance ``skip`` of :func:`~cimloc.maps.kernels.skip_for_rtol` keeps its one-sided bound);
-:func:`~cimloc.maps.hmg.exp_nonpositive` is within one unit in the last place of NumPy's ``exp`` on
+:func:`exp_nonpositive` is within one unit in the last place of NumPy's ``exp`` on
 ``[-60, 0]`` (tested), so every density is the exact mixture sum to float rounding.
 
 Points: the absolute culling grid's list first, the tail grid's list below its floor (the
@@ -35,15 +35,63 @@ import numpy as np
 from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
-from cimloc.maps.hmg import EXP_MIN, exp_nonpositive, g_branch_free
 from cimloc.maps.kernels import BLOCK, LOG3, SKIP, _block_range
 from cimloc.maps.tail_culling import tail_cell
 
-__all__ = ["ORDER_MIN", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
+__all__ = ["ORDER_MIN", "exp_nonpositive", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
 
 _FMAX = float(np.finfo(np.float64).max)
+_LN2_HI = 0.693145751953125  # 17 significant bits: k * _LN2_HI is exact for the k used here
+_LN2_LO = 1.42860682030941723212e-06  # ln 2 - _LN2_HI
+_INV_LN2 = 1.4426950408889634074
+_EXP_MIN = -60.0  # arguments below are clamped (they are masked out by the callers)
+_DEN_MIN = 1e-300  # alpha + |d| floor: 1 / den stays finite (alpha = 0 at d = 0 gives g = 0)
+
 #: Points from which the likelihood paths evaluate in the tail grid's cell order.
 ORDER_MIN = 4096
+
+
+@njit(cache=True, inline="always")
+def exp_nonpositive(x):
+    """``exp(x)`` for ``-60 <= x <= 0`` without a branch or a call (so loops of it vectorize).
+
+    ``x = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite: ``ln 2`` in two parts), ``exp(r)``
+    by its Taylor polynomial of degree 13 (truncation below 4e-18 relative) and ``2^-k``
+    (``0 <= k <= 87``) as a product of exact powers of two.
+    """
+    kf = np.floor(x * _INV_LN2 + 0.5)
+    r = (x - kf * _LN2_HI) - kf * _LN2_LO
+    p = 1.0 / 6227020800.0
+    p = p * r + 1.0 / 479001600.0
+    p = p * r + 1.0 / 39916800.0
+    p = p * r + 1.0 / 3628800.0
+    p = p * r + 1.0 / 362880.0
+    p = p * r + 1.0 / 40320.0
+    p = p * r + 1.0 / 5040.0
+    p = p * r + 1.0 / 720.0
+    p = p * r + 1.0 / 120.0
+    p = p * r + 1.0 / 24.0
+    p = p * r + 1.0 / 6.0
+    p = p * r + 0.5
+    p = p * r + 1.0
+    p = p * r + 1.0
+    k = -int(kf)
+    s = 0.5 if k & 1 else 1.0
+    s *= 0.25 if k & 2 else 1.0
+    s *= 0.0625 if k & 4 else 1.0
+    s *= 0.00390625 if k & 8 else 1.0
+    s *= 1.52587890625e-05 if k & 16 else 1.0
+    s *= 2.3283064365386963e-10 if k & 32 else 1.0
+    s *= 5.421010862427522e-20 if k & 64 else 1.0
+    return p * s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _g(d, inv_s, al):
+    """Eq. 10's exponent ``(|d| / (al + |d|)) (|d| / s)`` as in
+    :func:`~cimloc.maps.hmg.gaussian_like_exponent_inv_nb` (its reciprocal form), branch-free."""
+    ad = abs(d)
+    return min((ad * (1.0 / max(al + ad, _DEN_MIN))) * (ad * inv_s), _FMAX)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -75,9 +123,9 @@ def _logp(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, w, sel, skip):
     cut = big - skip
     if n > 0:  # the largest lower bound's own term raises the cut
         j = cand[lo + t_big]
-        g0 = g_branch_free(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
-        g1 = g_branch_free(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
-        g2 = g_branch_free(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
+        g0 = _g(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
+        g1 = _g(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
+        g2 = _g(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
         cut = max(cut, (logc[j] - max(g0, max(g1, g2))) - skip - 1e-9)
     k = 0
     for t in range(n):  # 2. the candidates past the cut, in order
@@ -85,9 +133,9 @@ def _logp(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, w, sel, skip):
         k += not (w[0, t] < cut)
     for q in range(k):  # 3. eq. 10 on every axis: u into w[0], the axis gaps into w[1:4]
         j = sel[q]
-        g0 = g_branch_free(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
-        g1 = g_branch_free(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
-        g2 = g_branch_free(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
+        g0 = _g(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
+        g1 = _g(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
+        g2 = _g(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
         gm = max(g0, max(g1, g2))
         w[0, q] = logc[j] - gm
         w[1, q] = g0 - gm
@@ -101,13 +149,13 @@ def _logp(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, w, sel, skip):
         g0 = w[1, q]
         g1 = w[2, q]
         g2 = w[3, q]
-        e0 = exp_nonpositive(max(g0, EXP_MIN))
-        e1 = exp_nonpositive(max(g1, EXP_MIN))
-        e2 = exp_nonpositive(max(g2, EXP_MIN))
+        e0 = exp_nonpositive(max(g0, _EXP_MIN))
+        e1 = exp_nonpositive(max(g1, _EXP_MIN))
+        e2 = exp_nonpositive(max(g2, _EXP_MIN))
         e = 1.0 if g0 == 0.0 else (e0 if g0 > -SKIP else 0.0)
         e += 1.0 if g1 == 0.0 else (e1 if g1 > -SKIP else 0.0)
         e += 1.0 if g2 == 0.0 else (e2 if g2 > -SKIP else 0.0)
-        ex = exp_nonpositive(max(du, EXP_MIN)) / e
+        ex = exp_nonpositive(max(du, _EXP_MIN)) / e
         w[1, q] = ex if du > -skip else 0.0
     s = 0.0
     for q in range(k):

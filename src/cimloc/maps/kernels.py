@@ -16,8 +16,7 @@ keeps each term's exponential, so a responsibility costs no exponential of its o
 find those terms before evaluating eq. 11, from division-free bounds of eq. 10
 (:func:`_hmgm_logs`), and their E-step keeps what the M-step's Newton statistics need
 (axis softmax, ``1 / (alpha + |d|)``, responsibilities), so those cost no exponential or
-division of their own.  The EM pass evaluates them in passes that vectorize (:func:`_em_logs`:
-the terms of :func:`_hmgm_logs`, with an exponential within one ulp of the C library's).
+division of their own.
 The HMGM likelihood paths take an optional relative tolerance (:func:`skip_for_rtol`,
 ``HMGM.likelihood_rtol``): terms provably below that share of a point's density are
 dropped as well, with a one-sided bound on the result; 0 is the exact sum.
@@ -42,7 +41,7 @@ from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
 from cimloc.maps.errors import MapError
-from cimloc.maps.hmg import DEN_MIN, EXP_MIN, _exp_below, exp_nonpositive, gaussian_like_exponent_inv_nb, log_hmg3_nb
+from cimloc.maps.hmg import _exp_below, gaussian_like_exponent_inv_nb, log_hmg3_nb
 from cimloc.maps.tail_culling import _SKIP, tail_cell
 from cimloc.threads import threads_for as _threads_for
 
@@ -235,117 +234,6 @@ def _hmgm_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, a
     return top + np.log(ssum), k
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _em_logs(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, w, skip):
-    """:func:`_hmgm_logs` with ``save`` (the EM pass), in passes that vectorize: the same
-    candidates kept, terms dropped, order and operations, the exponentials by
-    :func:`~cimloc.maps.hmg.exp_nonpositive` (within one ulp of the C library's) and eq. 10
-    by :func:`~cimloc.maps.hmg.g_branch_free`; ``w`` (9, M) is scratch.  Returns ``(log p(x), k)``
-    with ``buf``, ``keep``, ``aux`` as :func:`_hmgm_logs` fills them."""
-    n = hi - lo
-    for t in range(n):  # the bounds: ub into w[0], lower bound into w[1]
-        j = cand[lo + t]
-        a0 = abs(x0 - means[j, 0])
-        a1 = abs(x1 - means[j, 1])
-        a2 = abs(x2 - means[j, 2])
-        far = min(max(a0 * inv_sig[j, 0], max(a1 * inv_sig[j, 1], a2 * inv_sig[j, 2])), _FMAX)
-        near = min(
-            max(
-                (a0 - alp[j, 0]) * inv_sig[j, 0],
-                max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2]),
-            ),
-            _FMAX,
-        )
-        w[0, t] = logc[j] - near
-        w[1, t] = (logc[j] - LOG3) - far
-    big = -np.inf
-    for t in range(n):
-        if w[1, t] > big:
-            big = w[1, t]
-    cut = big - skip
-    k = 0
-    for t in range(n):  # the candidates past the cut, in order
-        keep[k] = cand[lo + t]
-        k += not (w[0, t] < cut)
-    for q in range(k):  # eq. 10 per axis: u into w[0], g into w[1:4], 1 / (alpha + |d|) into w[4:7]
-        j = keep[q]
-        d0 = abs(x0 - means[j, 0])
-        d1 = abs(x1 - means[j, 1])
-        d2 = abs(x2 - means[j, 2])
-        i0 = 1.0 / max(alp[j, 0] + d0, DEN_MIN)
-        i1 = 1.0 / max(alp[j, 1] + d1, DEN_MIN)
-        i2 = 1.0 / max(alp[j, 2] + d2, DEN_MIN)
-        g0 = min((d0 * i0) * (d0 * inv_sig[j, 0]), _FMAX)
-        g1 = min((d1 * i1) * (d1 * inv_sig[j, 1]), _FMAX)
-        g2 = min((d2 * i2) * (d2 * inv_sig[j, 2]), _FMAX)
-        w[0, q] = logc[j] - max(g0, max(g1, g2))
-        w[1, q] = g0
-        w[2, q] = g1
-        w[3, q] = g2
-        w[4, q] = i0
-        w[5, q] = i1
-        w[6, q] = i2
-    top = -np.inf
-    for q in range(k):  # the scalar kernel's running maximum: terms below it minus skip are dropped
-        u = w[0, q]
-        keep_q = u > top - skip
-        if u > top:
-            top = u
-        w[7, q] = 1.0 if keep_q else 0.0
-    for q in range(k):  # the terms: e into w[7], the axis softmax into w[1:4], exp(u - U) / e into w[8]
-        g0 = w[1, q]
-        g1 = w[2, q]
-        g2 = w[3, q]
-        gm = max(g0, max(g1, g2))
-        b0 = g0 - gm
-        b1 = g1 - gm
-        b2 = g2 - gm
-        e0 = 1.0 if g0 == gm else exp_nonpositive(max(b0, EXP_MIN))
-        e1 = 1.0 if g1 == gm else exp_nonpositive(max(b1, EXP_MIN))
-        e2 = 1.0 if g2 == gm else exp_nonpositive(max(b2, EXP_MIN))
-        e0 = e0 if b0 > -SKIP else 0.0
-        e1 = e1 if b1 > -SKIP else 0.0
-        e2 = e2 if b2 > -SKIP else 0.0
-        e = (e0 + e1 + e2) * w[7, q]  # 0 for a dropped term
-        ie = 1.0 / e
-        w[1, q] = e0 * ie
-        w[2, q] = e1 * ie
-        w[3, q] = e2 * ie
-        w[7, q] = e
-        du = w[0, q] - top
-        ex = exp_nonpositive(max(du, EXP_MIN)) / e
-        w[8, q] = ex if du > -skip else 0.0
-    ssum = 0.0
-    for q in range(k):
-        ssum += w[8, q]
-    inv = 1.0 / ssum
-    for q in range(k):  # into the scalar kernel's layout
-        buf[q, 0] = w[0, q]
-        buf[q, 1] = w[7, q]
-        aux[q, 0] = w[1, q]
-        aux[q, 1] = w[2, q]
-        aux[q, 2] = w[3, q]
-        aux[q, 3] = w[4, q]
-        aux[q, 4] = w[5, q]
-        aux[q, 5] = w[6, q]
-        aux[q, 6] = w[8, q] * inv
-    return top + np.log(ssum), k
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _em_point(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-              buf, keep, aux, w, skip):  # fmt: skip
-    """``(log p(x), k)`` of one point by :func:`_em_logs`: its cell's components, or all of them
-    when the point is off the grid or its culled density below ``exp(log_floor)`` (the rule of
-    :func:`_hmgm_point` without a tail grid)."""
-    lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
-    if inside and hi > lo:
-        lp, k = _em_logs(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, buf, keep, aux, w, skip)
-        if not (lp < log_floor and hi - lo < all_items.shape[0]):
-            return lp, k
-    return _em_logs(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], buf, keep, aux, w, skip)
-
-
 @njit(cache=True, inline="always")
 def _gmm_logs(x0, x1, x2, means, prec_chol, logc, cand, lo, hi, buf, near):
     """Log weighted Gaussian densities of one point; returns ``(log p(x), k, s)``.
@@ -533,7 +421,7 @@ def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, st
     return out
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True)
 def hmgm_em_pass(
     X,
     sw,
@@ -585,6 +473,12 @@ def hmgm_em_pass(
     m = means.shape[0]
     check = prev_j.shape[0] == n
     # no tail grid (cimloc.maps.tail_culling): the means move every pass
+    t_origin = np.zeros(3)
+    t_dims = np.zeros(3, np.int64)
+    t_start = np.zeros(1, np.int64)
+    t_items = np.zeros(0, np.int32)
+    t_inv_cell = t_origin
+    t_log_ub = t_origin
     n_blocks = (n + BLOCK - 1) // BLOCK
     loglik = np.empty(n)
     acc = np.zeros((n_chunks, m, N_HMGM_STATS))
@@ -592,8 +486,6 @@ def hmgm_em_pass(
         buf = np.empty((m, 2))
         keep = np.empty(m, np.int32)
         aux = np.empty((m, N_AUX))
-        scratch = np.empty((9, m))
-        terms = np.empty((10, m))
         pos = np.empty(m, np.int64)  # pos[j]: the term of component j, valid where at_j[j] == i
         at_j = np.full(m, -1, np.int64)
         lh_t = np.empty(m)  # log_hmg of term t, valid where at_t[t] == i
@@ -605,41 +497,42 @@ def hmgm_em_pass(
                 x0 = X[i, 0]
                 x1 = X[i, 1]
                 x2 = X[i, 2]
-                lp, k = _em_point(
-                    x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items, log_floor,
-                    buf, keep, aux, scratch, skip,
-                )  # fmt: skip
+                lp, k = _hmgm_point(
+                    x0,
+                    x1,
+                    x2,
+                    means,
+                    alp,
+                    inv_sig,
+                    logc,
+                    origin,
+                    inv_cell,
+                    dims,
+                    start,
+                    items,
+                    all_items,
+                    log_floor,
+                    t_origin,
+                    t_inv_cell,
+                    t_dims,
+                    t_start,
+                    t_items,
+                    t_log_ub,
+                    skip,
+                    buf,
+                    keep,
+                    aux,
+                    True,
+                )
                 loglik[i] = lp
                 w = sw[i]
-                for t in range(k):  # each term's statistics, in a loop that vectorizes (added below, in order)
-                    j = keep[t]
-                    wr = w * aux[t, 6]
-                    gp0, gpp0 = _g_derivs(x0 - means[j, 0], aux[t, 3], inv_sig[j, 0], alp[j, 0])
-                    gp1, gpp1 = _g_derivs(x1 - means[j, 1], aux[t, 4], inv_sig[j, 1], alp[j, 1])
-                    gp2, gpp2 = _g_derivs(x2 - means[j, 2], aux[t, 5], inv_sig[j, 2], alp[j, 2])
-                    p0 = aux[t, 0]
-                    p1 = aux[t, 1]
-                    p2 = aux[t, 2]
-                    q0 = p0 * gp0
-                    q1 = p1 * gp1
-                    q2 = p2 * gp2
-                    terms[0, t] = wr
-                    terms[1, t] = wr * q0
-                    terms[2, t] = wr * q1
-                    terms[3, t] = wr * q2
-                    terms[4, t] = wr * (p0 * (gp0 * gp0 + gpp0) - q0 * q0)
-                    terms[5, t] = wr * (p1 * (gp1 * gp1 + gpp1) - q1 * q1)
-                    terms[6, t] = wr * (p2 * (gp2 * gp2 + gpp2) - q2 * q2)
-                    terms[7, t] = wr * q0 * q1
-                    terms[8, t] = wr * q0 * q2
-                    terms[9, t] = wr * q1 * q2
                 slot = 0
                 for t in range(k):
                     r = aux[t, 6]
                     if r < R_MIN:
                         continue
                     j = keep[t]
-                    wr = terms[0, t]
+                    wr = w * r
                     if r >= PAIR_R_MIN:
                         if slot < N_PAIRS:
                             pair_j[i, slot] = t
@@ -653,16 +546,25 @@ def hmgm_em_pass(
                             if wr > pair_wr[i, low]:
                                 pair_j[i, low] = t
                                 pair_wr[i, low] = wr
+                    gp0, gpp0 = _g_derivs(x0 - means[j, 0], aux[t, 3], inv_sig[j, 0], alp[j, 0])
+                    gp1, gpp1 = _g_derivs(x1 - means[j, 1], aux[t, 4], inv_sig[j, 1], alp[j, 1])
+                    gp2, gpp2 = _g_derivs(x2 - means[j, 2], aux[t, 5], inv_sig[j, 2], alp[j, 2])
+                    p0 = aux[t, 0]
+                    p1 = aux[t, 1]
+                    p2 = aux[t, 2]
+                    q0 = p0 * gp0
+                    q1 = p1 * gp1
+                    q2 = p2 * gp2
                     a[j, 0] += wr
-                    a[j, 1] += terms[1, t]
-                    a[j, 2] += terms[2, t]
-                    a[j, 3] += terms[3, t]
-                    a[j, 4] -= terms[4, t]
-                    a[j, 5] -= terms[5, t]
-                    a[j, 6] -= terms[6, t]
-                    a[j, 7] += terms[7, t]
-                    a[j, 8] += terms[8, t]
-                    a[j, 9] += terms[9, t]
+                    a[j, 1] += wr * q0
+                    a[j, 2] += wr * q1
+                    a[j, 3] += wr * q2
+                    a[j, 4] -= wr * (p0 * (gp0 * gp0 + gpp0) - q0 * q0)
+                    a[j, 5] -= wr * (p1 * (gp1 * gp1 + gpp1) - q1 * q1)
+                    a[j, 6] -= wr * (p2 * (gp2 * gp2 + gpp2) - q2 * q2)
+                    a[j, 7] += wr * q0 * q1
+                    a[j, 8] += wr * q0 * q2
+                    a[j, 9] += wr * q1 * q2
                 for q in range(slot):  # slots held term positions t: turn them into components
                     t = pair_j[i, q]
                     j = keep[t]
