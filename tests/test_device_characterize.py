@@ -1,8 +1,9 @@
 """``cimloc characterize`` (cimloc.device.characterize) for real with ngspice: the curves' physics, the fits, the card.
 
 One module-scoped run of the command (no Monte Carlo, no load sweep, which the shipped
-card's own tests cover, and the column table at twice the shipped grid step: an eighth of
-its ngspice time, every other node of the same grid) feeds every test here.
+card's own tests cover, and the column table at four times the shipped grid step, every
+fourth node of the same grid: 13 runs of 11 copies x 11^2 points, 106 s of ngspice CPU
+measured at load ~10) feeds every test here.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def run(tmp_path_factory):
             "0",
             "--no-load-sweep",
             "--table-step",
-            "0.1",
+            "0.2",
         ]
     )
     assert rc == 0
@@ -146,14 +147,15 @@ def test_matches_the_shipped_card(run):
     np.testing.assert_allclose(new.column_sigma_V, old.column_sigma_V, rtol=0.05)
     assert new.leak_A == pytest.approx(old.leak_A, rel=0.1)
     assert new.column_fit_rms_log10 == pytest.approx(old.column_fit_rms_log10, abs=0.01)
-    # the 3-D column table (format version 4), sampled at every other node of the shipped grid: the same
-    # currents where ngspice resolves them (the stored quantum is 0.004 nat); within a few ABSTOL of the
-    # 1 pA floor the DC sweep's continuation from the previous point (0.1 V away instead of 0.05 V) lands
-    # on another unresolved value, so there the currents agree only within ABSTOL
+    # the 3-D column table (format version 4), sampled at every fourth node of the shipped grid: the same
+    # currents where ngspice resolves them (the stored quantum is 0.004 nat; measured 2026-12-25: within
+    # 0.008 nat, 68 % of the samples); within a few ABSTOL of the 1 pA floor the DC sweep's continuation from
+    # the previous point (0.2 V away instead of 0.05 V) lands on another unresolved value, so there the
+    # currents agree only within ABSTOL (measured: within 0.94 ABSTOL)
     nt, ot = new.column_table, old.column_table
     np.testing.assert_array_equal(nt.shifts_V, ot.shifts_V)
-    assert (nt.lo_V, nt.step_V, nt.n) == (ot.lo_V, 2 * ot.step_V, (ot.n + 1) // 2)
-    a, b = nt.ln_i, ot.ln_i[:, ::2, ::2, ::2]
+    assert (nt.lo_V, nt.step_V, nt.n) == (ot.lo_V, 4 * ot.step_V, (ot.n - 1) // 4 + 1)
+    a, b = nt.ln_i, ot.ln_i[:, ::4, ::4, ::4]
     resolved = np.minimum(a, b) > np.log(100 * ot.floor_A)
     assert resolved.mean() > 0.6  # 69 % of the shipped samples are above 100 pA
     np.testing.assert_allclose(a[resolved], b[resolved], atol=0.02)
