@@ -236,7 +236,8 @@ def _measure_loglik(
         pts[j, 0] = np.float32((np.float64(u) - cx) * z / fx)
         pts[j, 1] = np.float32((np.float64(v) - cy) * z / fy)
         pts[j, 2] = np.float32(z)
-    _project_serial(quats, pos, pts, 1, params, loglik, nonfinite)
+    # np.int64, not the literal 1: the serial build the Python path calls, not a second compile for Literal[int](1)
+    _project_serial(quats, pos, pts, np.int64(1), params, loglik, nonfinite)
 
 
 def _bind(func, name: str, bound: dict, **options):
