@@ -86,3 +86,27 @@ def test_bad_arguments_exit_2_naming_the_argument(tmp_path, capsys):
             main(argv)
         assert e.value.code == 2 and needle in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_map_made_as_cimloc_map_makes_it_is_in_the_scenes_frame_and_the_run_uses_it_and_icp(scene):
+    from cimloc.cim.modes import DEFAULT_COMPONENTS, cim_mode_of, default_components, fit_map_cloud
+    from cimloc.datasets.fusion import map_cloud
+    from cimloc.maps.init import surface_components
+
+    *_, seq, points = scene
+    cloud = map_cloud(points, seq.poses, voxel_m=None)  # voxelized already: only moved
+    assert len(cloud) == len(points)
+    np.testing.assert_allclose(
+        np.linalg.norm(cloud.points - cloud.points[0], axis=1), np.linalg.norm(points - points[0], axis=1), atol=1e-9
+    )  # a rigid move
+    R = cloud.frame.T_map_world[:3, :3]
+    np.testing.assert_allclose(R @ np.asarray(cloud.frame.gravity_world), [0.0, 0.0, -1.0], atol=1e-9)  # z up
+    assert default_components("hmgm", len(cloud), 0.02) == surface_components(len(cloud), 0.02)
+    assert default_components("gmm", len(cloud), 0.02) == DEFAULT_COMPONENTS
+    model = fit_map_cloud(cloud, "hmgm", voxel_m=0.02, n_components=16, seed=0)
+    assert cim_mode_of(model) == "banked" and model.n_components == 16  # cimloc map's default mode
+    np.testing.assert_array_equal(model.T_map_world_, cloud.frame.T_map_world)
+    m = scene03_run(model, "hmgm", sequence=seq, frames=FRAMES, n_particles=20, n_pixels=64)
+    assert m["odometry_source"] == "icp"  # cimloc localize's default, never the ground truth
+    assert m["settings"]["gravity_world"] == pytest.approx(list(cloud.frame.gravity_world), abs=1e-12)
+    assert 0 <= m["ate_rmse_m"] < 0.5  # localized in the map's frame, reported in the world's

@@ -42,6 +42,8 @@ __all__ = [
     "banked_tiles",
     "mode_config",
     "fit_map",
+    "default_components",
+    "fit_map_cloud",
     "cim_mode_of",
 ]
 
@@ -230,6 +232,37 @@ def fit_map(
     scale = device_scale_V_per_m(bounds, cfg)
     hm = HMGM.from_device_card(card, scale, n_components=n, max_iter=max_iter, random_state=seed)
     return hm.fit(pts, desc=desc)
+
+
+def default_components(model: str, n_points: int, voxel_m: float) -> int:
+    """``cimloc map``'s component count for a fused cloud of ``n_points`` voxels of ``voxel_m``.
+
+    An HMGM's widths are fixed (by the device card in the banked mode, by the mode's metres
+    in the paper's), so it covers a surface only with enough components: one per
+    :data:`cimloc.maps.init.SURFACE_PER_COMPONENT_M2` of it
+    (:func:`cimloc.maps.init.surface_components`).  A GMM stretches its components along
+    the surfaces and keeps :data:`DEFAULT_COMPONENTS`.
+    """
+    from cimloc.maps.init import surface_components
+
+    _check(model, MODELS, "model")
+    return DEFAULT_COMPONENTS if model == "gmm" else surface_components(n_points, voxel_m)
+
+
+def fit_map_cloud(cloud, model: str = "hmgm", *, voxel_m: float, n_components: int | None = None, **fit_kw):
+    """Fit a map as ``cimloc map`` does on a fused cloud in the scene's own frame.
+
+    ``cloud`` is a :class:`cimloc.datasets.fusion.MapCloud` voxelized at ``voxel_m``; the
+    map is fitted on its points by :func:`fit_map` (``fit_kw``: ``cim_mode`` defaults to
+    ``"banked"`` here, ``cimloc map``'s default) with :func:`default_components` unless
+    ``n_components`` is given, and records the cloud's frame
+    (:meth:`cimloc.maps.model.MixtureModel.set_frame`).
+    """
+    if n_components is None:
+        n_components = default_components(model, len(cloud), voxel_m)
+    fit_kw.setdefault("cim_mode", "banked")
+    fitted = fit_map(cloud.points, model, n_components=n_components, **fit_kw)
+    return fitted.set_frame(cloud.frame.T_map_world, cloud.frame.gravity_world, cloud.frame.note)
 
 
 def cim_mode_of(model: Any) -> str:

@@ -83,12 +83,11 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from cimloc.cim.modes import DEFAULT_COMPONENTS, fit_map
+    from cimloc.cim.modes import default_components, fit_map_cloud
     from cimloc.commands._bag_options import bag_options
     from cimloc.datasets import open_sequence
     from cimloc.datasets.fusion import fuse_map_cloud
     from cimloc.datasets.scene_frame import parse_gravity
-    from cimloc.maps.init import surface_components
 
     if args.components is not None and args.components < 1:
         raise InputError(f"{args.components}; expected a positive number of components", field="--components")
@@ -110,16 +109,17 @@ def run(args) -> int:
     g = ", ".join(f"{v:.3f}" for v in frame.gravity_world)
     (log.info if frame.gravity_source != "trajectory" else log.warning)(f"map frame: gravity ({g}): {frame.note}")
     if args.components is None:  # an HMGM's fixed widths cover a surface only with enough components
-        args.components = DEFAULT_COMPONENTS if args.model == "gmm" else surface_components(len(cloud), args.voxel_m)
+        args.components = default_components(args.model, len(cloud), args.voxel_m)
     if len(cloud) < args.components:
         raise InputError(
             f"the fused cloud has {len(cloud)} points, fewer than the {args.components} components "
             "asked for; use a smaller --voxel-m or fewer --components",
             field="--components",
         )
-    model = fit_map(
-        cloud.points,
+    model = fit_map_cloud(
+        cloud,
         args.model,
+        voxel_m=args.voxel_m,
         n_components=args.components,
         cim_mode=args.cim_mode,
         sigma_m=args.sigma_m,
@@ -130,7 +130,6 @@ def run(args) -> int:
         seed=args.seed,
         desc="fitting the map",
     )
-    model.set_frame(frame.T_map_world, frame.gravity_world, frame.note)
     model.save(args.output)
     mode = f", {args.cim_mode} mode" if args.model == "hmgm" else ""
     print(

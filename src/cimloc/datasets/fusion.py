@@ -106,8 +106,22 @@ def fuse_map_cloud(
     of all fused points; the fused points are then moved into that frame and voxelized there.
     """
     idx = _frames_used(sequence, frame_step, max_frames)
-    raw = _fused_points(sequence, idx, stride)
+    return map_cloud(_fused_points(sequence, idx, stride), sequence.poses[idx], voxel_m=voxel_m, gravity=gravity)
+
+
+def map_cloud(points, poses, *, voxel_m: float | None = 0.02, gravity=None) -> MapCloud:
+    """World points ``(P, 3)`` fused from the frames of ``poses`` moved into the scene's own frame.
+
+    The frame is estimated from at most :data:`FRAME_POINTS` of the points (evenly strided
+    by index, not by a world-aligned voxel grid, so that the estimate turns with the world)
+    and the camera ``poses`` (:func:`~cimloc.datasets.scene_frame.estimate_scene_frame`;
+    ``gravity``, a world direction, overrides its gravity), with the origin at the centroid
+    of the points; the points are then moved into that frame and voxelized there (``voxel_m``
+    ``None``: points voxelized already, in the world frame, are only moved).
+    """
+    raw = np.asarray(points, dtype=np.float64)
     sample = raw[np.linspace(0, raw.shape[0] - 1, min(raw.shape[0], FRAME_POINTS)).round().astype(np.int64)]
-    frame = estimate_scene_frame(sample, sequence.poses[idx], gravity=gravity, origin=raw.mean(axis=0))
+    frame = estimate_scene_frame(sample, poses, gravity=gravity, origin=raw.mean(axis=0))
     R, t = frame.T_map_world[:3, :3], frame.T_map_world[:3, 3]
-    return MapCloud(voxel_downsample(raw @ R.T + t, voxel_m).points, frame)
+    moved = raw @ R.T + t
+    return MapCloud(moved if voxel_m is None else voxel_downsample(moved, voxel_m).points, frame)

@@ -21,7 +21,6 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
-from cimloc.cim.modes import fit_map
 from cimloc.localize.config import FilterConfig
 from cimloc.localize.initialization import FreeSpace
 from cimloc.localize.pipeline import build_backend
@@ -65,6 +64,8 @@ def scene03_run(
     columns_per_component: int | None = None,
     config_overrides: dict | None = None,
     map_source: str | None = None,
+    odometry: str | None = None,
+    controls=None,
 ) -> dict:
     """One localization run on scene 03; returns the metrics (and writes the run's files to ``out_dir``).
 
@@ -73,7 +74,12 @@ def scene03_run(
     ``columns_per_component * n_components`` columns when given (else the pipeline's
     default budget): identical columns of one component average their V_TH offsets.
     ``map_source`` says how ``model`` was made (recorded in the metrics; see :func:`scene03_map`).
+    ``odometry`` is the control source, default ``cimloc localize``'s
+    (:func:`~cimloc.localize.odometry.default_odometry`: ICP on the depth); ``controls`` its
+    increments already computed for ``sequence`` (shared by the runs of one sequence).  A
+    map with a frame of its own (``T_map_world_``) is localized in it, as ``cimloc localize`` does.
     """
+    from cimloc.localize.odometry import default_odometry
     from cimloc.localize.outputs import write_run
 
     seq = sequence if sequence is not None else scene03_sequence(frames=frames)[0]
@@ -89,12 +95,19 @@ def scene03_run(
     run = localize_sequence(
         seq,
         be,
-        settings=RunSettings(mode=mode, n_particles=K, gravity_world=scene03_gravity()),
+        settings=RunSettings(
+            mode=mode,
+            n_particles=K,
+            gravity_world=scene03_gravity() if model.gravity_world_ is None else tuple(model.gravity_world_),
+            odometry=default_odometry() if odometry is None else odometry,
+        ),
         config=cfg,
         seed=seed,
         free_space=free,
         frames=frames,
         desc=f"scene 03 {backend} {mode}",
+        T_map_world=getattr(model, "T_map_world_", None),
+        controls=controls,
     )
     extra = {
         "scene": "rgbd-scenes-v2/03",
@@ -121,8 +134,8 @@ def scene03_gravity(data_dir: str | Path | None = None) -> tuple:
 
 def scene03_map(
     model: str = "hmgm",
-    cim_mode: str = "paper",
-    n_components: int = 512,
+    cim_mode: str = "banked",
+    n_components: int | None = None,
     seed: int = 0,
     data_dir: str | Path | None = None,
     map_source: str = MAP_SOURCES[0],
@@ -130,10 +143,19 @@ def scene03_map(
     """The map of scene 03 (the mapping phase of the study), fitted on the points of ``map_source``.
 
     ``"fused-frames"``: a mapping pass over the trajectory fused (:func:`scene03_sequence`'s
-    points); ``"cloud"``: the cloud the depth is rendered from (the old behaviour).
+    points); ``"cloud"``: the cloud the depth is rendered from (the old behaviour).  As
+    ``cimloc map`` makes a map: fitted in the scene's own frame (gravity and the dominant
+    vertical planes, :func:`cimloc.datasets.fusion.map_cloud`) with ``cimloc map``'s
+    component count unless ``n_components`` says otherwise
+    (:func:`cimloc.cim.modes.fit_map_cloud`).
     """
-    points = scene03_sequence(data_dir, map_source=map_source)[1]
-    return fit_map(points, model, n_components=n_components, cim_mode=cim_mode, seed=seed)
+    from cimloc.cim.modes import fit_map_cloud
+    from cimloc.datasets.fusion import map_cloud
+    from cimloc.studies.scenes import MAP_VOXEL_M
+
+    seq, points = scene03_sequence(data_dir, map_source=map_source)
+    cloud = map_cloud(points, seq.poses, voxel_m=None)  # the mapping pass's voxels of MAP_VOXEL_M
+    return fit_map_cloud(cloud, model, voxel_m=MAP_VOXEL_M, n_components=n_components, cim_mode=cim_mode, seed=seed)
 
 
 #: The metrics the summary keeps of a local run and of a global run.
@@ -147,6 +169,7 @@ LOCAL_KEYS = (
     "cim_mode",
     "cim_columns",
     "map_source",
+    "odometry_source",
 )
 GLOBAL_KEYS = (
     "converged_frame",
@@ -162,6 +185,7 @@ GLOBAL_KEYS = (
     "chip",
     "cim_mode",
     "map_source",
+    "odometry_source",
 )
 
 
@@ -169,13 +193,16 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m cimloc.studies.accuracy local|global OUT [--frames F] [--seeds S]``: the scene 03 study.
 
     ``local``: 100 particles along all 861 frames for gmm, hmgm, cim (paper's mode) and cim
-    (banked mode), both cim at sigma(V_TH) = 20 mV.  ``global``: hmgm, seeds 0..S-1, 60 frames.
+    (banked mode), both cim at sigma(V_TH) = 20 mV.  ``global``: hmgm and cim (banked mode),
+    seeds 0..S-1, 60 frames.  Maps as :func:`scene03_map` (as ``cimloc map`` makes them), the
+    runs with ``cimloc localize``'s default odometry (ICP on the depth), never the ground truth.
     Writes one folder per run and ``summary.json`` under OUT.
     """
     import argparse
     import json
 
     from cimloc.fileio import write_json
+    from cimloc.localize.odometry import default_odometry, odometry_controls
 
     ap = argparse.ArgumentParser(prog="python -m cimloc.studies.accuracy")
     ap.add_argument("study", choices=["local", "global"])
@@ -183,8 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=None)
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--particles", type=int, default=None)
-    ap.add_argument("--components", type=int, default=512)
-    ap.add_argument("--runs", default="gmm,hmgm,cim-paper,cim-banked")
+    ap.add_argument("--components", type=int, default=None, help="default: as cimloc map (scene03_map)")
+    ap.add_argument("--runs", default=None, help="local: gmm,hmgm,cim-paper,cim-banked; global: hmgm,cim-banked")
+    ap.add_argument("--odometry", default=None, help="control source (default: cimloc localize's, ICP)")
     ap.add_argument(
         "--map-source",
         choices=MAP_SOURCES,
@@ -212,13 +240,16 @@ def main(argv: list[str] | None = None) -> int:
         key = (kind, cim_mode)
         if key not in maps:
             maps[key] = scene03_map(kind, cim_mode, n_components=a.components, map_source=a.map_source)
+            print(f"map {kind} ({cim_mode}): {maps[key].n_components} components; {maps[key].frame_note_}", flush=True)
         return maps[key]
 
+    odometry = default_odometry() if a.odometry is None else a.odometry
     if a.study == "local":
         seq, _ = scene03_sequence(frames=a.frames)
-        for name in a.runs.split(","):
+        controls = odometry_controls(odometry, seq, a.frames or len(seq))  # one pass shared by the runs
+        for name in (a.runs or "gmm,hmgm,cim-paper,cim-banked").split(","):
             backend, _, cim_mode = name.partition("-")
-            model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "paper")
+            model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "banked")
             m = scene03_run(
                 model,
                 backend,
@@ -230,15 +261,20 @@ def main(argv: list[str] | None = None) -> int:
                 out_dir=a.out / f"local-{name}",
                 columns_per_component=a.columns_per_component,
                 map_source=a.map_source,
+                odometry=odometry,
+                controls=controls,
             )
             record(f"local-{name}", m, LOCAL_KEYS, name)
     else:
         frames = a.frames or 60
         seq, _ = scene03_sequence(frames=frames)
-        for name in a.runs.split(","):
+        controls = odometry_controls(odometry, seq, frames)
+        for name in (a.runs or "hmgm,cim-banked").split(","):
             backend, _, cim_mode = name.partition("-")
-            model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "paper")
+            model = get_map("gmm" if backend == "gmm" else "hmgm", cim_mode or "banked")
             for seed in range(a.seeds):
+                if f"global-{name}-{seed}" in summary:  # a study resumed: the run is on record
+                    continue
                 m = scene03_run(
                     model,
                     backend,
@@ -250,6 +286,8 @@ def main(argv: list[str] | None = None) -> int:
                     vth_sigma_mV=20.0 if backend == "cim" else 0.0,
                     columns_per_component=a.columns_per_component,
                     map_source=a.map_source,
+                    odometry=odometry,
+                    controls=controls,
                 )
                 record(f"global-{name}-{seed}", m, GLOBAL_KEYS, name, seed)
     return 0

@@ -70,18 +70,25 @@ def flight(speed: float, frames: int, *, seed: int = 0, scale: float = 0.25, noi
     return scene.sequence(noise=ds.kinect_noise, seed=noise_seed)
 
 
-def fused_maps(sequence, n_components: int, *, seed: int = 0) -> dict:
-    """The maps of one scene fitted on the cloud fused from ``sequence``: gmm, hmgm (banked, ``cimloc map``'s
-    default mode) and hmgm-paper (the paper's mode)."""
-    from cimloc.cim.modes import fit_map
-    from cimloc.datasets import fuse_frames
+#: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
+MAP_VOXEL_M = 0.02
+#: The maps :func:`fused_maps` can fit.
+MAP_KINDS = ("gmm", "hmgm", "hmgm-paper")
 
-    pts = np.asarray(fuse_frames(sequence, voxel_m=0.02, frame_step=4).points, dtype=np.float64)
-    return {
-        "gmm": fit_map(pts, "gmm", n_components=n_components, seed=seed),
-        "hmgm": fit_map(pts, "hmgm", n_components=n_components, cim_mode="banked", seed=seed),
-        "hmgm-paper": fit_map(pts, "hmgm", n_components=n_components, cim_mode="paper", seed=seed),
-    }
+
+def fused_maps(sequence, n_components: int | None = None, *, seed: int = 0, kinds=MAP_KINDS) -> dict:
+    """The maps ``kinds`` of one scene as ``cimloc map`` makes them from ``sequence`` (every 4th
+    frame fused in the scene's own frame, :func:`~cimloc.cim.modes.fit_map_cloud`): of
+    :data:`MAP_KINDS`, gmm, hmgm (banked, ``cimloc map``'s default mode) and hmgm-paper (the
+    paper's mode); ``n_components`` defaults to ``cimloc map``'s count
+    (:func:`~cimloc.cim.modes.default_components`)."""
+    from cimloc.cim.modes import fit_map_cloud
+    from cimloc.datasets.fusion import fuse_map_cloud
+
+    cloud = fuse_map_cloud(sequence, voxel_m=MAP_VOXEL_M, frame_step=4)
+    kw = {"voxel_m": MAP_VOXEL_M, "n_components": n_components, "seed": seed}
+    how = {"gmm": ("gmm", "paper"), "hmgm": ("hmgm", "banked"), "hmgm-paper": ("hmgm", "paper")}
+    return {k: fit_map_cloud(cloud, how[k][0], cim_mode=how[k][1], **kw) for k in kinds}
 
 
 #: Rows of the study: backend name -> (map of :func:`fused_maps`, likelihood backend, label).
@@ -116,6 +123,7 @@ def run_one(
         frames=frames,
         desc=f"{backend}",
         controls=controls,
+        T_map_world=model.T_map_world_,
     )
     return run.metrics()
 
@@ -127,7 +135,7 @@ def motion_study(
     strides=(1, 2, 3, 4),
     speeds=(0.3, 1.0, 2.0),
     backends=("gmm", "hmgm", "cim"),
-    n_components: int = 512,
+    n_components: int | None = None,
     motion: str = "adaptive",
     seed: int = 0,
     data_dir=None,
@@ -146,6 +154,7 @@ def motion_study(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rows: list[dict] = []
+    kinds = sorted({ROWS[b][0] for b in backends})  # only the maps the rows use
 
     def record(seq_name, knob, seq, maps):
         steps = np.asarray(seq.poses, dtype=np.float64)
@@ -174,13 +183,13 @@ def motion_study(
     if strides:
         # the map from the frames the runs cover (every 4th of the first max(strides) * frames)
         full = scene03_strided(1, None if frames is None else max(strides) * frames, data_dir=data_dir)
-        maps = fused_maps(full, n_components, seed=seed)
+        maps = fused_maps(full, n_components, seed=seed, kinds=kinds)
         for s in strides:
             seq = full if s == 1 and frames is None else scene03_strided(s, frames, data_dir=data_dir)
             record("scene03", {"stride": int(s)}, seq, maps)
     for v in speeds:
         seq = flight(v, frames or 300, seed=seed)
-        maps = fused_maps(seq, n_components, seed=seed)
+        maps = fused_maps(seq, n_components, seed=seed, kinds=kinds)
         record("procedural", {"speed_m_s": float(v)}, seq, maps)
     return rows
 
@@ -204,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--strides", default="1,2,3,4")
     ap.add_argument("--speeds", default="0.3,1.0,2.0")
     ap.add_argument("--backends", default="gmm,hmgm,cim")
-    ap.add_argument("--components", type=int, default=512)
+    ap.add_argument("--components", type=int, default=None, help="default: as cimloc map")
     ap.add_argument("--motion", default="adaptive", choices=["adaptive", "random-walk"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--odometry", default=None, choices=["none", "icp"], help="default: cimloc localize's")

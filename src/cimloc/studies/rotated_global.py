@@ -72,20 +72,18 @@ def rotated_world(
 
     ``components`` defaults to ``cimloc map``'s: one per 16 cm square of the fused surface.
     """
-    from cimloc.cim.modes import fit_map
+    from cimloc.cim.modes import fit_map_cloud
     from cimloc.datasets import kinect_noise, procedural_scene
     from cimloc.datasets.fusion import fuse_map_cloud
-    from cimloc.maps.init import surface_components
 
     scene = procedural_scene(scene_seed)
     scene = replace(scene, camera=scene.camera.scaled(scale))
     A = random_rigid(world_seed)
     seq = rigidly_moved(scene, A).sequence(noise=kinect_noise, seed=scene_seed)
     mc = fuse_map_cloud(seq, voxel_m=MAP_VOXEL_M, max_frames=map_frames)
-    components = surface_components(len(mc), MAP_VOXEL_M) if components is None else components
     # the banked mode is ``cimloc map``'s default (the device card's widths over one tile)
-    hm = fit_map(mc.points, "hmgm", n_components=components, cim_mode="banked", seed=0, desc="fitting the map")
-    return seq, hm.set_frame(mc.frame.T_map_world, mc.frame.gravity_world, mc.frame.note), A
+    hm = fit_map_cloud(mc, "hmgm", voxel_m=MAP_VOXEL_M, n_components=components, seed=0, desc="fitting the map")
+    return seq, hm, A
 
 
 def global_run(
