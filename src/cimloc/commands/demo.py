@@ -3,8 +3,9 @@
 Each stage is a function ``stage(ctx) -> list[(label, value)]`` that reads and extends the
 shared context ``ctx`` (a dict) and returns rows for the summary table:
 
-scene -> render -> write (TUM sequence, cloud, mesh) -> map (HMGM in the paper's mode and the
-GMM baseline, fitted on the scene's cloud) -> card (the shipped FreePDK45 device card) ->
+scene -> render -> write (TUM sequence, cloud, mesh) -> map (as ``cimloc map`` makes it: the
+rendered frames fused in the scene's own frame; HMGMs in the paper's and the banked mode and the
+GMM baseline) -> card (the shipped FreePDK45 device card) ->
 array (the HMGM programmed onto the emulated ``fgcim45`` array with sigma(V_TH) = 20 mV) ->
 localize (local and global runs for gmm, hmgm and cim, each written under
 ``localize/<backend>-<mode>/`` with trajectories, metrics and Fig. 8-9 plots; the hmgm local
@@ -90,11 +91,8 @@ def stage_write(ctx: dict) -> list:
     return [("written", f"{out}/sequence (TUM layout), scene_cloud.ply, scene_mesh.ply")]
 
 
-#: Map sizes of the demo (the 20,000-point cloud of a 4-6 m room).  The GMM has as many
-#: components as the HMGMs: with fewer its furniture was too coarse to tell the room from its
-#: mirror image (docs/measurements.md, "The demo's settings").
-DEMO_HMGM_COMPONENTS = 400
-DEMO_GMM_COMPONENTS = 400
+#: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
+DEMO_VOXEL_M = 0.02
 #: Particles of the local runs and at the start of the global ones.
 DEMO_LOCAL_PARTICLES = 100
 DEMO_GLOBAL_PARTICLES = 5000
@@ -107,23 +105,26 @@ DEMO_PIXELS = 256
 
 
 def stage_map(ctx: dict) -> list:
-    """Fit the maps on the scene's cloud: HMGM in the paper's mode (widths in metres), HMGM in the
-    banked mode (the device card's widths over one tile's DAC scale) and the GMM baseline."""
+    """Make the maps as ``cimloc map`` does, from the rendered frames fused with their poses in the
+    scene's own frame: HMGM in the paper's mode (widths in metres), HMGM in the banked mode (the
+    device card's widths over one tile's DAC scale) and the GMM baseline."""
     import numpy as np
 
-    from cimloc.cim.modes import fit_map
+    from cimloc.cim.modes import fit_map_cloud
+    from cimloc.datasets.fusion import fuse_map_cloud
 
-    pts = ctx["scene"].cloud.points
-    rows = []
+    cloud = fuse_map_cloud(ctx["sequence"], voxel_m=DEMO_VOXEL_M)
+    rows = [("map frame", f"{len(cloud)} fused points of {DEMO_VOXEL_M * 100:.0f} cm; {cloud.frame.note}")]
     for key, kind, mode, m in (
         ("hmgm", "hmgm", "paper", ctx["hmgm_components"]),
         ("hmgm_banked", "hmgm", "banked", ctx["hmgm_components"]),
         ("gmm", "gmm", None, ctx["gmm_components"]),
     ):
         t0 = time.perf_counter()
-        model = fit_map(
-            pts,
+        model = fit_map_cloud(
+            cloud,
             kind,
+            voxel_m=DEMO_VOXEL_M,
             n_components=m,
             cim_mode=mode or "paper",
             max_iter=30,
@@ -132,23 +133,17 @@ def stage_map(ctx: dict) -> list:
         )
         ctx[key] = model
         model.save(ctx["out"] / f"map_{key}.npz")
-        if kind == "hmgm":
-            how = (
-                "chosen in metres: the paper's mode"
-                if mode == "paper"
-                else "device card over one tile's DAC scale: the banked mode"
-            )
-            extra = f", sigma {np.mean(model.sigma_) * 100:.1f} cm, alpha {np.mean(model.alpha_) * 100:.1f} cm ({how})"
-        else:
-            extra = ", full covariance"
+        how = {"paper": "chosen in metres: the paper's mode", "banked": _BANKED}.get(mode)
+        extra = ", full covariance" if how is None else f", sigma {np.mean(model.sigma_) * 100:.1f} cm, "
+        extra += "" if how is None else f"alpha {np.mean(model.alpha_) * 100:.1f} cm ({how})"
+        took = f"{model.n_iter_} EM iterations, {time.perf_counter() - t0:.1f} s"
         rows.append(
-            (
-                f"{key} map",
-                f"{m} components{extra}, model score {model.trace_[-1]:.2f}, "
-                f"{model.n_iter_} EM iterations, {time.perf_counter() - t0:.1f} s",
-            )
+            (f"{key} map", f"{model.n_components} components{extra}, model score {model.trace_[-1]:.2f}, {took}")
         )
     return rows
+
+
+_BANKED = "device card over one tile's DAC scale: the banked mode"
 
 
 def stage_card(ctx: dict) -> list:
@@ -207,7 +202,6 @@ def stage_localize(ctx: dict) -> list:
     and cim in the banked mode (in the paper's mode the V_TH spread moves every component by
     centimetres at the room-wide DAC scale, and global runs from that map go nowhere).
     """
-    from cimloc.datasets.scene_frame import estimate_scene_frame
     from cimloc.fileio import write_json
     from cimloc.localize.config import FilterConfig
     from cimloc.localize.initialization import FreeSpace
@@ -225,8 +219,7 @@ def stage_localize(ctx: dict) -> list:
         "cim-banked": ctx["cim-banked"],
     }
     free = FreeSpace(hmgm.bounds_, hmgm.means_)
-    scene = ctx["scene"]  # gravity from the room's planes, checked against the flight's down axis
-    gravity = tuple(estimate_scene_frame(scene.cloud.points, scene.poses, normals=scene.cloud.normals).gravity_world)
+    gravity = tuple(hmgm.gravity_world_)  # the map's: from the fused planes, checked against the flight
     odometry = demo_odometry()
     controls, source = odometry_controls(odometry, seq, ctx["frames"], seed=ctx["seed"])  # one ICP pass for all runs
     results, rows = {}, []
@@ -249,6 +242,7 @@ def stage_localize(ctx: dict) -> list:
                     desc=f"{name} {mode}",
                     on_frame=None if view is None else view.on_frame,
                     controls=(None if controls is None else controls[:frames], source),
+                    T_map_world=hmgm.T_map_world_,  # the three maps share the fused cloud's frame
                 )
             extra = {
                 "cim_mode": getattr(be, "cim_mode", None),
@@ -346,8 +340,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--global-particles", type=int, default=DEMO_GLOBAL_PARTICLES, help="particles at the start of the global runs"
     )
-    p.add_argument("--hmgm-components", type=int, default=DEMO_HMGM_COMPONENTS, help="components of the HMGMs")
-    p.add_argument("--gmm-components", type=int, default=DEMO_GMM_COMPONENTS, help="components of the GMM")
+    comp_help = "components of the %s (default: as cimloc map, %s)"
+    p.add_argument("--hmgm-components", type=int, help=comp_help % ("HMGMs", "one per 16 cm square of the surface"))
+    p.add_argument("--gmm-components", type=int, help=comp_help % ("GMM", "512"))
     p.add_argument(
         "--scale",
         type=float,
@@ -364,7 +359,7 @@ def run(args) -> int:
 
     what = {"frames": "frame count", "global_frames": "frame count", "global_particles": "number"}
     for name in (*what, "hmgm_components", "gmm_components"):
-        if getattr(args, name) < 1:
+        if getattr(args, name) is not None and getattr(args, name) < 1:
             raise DatasetError(
                 f"{getattr(args, name)}; expected a positive {what.get(name, 'number')}",
                 field="--" + name.replace("_", "-"),
