@@ -93,6 +93,8 @@ def stage_write(ctx: dict) -> list:
 
 #: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
 DEMO_VOXEL_M = 0.02
+#: How the banked mode's HMGM widths were chosen (the summary's words).
+_BANKED = "device card over one tile's DAC scale: the banked mode"
 #: Particles of the local runs and at the start of the global ones.
 DEMO_LOCAL_PARTICLES = 100
 DEMO_GLOBAL_PARTICLES = 5000
@@ -133,17 +135,16 @@ def stage_map(ctx: dict) -> list:
         )
         ctx[key] = model
         model.save(ctx["out"] / f"map_{key}.npz")
-        how = {"paper": "chosen in metres: the paper's mode", "banked": _BANKED}.get(mode)
-        extra = ", full covariance" if how is None else f", sigma {np.mean(model.sigma_) * 100:.1f} cm, "
-        extra += "" if how is None else f"alpha {np.mean(model.alpha_) * 100:.1f} cm ({how})"
+        if kind == "hmgm":
+            how = "chosen in metres: the paper's mode" if mode == "paper" else _BANKED
+            extra = f", sigma {np.mean(model.sigma_) * 100:.1f} cm, alpha {np.mean(model.alpha_) * 100:.1f} cm ({how})"
+        else:
+            extra = ", full covariance"
         took = f"{model.n_iter_} EM iterations, {time.perf_counter() - t0:.1f} s"
         rows.append(
             (f"{key} map", f"{model.n_components} components{extra}, model score {model.trace_[-1]:.2f}, {took}")
         )
     return rows
-
-
-_BANKED = "device card over one tile's DAC scale: the banked mode"
 
 
 def stage_card(ctx: dict) -> list:

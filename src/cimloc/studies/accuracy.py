@@ -106,7 +106,7 @@ def scene03_run(
         free_space=free,
         frames=frames,
         desc=f"scene 03 {backend} {mode}",
-        T_map_world=getattr(model, "T_map_world_", None),
+        T_map_world=model.T_map_world_,
         controls=controls,
     )
     extra = {
@@ -150,12 +150,19 @@ def scene03_map(
     (:func:`cimloc.cim.modes.fit_map_cloud`).
     """
     from cimloc.cim.modes import fit_map_cloud
-    from cimloc.datasets.fusion import map_cloud
     from cimloc.studies.scenes import MAP_VOXEL_M
 
-    seq, points = scene03_sequence(data_dir, map_source=map_source)
-    cloud = map_cloud(points, seq.poses, voxel_m=None)  # the mapping pass's voxels of MAP_VOXEL_M
+    cloud = _scene03_map_cloud(data_dir, map_source)
     return fit_map_cloud(cloud, model, voxel_m=MAP_VOXEL_M, n_components=n_components, cim_mode=cim_mode, seed=seed)
+
+
+@functools.lru_cache(maxsize=2)
+def _scene03_map_cloud(data_dir, map_source: str):
+    """The points of ``map_source`` moved into the scene's own frame (one mapping pass for all maps)."""
+    from cimloc.datasets.fusion import map_cloud
+
+    seq, points = scene03_sequence(data_dir, map_source=map_source)
+    return map_cloud(points, seq.poses, voxel_m=None)  # the mapping pass's voxels of MAP_VOXEL_M
 
 
 #: The metrics the summary keeps of a local run and of a global run.
