@@ -39,7 +39,7 @@ demo: venv
 	$(BIN)/cimloc demo
 
 bench: venv
-	$(BIN)/python -m benchmarks
+	$(BIN)/python -m benchmarks $(if $(LOAD),--load $(LOAD))
 
 clean:
 	rm -rf $(VENV) outputs .pytest_cache
