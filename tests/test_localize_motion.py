@@ -120,7 +120,7 @@ def test_compiled_kernel_matches_the_numpy_composition():
     pos = rng.normal(0, 1, (K, 3))
     q = quat_from_rotvec(rng.normal(0, 1, (K, 3)))
     inc = _pose([0.05, -0.02, 0.1], [0.1, 0.02, -0.03])
-    q_inc, t_inc = _quat(inc), inc[:3, 3]
+    q_inc, t_inc = _quat(inc), np.ascontiguousarray(inc[:3, 3])  # as the filter passes it (one compile)
     n_pos, n_rot = rng.standard_normal((K, 3)), rng.standard_normal((K, 3))
     out_p, out_q = np.empty((K, 3)), np.empty((K, 4))
     predict_increment_kernel(pos, q, t_inc, q_inc, 0.01, 0.02, n_pos, n_rot, out_p, out_q)

@@ -72,7 +72,11 @@ def weighted_quantile(x: np.ndarray, w: np.ndarray, qs: tuple[float, ...]) -> np
     x = np.ascontiguousarray(x, dtype=np.float64)
     w = np.ascontiguousarray(w, dtype=np.float64)
     out = np.empty((len(qs), x.shape[1]))
-    _weighted_quantile_kernel(x, w, np.asarray(qs, dtype=np.float64), out)
+    q = np.array(qs, dtype=np.float64)
+    # read-only, as the fused step's compiled caller passes its module constant (numba freezes
+    # globals read-only): one compiled signature for both callers, not two
+    q.setflags(write=False)
+    _weighted_quantile_kernel(x, w, q, out)
     return out
 
 

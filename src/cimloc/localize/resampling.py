@@ -186,7 +186,7 @@ def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  
     table = np.empty((cap, D), dtype=np.int64)
     used = np.zeros(cap, dtype=np.bool_)
     key = np.empty(D, dtype=np.int64)
-    n_bins = 0
+    n_bins = np.int64(0)  # not the literal 0: _kld_count_nb compiles once, for int64, as its Python caller calls it
     total = 0
     needed = n_min
     while total < needed and total < n_max:
