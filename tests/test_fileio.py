@@ -28,8 +28,9 @@ def test_npz_rejects_other_kind_version_and_corruption(tmp_path):
         load_npz(p, kind="test.Thing", version=3, required=("b",))
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
-    with pytest.raises(FormatError, match="bad.npz"):
+    with pytest.raises(FormatError, match="bad.npz") as err:
         load_npz(bad, kind="test.Thing", version=1)
+    assert "no zip header" in str(err.value) and "pickle" not in str(err.value)  # not NumPy's pickle hint
     with pytest.raises(InputError, match="not found"):
         load_npz(tmp_path / "missing.npz", kind="test.Thing", version=1)
 

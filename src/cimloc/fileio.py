@@ -285,6 +285,10 @@ def load_npz(
     path = Path(path)
     if not path.is_file():
         raise InputError("file not found", path=path)
+    if not zipfile.is_zipfile(path):  # NumPy would try it as a pickle and say so
+        with path.open("rb") as f:
+            head = f.read(8)
+        raise FormatError(f"not an .npz archive (no zip header: starts with {head!r})", path=path)
     try:
         with np.load(path, allow_pickle=False) as npz:
             data = {k: npz[k] for k in npz.files}
