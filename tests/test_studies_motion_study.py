@@ -32,6 +32,27 @@ def test_a_tiny_run_writes_the_rows_it_prints_with_steps_targets_and_verdicts_by
     assert printed == [_row_text(r) for r in rows]
 
 
+def test_the_map_comes_from_a_mapping_pass_with_noise_of_its_own(tmp_path, monkeypatch):
+    from cimloc.studies import motion_study
+
+    seen = []
+    real = motion_study.fused_maps
+
+    def spy(sequence, *a, **k):
+        seen.append(sequence)
+        return real(sequence, *a, **k)
+
+    monkeypatch.setattr(motion_study, "fused_maps", spy)
+    argv = [str(tmp_path / "s"), "--frames", "3", "--strides", "", "--speeds", "1.0", "--backends", "gmm"]
+    assert main(argv + ["--components", "8"]) == 0
+    (mapping,) = seen
+    tracked = flight(1.0, 3)
+    np.testing.assert_array_equal(mapping.poses, tracked.poses)  # the same route
+    a, b = mapping[1].depth_m, tracked[1].depth_m
+    both = (a > 0) & (b > 0)
+    assert both.mean() > 0.5 and np.mean(a[both] != b[both]) > 0.5  # another noise draw
+
+
 def test_row_text_by_hand():
     row = {"sequence": "scene03", "stride": 2, "step_cm_mean": 1.234, "backend": "gmm", "ate_m": 0.0456}
     row |= {"target_m": 0.05, "met": True}

@@ -4,21 +4,23 @@ Two families of sequences, each localized with 100 particles in local mode by gm
 cim (sigma(V_TH) = 20 mV), both on the HMGM fitted in ``cimloc map``'s default mode (banked;
 ``hmgm-paper``, ``cim-paper``: on the paper's mode map instead, :data:`ROWS`), the default motion
 model (or ``--motion``) and the default odometry of ``cimloc localize``
-(:func:`cimloc.localize.odometry.default_odometry`: ICP on the depth where Open3D is installed,
-else none; ``--odometry none|icp`` picks one), never the ground truth:
+(:func:`cimloc.localize.odometry.default_odometry`: the compiled ICP on the depth;
+``--odometry none|icp`` picks one), never the ground truth:
 
 - scene 03 of RGB-D Scenes v2 at trajectory strides 1-4 (every ``stride``-th pose; the
   per-frame motion is in docs/measurements.md).  Depth is splatted from
-  the dataset's cloud with Kinect noise; the map is fitted on a cloud *fused from those
-  rendered frames* (every 4th frame, 2 cm voxels), as ``cimloc map`` does, not on the cloud
-  the frames come from;
+  the dataset's cloud with Kinect noise; the map is fitted on a cloud *fused from a mapping
+  pass* over the same poses (every 4th frame, 2 cm voxels, its own noise draw), as
+  ``cimloc map`` does, not on the cloud the frames come from;
 - procedural drone flights (:func:`cimloc.datasets.procedural_scene`, mean speed 0.6 m/s at
   30 frames/s) replayed at a lower frame rate so that the mean speed per 30 Hz-equivalent is
   0.3-2 m/s (``fps = 30 * 0.6 / speed``); depth ray cast from the room's mesh, map fused from
-  the frames.
+  a mapping pass along the same route.
 
-The scene 03 map is fused from every 4th of the frames the runs cover (the first
-``max(strides) * frames`` poses).
+A mapping pass renders the poses again with sensor noise of its own
+(:data:`cimloc.studies.scenes.MAP_NOISE_SEED_OFFSET` added to the noise seed), so that no
+tracked frame's noise is in its map.  The scene 03 map is fused from every 4th of the poses
+the runs cover (the first ``max(strides) * frames``).
 
 ``python -m cimloc.studies.motion_study OUT [--frames F] [--strides 1,2,3,4] [--speeds ...]``
 writes ``summary.json`` (one row per run: sequence, stride or speed, backend, ATE, target, met)
@@ -30,6 +32,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+
+from cimloc.studies.scenes import MAP_NOISE_SEED_OFFSET
 
 #: The issue's local-mode targets (ATE RMSE, m) per backend.
 TARGETS_M = {"gmm": 0.05, "hmgm": 0.05, "cim": 0.08}
@@ -181,15 +185,18 @@ def motion_study(
             print(_row_text(row), flush=True)
 
     if strides:
-        # the map from the frames the runs cover (every 4th of the first max(strides) * frames)
-        full = scene03_strided(1, None if frames is None else max(strides) * frames, data_dir=data_dir)
-        maps = fused_maps(full, n_components, seed=seed, kinds=kinds)
+        # the map from a mapping pass over the poses the runs cover (every 4th of the first
+        # max(strides) * frames) with sensor noise of its own, not the tracked frames' draw
+        n_map = None if frames is None else max(strides) * frames
+        mapping = scene03_strided(1, n_map, noise_seed=MAP_NOISE_SEED_OFFSET, data_dir=data_dir)
+        maps = fused_maps(mapping, n_components, seed=seed, kinds=kinds)
         for s in strides:
-            seq = full if s == 1 and frames is None else scene03_strided(s, frames, data_dir=data_dir)
+            seq = scene03_strided(s, frames, data_dir=data_dir)
             record("scene03", {"stride": int(s)}, seq, maps)
     for v in speeds:
         seq = flight(v, frames or 300, seed=seed)
-        maps = fused_maps(seq, n_components, seed=seed, kinds=kinds)
+        mapping = flight(v, frames or 300, seed=seed, noise_seed=MAP_NOISE_SEED_OFFSET)  # the same route, own noise
+        maps = fused_maps(mapping, n_components, seed=seed, kinds=kinds)
         record("procedural", {"speed_m_s": float(v)}, seq, maps)
     return rows
 

@@ -4,7 +4,8 @@ The target: converged (position error below 10 cm from some frame on, and stayin
 within 30 frames in at least 9 of 10 seeds, for the hmgm and cim backends.  The whole
 dataset (mesh, cloud, flight) is moved by a random rigid transform with yaw and tilt
 (:func:`rigidly_moved`), so gravity is along no axis of the world; the map is made as
-``cimloc map`` makes it (the rendered depth frames fused with their poses, gravity and the
+``cimloc map`` makes it (the depth frames of a mapping pass along the same flight, with
+sensor noise of their own, fused with their poses, gravity and the
 Manhattan frame estimated from them, the HMGM fitted in that frame in the banked mode, as
 ``cimloc map`` fits it by default, with as many components as ``cimloc map`` gives the
 fused surface, :func:`cimloc.maps.init.surface_components`), and the filter runs with the
@@ -75,12 +76,16 @@ def rotated_world(
     from cimloc.cim.modes import fit_map_cloud
     from cimloc.datasets import kinect_noise, procedural_scene
     from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.studies.scenes import MAP_NOISE_SEED_OFFSET
 
     scene = procedural_scene(scene_seed)
     scene = replace(scene, camera=scene.camera.scaled(scale))
     A = random_rigid(world_seed)
-    seq = rigidly_moved(scene, A).sequence(noise=kinect_noise, seed=scene_seed)
-    mc = fuse_map_cloud(seq, voxel_m=MAP_VOXEL_M, max_frames=map_frames)
+    moved = rigidly_moved(scene, A)
+    seq = moved.sequence(noise=kinect_noise, seed=scene_seed)
+    # the map from a mapping pass along the same flight with sensor noise of its own
+    mapping = moved.sequence(noise=kinect_noise, seed=scene_seed + MAP_NOISE_SEED_OFFSET)
+    mc = fuse_map_cloud(mapping, voxel_m=MAP_VOXEL_M, max_frames=map_frames)
     # the banked mode is ``cimloc map``'s default (the device card's widths over one tile)
     hm = fit_map_cloud(mc, "hmgm", voxel_m=MAP_VOXEL_M, n_components=components, seed=0, desc="fitting the map")
     return seq, hm, A
