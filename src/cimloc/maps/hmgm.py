@@ -26,7 +26,8 @@ The M-step (weights in closed form, means by Newton):
   the full step lowers it are the fractions 1/2, 1/4, 1/8 of the step evaluated and the
   best of them and of the current mean kept.  So no ``Q_j`` decreases (up to the pairs
   below 1e-8 and float rounding), this is a generalized EM and the model score does not
-  decrease (except at re-seeding).
+  decrease (except at re-seeding).  The E-step with these statistics is
+  :func:`cimloc.maps.hmgm_em.hmgm_em_pass`, on the points sorted by their culling cell.
 
 Width modes (``width_mode``): ``"metres"`` (the paper's mode: widths chosen in metres)
 and ``"device"`` (physically consistent: widths from a device card's ``sigma_V``,
@@ -39,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from cimloc.maps import hmgm_likelihood, kernels
+from cimloc.maps import hmgm_em, hmgm_likelihood, kernels
 from cimloc.maps.checks import check_widths
 from cimloc.maps.errors import MapError
 from cimloc.maps.hmg import gaussian_like_exponent, log_hmg, widths_from_device
@@ -183,7 +184,7 @@ class HMGM(MixtureModel):
 
     def _init_from_means(self, X, w, means) -> None:
         self.n_backoffs_ = 0
-        self._proposal = None
+        self._proposal = self._sorted = None
         self._pair_bufs = None  # two (pair_j, pair_wr) buffers the E-steps alternate between
         self.means_ = np.ascontiguousarray(means, dtype=np.float64)
         labels = kernels.nearest_labels(X, self.means_)
@@ -199,25 +200,29 @@ class HMGM(MixtureModel):
         return hmg_inverse_exponent(G[:, None], self._sig, self._alp)
 
     # ------------------------------------------------------------------ EM
-    def _em_pass(self, X, w, grid):
-        """E-step; it also checks the previous M-step's means (see :meth:`_m_step`).
+    def fit(self, points, sample_weight=None, *, desc: str | None = None) -> HMGM:
+        """:meth:`cimloc.maps.model.MixtureModel.fit`; the fit's scratch (sorted points, pairs) freed after it."""
+        try:
+            return super().fit(points, sample_weight, desc=desc)
+        finally:
+            self._sorted = self._pair_bufs = self._pair_j = self._pair_wr = self._proposal = None
 
-        A component whose new mean lowered ``Q_j`` (summed over the previous pass's pairs,
-        column 11 of the statistics, against the previous pass's value, column 10) is
-        moved to the best of the back-off fractions of its step and its old mean
-        (:meth:`_back_off`), and the E-step is redone at the corrected means.
-        """
+    def _em_pass(self, X, w, grid):
+        """E-step; it also checks the previous M-step's means (see :meth:`_m_step`): a component whose new
+        mean lowered ``Q_j`` (over the previous pass's pairs, column 11 of the statistics, against the previous
+        pass's column 10) is moved to the best of the back-off fractions of its step and its old mean
+        (:meth:`_back_off`), and the E-step redone at the corrected means."""
         prop, self._proposal = self._proposal, None
-        n, n_chunks = X.shape[0], kernels.n_chunks_for(X.shape[0])
+        self._sorted = hmgm_em.in_cell_order(getattr(self, "_sorted", None), X, w, grid)
+        _, order, X, w = self._sorted  # the pass, the pairs and the back-off run on the sorted points
+        n, n_chunks, k = X.shape[0], kernels.n_chunks_for(X.shape[0]), kernels.N_PAIRS
         if getattr(self, "_pair_bufs", None) is None or self._pair_bufs[0][0].shape[0] != n:
-            self._pair_bufs = [
-                (np.empty((n, kernels.N_PAIRS), np.int32), np.empty((n, kernels.N_PAIRS))) for _ in range(2)
-            ]
-        none = (np.zeros((0, kernels.N_PAIRS), np.int32), np.zeros((0, kernels.N_PAIRS)))
+            self._pair_bufs = [(np.empty((n, k), np.int32), np.empty((n, k))) for _ in range(2)]
+        none = (np.zeros((0, k), np.int32), np.zeros((0, k)))
         prev = (prop["pair_j"], prop["pair_wr"]) if prop is not None else none
         cur = self._pair_bufs[1] if prev[0] is self._pair_bufs[0][0] else self._pair_bufs[0]
         widths = (self._sig, self._alp, self._inv_sig, self._logc)
-        out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *prev, *cur, self._fit_skip)
+        out = hmgm_em.hmgm_em_pass(X, w, self.means_, *widths, *grid.arrays, n_chunks, *prev, *cur, self._fit_skip)
         if prop is not None:
             back = prop["good"] & (out[1][:, 11] < prop["q0"])
             if back.any():
@@ -225,9 +230,11 @@ class HMGM(MixtureModel):
                 self.means_ = self._back_off(prop, back, X)
                 grid = self._current_grid()
                 args = (*grid.arrays, n_chunks, *none, *cur, self._fit_skip)
-                out = kernels.hmgm_em_pass(X, w, self.means_, *widths, *args)
+                out = hmgm_em.hmgm_em_pass(X, w, self.means_, *widths, *args)
         self._pair_j, self._pair_wr = cur
-        return out
+        loglik = np.empty_like(out[0])
+        loglik[order] = out[0]
+        return loglik, out[1]
 
     def _m_step(self, stats: np.ndarray, mean_w: float, X: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Weights in closed form; every mean moved by its (clipped) Newton step.

@@ -5,18 +5,18 @@ statistics and the batched particle log-likelihood (GMM; the HMGM's is in
 One pass over the points does everything one EM iteration needs: for every point it
 evaluates the components listed in its grid cell, the log-density ``log p(x_i)`` (the
 summand of eq. 12) by a log-sum-exp, the responsibilities ``r_ij``, and accumulates per
-component the weighted sufficient statistics of the M-step (for the HMGM also the
-M-step objective that checks the previous Newton step, :func:`hmgm_em_pass`), so no
-(N, M) responsibility matrix is written or read.  Responsibilities below
-``R_MIN`` are not accumulated (their share of any statistic is below 1e-14 relative),
-and terms more than ``SKIP`` below a point's largest term are not exponentiated (they
-would change the sum by less than the float rounding, 2.2e-16 each).  The log-sum-exp
-keeps each term's exponential, so a responsibility costs no exponential of its own
-(:func:`_gmm_logs`).  The HMGM kernels
-find those terms before evaluating eq. 11, from division-free bounds of eq. 10
-(:func:`_hmgm_logs`), and their E-step keeps what the M-step's Newton statistics need
-(axis softmax, ``1 / (alpha + |d|)``, responsibilities), so those cost no exponential or
-division of their own.
+component the weighted sufficient statistics of the M-step (the GMM's here,
+:func:`gmm_em_pass`; the HMGM's, with the M-step objective that checks the previous Newton
+step, in :mod:`cimloc.maps.hmgm_em`), so no (N, M) responsibility matrix is written or read.
+Responsibilities below ``R_MIN`` are not accumulated (their share of any statistic is below
+1e-14 relative), and terms more than ``SKIP`` below a point's largest term are not
+exponentiated (they would change the sum by less than the float rounding, 2.2e-16 each).
+The log-sum-exp keeps each term's exponential, so a responsibility costs no exponential of
+its own (:func:`_gmm_logs`).  The scalar HMGM kernel (:func:`_hmgm_logs`, the reference of
+the vectorized passes of :mod:`cimloc.maps.hmgm_likelihood` and :mod:`cimloc.maps.hmgm_em`)
+finds those terms before evaluating eq. 11, from division-free bounds of eq. 10, and with
+``save`` keeps what the M-step's Newton statistics need (axis softmax, ``1 / (alpha + |d|)``,
+responsibilities).
 The HMGM likelihood paths take an optional relative tolerance (:func:`skip_for_rtol`,
 ``HMGM.likelihood_rtol``): terms provably below that share of a point's density are
 dropped as well, with a one-sided bound on the result; 0 is the exact sum.
@@ -422,193 +422,6 @@ def gmm_log_likelihood_sum(P, means, prec_chol, logc, origin, inv_cell, dims, st
 
 
 @njit(cache=True, parallel=True)
-def hmgm_em_pass(
-    X,
-    sw,
-    means,
-    sig,
-    alp,
-    inv_sig,
-    logc,
-    origin,
-    inv_cell,
-    dims,
-    start,
-    items,
-    all_items,
-    log_floor,
-    n_chunks,
-    prev_j,
-    prev_wr,
-    pair_j,
-    pair_wr,
-    skip,
-):
-    """One E-step of HMGM EM with the statistics of one Newton step for every mean.
-
-    For ``log f_j = -LSE_a g_a(x_a - mu_ja) - log Z_j`` (eq. 11 normalized) the gradient
-    with respect to ``mu_j`` is ``p_a g'_a`` and the Hessian is
-    ``-(diag(p g'^2 + p g'') - (p g')(p g')^T)`` with ``p_a = softmax_a(g_a)``; both are
-    accumulated weighted by ``w_i r_ij``.
-
-    It also keeps, per point, up to ``N_PAIRS`` (component, ``w r``) pairs with
-    ``r >= PAIR_R_MIN`` (the largest ones when there are more), and sums the M-step
-    objective ``Q_j(mu_j) = sum w r log_hmg`` at the current means over them (column 10:
-    the objective the next M-step must not lower) and over the previous pass's pairs
-    ``prev_j, prev_wr`` (column 11: the previous M-step's objective at its new means, for
-    its check; ``prev_j`` of shape (0, N_PAIRS) when there is none).  The pairs are
-    written to ``pair_j, pair_wr`` (N, N_PAIRS), given by the caller so that two buffers
-    can alternate between passes; a row ends at its first ``-1``.  ``skip``: :data:`SKIP` for the
-    exact E-step, or a fitting tolerance's (:func:`skip_for_rtol`, ``HMGM.fit_rtol``).  Both objectives come from
-    this pass's own eq. 11 values, or :func:`~cimloc.maps.hmg.log_hmg3_nb` for a previous
-    pair whose component this pass dropped.
-
-    Returns
-    -------
-    loglik : (N,) per-point log-density at the current parameters
-    stats : (M, 12) ``[sum w r, gradient (3), Hessian (xx, yy, zz, xy, xz, yz), Q_j, Q_j over prev pairs]``
-    (and the pairs, in ``pair_j`` (int32 components, ``-1`` ends a row), ``pair_wr`` (``w_i r_ij``))
-    """
-    n = X.shape[0]
-    m = means.shape[0]
-    check = prev_j.shape[0] == n
-    # no tail grid (cimloc.maps.tail_culling): the means move every pass
-    t_origin = np.zeros(3)
-    t_dims = np.zeros(3, np.int64)
-    t_start = np.zeros(1, np.int64)
-    t_items = np.zeros(0, np.int32)
-    t_inv_cell = t_origin
-    t_log_ub = t_origin
-    n_blocks = (n + BLOCK - 1) // BLOCK
-    loglik = np.empty(n)
-    acc = np.zeros((n_chunks, m, N_HMGM_STATS))
-    for c in prange(n_chunks):
-        buf = np.empty((m, 2))
-        keep = np.empty(m, np.int32)
-        aux = np.empty((m, N_AUX))
-        pos = np.empty(m, np.int64)  # pos[j]: the term of component j, valid where at_j[j] == i
-        at_j = np.full(m, -1, np.int64)
-        lh_t = np.empty(m)  # log_hmg of term t, valid where at_t[t] == i
-        at_t = np.full(m, -1, np.int64)
-        a = acc[c]
-        for b in range(c, n_blocks, n_chunks):
-            i0, i1 = _block_range(b, n)
-            for i in range(i0, i1):
-                x0 = X[i, 0]
-                x1 = X[i, 1]
-                x2 = X[i, 2]
-                lp, k = _hmgm_point(
-                    x0,
-                    x1,
-                    x2,
-                    means,
-                    alp,
-                    inv_sig,
-                    logc,
-                    origin,
-                    inv_cell,
-                    dims,
-                    start,
-                    items,
-                    all_items,
-                    log_floor,
-                    t_origin,
-                    t_inv_cell,
-                    t_dims,
-                    t_start,
-                    t_items,
-                    t_log_ub,
-                    skip,
-                    buf,
-                    keep,
-                    aux,
-                    True,
-                )
-                loglik[i] = lp
-                w = sw[i]
-                slot = 0
-                for t in range(k):
-                    r = aux[t, 6]
-                    if r < R_MIN:
-                        continue
-                    j = keep[t]
-                    wr = w * r
-                    if r >= PAIR_R_MIN:
-                        if slot < N_PAIRS:
-                            pair_j[i, slot] = t
-                            pair_wr[i, slot] = wr
-                            slot += 1
-                        else:  # full: replace the smallest kept pair if this one is larger
-                            low = 0
-                            for q in range(1, N_PAIRS):
-                                if pair_wr[i, q] < pair_wr[i, low]:
-                                    low = q
-                            if wr > pair_wr[i, low]:
-                                pair_j[i, low] = t
-                                pair_wr[i, low] = wr
-                    gp0, gpp0 = _g_derivs(x0 - means[j, 0], aux[t, 3], inv_sig[j, 0], alp[j, 0])
-                    gp1, gpp1 = _g_derivs(x1 - means[j, 1], aux[t, 4], inv_sig[j, 1], alp[j, 1])
-                    gp2, gpp2 = _g_derivs(x2 - means[j, 2], aux[t, 5], inv_sig[j, 2], alp[j, 2])
-                    p0 = aux[t, 0]
-                    p1 = aux[t, 1]
-                    p2 = aux[t, 2]
-                    q0 = p0 * gp0
-                    q1 = p1 * gp1
-                    q2 = p2 * gp2
-                    a[j, 0] += wr
-                    a[j, 1] += wr * q0
-                    a[j, 2] += wr * q1
-                    a[j, 3] += wr * q2
-                    a[j, 4] -= wr * (p0 * (gp0 * gp0 + gpp0) - q0 * q0)
-                    a[j, 5] -= wr * (p1 * (gp1 * gp1 + gpp1) - q1 * q1)
-                    a[j, 6] -= wr * (p2 * (gp2 * gp2 + gpp2) - q2 * q2)
-                    a[j, 7] += wr * q0 * q1
-                    a[j, 8] += wr * q0 * q2
-                    a[j, 9] += wr * q1 * q2
-                for q in range(slot):  # slots held term positions t: turn them into components
-                    t = pair_j[i, q]
-                    j = keep[t]
-                    pair_j[i, q] = j
-                    lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
-                    lh_t[t] = lh  # kept for the previous pass's pairs below (one log per term)
-                    at_t[t] = i
-                    a[j, 10] += pair_wr[i, q] * lh
-                if slot < N_PAIRS:
-                    pair_j[i, slot] = -1  # terminator; the slots after it are never read
-                if check:
-                    for t in range(k):
-                        pos[keep[t]] = t
-                        at_j[keep[t]] = i
-                    for q in range(N_PAIRS):
-                        j = prev_j[i, q]
-                        if j < 0:
-                            break
-                        lh = 0.0
-                        found = False
-                        if at_j[j] == i:
-                            t = pos[j]
-                            found = buf[t, 1] > 0.0
-                            if at_t[t] == i:
-                                lh = lh_t[t]
-                            elif found:
-                                lh = (buf[t, 0] - logc[j]) - np.log(buf[t, 1])
-                        if not found:
-                            lh = log_hmg3_nb(
-                                x0 - means[j, 0],
-                                x1 - means[j, 1],
-                                x2 - means[j, 2],
-                                sig[j, 0],
-                                sig[j, 1],
-                                sig[j, 2],
-                                alp[j, 0],
-                                alp[j, 1],
-                                alp[j, 2],
-                            )
-                        a[j, 11] += prev_wr[i, q] * lh
-    return loglik, _sum_chunks(acc)
-
-
-@njit(cache=True, parallel=True)
 def gmm_em_pass(X, sw, means, prec_chol, logc, origin, inv_cell, dims, start, items, all_items, log_floor, n_chunks):
     """One E-step of GMM EM with the sufficient statistics of its closed-form M-step.
 
@@ -704,7 +517,7 @@ def hmgm_q_pairs(X, pair_j, pair_wr, sig, alp, trial_means, active, n_chunks):
     """The HMGM M-step objective at trial means, for the line search along the Newton steps.
 
     ``Q[j, s] = sum_i w_i r_ij log_hmg(x_i, trial_means[s, j])`` over the pairs kept by
-    :func:`hmgm_em_pass` (responsibilities ``>= PAIR_R_MIN``, the ``N_PAIRS`` largest per
+    :func:`~cimloc.maps.hmgm_em.hmgm_em_pass` (responsibilities ``>= PAIR_R_MIN``, the ``N_PAIRS`` largest per
     point, which hold all but ~1e-9 of the points' weight in the benchmark's map), for the
     components with ``active[j]`` (0 for the others).  ``Z_j`` does not depend on the
     mean, so ``Q[j, s]`` ranks the trial means as the EM objective does.
