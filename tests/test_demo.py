@@ -112,3 +112,17 @@ def test_demo_rejects_bad_frame_count(tmp_path, capsys):
     assert "--frames" in err and len(err.strip().splitlines()) == 1
     assert main(["demo", "-o", str(tmp_path / "d"), "--global-particles", "0"]) == 2
     assert "--global-particles" in capsys.readouterr().err
+
+
+def test_the_demo_maps_a_pass_of_its_own_noise_not_the_tracked_frames():
+    from cimloc.commands.demo import stage_render, stage_scene
+
+    ctx = {"seed": 1, "frames": 3, "scale": 0.1}
+    stage_scene(ctx)
+    stage_render(ctx)
+    tracked, mapping = ctx["sequence"], ctx["mapping"]
+    np.testing.assert_array_equal(tracked.poses, mapping.poses)  # the same flight
+    a, b = tracked[1].depth_m, mapping[1].depth_m
+    both = (a > 0) & (b > 0)
+    assert both.mean() > 0.5 and np.mean(a[both] != b[both]) > 0.5  # another noise draw
+    assert np.median(np.abs(a[both] - b[both])) < 0.05  # of the same surfaces

@@ -3,8 +3,9 @@
 Each stage is a function ``stage(ctx) -> list[(label, value)]`` that reads and extends the
 shared context ``ctx`` (a dict) and returns rows for the summary table:
 
-scene -> render -> write (TUM sequence, cloud, mesh) -> map (as ``cimloc map`` makes it: the
-rendered frames fused in the scene's own frame; HMGMs in the paper's and the banked mode and the
+scene -> render (the tracked frames, and a mapping pass: the same flight with sensor noise of
+its own) -> write (TUM sequence, cloud, mesh) -> map (as ``cimloc map`` makes it: the mapping
+pass's frames fused in the scene's own frame; HMGMs in the paper's and the banked mode and the
 GMM baseline) -> card (the shipped FreePDK45 device card) ->
 array (the HMGM programmed onto the emulated ``fgcim45`` array with sigma(V_TH) = 20 mV) ->
 localize (local and global runs for gmm, hmgm and cim, each written under
@@ -55,6 +56,7 @@ def stage_render(ctx: dict) -> list:
     from cimloc.datasets import MemorySequence, kinect_noise, render_mesh_depth
     from cimloc.datasets.errors import DatasetError
     from cimloc.progress import progress
+    from cimloc.studies.scenes import MAP_NOISE_SEED_OFFSET
 
     scene = ctx["scene"]
     T = scene.poses[: ctx["frames"]]
@@ -64,8 +66,14 @@ def stage_render(ctx: dict) -> list:
             for s in progress(range(0, T.shape[0], 16), desc="rendering")
         ]
     )
-    depths = np.stack([kinect_noise(d, np.random.default_rng([ctx["seed"], i])) for i, d in enumerate(depths)])
+    clean = depths
+    depths = np.stack([kinect_noise(d, np.random.default_rng([ctx["seed"], i])) for i, d in enumerate(clean)])
     ctx["sequence"] = MemorySequence(scene.camera, scene.timestamps[: T.shape[0]], T, depths)
+    # the mapping pass: the same flight with sensor noise of its own, so that no tracked frame's
+    # noise is in the map
+    m_seed = ctx["seed"] + MAP_NOISE_SEED_OFFSET
+    mapped = np.stack([kinect_noise(d, np.random.default_rng([m_seed, i])) for i, d in enumerate(clean)])
+    ctx["mapping"] = MemorySequence(scene.camera, scene.timestamps[: T.shape[0]], T, mapped)
     valid = depths > 0
     if not valid.any():
         raise DatasetError("no rendered pixel hit a surface", field="render")
@@ -107,15 +115,16 @@ DEMO_PIXELS = 256
 
 
 def stage_map(ctx: dict) -> list:
-    """Make the maps as ``cimloc map`` does, from the rendered frames fused with their poses in the
-    scene's own frame: HMGM in the paper's mode (widths in metres), HMGM in the banked mode (the
-    device card's widths over one tile's DAC scale) and the GMM baseline."""
+    """Make the maps as ``cimloc map`` does, from the mapping pass's frames (the flight rendered
+    with sensor noise of its own) fused with their poses in the scene's own frame: HMGM in the
+    paper's mode (widths in metres), HMGM in the banked mode (the device card's widths over one
+    tile's DAC scale) and the GMM baseline."""
     import numpy as np
 
     from cimloc.cim.modes import fit_map_cloud
     from cimloc.datasets.fusion import fuse_map_cloud
 
-    cloud = fuse_map_cloud(ctx["sequence"], voxel_m=DEMO_VOXEL_M)
+    cloud = fuse_map_cloud(ctx["mapping"], voxel_m=DEMO_VOXEL_M)
     rows = [("map frame", f"{len(cloud)} fused points of {DEMO_VOXEL_M * 100:.0f} cm; {cloud.frame.note}")]
     for key, kind, mode, m in (
         ("hmgm", "hmgm", "paper", ctx["hmgm_components"]),
