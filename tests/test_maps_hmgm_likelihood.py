@@ -82,3 +82,47 @@ def test_passes_equal_the_scalar_kernel_to_rounding(per_component, alpha, rtol):
     np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(m.score_samples(X[:1000]), want[:1000], rtol=1e-14, atol=1e-14)  # given order
     assert np.all(np.isfinite(got))
+
+
+def _numpy_mixture(X, means, sig, alp, logc):
+    """Eq. 11's mixture over every component, in NumPy (``log_hmg`` per component, a log-sum-exp)."""
+    from cimloc.maps.hmg import log_hmg
+
+    terms = np.stack([log_hmg(X, means[j], sig[j], alp[j]) + logc[j] for j in range(means.shape[0])], axis=1)
+    top = terms.max(axis=1)
+    return top + np.log(np.exp(terms - top[:, None]).sum(axis=1))
+
+
+@pytest.mark.parametrize("m", [1, 2, 7, 8, 9, 15, 16, 17, 33])
+def test_every_list_length_gives_the_mixture(m):
+    """The passes are padded to whole vector lanes: lists of every length mod 8 (all components,
+    culling off) give NumPy's exhaustive mixture, for points near and far from the components."""
+    from cimloc.maps.culling import _off
+    from cimloc.maps.tail_culling import tail_off
+
+    rng = np.random.default_rng(m)
+    means = rng.uniform(0, 1, (m, 3))
+    sig = rng.uniform(0.01, 0.05, (m, 3))
+    alp = rng.uniform(0.0, 0.1, (m, 3))
+    logc = rng.normal(0, 3, m)
+    X = np.concatenate([means + rng.normal(0, 0.02, (m, 3)), rng.uniform(-0.5, 1.5, (500, 3))])
+    got = hmgm_likelihood.hmgm_score_samples(X, means, alp, 1.0 / sig, logc, _off(m).arrays, tail_off().arrays)
+    np.testing.assert_allclose(got, _numpy_mixture(X, means, sig, alp, logc), rtol=1e-12, atol=1e-12)
+
+
+def test_points_across_absolute_cells_in_any_order():
+    """A tail-grid cell overlaps several cells of the absolute grid (each point's list is loaded
+    once per run, one slot per cell parity): points of the same cells in cell order, interleaved
+    and reversed, each equal to the scalar kernel's value for it."""
+    m = _map(False)
+    g, t = m._current_grid(), m._current_tail()
+    assert np.all(1.0 / g.inv_cell >= 1.0 / t.inv_cell)  # the absolute grid's cells are the larger
+    rng = np.random.default_rng(11)
+    X = m.means_[rng.integers(0, m.n_components, 6000)] + rng.normal(0, 0.15, (6000, 3))
+    args = (m.means_, m._alp, m._inv_sig, m._logc, g.arrays, t.arrays)
+    want = _scalar_scores(X, *args)
+    cells = np.floor((X - g.origin) * g.inv_cell).astype(int)
+    assert len({tuple(c) for c in cells}) > 8
+    for idx in (np.arange(X.shape[0]), np.argsort(cells[:, 0] % 2, kind="stable"), np.arange(X.shape[0])[::-1]):
+        np.testing.assert_allclose(m.score_samples(X[idx]), want[idx], rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(m.score_samples(X[idx][:500]), want[idx][:500], rtol=1e-14, atol=1e-14)

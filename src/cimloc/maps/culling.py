@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["ComponentGrid", "build_grid", "cull_threshold"]
+__all__ = ["ComponentGrid", "build_grid", "cell_coords", "cell_range", "cull_threshold"]
 
 REL_BOUND = 1e-8
 _MAX_CELLS = 1 << 18
@@ -183,14 +183,23 @@ def build_grid(means: np.ndarray, radii: np.ndarray, tau: float, cell_fraction: 
 
 
 @njit(cache=True, inline="always")
-def cell_range(x0, x1, x2, origin, inv_cell, dims, start):
-    """``(lo, hi, inside)``: CSR range of the point's cell, ``inside=False`` off the grid."""
+def cell_coords(x0, x1, x2, origin, inv_cell, dims):
+    """``(i, k, l, inside)``: the point's cell indices, ``inside=False`` off the grid (or culling off)."""
     if dims[0] == 0:
-        return 0, 0, False
+        return 0, 0, 0, False
     i = int(np.floor((x0 - origin[0]) * inv_cell[0]))
     k = int(np.floor((x1 - origin[1]) * inv_cell[1]))
     l = int(np.floor((x2 - origin[2]) * inv_cell[2]))
     if i < 0 or k < 0 or l < 0 or i >= dims[0] or k >= dims[1] or l >= dims[2]:
+        return 0, 0, 0, False
+    return i, k, l, True
+
+
+@njit(cache=True, inline="always")
+def cell_range(x0, x1, x2, origin, inv_cell, dims, start):
+    """``(lo, hi, inside)``: CSR range of the point's cell, ``inside=False`` off the grid."""
+    i, k, l, inside = cell_coords(x0, x1, x2, origin, inv_cell, dims)
+    if not inside:
         return 0, 0, False
     c = (i * dims[1] + k) * dims[2] + l
     return start[c], start[c + 1], True

@@ -1,26 +1,35 @@
 """The HMGM likelihood paths: per-point log-densities (eq. 11-12) and their per-particle sums.
 
 The global mode's first frames evaluate 20,000 particles x 32 pixels, most of them in free
-space, where a point's density is a sum of some 30 linear tails of eq. 10 within ``SKIP``
-nats of the largest (on a 653-component map of scene 03), each with three divisions and
-up to four exponentials.  The scalar loop of :func:`cimloc.maps.kernels._hmgm_logs` spent
-about half its time in the C library's ``exp``, one call at a time.  Here a point is
-evaluated in passes over short arrays that the compiler turns into vector instructions:
+space, where a point's density is a sum of some 15 linear tails of eq. 10 within ``SKIP``
+nats of the largest (on a 256-component map of scene 03, out of some 40 its tail-grid cell
+lists), each with three divisions and up to four exponentials.  The scalar loop of
+:func:`cimloc.maps.kernels._hmgm_logs` spent about half its time in the C library's ``exp``,
+one call at a time.  Here a point is evaluated in passes over short arrays that the
+compiler turns into vector instructions (8 float64 lanes):
 
-1. the division-free bounds of every candidate (as the EM kernel's first pass: ``ub_j``,
-   and the lower bounds whose largest ``L`` sets the cut ``L - skip``, raised to
-   ``u* - skip`` by the exponent of the candidate with the largest lower bound);
-2. the candidates past the cut, compacted in ascending order without a branch;
-3. eq. 10 on every axis of those, ``u_j = logc_j - max_a g_a`` and the axis gaps
-   ``g_a - max_a g_a``;
-4. each term ``exp(u_j - U) / sum_a exp(g_a - max g)`` (``U = max_j u_j``; terms with
-   ``u_j - U <= -skip`` and axis gaps ``<= -SKIP`` are 0, as in the EM kernel), by
+0. the parameters of its cell's components, copied into contiguous rows (:func:`_load`,
+   once per run of points in the same cell: the points come in cell order), so the passes
+   read them with vector loads instead of one gather per component and field;
+1. eq. 10 on every axis of every candidate: ``u_j = logc_j - max_a g_a`` and the axis gaps
+   ``g_a - max_a g_a``, and ``U = max_j u_j``;
+2. the candidates with ``u_j - U > -skip``, copied in ascending order without a branch;
+3. each term ``exp(u_j - U) / sum_a exp(g_a - max g)`` (axis gaps ``<= -SKIP`` are 0, as in
+   the EM kernel; the largest axis's gap is 0 and costs no exponential), by
    :func:`exp_nonpositive`, then summed in order: ``log p = U + log sum``.
 
-The terms kept, their order and every operation but the exponential are those of
-:func:`~cimloc.maps.kernels._hmgm_logs` (the same dropped terms, so the tail grid of
-:mod:`cimloc.maps.tail_culling` still gives the exhaustive sum bit for bit, and the
-tolerance ``skip`` of :func:`~cimloc.maps.kernels.skip_for_rtol` keeps its one-sided bound);
+Every pass runs over a whole number of :data:`LANES` (the entries past the candidates repeat
+the last one and are masked out): a pass of 15 terms otherwise runs 7 of them in the
+compiler's scalar remainder loop, where :func:`exp_nonpositive` costs 8x its vector time.
+
+The terms kept, their order and every operation on them are those of
+:func:`~cimloc.maps.kernels._hmgm_logs` but the exponential: that kernel first discards
+candidates by division-free bounds (``ub_j < cut``), which only drops terms with
+``u_j - U <= -skip`` (``ub_j >= u_j`` and ``cut <= U - skip``), and keeps the largest; here
+every listed candidate's ``u_j`` is evaluated (cheaper, in vector lanes, than the bounds
+and their compaction), so the set summed is the same.  The tail grid of
+:mod:`cimloc.maps.tail_culling` therefore still gives the exhaustive sum bit for bit, and the
+tolerance ``skip`` of :func:`~cimloc.maps.kernels.skip_for_rtol` keeps its one-sided bound;
 :func:`exp_nonpositive` is within one unit in the last place of NumPy's ``exp`` on
 ``[-60, 0]`` (tested), so every density is the exact mixture sum to float rounding.
 
@@ -34,8 +43,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from cimloc.maps.culling import cell_range
-from cimloc.maps.kernels import BLOCK, LOG3, SKIP, _block_range
+from cimloc.maps.culling import cell_coords
+from cimloc.maps.kernels import BLOCK, SKIP, _block_range
 from cimloc.maps.tail_culling import tail_cell
 
 __all__ = ["ORDER_MIN", "exp_nonpositive", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
@@ -49,6 +58,8 @@ _DEN_MIN = 1e-300  # alpha + |d| floor: 1 / den stays finite (alpha = 0 at d = 0
 
 #: Points from which the likelihood paths evaluate in the tail grid's cell order.
 ORDER_MIN = 4096
+#: The vector width (float64 lanes of AVX-512) every pass of :func:`_logp` is padded to.
+LANES = 8
 
 
 @njit(cache=True, inline="always")
@@ -94,91 +105,108 @@ def _g(d, inv_s, al):
     return min((ad * (1.0 / max(al + ad, _DEN_MIN))) * (ad * inv_s), _FMAX)
 
 
+@njit(cache=True, inline="always")
+def _load(means, alp, inv_sig, logc, cand, lo, hi, soa):
+    """The parameters of the components ``cand[lo:hi]`` into the rows of ``soa`` (10, >= n + LANES):
+    means (0-2), ``1 / sigma`` (3-5), ``alpha`` (6-8), ``logc`` (9), padded to a whole number
+    of :data:`LANES` with the last one."""
+    n_pad = (hi - lo + LANES - 1) // LANES * LANES
+    for t in range(n_pad):
+        j = cand[min(lo + t, hi - 1)]
+        soa[0, t] = means[j, 0]
+        soa[1, t] = means[j, 1]
+        soa[2, t] = means[j, 2]
+        soa[3, t] = inv_sig[j, 0]
+        soa[4, t] = inv_sig[j, 1]
+        soa[5, t] = inv_sig[j, 2]
+        soa[6, t] = alp[j, 0]
+        soa[7, t] = alp[j, 1]
+        soa[8, t] = alp[j, 2]
+        soa[9, t] = logc[j]
+
+
 @njit(cache=True, inline="always", error_model="numpy")
-def _logp(x0, x1, x2, means, alp, inv_sig, logc, cand, lo, hi, w, sel, skip):
-    """``log p(x)`` of one point over the candidates ``cand[lo:hi]`` (module docstring);
-    ``w`` (4, M) and ``sel`` (M,) are scratch."""
-    n = hi - lo
-    for t in range(n):  # 1. bounds: ub into w[0], lower bound into w[1]
-        j = cand[lo + t]
-        a0 = abs(x0 - means[j, 0])
-        a1 = abs(x1 - means[j, 1])
-        a2 = abs(x2 - means[j, 2])
-        far = min(max(a0 * inv_sig[j, 0], max(a1 * inv_sig[j, 1], a2 * inv_sig[j, 2])), _FMAX)
-        near = min(
-            max(
-                (a0 - alp[j, 0]) * inv_sig[j, 0],
-                max((a1 - alp[j, 1]) * inv_sig[j, 1], (a2 - alp[j, 2]) * inv_sig[j, 2]),
-            ),
-            _FMAX,
-        )
-        w[0, t] = logc[j] - near
-        w[1, t] = (logc[j] - LOG3) - far
-    big = -np.inf
-    t_big = 0
-    for t in range(n):
-        if w[1, t] > big:
-            big = w[1, t]
-            t_big = t
-    cut = big - skip
-    if n > 0:  # the largest lower bound's own term raises the cut
-        j = cand[lo + t_big]
-        g0 = _g(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
-        g1 = _g(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
-        g2 = _g(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
-        cut = max(cut, (logc[j] - max(g0, max(g1, g2))) - skip - 1e-9)
-    k = 0
-    for t in range(n):  # 2. the candidates past the cut, in order
-        sel[k] = cand[lo + t]
-        k += not (w[0, t] < cut)
-    for q in range(k):  # 3. eq. 10 on every axis: u into w[0], the axis gaps into w[1:4]
-        j = sel[q]
-        g0 = _g(x0 - means[j, 0], inv_sig[j, 0], alp[j, 0])
-        g1 = _g(x1 - means[j, 1], inv_sig[j, 1], alp[j, 1])
-        g2 = _g(x2 - means[j, 2], inv_sig[j, 2], alp[j, 2])
+def _logp(x0, x1, x2, soa, n, w, skip):
+    """``log p(x)`` of one point over the ``n`` components loaded in ``soa`` (:func:`_load`;
+    module docstring); ``w`` (8, >= n + LANES) is scratch."""
+    n_pad = (n + LANES - 1) // LANES * LANES
+    for t in range(n_pad):  # 1. eq. 10 on every axis: u into w[0], the axis gaps into w[1:4]
+        g0 = _g(x0 - soa[0, t], soa[3, t], soa[6, t])
+        g1 = _g(x1 - soa[1, t], soa[4, t], soa[7, t])
+        g2 = _g(x2 - soa[2, t], soa[5, t], soa[8, t])
         gm = max(g0, max(g1, g2))
-        w[0, q] = logc[j] - gm
-        w[1, q] = g0 - gm
-        w[2, q] = g1 - gm
-        w[3, q] = g2 - gm
+        w[0, t] = soa[9, t] - gm
+        w[1, t] = g0 - gm
+        w[2, t] = g1 - gm
+        w[3, t] = g2 - gm
     top = -np.inf
-    for q in range(k):
-        top = max(top, w[0, q])
-    for q in range(k):  # 4. the terms (into w[1]), then their sum in order
-        du = w[0, q] - top
-        g0 = w[1, q]
-        g1 = w[2, q]
-        g2 = w[3, q]
-        e0 = exp_nonpositive(max(g0, _EXP_MIN))
-        e1 = exp_nonpositive(max(g1, _EXP_MIN))
-        e2 = exp_nonpositive(max(g2, _EXP_MIN))
-        e = 1.0 if g0 == 0.0 else (e0 if g0 > -SKIP else 0.0)
+    for t in range(n):
+        top = max(top, w[0, t])
+    k = 0
+    for t in range(n):  # 2. the terms within skip of the largest, in order, into w[4:8]
+        w[4, k] = w[0, t]
+        w[5, k] = w[1, t]
+        w[6, k] = w[2, t]
+        w[7, k] = w[3, t]
+        k += w[0, t] - top > -skip
+    k_pad = (k + LANES - 1) // LANES * LANES
+    for q in range(k, k_pad):
+        w[4, q] = w[4, k - 1]
+        w[5, q] = w[5, k - 1]
+        w[6, q] = w[6, k - 1]
+        w[7, q] = w[7, k - 1]
+    for q in range(k_pad):  # 3. each term (into w[0], 0 in the padding), then their sum in order
+        du = w[4, q] - top
+        g0 = w[5, q]
+        g1 = w[6, q]
+        g2 = w[7, q]
+        # one gap is 0 (the largest axis's): two exponentials, of the first and last gaps but
+        # that one (a = g0 unless g0 = 0, b = g2 unless g2 = 0; the middle axis takes the other)
+        ea = exp_nonpositive(max(g1 if g0 == 0.0 else g0, _EXP_MIN))
+        eb = exp_nonpositive(max(g1 if g2 == 0.0 else g2, _EXP_MIN))
+        e1 = ea if g0 == 0.0 else eb
+        e = 1.0 if g0 == 0.0 else (ea if g0 > -SKIP else 0.0)
         e += 1.0 if g1 == 0.0 else (e1 if g1 > -SKIP else 0.0)
-        e += 1.0 if g2 == 0.0 else (e2 if g2 > -SKIP else 0.0)
+        e += 1.0 if g2 == 0.0 else (eb if g2 > -SKIP else 0.0)
         ex = exp_nonpositive(max(du, _EXP_MIN)) / e
-        w[1, q] = ex if du > -skip else 0.0
+        w[0, q] = ex if q < k else 0.0
     s = 0.0
     for q in range(k):
-        s += w[1, q]
+        s += w[0, q]
     return top + np.log(s)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _point(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, w, sel):
+def _point(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, w, soa_t, soa_a, soa_all, loaded):
     """``log p(x)``: the absolute grid's list, or the tail grid's (or all components off it)
-    when the point is off the first or its density below its floor (:func:`~cimloc.maps.kernels._hmgm_point`)."""
+    when the point is off the first or its density below its floor (:func:`~cimloc.maps.kernels._hmgm_point`).
+
+    ``soa_t`` holds the components of the tail cell ``loaded[0]``, ``soa_a[s]`` those of the
+    absolute grid's list from ``loaded[1 + s]`` (``s`` the parities of the cell's indices: a tail
+    cell, smaller than the absolute grid's, overlaps at most two of its cells per axis, so its
+    points' lists stay loaded), each loaded when a point needs another; ``soa_all`` all components."""
     origin, inv_cell, dims, start, items, all_items, log_floor = grid
     t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip = tail
     c = tail_cell(x0, x1, x2, t_origin, t_inv_cell, t_dims)
     if c < 0 or not t_log_ub[c] < log_floor - 1e-6:
-        lo, hi, inside = cell_range(x0, x1, x2, origin, inv_cell, dims, start)
-        if inside and hi > lo:
-            lp = _logp(x0, x1, x2, means, alp, inv_sig, logc, items, lo, hi, w, sel, t_skip)
+        i, k, l, inside = cell_coords(x0, x1, x2, origin, inv_cell, dims)
+        a = (i * dims[1] + k) * dims[2] + l
+        lo, hi = (start[a], start[a + 1]) if inside else (0, 0)
+        if hi > lo:
+            slot = ((i & 1) * 2 + (k & 1)) * 2 + (l & 1)
+            if loaded[1 + slot] != lo:
+                _load(means, alp, inv_sig, logc, items, lo, hi, soa_a[slot])
+                loaded[1 + slot] = lo
+            lp = _logp(x0, x1, x2, soa_a[slot], hi - lo, w, t_skip)
             if not (lp < log_floor and hi - lo < all_items.shape[0]):
                 return lp
     if c >= 0:
-        return _logp(x0, x1, x2, means, alp, inv_sig, logc, t_items, t_start[c], t_start[c + 1], w, sel, t_skip)
-    return _logp(x0, x1, x2, means, alp, inv_sig, logc, all_items, 0, all_items.shape[0], w, sel, t_skip)
+        lo, hi = t_start[c], t_start[c + 1]
+        if loaded[0] != c:
+            _load(means, alp, inv_sig, logc, t_items, lo, hi, soa_t)
+            loaded[0] = c
+        return _logp(x0, x1, x2, soa_t, hi - lo, w, t_skip)
+    return _logp(x0, x1, x2, soa_all, all_items.shape[0], w, t_skip)
 
 
 @njit(cache=True)
@@ -214,15 +242,22 @@ def _score(X, means, alp, inv_sig, logc, grid, tail, out):
     """``out[i] = log p(X[i])``, in chunks of interleaved blocks (:func:`~cimloc.maps.kernels._block_range`)."""
     n = out.shape[0]
     m = means.shape[0]
+    all_items = grid[5]
     n_chunks = max(1, min(n // 256, 64))
     n_blocks = (n + BLOCK - 1) // BLOCK
     for c in prange(n_chunks):
-        w = np.empty((4, m))
-        sel = np.empty(m, np.int32)
+        w = np.empty((8, m + LANES))
+        soa_t = np.empty((10, m + LANES))
+        soa_a = np.empty((8, 10, m + LANES))
+        soa_all = np.empty((10, m + LANES))
+        _load(means, alp, inv_sig, logc, all_items, 0, m, soa_all)
+        loaded = np.full(9, -1, np.int64)
         for b in range(c, n_blocks, n_chunks):
             i0, i1 = _block_range(b, n)
             for i in range(i0, i1):
-                out[i] = _point(X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, grid, tail, w, sel)
+                out[i] = _point(
+                    X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, grid, tail, w, soa_t, soa_a, soa_all, loaded
+                )
 
 
 def hmgm_score_samples(X, means, alp, inv_sig, logc, grid: tuple, tail: tuple) -> np.ndarray:
