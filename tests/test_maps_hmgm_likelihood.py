@@ -126,3 +126,15 @@ def test_points_across_absolute_cells_in_any_order():
     for idx in (np.arange(X.shape[0]), np.argsort(cells[:, 0] % 2, kind="stable"), np.arange(X.shape[0])[::-1]):
         np.testing.assert_allclose(m.score_samples(X[idx]), want[idx], rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(m.score_samples(X[idx][:500]), want[idx][:500], rtol=1e-14, atol=1e-14)
+
+
+def test_pow2_is_exact():
+    @njit(cache=True)
+    def pow2_all(k, out):
+        for i in range(k.shape[0]):
+            out[i] = hmgm_likelihood._pow2(k[i])
+
+    k = np.arange(-1022, 1024)
+    got = np.empty(k.size)
+    pow2_all(k, got)
+    np.testing.assert_array_equal(got, np.ldexp(1.0, k))

@@ -185,3 +185,32 @@ def test_likelihood_rtol_checks_and_round_trips(tmp_path, model):
     assert back.likelihood_rtol == 1e-5
     X = _points(np.random.default_rng(9))[:500]
     np.testing.assert_array_equal(back.score_samples(X), m.score_samples(X))
+
+
+def test_scalar_kernel_with_the_tail_lists_is_the_exhaustive_sum_bit_for_bit(model):
+    """The lists leave out only terms more than ``SKIP`` below a point's largest: the EM
+    module's scalar kernel (its division-free first pass, the C library's ``exp``) gives with
+    them the exhaustive sum bit for bit, as the vector passes do."""
+    from numba import njit
+
+    @njit
+    def scalar(X, means, alp, inv_sig, logc, tail):
+        t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip = tail
+        m = means.shape[0]
+        buf = np.empty((m, 2))
+        keep = np.empty(m, np.int32)
+        aux = np.empty((1, kernels.N_AUX))
+        all_items = np.arange(m).astype(np.int32)
+        out = np.empty(X.shape[0])
+        for i in range(X.shape[0]):
+            c = tail_cell(X[i, 0], X[i, 1], X[i, 2], t_origin, t_inv_cell, t_dims)
+            cand, lo, hi = (t_items, t_start[c], t_start[c + 1]) if c >= 0 else (all_items, 0, m)
+            out[i] = kernels._hmgm_logs(
+                X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, cand, lo, hi, buf, keep, aux, False, t_skip
+            )[0]
+        return out
+
+    X = _points(np.random.default_rng(12))
+    widths = (model.means_, model._alp, model._inv_sig, model._logc)
+    tail = build_tail_grid(*widths)
+    np.testing.assert_array_equal(scalar(X, *widths, tail.arrays), scalar(X, *widths, tail_off().arrays))

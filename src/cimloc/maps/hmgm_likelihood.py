@@ -41,7 +41,9 @@ evaluated in the order of their tail-grid cells (:func:`_cell_order`), which cha
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir as llvm_ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from cimloc.maps.culling import cell_coords
 from cimloc.maps.kernels import BLOCK, SKIP, _block_range
@@ -68,7 +70,7 @@ def exp_nonpositive(x):
 
     ``x = k ln 2 + r`` with ``|r| <= ln 2 / 2`` (Cody-Waite: ``ln 2`` in two parts), ``exp(r)``
     by its Taylor polynomial of degree 13 (truncation below 4e-18 relative) and ``2^-k``
-    (``0 <= k <= 87``) as a product of exact powers of two.
+    (``0 <= k <= 87``, a normal number) from its exponent bits.
     """
     kf = np.floor(x * _INV_LN2 + 0.5)
     r = (x - kf * _LN2_HI) - kf * _LN2_LO
@@ -86,15 +88,25 @@ def exp_nonpositive(x):
     p = p * r + 0.5
     p = p * r + 1.0
     p = p * r + 1.0
-    k = -int(kf)
-    s = 0.5 if k & 1 else 1.0
-    s *= 0.25 if k & 2 else 1.0
-    s *= 0.0625 if k & 4 else 1.0
-    s *= 0.00390625 if k & 8 else 1.0
-    s *= 1.52587890625e-05 if k & 16 else 1.0
-    s *= 2.3283064365386963e-10 if k & 32 else 1.0
-    s *= 5.421010862427522e-20 if k & 64 else 1.0
-    return p * s
+    return p * _pow2(int(kf))
+
+
+@intrinsic
+def _f64_bits(typingctx, bits):
+    """The float64 whose IEEE bits are the int64 ``bits`` (a no-op cast, vectorizes)."""
+    if not isinstance(bits, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+@njit(cache=True, inline="always")
+def _pow2(k):
+    """``2^k`` exactly for ``-1022 <= k <= 1023``, from its exponent bits."""
+    return _f64_bits(np.int64(k + 1023) << 52)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -211,11 +223,14 @@ def _point(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, w, soa_t, soa_a, s
 
 @njit(cache=True)
 def _cell_order(X, t_origin, t_inv_cell, t_dims):
-    """The points' indices sorted by their tail-grid cell (a stable counting sort), off-grid points last.
+    """``(order, X[order])``: the points' indices sorted by their tail-grid cell (a stable
+    counting sort, off-grid points last) and the points in that order.
 
     Points of a cell read the same list and the same components: evaluated in this order,
     the global frame's scattered pixels (particles all over the map) hit the cache instead
-    of memory.  Identity when the grid is off.
+    of memory, and a cell's components are loaded once per run.  Identity when the grid is
+    off.  The points are copied as they are placed (a sequential read), 3x faster than
+    NumPy's ``X[order]`` of (N, 3) rows.
     """
     n = X.shape[0]
     n_cells = t_dims[0] * t_dims[1] * t_dims[2]
@@ -230,11 +245,16 @@ def _cell_order(X, t_origin, t_inv_cell, t_dims):
     for c in range(n_cells + 1):
         counts[c + 1] += counts[c]
     order = np.empty(n, np.int64)
+    Xo = np.empty((n, 3))
     for i in range(n):
         c = key[i]
-        order[counts[c]] = i
-        counts[c] += 1
-    return order
+        q = counts[c]
+        order[q] = i
+        Xo[q, 0] = X[i, 0]
+        Xo[q, 1] = X[i, 1]
+        Xo[q, 2] = X[i, 2]
+        counts[c] = q + 1
+    return order, Xo
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -274,9 +294,9 @@ def hmgm_score_samples(X, means, alp, inv_sig, logc, grid: tuple, tail: tuple) -
         out = np.empty(n)
         _score(X, means, alp, inv_sig, logc, grid, tail, out)
         return out
-    order = _cell_order(X, *tail[:3])
+    order, Xo = _cell_order(X, *tail[:3])
     vals = np.empty(n)
-    _score(X[order], means, alp, inv_sig, logc, grid, tail, vals)
+    _score(Xo, means, alp, inv_sig, logc, grid, tail, vals)
     out = np.empty(n)
     out[order] = vals
     return out

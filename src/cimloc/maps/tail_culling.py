@@ -6,24 +6,24 @@ off the map), it has to evaluate every component.  A particle in free space proj
 of its pixels there, so the first frames of global localization spent most of their time
 in that exhaustive sum.
 
-This grid bounds each component *relative to the others*, with the same division-free
-bounds of eq. 10 that the HMGM kernel's first pass uses point by point
-(:func:`cimloc.maps.kernels._hmgm_logs`):
+This grid bounds each component *relative to the others*.  A point's exact sum keeps the
+terms within ``SKIP`` of its largest exponent (:func:`cimloc.maps.kernels._hmgm_logs`,
+:mod:`cimloc.maps.hmgm_likelihood`):
 
-    ub_j(x) = logc_j - max_a (|d_a| - alpha_ja) / sigma_ja   >= log lambda_j f_j(x)
-    lb_j(x) = logc_j - log 3 - max_a |d_a| / sigma_ja       <= log lambda_j f_j(x)
+    u_j(x) = logc_j - max_a g_ja(|d_a|),   U(x) = max_j u_j(x),   kept: u_j(x) - U(x) > -SKIP,
 
-Both are monotone in every ``|d_a|``, so over a cell (a box) ``ub_j`` is largest where each
-``|d_a|`` is smallest and ``lb_j`` smallest where each is largest.  A cell lists component
-``j`` unless ``max_x ub_j(x) < max_i min_x lb_i(x) - SKIP``: a component it leaves out has,
-at every point of the cell, ``ub_j(x)`` below the point's largest lower bound minus
-``SKIP``, which is exactly the test by which the kernel's first pass skips a candidate.
-The component with the largest lower bound at a point is always listed (its ``ub`` is at
-least its ``lb``), so the point's largest lower bound, the candidates that pass, their
-order (ascending component index) and every float operation on them are those of the
-exhaustive sum: the result equals the exhaustive evaluation bit for bit.  Cells are
-enlarged by a relative 1e-9 and the test has a margin of 1e-6 nats, so rounding in the
-point's cell index or in its bounds cannot break that.
+with eq. 10's exponent ``g`` increasing in ``|d_a|``.  Over a cell (a box) ``u_j`` is
+largest where each ``|d_a|`` is smallest and smallest where each is largest (the axes are
+independent), both by one eq. 10 per axis.  A cell lists component ``j`` unless
+``max_x u_j(x) < max_i min_x u_i(x) - SKIP``: a component it leaves out has, at every point
+of the cell, ``u_j(x) < U(x) - SKIP``, a term the exact sum drops (the kernels' division-free
+first pass drops it or evaluates it to an exact 0).  The component with the largest
+``u`` at a point is always listed, so the terms summed, their order (ascending component
+index) and every float operation on them are those of the exhaustive sum: the result
+equals the exhaustive evaluation bit for bit.  Cells are enlarged by a relative 1e-9 and
+the test has a margin of 1e-6 nats, so rounding in the point's cell index or in eq. 10
+cannot break that.  (The division-free bounds ``(|d| - alpha) / sigma <= g <= |d| / sigma``
+that the lists were first built from left 13% more items on scene 03's map.)
 
 The grid covers the components' means' bounding box padded on every side by its largest
 side (points beyond are evaluated exhaustively), with cubic cells of about
@@ -32,9 +32,10 @@ about the cell's side over ``sigma``), enlarged to keep at most ``2^18`` cells a
 listed items.  Lists are built coarse-to-fine: a block of cells scans only the components
 its own (valid, larger) block lists.
 
-Each cell also keeps an upper bound of ``log p`` over it (the listed components' ``ub`` and
-the left-out ones' common bound); a point whose cell's bound is below the absolute
-culling's floor would fall below it anyway, and goes straight to its tail list.
+Each cell also keeps an upper bound of ``log p`` over it (``log p <= log sum_j exp(u_j)``:
+the listed components' ``max_x u_j`` and the left-out ones' common bound); a point whose
+cell's bound is below the absolute culling's floor would fall below it anyway, and goes
+straight to its tail list.
 """
 
 from __future__ import annotations
@@ -56,8 +57,8 @@ _MAX_ITEMS = 1 << 24
 _BLOCK = 4  # cells per block side in the coarse pass
 _MARGIN = 1e-6  # nats: keeps a component whose bounds are within rounding of the cut
 _GROW = 1e-9  # relative enlargement of a cell
-_LOG3 = float(np.log(3.0))
 _FMAX = float(np.finfo(np.float64).max)
+_DEN_MIN = 1e-300  # alpha + |d| floor, as in the likelihood kernels
 _SKIP = 36.04  # the kernels' SKIP (cimloc.maps.kernels imports this module, not the reverse)
 
 
@@ -99,19 +100,25 @@ def tail_off(skip: float = _SKIP) -> TailGrid:
     return TailGrid(z, z, np.zeros(3, np.int64), np.zeros(1, np.int64), np.zeros(0, np.int32), np.zeros(0), skip)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
+def _g_at(d, inv_s, al):
+    """Eq. 10's exponent at ``|d| = d >= 0``, as the likelihood kernels compute it (increasing in ``d``)."""
+    return min((d * (1.0 / max(al + d, _DEN_MIN))) * (d * inv_s), _FMAX)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs, skip):
     """Components of ``cand[:n_cand]`` that the box ``[lo, hi]`` lists, into ``out`` (their bounds
     into ``ubs``); returns their count and an upper bound of ``log p`` over the box:
     ``log(sum_listed exp(ub_j) + M exp(big - SKIP))``, the components left out each below the last term."""
     m_all = means.shape[0]
     big = -np.inf
-    for t in range(n_cand):
+    for t in range(n_cand):  # the largest over components of each one's least u over the box
         j = cand[t]
-        f0 = max(abs(lo[0] - means[j, 0]), abs(hi[0] - means[j, 0])) * inv_sig[j, 0]
-        f1 = max(abs(lo[1] - means[j, 1]), abs(hi[1] - means[j, 1])) * inv_sig[j, 1]
-        f2 = max(abs(lo[2] - means[j, 2]), abs(hi[2] - means[j, 2])) * inv_sig[j, 2]
-        lb = (logc[j] - _LOG3) - min(max(f0, max(f1, f2)), _FMAX)
+        f0 = _g_at(max(abs(lo[0] - means[j, 0]), abs(hi[0] - means[j, 0])), inv_sig[j, 0], alp[j, 0])
+        f1 = _g_at(max(abs(lo[1] - means[j, 1]), abs(hi[1] - means[j, 1])), inv_sig[j, 1], alp[j, 1])
+        f2 = _g_at(max(abs(lo[2] - means[j, 2]), abs(hi[2] - means[j, 2])), inv_sig[j, 2], alp[j, 2])
+        lb = logc[j] - max(f0, max(f1, f2))
         if lb > big:
             big = lb
     cut = big - skip - _MARGIN
@@ -122,9 +129,9 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs, skip):
         d0 = max(0.0, max(lo[0] - means[j, 0], means[j, 0] - hi[0]))
         d1 = max(0.0, max(lo[1] - means[j, 1], means[j, 1] - hi[1]))
         d2 = max(0.0, max(lo[2] - means[j, 2], means[j, 2] - hi[2]))
-        n0 = (d0 - alp[j, 0]) * inv_sig[j, 0]
-        near = max(n0, max((d1 - alp[j, 1]) * inv_sig[j, 1], (d2 - alp[j, 2]) * inv_sig[j, 2]))
-        ub = logc[j] - min(near, _FMAX)
+        n0 = _g_at(d0, inv_sig[j, 0], alp[j, 0])
+        near = max(n0, max(_g_at(d1, inv_sig[j, 1], alp[j, 1]), _g_at(d2, inv_sig[j, 2], alp[j, 2])))
+        ub = logc[j] - near
         if ub >= cut:
             out[n] = j
             ubs[n] = ub
