@@ -221,6 +221,17 @@ def _point(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, w, soa_t, soa_a, s
     return _logp(x0, x1, x2, soa_all, all_items.shape[0], w, t_skip)
 
 
+@njit(cache=True, parallel=True)
+def _cell_keys(X, t_origin, t_inv_cell, t_dims):
+    """Each point's tail-grid cell, the cell count for points off the grid (in parallel)."""
+    n_cells = t_dims[0] * t_dims[1] * t_dims[2]
+    key = np.empty(X.shape[0], np.int64)
+    for i in prange(X.shape[0]):
+        c = tail_cell(X[i, 0], X[i, 1], X[i, 2], t_origin, t_inv_cell, t_dims)
+        key[i] = c if c >= 0 else n_cells
+    return key
+
+
 @njit(cache=True)
 def _cell_order(X, t_origin, t_inv_cell, t_dims):
     """``(order, X[order])``: the points' indices sorted by their tail-grid cell (a stable
@@ -234,14 +245,10 @@ def _cell_order(X, t_origin, t_inv_cell, t_dims):
     """
     n = X.shape[0]
     n_cells = t_dims[0] * t_dims[1] * t_dims[2]
-    key = np.empty(n, np.int64)
+    key = _cell_keys(X, t_origin, t_inv_cell, t_dims)
     counts = np.zeros(n_cells + 2, np.int64)
     for i in range(n):
-        c = tail_cell(X[i, 0], X[i, 1], X[i, 2], t_origin, t_inv_cell, t_dims)
-        if c < 0:
-            c = n_cells
-        key[i] = c
-        counts[c + 1] += 1
+        counts[key[i] + 1] += 1
     for c in range(n_cells + 1):
         counts[c + 1] += counts[c]
     order = np.empty(n, np.int64)
