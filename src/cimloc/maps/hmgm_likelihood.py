@@ -3,7 +3,7 @@
 The global mode's first frames evaluate 20,000 particles x 32 pixels, most of them in free
 space, where a point's density is a sum of some 15 linear tails of eq. 10 within ``SKIP``
 nats of the largest (on a 256-component map of scene 03, out of some 40 its tail-grid cell
-lists), each with three divisions and up to four exponentials.  The scalar loop of
+lists), each with three divisions and up to three exponentials.  The scalar loop of
 :func:`cimloc.maps.kernels._hmgm_logs` spent about half its time in the C library's ``exp``,
 one call at a time.  Here a point is evaluated in passes over short arrays that the
 compiler turns into vector instructions (8 float64 lanes):
