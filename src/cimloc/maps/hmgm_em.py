@@ -42,13 +42,12 @@ from numba import njit, prange
 from cimloc.maps.culling import cell_range
 from cimloc.maps.hmg import log_hmg3_nb
 from cimloc.maps.hmgm_likelihood import exp_nonpositive
-from cimloc.maps.kernels import N_HMGM_STATS, N_PAIRS, PAIR_R_MIN, R_MIN, SKIP, _g_derivs, _sum_chunks
+from cimloc.maps.kernels import LOG3, N_HMGM_STATS, N_PAIRS, PAIR_R_MIN, R_MIN, SKIP, _g_derivs, _sum_chunks
 
-__all__ = ["SLAB", "hmgm_em_pass"]
+__all__ = ["SLAB", "hmgm_em_pass", "in_cell_order"]
 
 #: Points of one cell evaluated together (the vector loops' trip count).
 SLAB = 32
-_LOG3 = float(np.log(3.0))
 _FMAX = float(np.finfo(np.float64).max)
 _EXP_MIN = -60.0  # exponentials' arguments are clamped here (the terms below are masked to 0)
 _DEN_MIN = 1e-300  # alpha + |d| floor, as in hmgm_likelihood
@@ -108,7 +107,7 @@ def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum,
         j = cand[lo + r]
         m0, m1, m2 = means[j, 0], means[j, 1], means[j, 2]
         s0, s1, s2 = inv_sig[j, 0], inv_sig[j, 1], inv_sig[j, 2]
-        lc = logc[j] - _LOG3
+        lc = logc[j] - LOG3
         for p in range(n_p):
             a0 = abs(xs[p] - m0)
             a1 = abs(xs[SLAB + p] - m1)
@@ -283,6 +282,8 @@ def hmgm_em_pass(
         n_fall = 0
         pos = np.empty(m, np.int64)  # pos[j]: the row of component j, valid where at_j[j] == the slab's stamp
         at_j = np.full(m, -1, np.int64)
+        lh_s = np.empty(N_PAIRS)  # log_hmg of the point's kept pairs, their rows in row_s
+        row_s = np.empty(N_PAIRS, np.int64)
         a = acc[c]
         stamp = 0
         k_s = 0  # this chunk's slabs: c, c + n_chunks, ...
@@ -354,34 +355,35 @@ def hmgm_em_pass(
                     j = cand[lo + r]
                     pair_j[i, q] = j
                     b = r * _BLK + p
-                    a[j, 10] += pair_wr[i, q] * ((W[b + _U * SLAB] - logc[j]) - np.log(W[b + _E * SLAB]))
+                    lh_s[q] = (W[b + _U * SLAB] - logc[j]) - np.log(W[b + _E * SLAB])
+                    row_s[q] = r  # the row's log_hmg kept for the previous pass's pairs (one log per term)
+                    a[j, 10] += pair_wr[i, q] * lh_s[q]
                 if slot < N_PAIRS:
                     pair_j[i, slot] = -1  # terminator; the slots after it are never read
-                if check:
-                    for q in range(N_PAIRS):
-                        j = prev_j[i, q]
-                        if j < 0:
-                            break
-                        lh = 0.0
-                        found = False
-                        if at_j[j] == stamp:
-                            b = pos[j] * _BLK + p
-                            found = W[b + _E * SLAB] > 0.0
-                            if found:
-                                lh = (W[b + _U * SLAB] - logc[j]) - np.log(W[b + _E * SLAB])
-                        if not found:
-                            lh = log_hmg3_nb(
-                                xs[p] - means[j, 0],
-                                xs[SLAB + p] - means[j, 1],
-                                xs[2 * SLAB + p] - means[j, 2],
-                                sig[j, 0],
-                                sig[j, 1],
-                                sig[j, 2],
-                                alp[j, 0],
-                                alp[j, 1],
-                                alp[j, 2],
-                            )
-                        a[j, 11] += prev_wr[i, q] * lh
+                for q in range(N_PAIRS if check else 0):
+                    j = prev_j[i, q]
+                    if j < 0:
+                        break
+                    r = pos[j] if at_j[j] == stamp else -1
+                    b = r * _BLK + p
+                    if r >= 0 and W[b + _E * SLAB] > 0.0:
+                        t = 0
+                        while t < slot and row_s[t] != r:  # a kept pair's log_hmg: the same value, no log
+                            t += 1
+                        lh = lh_s[t] if t < slot else (W[b + _U * SLAB] - logc[j]) - np.log(W[b + _E * SLAB])
+                    else:
+                        lh = log_hmg3_nb(
+                            xs[p] - means[j, 0],
+                            xs[SLAB + p] - means[j, 1],
+                            xs[2 * SLAB + p] - means[j, 2],
+                            sig[j, 0],
+                            sig[j, 1],
+                            sig[j, 2],
+                            alp[j, 0],
+                            alp[j, 1],
+                            alp[j, 2],
+                        )
+                    a[j, 11] += prev_wr[i, q] * lh
     return loglik, _sum_chunks(acc)
 
 
