@@ -1,37 +1,25 @@
 """The HMGM E-step with the M-step's statistics, vectorized over the points of a culling cell.
 
-One HMGM EM iteration needs every point's log-density (eq. 11-12 over the components its
-culling cell lists), the responsibilities, and per component the weighted Newton statistics
-of the M-step (:func:`hmgm_em_pass`).  A point has few terms (about 11 candidates, 6 evaluated,
-in the benchmark's map of 100k points x 256 components), too few for the loops over one
-point's terms to vectorize (an earlier attempt was no faster), and the scalar kernel
-(:func:`cimloc.maps.kernels._hmgm_logs`) spent most of its time in the C library's ``exp``,
-one call at a time.  But the points of a cell share its candidate list: here they are
-sorted by cell (:func:`_cell_slabs`, a counting sort each pass; a fit sorts its points once
-beforehand, :func:`in_cell_order`, so that the sort moves few and the per-point arrays are
-read in order) and evaluated :data:`SLAB` at a time, each sweep a loop over the candidates
-(their parameters in registers) around a loop over the slab's points that the compiler turns
-into vector instructions, with :func:`~cimloc.maps.hmgm_likelihood.exp_nonpositive` (within
-one ulp of the C library's ``exp``):
-
-1. the division-free lower bounds of eq. 10, their largest ``L`` per point;
-2. the upper bounds and the cut ``L - skip`` (candidates below it get no term, as in the
-   scalar kernel), eq. 10 per axis, ``u_j = logc_j - max_a g_a``, ``e_j = sum_a exp(g_a - max g)``,
-   the axis softmax, ``1 / (alpha + |d|)``, and the scalar kernel's running-maximum rule (a
-   term more than ``skip`` below the terms before it gets ``e = 0``), in candidate order;
-3. the terms ``exp(u_j - U) / e_j`` (0 below ``U - skip``) summed in candidate order:
-   ``log p = U + log sum``;
-4. the responsibilities and each term's ten Newton statistics
-   (:func:`~cimloc.maps.kernels._g_derivs`), summed per component over the slab;
-
-then per point the kept pairs and the M-step objectives.  A point whose culled density is
-below the grid's floor is evaluated again with every component, one off the grid at once
-(the rule of :func:`~cimloc.maps.kernels._hmgm_point`).  So the candidates, the cut, the
-dropped terms, each point's sum and every float operation on a term are the scalar kernel's
-but the exponential; the statistics are summed in another order (slab by slab): the
-log-densities equal the scalar kernel's to float rounding, the statistics to float summation
-(tested against a NumPy E-step).  Slabs go to fixed chunks in turn, summed in order (as in
-:mod:`cimloc.maps.kernels`): the results do not depend on the thread count.
+A point has few terms (11 candidates, 6 evaluated in the benchmark's map of 100k points x 256
+components), too few for loops over one point's terms to vectorize (an earlier attempt was no
+faster); the scalar kernel (:func:`cimloc.maps.kernels._hmgm_logs`) spent most of its time in
+the C library's ``exp``.  The points of a cell share its candidate list: :func:`hmgm_em_pass`
+sorts them by cell (:func:`_cell_slabs`, a counting sort each pass; a fit sorts its points
+once beforehand, :func:`in_cell_order`, so that this moves few and the per-point arrays are
+read in order) and evaluates :data:`SLAB` at a time in sweeps over the candidates (parameters
+in registers) around loops over the points that vectorize, with
+:func:`~cimloc.maps.hmgm_likelihood.exp_nonpositive` (within one ulp of ``exp``): 1. the bounds
+of eq. 10 and the cut ``L - skip`` (a candidate below it at every point of the slab is
+skipped); 2. eq. 10 per axis, ``u_j``, ``e_j = sum_a exp(g_a - max g)``, the axis softmax,
+``1 / (alpha + |d|)`` and the scalar kernel's running-maximum rule; 3. the terms summed in
+candidate order, ``log p = U + log sum``; 4. the responsibilities and the Newton statistics
+(:func:`~cimloc.maps.kernels._g_derivs`) summed per component over the slab; then per point the
+kept pairs and the M-step objectives.  A point whose culled density is below the grid's floor
+is evaluated again with every component (the rule of :func:`~cimloc.maps.kernels._hmgm_point`).
+The candidates, cut, dropped terms, each point's sum and every operation on a term are the
+scalar kernel's but the exponential, so the log-densities equal its own to float rounding and
+the statistics (summed slab by slab) to float summation (tested against a NumPy E-step); slabs
+go to fixed chunks in turn, summed in order: the same numbers on any thread count.
 """
 
 from __future__ import annotations
@@ -59,11 +47,9 @@ _BLK = _N_ROWS * SLAB  # W holds, per candidate, its rows of SLAB points one aft
 
 @njit(cache=True)
 def _cell_slabs(X, origin, inv_cell, dims, start, m):
-    """Points sorted by their cell's candidate list (a stable counting sort), in slabs of at most :data:`SLAB`.
-
-    Returns ``order`` (N,) and per slab ``[first position in order, points, list start, list end]``;
-    a list end of ``-1`` stands for every component (points off the grid or in an empty cell, last).
-    """
+    """Points sorted by their cell's candidate list (a stable counting sort), in slabs of at most :data:`SLAB`:
+    ``order`` (N,) and per slab ``[first position in order, points, list start, list end]``, a list end of
+    ``-1`` for every component (points off the grid or in an empty cell, last)."""
     n = X.shape[0]
     n_items = start[-1]
     key = np.empty(n, np.int64)
@@ -98,25 +84,13 @@ def _cell_slabs(X, origin, inv_cell, dims, start, m):
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum, skip):
-    """Sweeps 1-3 of a slab: ``W`` (rows above, index ``r * SLAB + p``), per point ``top`` (``U``) and ``ssum``."""
+def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum, rows, skip):
+    """Sweeps 1-3 of a slab: ``W`` (rows above), per point ``top`` (``U``) and ``ssum``; ``rows[r]``: whether
+    candidate ``r`` is past the cut at a point of the slab (the rows of the others are skipped, ``e = 0``)."""
     for p in range(n_p):
         ssum[p] = -np.inf  # the largest lower bound first
         top[p] = -np.inf
-    for r in range(n_c):  # 1. the largest lower bound per point
-        j = cand[lo + r]
-        m0, m1, m2 = means[j, 0], means[j, 1], means[j, 2]
-        s0, s1, s2 = inv_sig[j, 0], inv_sig[j, 1], inv_sig[j, 2]
-        lc = logc[j] - LOG3
-        for p in range(n_p):
-            a0 = abs(xs[p] - m0)
-            a1 = abs(xs[SLAB + p] - m1)
-            a2 = abs(xs[2 * SLAB + p] - m2)
-            far = min(max(a0 * s0, max(a1 * s1, a2 * s2)), _FMAX)
-            ssum[p] = max(ssum[p], lc - far)
-    for p in range(n_p):
-        ssum[p] -= skip  # the cut
-    for r in range(n_c):  # 2. eq. 10 for the candidates past the cut, the running maximum
+    for r in range(n_c):  # 1. the upper bounds (into the rows _U) and the largest lower bound per point
         j = cand[lo + r]
         m0, m1, m2 = means[j, 0], means[j, 1], means[j, 2]
         al0, al1, al2 = alp[j, 0], alp[j, 1], alp[j, 2]
@@ -127,8 +101,33 @@ def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum,
             a0 = abs(xs[p] - m0)
             a1 = abs(xs[SLAB + p] - m1)
             a2 = abs(xs[2 * SLAB + p] - m2)
+            far = min(max(a0 * s0, max(a1 * s1, a2 * s2)), _FMAX)
             near = min(max((a0 - al0) * s0, max((a1 - al1) * s1, (a2 - al2) * s2)), _FMAX)
-            kept = not (lc - near < ssum[p])
+            W[b + _U * SLAB + p] = lc - near
+            ssum[p] = max(ssum[p], (lc - LOG3) - far)
+    for p in range(n_p):
+        ssum[p] -= skip  # the cut
+    for r in range(n_c):  # 2. eq. 10 for the candidates past the cut, the running maximum
+        j = cand[lo + r]
+        m0, m1, m2 = means[j, 0], means[j, 1], means[j, 2]
+        al0, al1, al2 = alp[j, 0], alp[j, 1], alp[j, 2]
+        s0, s1, s2 = inv_sig[j, 0], inv_sig[j, 1], inv_sig[j, 2]
+        lc = logc[j]
+        b = r * _BLK
+        n_kept = 0
+        for p in range(n_p):
+            n_kept += not (W[b + _U * SLAB + p] < ssum[p])
+        rows[r] = n_kept > 0
+        if n_kept == 0:
+            for p in range(n_p):
+                W[b + _E * SLAB + p] = 0.0
+                W[b + _R * SLAB + p] = 0.0
+            continue
+        for p in range(n_p):
+            a0 = abs(xs[p] - m0)
+            a1 = abs(xs[SLAB + p] - m1)
+            a2 = abs(xs[2 * SLAB + p] - m2)
+            kept = not (W[b + _U * SLAB + p] < ssum[p])
             i0 = 1.0 / max(al0 + a0, _DEN_MIN)
             i1 = 1.0 / max(al1 + a1, _DEN_MIN)
             i2 = 1.0 / max(al2 + a2, _DEN_MIN)
@@ -163,7 +162,7 @@ def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum,
         ssum[p] = 0.0
     for r in range(n_c):  # 3. the terms, summed in candidate order
         b = r * _BLK
-        for p in range(n_p):
+        for p in range(n_p if rows[r] else 0):
             du = W[b + _U * SLAB + p] - top[p]
             e = W[b + _E * SLAB + p]
             ex = exp_nonpositive(max(du, _EXP_MIN)) / e
@@ -173,13 +172,15 @@ def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum,
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _slab_statistics(n_p, cand, lo, n_c, xs, ws, use, means, alp, inv_sig, W, inv, T, sums, a):
+def _slab_statistics(n_p, cand, lo, n_c, xs, ws, use, means, alp, inv_sig, W, inv, T, sums, rows, a):
     """Sweep 4: the responsibilities (rows ``_R`` of ``W``), the statistics of the points ``use`` added to ``a``."""
     for r in range(n_c):
         b = r * _BLK
-        for p in range(n_p):
+        for p in range(n_p if rows[r] else 0):
             W[b + _R * SLAB + p] *= inv[p]
     for r in range(n_c):  # (the loops write one array each, so the compiler's alias checks stay few)
+        if not rows[r]:
+            continue
         j = cand[lo + r]
         m0, m1, m2 = means[j, 0], means[j, 1], means[j, 2]
         al0, al1, al2 = alp[j, 0], alp[j, 1], alp[j, 2]
@@ -271,6 +272,7 @@ def hmgm_em_pass(
         W = np.empty(m * _BLK)  # flat, rows at fixed offsets: the compiler checks one range for all
         T = np.empty(10 * SLAB)
         sums = np.empty(10)
+        rows = np.empty(m, np.bool_)
         xs = np.empty(3 * SLAB)
         ws = np.empty(SLAB)
         idx = np.empty(SLAB, np.int64)
@@ -313,14 +315,14 @@ def hmgm_em_pass(
                 xs[SLAB + p] = X[i, 1]
                 xs[2 * SLAB + p] = X[i, 2]
                 ws[p] = sw[i]
-            _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum, skip)
+            _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum, rows, skip)
             for p in range(n_p):
                 lp = top[p] + np.log(ssum[p])
                 inv[p] = 1.0 / ssum[p]
                 use[p] = not (may_fall and lp < log_floor)
                 if use[p]:
                     loglik[idx[p]] = lp
-            _slab_statistics(n_p, cand, lo, n_c, xs, ws, use, means, alp, inv_sig, W, inv, T, sums, a)
+            _slab_statistics(n_p, cand, lo, n_c, xs, ws, use, means, alp, inv_sig, W, inv, T, sums, rows, a)
             stamp += 1
             for r in range(n_c):
                 pos[cand[lo + r]] = r
@@ -388,12 +390,8 @@ def hmgm_em_pass(
 
 
 def in_cell_order(cached, X, w, grid):
-    """``(X, order, X[order], w[order])``: the points sorted by their cell of ``grid`` (a culling grid).
-
-    A fit sorts its points once (``cached``: the previous call's tuple, reused for the same ``X``): each
-    pass then sorts by the cells of its own grid (:func:`_cell_slabs`), which moves few points, so the
-    per-point arrays (points, weights, log-densities, kept pairs) are read almost in order.
-    """
+    """``(X, order, X[order], w[order])``, the points sorted by their cell of the culling ``grid``; ``cached``
+    (the previous call's tuple) is returned for the same ``X``: a fit sorts its points once."""
     if cached is not None and cached[0] is X:
         return cached
     order = _cell_slabs(X, grid.origin, grid.inv_cell, grid.dims, grid.start, grid.all_items.shape[0])[0]
