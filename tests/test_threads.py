@@ -250,3 +250,17 @@ def _with_two_threads(check: str) -> None:
 )
 def test_with_two_numba_threads(check):
     _with_two_threads(check)
+
+
+def test_long_calls_end_the_first_trial_after_a_few_samples():
+    """Global mode's first frames: 200 ms on one thread, 110 ms (or a 4 ms tick more) on two."""
+    rng = np.random.default_rng(0)
+    ms = np.stack([np.full(40, 200.0), 110.0 + 4.0 * (rng.random(40) < 0.3)], axis=1) * rng.uniform(0.97, 1.03, (40, 2))
+    total, used, c = _drive(ms * 1e-3)
+    m = threads.MIN_SAMPLES
+    assert used[: 2 * m - 1] == [2, 1] * (m - 1) + [2]  # the first trial: the other's turn first, in turn
+    assert used[2 * m - 1 :].count(1) == 0 and c.current == 2  # then two threads on every call
+    assert total <= ms.sum(axis=0).min() * 1e-3 / 0.9
+    # the same long calls where two threads are the slower (a shared core): one thread kept
+    _, used, c = _drive(ms[:, ::-1] * 1e-3)
+    assert c.current == 1 and used[2 * threads.MIN_SAMPLES :].count(2) == 0

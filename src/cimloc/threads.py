@@ -26,7 +26,8 @@ two, so that both are timed under the same load.
 - It ends early when even the other's best two samples cost more than the chosen path's
   recent mean (a slow choice that stays slow costs two calls) or, from :data:`MIN_SAMPLES`
   samples on, when the other's mean costs more than 1 / :data:`CLEAR_WIN` times it, or when
-  even its slowest sample costs under :data:`CLEAR_WIN` of it (a switch); otherwise after
+  even its slowest sample costs under :data:`CLEAR_WIN` of it (a switch), or, for calls of at
+  least :data:`LARGE_CALL_S`, by the two means with the hysteresis; otherwise after
   :data:`TRIAL_SAMPLES`, with a switch if the other's mean is the lower by the hysteresis.
 
 The first calls of a site are a trial (one thread is the choice in use until it ends).
@@ -65,6 +66,12 @@ HYSTERESIS = 0.05
 #: A trial ends early in a switch once even the other's slowest sample is below this fraction
 #: of the chosen path's recent mean, and without one once the other's mean is above its inverse.
 CLEAR_WIN = 0.5
+#: A trial of calls at least this long (seconds, on the chosen path) ends after MIN_SAMPLES of
+#: the other, by the means: a scheduler delay (a 4 ms tick at 250 Hz, 10 ms at 100 Hz) is a
+#: small part of such a call, and the first frames of global localization (100-400 ms each,
+#: a new size class every frame as the set shrinks) would otherwise spend 2 x TRIAL_SAMPLES
+#: calls half on one thread.
+LARGE_CALL_S = 0.04
 #: Calls between trials: starts here after a switch, doubles while trials are lost outright.
 FIRST_PROBE_INTERVAL = 16
 MAX_PROBE_INTERVAL = 1024
@@ -177,6 +184,9 @@ class ThreadChoice:
             self._end_trial(switch=False)  # the other's mean costs twice as much
         elif len(theirs) >= MIN_SAMPLES and max(theirs) < CLEAR_WIN * ours:
             self._end_trial(switch=True)  # even the other's worst sample costs far less
+        elif len(theirs) >= MIN_SAMPLES and ours * work >= LARGE_CALL_S:
+            # calls this long dwarf a scheduler delay: a few samples of each give the means
+            self._end_trial(switch=robust_mean(theirs) < (1.0 - HYSTERESIS) * ours)
         elif not self.trial_left:
             self._end_trial(switch=robust_mean(theirs) < (1.0 - HYSTERESIS) * self.estimate(self.current))
 
