@@ -60,20 +60,15 @@ def stage_render(ctx: dict) -> list:
 
     scene = ctx["scene"]
     T = scene.poses[: ctx["frames"]]
-    depths = np.concatenate(
-        [
-            render_mesh_depth(scene.mesh, scene.camera, T[s : s + 16])
-            for s in progress(range(0, T.shape[0], 16), desc="rendering")
-        ]
-    )
-    clean = depths
-    depths = np.stack([kinect_noise(d, np.random.default_rng([ctx["seed"], i])) for i, d in enumerate(clean)])
-    ctx["sequence"] = MemorySequence(scene.camera, scene.timestamps[: T.shape[0]], T, depths)
-    # the mapping pass: the same flight with sensor noise of its own, so that no tracked frame's
-    # noise is in the map
-    m_seed = ctx["seed"] + MAP_NOISE_SEED_OFFSET
-    mapped = np.stack([kinect_noise(d, np.random.default_rng([m_seed, i])) for i, d in enumerate(clean)])
-    ctx["mapping"] = MemorySequence(scene.camera, scene.timestamps[: T.shape[0]], T, mapped)
+    batches = progress(range(0, T.shape[0], 16), desc="rendering")
+    clean = np.concatenate([render_mesh_depth(scene.mesh, scene.camera, T[s : s + 16]) for s in batches])
+
+    def noisy(seed):  # the tracked frames (the seed), the mapping pass (its own noise: none of theirs in the map)
+        depths = np.stack([kinect_noise(d, np.random.default_rng([seed, i])) for i, d in enumerate(clean)])
+        return depths, MemorySequence(scene.camera, scene.timestamps[: T.shape[0]], T, depths)
+
+    depths, ctx["sequence"] = noisy(ctx["seed"])
+    ctx["mapping"] = noisy(ctx["seed"] + MAP_NOISE_SEED_OFFSET)[1]
     valid = depths > 0
     if not valid.any():
         raise DatasetError("no rendered pixel hit a surface", field="render")
