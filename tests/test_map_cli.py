@@ -211,3 +211,13 @@ def test_bad_files_exit_2_and_write_nothing(tum_folder, tmp_path, capsys):
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
     assert "bad.npz" in r.stderr
     assert not any(p.name.startswith("o") or p.name == "m.npz" for p in tmp_path.iterdir())
+
+
+def test_the_voxel_default_is_the_fused_map_clouds():
+    """``--voxel-m`` states its default as a literal (the parser is built without importing the
+    fusion module, for a fast ``--help``); it must be the one of :mod:`cimloc.datasets.fusion`."""
+    from cimloc.cli import build_parser
+    from cimloc.datasets.fusion import MAP_VOXEL_M
+
+    args = build_parser().parse_args(["map", "--dataset", "x", "-o", "m.npz"])
+    assert args.voxel_m == MAP_VOXEL_M

@@ -94,8 +94,6 @@ def stage_write(ctx: dict) -> list:
     return [("written", f"{out}/sequence (TUM layout), scene_cloud.ply, scene_mesh.ply")]
 
 
-#: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
-DEMO_VOXEL_M = 0.02
 #: How the banked mode's HMGM widths were chosen (the summary's words).
 _BANKED = "device card over one tile's DAC scale: the banked mode"
 #: Particles of the local runs and at the start of the global ones.
@@ -117,10 +115,10 @@ def stage_map(ctx: dict) -> list:
     import numpy as np
 
     from cimloc.cim.modes import fit_map_cloud
-    from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.datasets.fusion import MAP_VOXEL_M, fuse_map_cloud
 
-    cloud = fuse_map_cloud(ctx["mapping"], voxel_m=DEMO_VOXEL_M)
-    rows = [("map frame", f"{len(cloud)} fused points of {DEMO_VOXEL_M * 100:.0f} cm; {cloud.frame.note}")]
+    cloud = fuse_map_cloud(ctx["mapping"], voxel_m=MAP_VOXEL_M)
+    rows = [("map frame", f"{len(cloud)} fused points of {MAP_VOXEL_M * 100:.0f} cm; {cloud.frame.note}")]
     for key, kind, mode, m in (
         ("hmgm", "hmgm", "paper", ctx["hmgm_components"]),
         ("hmgm_banked", "hmgm", "banked", ctx["hmgm_components"]),
@@ -130,7 +128,7 @@ def stage_map(ctx: dict) -> list:
         model = fit_map_cloud(
             cloud,
             kind,
-            voxel_m=DEMO_VOXEL_M,
+            voxel_m=MAP_VOXEL_M,
             n_components=m,
             cim_mode=mode or "paper",
             max_iter=30,

@@ -67,6 +67,7 @@ def register(subparsers) -> None:
     p.add_argument("--alpha-m", type=float, default=PAPER_ALPHA_M, help="paper's mode alpha of eq. 10 (m)")
     p.add_argument("--tile-m", type=float, default=BANK_TILE_M, help="banked mode tile edge (m)")
     p.add_argument("--preset", default="fgcim45", help="hardware preset (banked widths)")
+    # datasets.fusion.MAP_VOXEL_M (tested equal): importing that module here would slow --help
     p.add_argument("--voxel-m", type=float, default=0.02, help="voxel size of the fused cloud (m)")
     p.add_argument("--stride", type=int, default=4, help="pixel stride within a frame when fusing")
     p.add_argument("--max-frames", type=int, default=None, help="fuse at most this many frames (default: all)")

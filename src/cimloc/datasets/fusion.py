@@ -19,9 +19,17 @@ from cimloc.datasets.sequence import Sequence
 from cimloc.geometry import backproject, select_pixels, transform_points
 from cimloc.progress import progress
 
+#: Voxel edge (m) of a fused map cloud by default: ``cimloc map``'s ``--voxel-m``.
+MAP_VOXEL_M = 0.02
+
 
 def fuse_frames(
-    sequence: Sequence, *, voxel_m: float = 0.02, stride: int = 4, frame_step: int = 1, max_frames: int | None = None
+    sequence: Sequence,
+    *,
+    voxel_m: float = MAP_VOXEL_M,
+    stride: int = 4,
+    frame_step: int = 1,
+    max_frames: int | None = None,
 ) -> PointCloud:
     """Fuse depth frames into one world-frame cloud using their ground-truth poses.
 
@@ -91,7 +99,7 @@ class MapCloud:
 def fuse_map_cloud(
     sequence: Sequence,
     *,
-    voxel_m: float = 0.02,
+    voxel_m: float = MAP_VOXEL_M,
     stride: int = 4,
     frame_step: int = 1,
     max_frames: int | None = None,
@@ -109,7 +117,7 @@ def fuse_map_cloud(
     return map_cloud(_fused_points(sequence, idx, stride), sequence.poses[idx], voxel_m=voxel_m, gravity=gravity)
 
 
-def map_cloud(points, poses, *, voxel_m: float | None = 0.02, gravity=None) -> MapCloud:
+def map_cloud(points, poses, *, voxel_m: float | None = MAP_VOXEL_M, gravity=None) -> MapCloud:
     """World points ``(P, 3)`` fused from the frames of ``poses`` moved into the scene's own frame.
 
     The frame is estimated from at most :data:`FRAME_POINTS` of the points (evenly strided

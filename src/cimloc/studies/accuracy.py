@@ -150,7 +150,7 @@ def scene03_map(
     (:func:`cimloc.cim.modes.fit_map_cloud`).
     """
     from cimloc.cim.modes import fit_map_cloud
-    from cimloc.studies.scenes import MAP_VOXEL_M
+    from cimloc.datasets.fusion import MAP_VOXEL_M
 
     cloud = _scene03_map_cloud(data_dir, map_source)
     return fit_map_cloud(cloud, model, voxel_m=MAP_VOXEL_M, n_components=n_components, cim_mode=cim_mode, seed=seed)

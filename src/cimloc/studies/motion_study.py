@@ -74,8 +74,6 @@ def flight(speed: float, frames: int, *, seed: int = 0, scale: float = 0.25, noi
     return scene.sequence(noise=ds.kinect_noise, seed=noise_seed)
 
 
-#: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
-MAP_VOXEL_M = 0.02
 #: The maps :func:`fused_maps` can fit.
 MAP_KINDS = ("gmm", "hmgm", "hmgm-paper")
 
@@ -87,7 +85,7 @@ def fused_maps(sequence, n_components: int | None = None, *, seed: int = 0, kind
     paper's mode); ``n_components`` defaults to ``cimloc map``'s count
     (:func:`~cimloc.cim.modes.default_components`)."""
     from cimloc.cim.modes import fit_map_cloud
-    from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.datasets.fusion import MAP_VOXEL_M, fuse_map_cloud
 
     cloud = fuse_map_cloud(sequence, voxel_m=MAP_VOXEL_M, frame_step=4)
     kw = {"voxel_m": MAP_VOXEL_M, "n_components": n_components, "seed": seed}

@@ -30,8 +30,6 @@ import numpy as np
 #: Position error (m) below which a global run has converged, and the frames it may take.
 TARGET_M = 0.10
 TARGET_FRAMES = 30
-#: Voxel edge of the fused map cloud (m), ``cimloc map``'s default ``--voxel-m``.
-MAP_VOXEL_M = 0.02
 
 
 def random_rigid(seed: int) -> np.ndarray:
@@ -75,7 +73,7 @@ def rotated_world(
     """
     from cimloc.cim.modes import fit_map_cloud
     from cimloc.datasets import kinect_noise, procedural_scene
-    from cimloc.datasets.fusion import fuse_map_cloud
+    from cimloc.datasets.fusion import MAP_VOXEL_M, fuse_map_cloud
     from cimloc.studies.scenes import MAP_NOISE_SEED_OFFSET
 
     scene = procedural_scene(scene_seed)
@@ -223,7 +221,6 @@ if __name__ == "__main__":  # pragma: no cover
 __all__ = [
     "TARGET_M",
     "TARGET_FRAMES",
-    "MAP_VOXEL_M",
     "random_rigid",
     "rigidly_moved",
     "rotated_world",

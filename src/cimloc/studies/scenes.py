@@ -42,8 +42,9 @@ from cimloc.studies.errors import StudyError
 MAP_SOURCES = ("fused-frames", "cloud")
 #: Offset of the mapping pass's sensor-noise seed from the localization frames' (independent noise).
 MAP_NOISE_SEED_OFFSET = 1_000_003
-#: Frames of the mapping pass (evenly spread over the trajectory), its pixel grid step and voxel side (m).
-MAP_FRAMES, MAP_PIXEL_STRIDE, MAP_VOXEL_M = 120, 4, 0.02
+#: Frames of the mapping pass (evenly spread over the trajectory) and its pixel grid step (its voxel
+#: side is a fused map cloud's, :data:`cimloc.datasets.fusion.MAP_VOXEL_M`).
+MAP_FRAMES, MAP_PIXEL_STRIDE = 120, 4
 
 #: Where this process reads a scene's files instead of its spec's path: copies shipped to a
 #: Dask worker that does not share the client's files (:mod:`cimloc.studies.shipping`).
@@ -96,7 +97,7 @@ def mapping_pass_points(sequence, noise_seed: int = 0) -> np.ndarray:
     At most :data:`MAP_FRAMES` frames, evenly spread; ``sequence`` is rendered with the
     mapping pass's own noise seed by the callers.
     """
-    from cimloc.datasets import fuse_frames
+    from cimloc.datasets.fusion import MAP_VOXEL_M, fuse_frames
 
     cloud = fuse_frames(sequence, voxel_m=MAP_VOXEL_M, stride=MAP_PIXEL_STRIDE, max_frames=MAP_FRAMES)
     return np.asarray(cloud.points, dtype=np.float64)
