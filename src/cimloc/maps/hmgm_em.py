@@ -38,7 +38,7 @@ __all__ = ["SLAB", "hmgm_em_pass", "in_cell_order"]
 SLAB = 32
 _FMAX = float(np.finfo(np.float64).max)
 _EXP_MIN = -60.0  # exponentials' arguments are clamped here (the terms below are masked to 0)
-_DEN_MIN = 1e-300  # alpha + |d| floor, as in hmgm_likelihood
+_DEN_MIN = 1e-300  # alpha + |d| floor, as in tail_culling.eq10_exponent
 # rows of the per-(candidate, point) scratch W: u, e, term then responsibility, softmax (3), 1 / (alpha + |d|) (3)
 _U, _E, _R, _P, _I = 0, 1, 2, 3, 6
 _N_ROWS = 9

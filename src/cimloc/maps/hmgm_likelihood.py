@@ -47,7 +47,7 @@ from numba.extending import intrinsic
 
 from cimloc.maps.culling import cell_coords
 from cimloc.maps.kernels import BLOCK, SKIP, _block_range
-from cimloc.maps.tail_culling import tail_cell
+from cimloc.maps.tail_culling import eq10_exponent, tail_cell
 
 __all__ = ["ORDER_MIN", "exp_nonpositive", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
 
@@ -56,7 +56,6 @@ _LN2_HI = 0.693145751953125  # 17 significant bits: k * _LN2_HI is exact for the
 _LN2_LO = 1.42860682030941723212e-06  # ln 2 - _LN2_HI
 _INV_LN2 = 1.4426950408889634074
 _EXP_MIN = -60.0  # arguments below are clamped (they are masked out by the callers)
-_DEN_MIN = 1e-300  # alpha + |d| floor: 1 / den stays finite (alpha = 0 at d = 0 gives g = 0)
 
 #: Points from which the likelihood paths evaluate in the tail grid's cell order.
 ORDER_MIN = 4096
@@ -109,14 +108,6 @@ def _pow2(k):
     return _f64_bits(np.int64(k + 1023) << 52)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def _g(d, inv_s, al):
-    """Eq. 10's exponent ``(|d| / (al + |d|)) (|d| / s)`` as in
-    :func:`~cimloc.maps.hmg.gaussian_like_exponent_inv_nb` (its reciprocal form), branch-free."""
-    ad = abs(d)
-    return min((ad * (1.0 / max(al + ad, _DEN_MIN))) * (ad * inv_s), _FMAX)
-
-
 @njit(cache=True, inline="always")
 def _load(means, alp, inv_sig, logc, cand, lo, hi, soa):
     """The parameters of the components ``cand[lo:hi]`` into the rows of ``soa`` (10, >= n + LANES):
@@ -143,9 +134,9 @@ def _logp(x0, x1, x2, soa, n, w, skip):
     module docstring); ``w`` (8, >= n + LANES) is scratch."""
     n_pad = (n + LANES - 1) // LANES * LANES
     for t in range(n_pad):  # 1. eq. 10 on every axis: u into w[0], the axis gaps into w[1:4]
-        g0 = _g(x0 - soa[0, t], soa[3, t], soa[6, t])
-        g1 = _g(x1 - soa[1, t], soa[4, t], soa[7, t])
-        g2 = _g(x2 - soa[2, t], soa[5, t], soa[8, t])
+        g0 = eq10_exponent(x0 - soa[0, t], soa[3, t], soa[6, t])
+        g1 = eq10_exponent(x1 - soa[1, t], soa[4, t], soa[7, t])
+        g2 = eq10_exponent(x2 - soa[2, t], soa[5, t], soa[8, t])
         gm = max(g0, max(g1, g2))
         w[0, t] = soa[9, t] - gm
         w[1, t] = g0 - gm

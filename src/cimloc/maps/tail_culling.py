@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["TailGrid", "build_tail_grid", "tail_cell", "tail_off"]
+__all__ = ["TailGrid", "build_tail_grid", "eq10_exponent", "tail_cell", "tail_off"]
 
 #: Cell side in units of the smallest ``sigma``: a list holds the components within about
 #: ``SKIP + CELL_SIGMAS`` nats of the largest term's bound.
@@ -101,9 +101,13 @@ def tail_off(skip: float = _SKIP) -> TailGrid:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _g_at(d, inv_s, al):
-    """Eq. 10's exponent at ``|d| = d >= 0``, as the likelihood kernels compute it (increasing in ``d``)."""
-    return min((d * (1.0 / max(al + d, _DEN_MIN))) * (d * inv_s), _FMAX)
+def eq10_exponent(d, inv_s, al):
+    """Eq. 10's exponent ``(|d| / (al + |d|)) (|d| / s)`` from ``inv_s = 1 / s``, branch-free, increasing in
+    ``|d|``: the one form of it the tail lists and the likelihood kernels (:mod:`cimloc.maps.hmgm_likelihood`)
+    share, so that a list drops exactly the terms the kernels would (as
+    :func:`~cimloc.maps.hmg.gaussian_like_exponent_inv_nb`, without its branches)."""
+    ad = abs(d)
+    return min((ad * (1.0 / max(al + ad, _DEN_MIN))) * (ad * inv_s), _FMAX)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -115,9 +119,9 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs, skip):
     big = -np.inf
     for t in range(n_cand):  # the largest over components of each one's least u over the box
         j = cand[t]
-        f0 = _g_at(max(abs(lo[0] - means[j, 0]), abs(hi[0] - means[j, 0])), inv_sig[j, 0], alp[j, 0])
-        f1 = _g_at(max(abs(lo[1] - means[j, 1]), abs(hi[1] - means[j, 1])), inv_sig[j, 1], alp[j, 1])
-        f2 = _g_at(max(abs(lo[2] - means[j, 2]), abs(hi[2] - means[j, 2])), inv_sig[j, 2], alp[j, 2])
+        f0 = eq10_exponent(max(abs(lo[0] - means[j, 0]), abs(hi[0] - means[j, 0])), inv_sig[j, 0], alp[j, 0])
+        f1 = eq10_exponent(max(abs(lo[1] - means[j, 1]), abs(hi[1] - means[j, 1])), inv_sig[j, 1], alp[j, 1])
+        f2 = eq10_exponent(max(abs(lo[2] - means[j, 2]), abs(hi[2] - means[j, 2])), inv_sig[j, 2], alp[j, 2])
         lb = logc[j] - max(f0, max(f1, f2))
         if lb > big:
             big = lb
@@ -129,8 +133,8 @@ def _box_lists(lo, hi, means, alp, inv_sig, logc, cand, n_cand, out, ubs, skip):
         d0 = max(0.0, max(lo[0] - means[j, 0], means[j, 0] - hi[0]))
         d1 = max(0.0, max(lo[1] - means[j, 1], means[j, 1] - hi[1]))
         d2 = max(0.0, max(lo[2] - means[j, 2], means[j, 2] - hi[2]))
-        n0 = _g_at(d0, inv_sig[j, 0], alp[j, 0])
-        near = max(n0, max(_g_at(d1, inv_sig[j, 1], alp[j, 1]), _g_at(d2, inv_sig[j, 2], alp[j, 2])))
+        n0 = eq10_exponent(d0, inv_sig[j, 0], alp[j, 0])
+        near = max(n0, max(eq10_exponent(d1, inv_sig[j, 1], alp[j, 1]), eq10_exponent(d2, inv_sig[j, 2], alp[j, 2])))
         ub = logc[j] - near
         if ub >= cut:
             out[n] = j
