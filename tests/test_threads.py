@@ -109,12 +109,13 @@ def test_equal_choices_under_noise_do_not_flip():
 
 
 def test_rechecking_a_slow_choice_costs_about_two_percent():
-    """The slow mode (two threads 20x one thread): trials stop at two calls and wait for their budget."""
+    """The slow mode (two threads 20x one thread): trials stop at the other's first call and wait for their budget."""
     ms = np.tile([1.0, 20.0], (20_000, 1))
     total, used, c = _drive(ms * 1e-3)
     on_other = used.count(2) * 20.0
     assert on_other <= total * 1e3 / threads.PROBE_COST_RATIO + 2 * 20.0 * 2
-    assert c.current == 1 and c.trials < 20
+    assert c.current == 1 and used.count(2) == c.trials  # one call of the other per trial
+    assert c.trials <= total / (threads.PROBE_COST_RATIO * 20e-3) + 2
     assert c.picks == {1: used.count(1), 2: used.count(2)}
 
 
@@ -250,6 +251,15 @@ def _with_two_threads(check: str) -> None:
 )
 def test_with_two_numba_threads(check):
     _with_two_threads(check)
+
+
+def test_a_fresh_start_beside_a_spinner_pays_one_slow_call():
+    """Two threads 30x one thread (a worker waiting for a spinning process's core): the first
+    trial ends at the other's first call, so 400 calls from a fresh start stay within 10 %."""
+    ms = np.tile([1.0, 30.0], (400, 1)) * np.random.default_rng(3).uniform(0.97, 1.03, (400, 2))
+    total, used, c = _drive(ms * 1e-3)
+    assert used[:3] == [2, 1, 1] and used.count(2) == 1 and c.current == 1
+    assert total <= ms.sum(axis=0).min() * 1e-3 / 0.9
 
 
 def test_long_calls_end_the_first_trial_after_a_few_samples():

@@ -23,8 +23,11 @@ two, so that both are timed under the same load.
   trial cost (re-checking a slower choice costs about 2 % of the run time), or sooner, at
   :data:`SUSPECT_COST_RATIO`, once the chosen path's own last calls show it dearer than the
   other's estimate (the machine may have changed: an idle machine turning busy shows at once).
-- It ends early when even the other's best two samples cost more than the chosen path's
-  recent mean (a slow choice that stays slow costs two calls) or, from :data:`MIN_SAMPLES`
+- It ends early when one sample of the other costs more than :data:`OUTLIER_FACTOR` times the
+  chosen path's recent mean (a call that waited for the scheduler: beside a spinning process
+  one two-thread call of a 1 ms kernel took 30 ms, and a fresh start's first trial cost
+  two of them), when even the other's best two samples cost more than that mean (a slow
+  choice that stays slow costs two calls) or, from :data:`MIN_SAMPLES`
   samples on, when the other's mean costs more than 1 / :data:`CLEAR_WIN` times it, or when
   even its slowest sample costs under :data:`CLEAR_WIN` of it (a switch), or, for calls of at
   least :data:`LARGE_CALL_S`, by the two means with the hysteresis; otherwise after
@@ -178,7 +181,9 @@ class ThreadChoice:
         # the two over the same stretch of time: the other's trial against the chosen path's latest calls
         theirs = self.times[self.other]
         ours = self.estimate(self.current, RECENT)
-        if len(theirs) >= 2 and min(theirs) > ours:
+        if theirs and min(theirs) > OUTLIER_FACTOR * ours:
+            self._end_trial(switch=False, outright=True)  # one call of the other cost a scheduler wait
+        elif len(theirs) >= 2 and min(theirs) > ours:
             self._end_trial(switch=False, outright=True)  # even the other's best sample costs more
         elif len(theirs) >= MIN_SAMPLES and CLEAR_WIN * robust_mean(theirs) > ours:
             self._end_trial(switch=False)  # the other's mean costs twice as much
