@@ -66,7 +66,8 @@ def test_roughening_jitters_positions_by_k_E_K_to_the_minus_one_sixth():
 
 def test_roughening_is_the_numpy_formula_bit_for_bit():
     """The compiled ranges and wrap give the NumPy form's jitter: ``ptp`` of the positions and of
-    the Euler angles wrapped by ``np.angle(np.exp(1j * (eul - eul[0])))``, NumPy's draws in order."""
+    the Euler angles' differences from the first particle's taken to ``(-pi, pi]`` by one turn,
+    NumPy's draws in order; that wrap is ``np.angle(np.exp(1j * d))`` to rounding."""
     rng = np.random.default_rng(4)
     for K in (2, 7, 5000):
         q = rng.normal(size=(K, 4))
@@ -75,7 +76,10 @@ def test_roughening_is_the_numpy_formula_bit_for_bit():
         draws = np.random.default_rng(9)
         scale = 0.3 * K ** (-1.0 / 6.0)
         eul = np.stack(rotmat_to_euler(ps.rotations()), axis=-1)
-        e_rot = np.ptp(np.angle(np.exp(1j * (eul - eul[0]))), axis=0)
+        d = eul - eul[0]
+        wrapped = np.where(d > np.pi, d - 2.0 * np.pi, np.where(d <= -np.pi, d + 2.0 * np.pi, d))
+        np.testing.assert_allclose(wrapped, np.angle(np.exp(1j * d)), rtol=0, atol=1e-14)
+        e_rot = np.ptp(wrapped, axis=0)
         d_pos = draws.normal(0.0, 1.0, (K, 3)) * (scale * np.ptp(ps.positions, axis=0))
         want = ps.perturbed(d_pos, draws.normal(0.0, 1.0, (K, 3)) * (scale * float(np.mean(e_rot))))
         np.testing.assert_array_equal(out.positions, want.positions)

@@ -42,6 +42,7 @@ __all__ = [
     "quat_multiply_nb",
     "quat_to_rotvec_nb",
     "quat_to_euler_nb",
+    "wrap_pi_nb",
 ]
 
 _EPS_NORM = 1e-12
@@ -343,6 +344,19 @@ def quat_to_euler_nb(w, x, y, z):  # pragma: no cover - compiled
         return 0.0, pitch, np.arctan2(-2 * (x * y - w * z), 1 - 2 * (x * x + z * z))
     pitch = np.arcsin(min(max(-r20, -1.0), 1.0))
     return np.arctan2(r21, r22), pitch, np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
+
+
+@nb.njit(cache=True, inline="always")
+def wrap_pi_nb(d):  # pragma: no cover - compiled
+    """The difference ``d`` of two angles in ``(-pi, pi]`` each, taken to ``(-pi, pi]`` by one turn.
+
+    No ``sin``, ``cos`` or ``arctan2``: ``d - 2 pi`` above ``pi``, ``d + 2 pi`` at or below ``-pi``.
+    """
+    if d > np.pi:
+        return d - 2.0 * np.pi
+    if d <= -np.pi:
+        return d + 2.0 * np.pi
+    return d
 
 
 @nb.njit(cache=True, inline="always")

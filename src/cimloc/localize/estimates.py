@@ -21,10 +21,10 @@ from cimloc.geometry.rotations import (
     quat_multiply_nb,
     quat_to_euler_nb,
     quat_to_rotmat_nb,
-    quat_to_rotvec_nb,
     quat_weighted_mean,
+    wrap_pi_nb,
 )
-from cimloc.localize.particles import ParticleSet
+from cimloc.localize.particles import ParticleSet, quat_euler
 
 BOUND_AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
@@ -152,14 +152,43 @@ def _weighted_quantile_kernel(x, w, qs, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no cover - compiled
+def _deviation_kernel(quat, q_mean, out):  # pragma: no cover - compiled
+    """The rotation deviations ``d_k = q_mean^-1 q_k`` made unit with ``w >= 0`` (the first steps of
+    :func:`~cimloc.geometry.rotations.quat_to_rotvec_nb`) into ``out (5, K)``: ``|xyz|``, ``w``, ``x``, ``y``, ``z``."""
+    cw, cx, cy, cz = q_mean[0], -q_mean[1], -q_mean[2], -q_mean[3]
+    for k in range(quat.shape[0]):
+        w, x, y, z = quat_multiply_nb(cw, cx, cy, cz, quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3])
+        n = np.sqrt(w * w + x * x + y * y + z * z)
+        if w < 0:
+            n = -n
+        w, x, y, z = w / n, x / n, y / n, z / n
+        out[0, k] = np.sqrt(x * x + y * y + z * z)
+        out[1, k] = w
+        out[2, k] = x
+        out[3, k] = y
+        out[4, k] = z
+
+
+def tangent_inputs(quat: np.ndarray, q_mean: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What :func:`_tangent_kernel` needs of the rotations, its ``arctan2`` and ``arcsin`` in NumPy's
+    vector loops (a scalar call each in a compiled loop cost most of the estimate at 20,000
+    particles): ``dev (5, K)`` of :func:`_deviation_kernel`, ``half (K,)`` the half angle of each
+    deviation and ``eul (K, 3)`` the particles' Euler angles (:func:`~cimloc.localize.particles.quat_euler`)."""
+    dev = np.empty((5, quat.shape[0]))
+    _deviation_kernel(quat, q_mean, dev)
+    return dev, np.arctan2(dev[0], dev[1]), quat_euler(quat)
+
+
+@njit(cache=True)
+def _tangent_kernel(pos, w, dev, half, eul, q_mean, p_mean, cov, states):  # pragma: no cover - compiled
     """Mean position, 6x6 covariance and bound states of one weighted set in one pass.
 
-    ``p_mean (3,)``: the weighted mean position; ``cov (6, 6)``: the weighted covariance
-    of ``[position - p_mean, rotvec(q_mean^-1 q_i)]``; ``states (K, 6)``: positions and the
-    mean's Euler angles plus each particle's Euler deviation wrapped to (-pi, pi].  The
-    rotation algebra is that of :mod:`cimloc.geometry.rotations` (its ``*_nb`` forms),
-    without the NumPy temporaries.
+    ``dev``, ``half``, ``eul``: :func:`tangent_inputs` of the set about ``q_mean``.  ``p_mean (3,)``:
+    the weighted mean position; ``cov (6, 6)``: the weighted covariance of ``[position -
+    p_mean, rotvec(q_mean^-1 q_i)]`` (the rotation vector as
+    :func:`~cimloc.geometry.rotations.quat_to_rotvec_nb` forms it); ``states (K, 6)``: positions
+    and the mean's Euler angles plus each particle's Euler deviation wrapped to (-pi, pi]
+    (:func:`~cimloc.geometry.rotations.wrap_pi_nb`).
     """
     K = pos.shape[0]
     for a in range(3):
@@ -167,24 +196,21 @@ def _tangent_kernel(pos, quat, w, q_mean, p_mean, cov, states):  # pragma: no co
         for k in range(K):
             s += w[k] * pos[k, a]
         p_mean[a] = s
-    cw, cx, cy, cz = q_mean[0], -q_mean[1], -q_mean[2], -q_mean[3]
     eul_m = quat_to_euler_nb(q_mean[0], q_mean[1], q_mean[2], q_mean[3])
-    dev = np.empty(6)
+    d = np.empty(6)
     cov[:, :] = 0.0
     for k in range(K):
-        w2, x2, y2, z2 = quat[k, 0], quat[k, 1], quat[k, 2], quat[k, 3]
-        dw, dx, dy, dz = quat_multiply_nb(cw, cx, cy, cz, w2, x2, y2, z2)
         for a in range(3):
-            dev[a] = pos[k, a] - p_mean[a]
-        dev[3], dev[4], dev[5] = quat_to_rotvec_nb(dw, dx, dy, dz)
+            d[a] = pos[k, a] - p_mean[a]
+        sn = dev[0, k]
+        f = 2.0 if sn < 1e-12 else 2.0 * half[k] / sn
+        d[3], d[4], d[5] = f * dev[2, k], f * dev[3, k], f * dev[4, k]
         for i in range(6):
             for j in range(6):
-                cov[i, j] += w[k] * dev[i] * dev[j]
-        eul = quat_to_euler_nb(w2, x2, y2, z2)
+                cov[i, j] += w[k] * d[i] * d[j]
         for a in range(3):
             states[k, a] = pos[k, a]
-            d = eul[a] - eul_m[a]
-            states[k, 3 + a] = eul_m[a] + np.arctan2(np.sin(d), np.cos(d))
+            states[k, 3 + a] = eul_m[a] + wrap_pi_nb(eul[k, a] - eul_m[a])
 
 
 @njit(cache=True)
@@ -214,7 +240,8 @@ def estimate_pose(particles: ParticleSet, updated: bool = True) -> PoseEstimate:
     p_mean = np.empty(3)
     cov = np.empty((6, 6))
     states = np.empty((K, 6))
-    _tangent_kernel(particles.positions, particles.quaternions, w, q_mean, p_mean, cov, states)
+    dev, half, eul = tangent_inputs(particles.quaternions, q_mean)
+    _tangent_kernel(particles.positions, w, dev, half, eul, q_mean, p_mean, cov, states)
     T_mean = _pose_kernel(q_mean, p_mean)
     best = int(np.argmax(particles.log_weights))
     T_best = _pose_kernel(particles.quaternions[best], particles.positions[best])

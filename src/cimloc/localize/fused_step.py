@@ -16,9 +16,10 @@ paper's workload (100 particles x 185 pixels) that glue costs more than the arit
   :func:`~cimloc.localize.measure.project_log_likelihood`;
 - weigh (Bayesian, fixed temperature: ``bayes_shift_kernel`` and ``normalize_kernel``), or
   the filter's own ``weigh`` (eq. 15, adaptive tempering);
-- estimate (``estimate_kernel``, after NumPy's quaternion-mean eigenvector) and the
-  systematic draw with its ``take`` (``systematic_take_kernel``), or the filter's own
-  ``resample`` (the other resamplers, KLD), then roughening.
+- estimate (``estimate_kernel``, after NumPy's quaternion-mean eigenvector, ``mean_quat_kernel``
+  and the rotations' ``arctan2`` in NumPy, ``tangent_inputs``) and the systematic draw with
+  its ``take`` (``systematic_take_kernel``), or the filter's own ``resample`` (the other
+  resamplers, KLD), then roughening.
 
 The numbers are those of the piece-by-piece step with the same likelihood pass, bit for
 bit (tested; for the CIM backend the general path's world points can differ in the last
@@ -37,7 +38,8 @@ import time
 
 import numpy as np
 
-from cimloc.localize.estimates import PoseEstimate
+from cimloc.geometry.rotations import quat_normalize
+from cimloc.localize.estimates import PoseEstimate, tangent_inputs
 from cimloc.localize.measure import (
     PARALLEL_POINTS,
     frame_points,
@@ -51,6 +53,7 @@ from cimloc.localize.step_kernels import (
     adaptive_predict_kernel,
     bayes_shift_kernel,
     estimate_kernel,
+    mean_quat_kernel,
     normalize_kernel,
     outer_kernel,
     predict_kernel,
@@ -279,8 +282,12 @@ def fused_step(pf, depth_m, u=None) -> PoseEstimate | None:
     t_w = time.perf_counter()
     weighted = _trusted_set(p.positions, q_w, lw)
     out = np.empty(82)
-    if not estimate_kernel(p.positions, q_w, lw, w, _eigvecs(M), out):
-        estimate_kernel(p.positions, q_w, lw, w, np.linalg.eigh(M)[1], out)  # raises where LAPACK failed
+    qm = np.empty(4)
+    if not mean_quat_kernel(_eigvecs(M), qm):
+        vecs = np.linalg.eigh(M)[1]  # raises where LAPACK failed
+        if not mean_quat_kernel(vecs, qm):
+            quat_normalize(vecs[:, -1])  # raises the general path's error
+    estimate_kernel(p.positions, q_w, lw, w, qm, *tangent_inputs(q_w, qm), out)
     est = _estimate(out, K, updated)
     info.weighted = weighted
     pf.particles = weighted

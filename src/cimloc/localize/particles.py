@@ -83,6 +83,27 @@ def euler_inputs_kernel(q, out):  # pragma: no cover - compiled
     return lock
 
 
+def quat_euler(q: np.ndarray) -> np.ndarray:
+    """(roll, pitch, yaw) ``(K, 3)`` in radians of quaternions ``q (K, 4)``
+    (:func:`cimloc.geometry.rotations.rotmat_to_euler`).
+
+    The matrix arithmetic compiled (:func:`euler_inputs_kernel`), the ``arcsin`` and
+    ``arctan2`` NumPy's (numba's differ in the last bit); the same numbers as
+    ``rotmat_to_euler(quat_to_rotmat(q))``, which gimbal-locked rows still go through.
+    """
+    K = q.shape[0]
+    a = np.empty((6, K))
+    lock = euler_inputs_kernel(q, a)
+    out = np.empty((K, 3))
+    out[:, 0] = np.arctan2(a[1], a[2])
+    out[:, 1] = np.arcsin(a[0])
+    out[:, 2] = np.arctan2(a[3], a[4])
+    if lock:
+        rows = a[5] > 0.0
+        out[rows] = np.stack(rotmat_to_euler(quat_to_rotmat(q[rows])), axis=-1)
+    return out
+
+
 @njit(cache=True)
 def rotate_body_kernel(q, rotvec, out):  # pragma: no cover - compiled
     """``q * exp(rotvec)`` per row, unnormalized: :func:`~cimloc.geometry.rotations.quat_from_rotvec`
@@ -188,23 +209,8 @@ class ParticleSet:
         return quat_to_rotmat(self.quaternions)
 
     def euler(self) -> np.ndarray:
-        """(roll, pitch, yaw) ``(K, 3)`` in radians (:func:`cimloc.geometry.rotations.rotmat_to_euler`).
-
-        The matrix arithmetic compiled (:func:`euler_inputs_kernel`), the ``arcsin`` and
-        ``arctan2`` NumPy's (numba's differ in the last bit); the same numbers as
-        ``rotmat_to_euler(self.rotations())``, which gimbal-locked rows still go through.
-        """
-        K = len(self)
-        a = np.empty((6, K))
-        lock = euler_inputs_kernel(self.quaternions, a)
-        out = np.empty((K, 3))
-        out[:, 0] = np.arctan2(a[1], a[2])
-        out[:, 1] = np.arcsin(a[0])
-        out[:, 2] = np.arctan2(a[3], a[4])
-        if lock:
-            rows = a[5] > 0.0
-            out[rows] = np.stack(rotmat_to_euler(quat_to_rotmat(self.quaternions[rows])), axis=-1)
-        return out
+        """(roll, pitch, yaw) ``(K, 3)`` in radians (:func:`quat_euler`)."""
+        return quat_euler(self.quaternions)
 
     def states(self) -> np.ndarray:
         """``(K, 6)`` states ``(x, y, z, roll, pitch, yaw)`` in metres and radians (for binning)."""

@@ -46,7 +46,8 @@ def _check(w: np.ndarray, n: int | None) -> tuple[np.ndarray, int]:
 def _from_positions(w: np.ndarray, positions: np.ndarray) -> np.ndarray:
     cdf = np.cumsum(w)
     cdf[-1] = 1.0  # guard the last bin against round-off
-    return np.searchsorted(cdf, positions, side="right").astype(np.int64)
+    idx = np.searchsorted(cdf, positions, side="right").astype(np.int64)
+    return np.minimum(idx, cdf.size - 1, out=idx)  # a pointer rounded to 1 takes the last parent
 
 
 def systematic(w: np.ndarray, rng: np.random.Generator, n: int | None = None) -> np.ndarray:
@@ -176,7 +177,8 @@ def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  
     """The batches of :func:`kld_resample` (states ``(K, D)``): parents into ``chosen``; returns how many to keep.
 
     Each batch is :func:`systematic`'s comb (one ``rng.random()``, pointers ``(u + i) / n``,
-    ``searchsorted(cdf, ., "right")``); the bins of the drawn parents go into a hash set.
+    ``searchsorted(cdf, ., "right")``, kept below ``len(cdf)`` where rounding takes a pointer to 1);
+    the bins of the drawn parents go into a hash set.
     """
     batch = max(n_min, 1)
     cap = 16
@@ -193,7 +195,7 @@ def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  
         take = min(batch, n_max - total)
         u = rng.random()
         for i in range(take):
-            j = np.searchsorted(cdf, (u + i) / take, side="right")
+            j = min(np.searchsorted(cdf, (u + i) / take, side="right"), cdf.shape[0] - 1)
             chosen[total + i] = j
             for a in range(D):
                 key[a] = np.int64(np.floor(states[j, a] / bin_size[a]))

@@ -223,29 +223,37 @@ def normalize_kernel(e, q, out_w, out_q, out_m):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def estimate_kernel(pos, quats, log_w, w, vecs, out):  # pragma: no cover - compiled
-    """Everything of :func:`~cimloc.localize.estimates.estimate_pose` after the eigenvectors
-    ``vecs (4, 4)`` of the quaternion mean's matrix (its mean: the last column) and the ESS of
-    the resampling test, in the same kernels; False (nothing written) when that vector is not
-    finite (the caller then lets ``np.linalg.eigh`` raise).
-
-    ``out`` receives ``[T_mean (16), T_best (16), lower (6), upper (6), covariance (36), ess,
-    resampling's ess]``.
-    """
-    K = pos.shape[0]
-    qm = np.empty((1, 4))
+def mean_quat_kernel(vecs, out):  # pragma: no cover - compiled
+    """The quaternion mean ``out (4,)``: the last eigenvector in ``vecs (4, 4)`` of its matrix,
+    normalized as :func:`~cimloc.geometry.rotations.quat_weighted_mean` does; False (nothing
+    written) when that vector is not finite."""
     qv = np.empty((1, 4))
     for a in range(4):
         v = vecs[a, 3]
         if not np.isfinite(v):
             return False
         qv[0, a] = v
+    qm = np.empty((1, 4))
     normalize_quats_kernel(qv, qm)
+    out[:] = qm[0]
+    return True
+
+
+@njit(cache=True)
+def estimate_kernel(pos, quats, log_w, w, qm, dev, half, eul, out):  # pragma: no cover - compiled
+    """Everything of :func:`~cimloc.localize.estimates.estimate_pose` after the quaternion mean
+    ``qm`` (:func:`mean_quat_kernel`) and its :func:`~cimloc.localize.estimates.tangent_inputs`
+    ``dev``, ``half``, ``eul``, and the ESS of the resampling test, in the same kernels.
+
+    ``out`` receives ``[T_mean (16), T_best (16), lower (6), upper (6), covariance (36), ess,
+    resampling's ess]``.
+    """
+    K = pos.shape[0]
     p_mean = np.empty(3)
     cov = np.empty((6, 6))
     states = np.empty((K, 6))
-    _tangent_kernel(pos, quats, w, qm[0], p_mean, cov, states)
-    out[0:16] = _pose_kernel(qm[0], p_mean).ravel()
+    _tangent_kernel(pos, w, dev, half, eul, qm, p_mean, cov, states)
+    out[0:16] = _pose_kernel(qm, p_mean).ravel()
     best = np.argmax(log_w)
     out[16:32] = _pose_kernel(quats[best], pos[best]).ravel()
     q = np.empty((2, 6))
@@ -256,13 +264,13 @@ def estimate_kernel(pos, quats, log_w, w, vecs, out):  # pragma: no cover - comp
     out[80] = 1.0 / pairwise_sum(w * w)
     w2 = w / pairwise_sum(w)
     out[81] = 1.0 / pairwise_sum(w2 * w2)
-    return True
 
 
 @njit(cache=True)
 def systematic_take_kernel(w, u, pos, quats, log_k, out_pos, out_q, out_lw):  # pragma: no cover - compiled
     """Systematic resampling with offset ``u`` as :func:`~cimloc.localize.resampling.systematic`
-    (``w / np.sum(w)``, ``cumsum``, pointers ``(u + i) / K``, ``searchsorted`` right), then
+    (``w / np.sum(w)``, ``cumsum``, pointers ``(u + i) / K``, ``searchsorted`` right by one walk
+    along the cdf, kept below ``K``), then
     ``ParticleSet.take``: the parents' states, quaternions normalized again, uniform
     log-weights ``-log K`` less their log-sum-exp (``log_k``: NumPy's ``log K``)."""
     K = w.shape[0]
@@ -273,8 +281,11 @@ def systematic_take_kernel(w, u, pos, quats, log_k, out_pos, out_q, out_lw):  # 
         c += w[k] / s
         cdf[k] = c
     cdf[K - 1] = 1.0
+    j = 0
     for i in range(K):
-        j = np.searchsorted(cdf, (u + np.float64(i)) / K, side="right")
+        x = (u + np.float64(i)) / K  # increasing in i: searchsorted's answer by a walk along the cdf
+        while j < K - 1 and cdf[j] <= x:
+            j += 1
         for a in range(3):
             out_pos[i, a] = pos[j, a]
         for a in range(4):

@@ -20,71 +20,118 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from cimloc.localize.particles import ParticleSet, logsumexp
+from cimloc.geometry.rotations import wrap_pi_nb
+from cimloc.localize.particles import ParticleSet
+from cimloc.localize.step_kernels import pairwise_sum
+from cimloc.maps.hmgm_likelihood import _EXP_MIN, exp_nonpositive
+
+#: The temperature search stops when its bracket on ``log T`` is this narrow (``T`` to 1e-8 relative).
+LOG_T_TOL = 1e-8
 
 
-def _ess_of_log(lw: np.ndarray) -> float:
-    lw = lw - logsumexp(lw)
-    return float(np.exp(-logsumexp(2.0 * lw)))
+@njit(cache=True)
+def _ess_kernel(lp, ll, inv_t, x, e, e2):  # pragma: no cover - compiled
+    """``ESS(lp + ll * inv_t) = (sum e)^2 / sum e^2``, ``e = exp(x - max x)``, one exponential per entry.
+
+    The exponentials are :func:`~cimloc.maps.hmgm_likelihood.exp_nonpositive` (branch-free, in
+    vector lanes); entries more than 60 nats below the largest count 0 (their share of either
+    sum is below 1e-26).  ``x``, ``e``, ``e2`` are scratch; the sums are NumPy's pairwise order.
+    """
+    n = lp.shape[0]
+    for k in range(n):
+        x[k] = lp[k] + ll[k] * inv_t
+    m = -np.inf
+    for k in range(n):
+        m = max(m, x[k])
+    for k in range(n):
+        d = x[k] - m
+        v = exp_nonpositive(max(d, _EXP_MIN))
+        v = v if d > _EXP_MIN else 0.0
+        e[k] = v
+        e2[k] = v * v
+    s1 = pairwise_sum(e)
+    return s1 * s1 / pairwise_sum(e2)
+
+
+@njit(cache=True)
+def _temperature_kernel(ll, lp, t_min, min_ess_fraction, tol):  # pragma: no cover - compiled
+    """:func:`adaptive_temperature` on the finite entries ``ll``, ``lp``.
+
+    ``y = log T``; the bracket ``lo < y <= hi`` (ESS below the target at ``lo``, at or above it at
+    ``hi``) grows by 2 from ``log t_min``, then shrinks by regula falsi on ``f(y) = log ESS -
+    log target`` with the Illinois rule (an end kept twice in a row has its ``f`` halved) and
+    every trial kept ``tol / 2`` inside the bracket, until it is ``tol`` wide; ``T = exp(hi)``.
+    """
+    n = ll.shape[0]
+    x, e, e2 = np.empty(n), np.empty(n), np.empty(n)
+    target = min(min_ess_fraction * n, 0.999 * _ess_kernel(lp, ll, 0.0, x, e, e2))
+    if _ess_kernel(lp, ll, 1.0 / t_min, x, e, e2) >= target:
+        return t_min
+    log_target = np.log(target)
+    lo = np.log(t_min)
+    f_lo = np.log(_ess_kernel(lp, ll, 1.0 / t_min, x, e, e2)) - log_target
+    hi = lo + 1.0
+    f_hi = np.log(_ess_kernel(lp, ll, np.exp(-hi), x, e, e2)) - log_target
+    while f_hi < 0 and hi < np.log(t_min) + 60:
+        lo, f_lo = hi, f_hi
+        hi = hi + 2.0
+        f_hi = np.log(_ess_kernel(lp, ll, np.exp(-hi), x, e, e2)) - log_target
+    if f_hi < 0:
+        return np.exp(hi)
+    side = 0
+    while hi - lo > tol:
+        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+        mid = min(max(mid, lo + 0.5 * tol), hi - 0.5 * tol)
+        f_mid = np.log(_ess_kernel(lp, ll, np.exp(-mid), x, e, e2)) - log_target
+        if f_mid >= 0:
+            hi, f_hi = mid, f_mid
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        else:
+            lo, f_lo = mid, f_mid
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+    return np.exp(hi)
 
 
 def adaptive_temperature(
-    loglik: np.ndarray, log_prior: np.ndarray, t_min: float, min_ess_fraction: float, iters: int = 40
+    loglik: np.ndarray, log_prior: np.ndarray, t_min: float, min_ess_fraction: float, tol: float = LOG_T_TOL
 ) -> float:
     """Smallest temperature ``T >= t_min`` with ``ESS(log_prior + loglik / T) >= min_ess_fraction * K``.
 
-    The ESS cannot exceed the prior's; the target is capped at ``ESS(prior)``.  Bisection
-    on ``log T``; particles with ``-inf`` log-likelihood stay at weight 0 at every ``T``.
+    The ESS cannot exceed the prior's; the target is capped at ``ESS(prior)``.  A bracketed
+    root search on ``log T``, to a bracket ``tol`` wide (compiled, :func:`_temperature_kernel`);
+    particles with ``-inf`` log-likelihood stay at weight 0 at every ``T``.
     """
     ll = np.asarray(loglik, dtype=np.float64)
     lp = np.asarray(log_prior, dtype=np.float64)
     ok = np.isfinite(ll)
     if ok.sum() < 2:
         return float(t_min)
-    ll, lp = ll[ok], lp[ok]
-    target = min(min_ess_fraction * ll.size, 0.999 * _ess_of_log(lp))
-    if _ess_of_log(lp + ll / t_min) >= target:
-        return float(t_min)
-    lo, hi = np.log(t_min), np.log(t_min) + 1.0
-    while _ess_of_log(lp + ll / np.exp(hi)) < target and hi < np.log(t_min) + 60:
-        lo, hi = hi, hi + 2.0
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        if _ess_of_log(lp + ll / np.exp(mid)) >= target:
-            hi = mid
-        else:
-            lo = mid
-    return float(np.exp(hi))
+    ll, lp = np.ascontiguousarray(ll[ok]), np.ascontiguousarray(lp[ok])
+    return float(_temperature_kernel(ll, lp, float(t_min), float(min_ess_fraction), float(tol)))
 
 
 @njit(cache=True)
-def _spread_kernel(positions, eul, sin_out, cos_out, e_pos):  # pragma: no cover - compiled
-    """``e_pos = ptp(positions, axis=0)``, and the sine and cosine of ``eul - eul[0]`` (K, 3), whose
-    ``arctan2`` is ``np.angle(np.exp(1j * (eul - eul[0])))`` bit for bit (NumPy's complex ``exp`` of
-    an imaginary number is ``cos + i sin``, and numba's ``sin`` and ``cos`` are NumPy's)."""
+def _spread_kernel(positions, eul, e_pos, e_rot):  # pragma: no cover - compiled
+    """``e_pos = ptp(positions, axis=0)`` and ``e_rot = ptp(wrap(eul - eul[0]), axis=0)`` (K, 3), the
+    wrap to ``(-pi, pi]`` by :func:`~cimloc.geometry.rotations.wrap_pi_nb`."""
     for a in range(3):
         lo = positions[0, a]
         hi = positions[0, a]
+        r_lo = 0.0
+        r_hi = 0.0
         for k in range(positions.shape[0]):
             v = positions[k, a]
             lo = min(lo, v)
             hi = max(hi, v)
-            x = eul[k, a] - eul[0, a]
-            sin_out[k, a] = np.sin(x)
-            cos_out[k, a] = np.cos(x)
+            x = wrap_pi_nb(eul[k, a] - eul[0, a])
+            r_lo = min(r_lo, x)
+            r_hi = max(r_hi, x)
         e_pos[a] = hi - lo
-
-
-@njit(cache=True)
-def _ptp_kernel(d, out):  # pragma: no cover - compiled
-    """``out = ptp(d, axis=0)`` of ``d (K, 3)``."""
-    for a in range(3):
-        lo = d[0, a]
-        hi = d[0, a]
-        for k in range(d.shape[0]):
-            lo = min(lo, d[k, a])
-            hi = max(hi, d[k, a])
-        out[a] = hi - lo
+        e_rot[a] = r_hi - r_lo
 
 
 def roughen(particles: ParticleSet, k: float, rng: np.random.Generator) -> ParticleSet:
@@ -94,17 +141,15 @@ def roughen(particles: ParticleSet, k: float, rng: np.random.Generator) -> Parti
     range of the particles' positions along each world axis and, for the rotation, the
     range of their Euler angles (roll, pitch, yaw, each wrapped to ``(-pi, pi]`` about the
     first particle's) -- the spread the set itself shows, so a converged set is hardly
-    disturbed.  The ranges and the wrap's sines and cosines are compiled
-    (:func:`_spread_kernel`), its ``arctan2`` is NumPy's.
+    disturbed.  The ranges and the wrap are compiled (:func:`_spread_kernel`).
     """
     K = len(particles)
     if k <= 0 or K < 2:
         return particles
     scale = k * K ** (-1.0 / 6.0)
     eul = particles.euler()
-    s, c, e_pos, e_rot = np.empty((K, 3)), np.empty((K, 3)), np.empty(3), np.empty(3)
-    _spread_kernel(particles.positions, eul, s, c, e_pos)
-    _ptp_kernel(np.arctan2(s, c), e_rot)
+    e_pos, e_rot = np.empty(3), np.empty(3)
+    _spread_kernel(particles.positions, eul, e_pos, e_rot)
     return particles.perturbed(
         rng.normal(0.0, 1.0, (K, 3)) * (scale * e_pos), rng.normal(0.0, 1.0, (K, 3)) * (scale * float(np.mean(e_rot)))
     )
