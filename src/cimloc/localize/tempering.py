@@ -60,16 +60,19 @@ def _temperature_kernel(ll, lp, t_min, min_ess_fraction, tol):  # pragma: no cov
     ``y = log T``; the bracket ``lo < y <= hi`` (ESS below the target at ``lo``, at or above it at
     ``hi``) grows by 2 from ``log t_min``, then shrinks by regula falsi on ``f(y) = log ESS -
     log target`` with the Illinois rule (an end kept twice in a row has its ``f`` halved) and
-    every trial kept ``tol / 2`` inside the bracket, until it is ``tol`` wide; ``T = exp(hi)``.
+    every trial kept ``tol / 2`` inside the bracket, with a bisection in place of every fourth
+    step when the three before it did not halve the bracket, until it is ``tol`` wide;
+    ``T = exp(hi)``.
     """
     n = ll.shape[0]
     x, e, e2 = np.empty(n), np.empty(n), np.empty(n)
     target = min(min_ess_fraction * n, 0.999 * _ess_kernel(lp, ll, 0.0, x, e, e2))
-    if _ess_kernel(lp, ll, 1.0 / t_min, x, e, e2) >= target:
+    ess_min = _ess_kernel(lp, ll, 1.0 / t_min, x, e, e2)
+    if ess_min >= target:
         return t_min
     log_target = np.log(target)
     lo = np.log(t_min)
-    f_lo = np.log(_ess_kernel(lp, ll, 1.0 / t_min, x, e, e2)) - log_target
+    f_lo = np.log(ess_min) - log_target
     hi = lo + 1.0
     f_hi = np.log(_ess_kernel(lp, ll, np.exp(-hi), x, e, e2)) - log_target
     while f_hi < 0 and hi < np.log(t_min) + 60:
@@ -79,9 +82,17 @@ def _temperature_kernel(ll, lp, t_min, min_ess_fraction, tol):  # pragma: no cov
     if f_hi < 0:
         return np.exp(hi)
     side = 0
+    width = hi - lo  # the bracket three steps ago
+    steps = 0
     while hi - lo > tol:
-        mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-        mid = min(max(mid, lo + 0.5 * tol), hi - 0.5 * tol)
+        steps += 1
+        if steps % 4 == 0 and hi - lo > 0.5 * width:
+            mid = 0.5 * (lo + hi)  # three steps did not halve the bracket: bisect (at most 4x bisection's steps)
+        else:
+            mid = hi - f_hi * (hi - lo) / (f_hi - f_lo)
+            mid = min(max(mid, lo + 0.5 * tol), hi - 0.5 * tol)
+        if steps % 4 == 0:
+            width = hi - lo
         f_mid = np.log(_ess_kernel(lp, ll, np.exp(-mid), x, e, e2)) - log_target
         if f_mid >= 0:
             hi, f_hi = mid, f_mid
