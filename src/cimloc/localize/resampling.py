@@ -178,7 +178,8 @@ def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  
 
     Each batch is :func:`systematic`'s comb (one ``rng.random()``, pointers ``(u + i) / n``,
     ``searchsorted(cdf, ., "right")``, kept below ``len(cdf)`` where rounding takes a pointer to 1);
-    the bins of the drawn parents go into a hash set.
+    the bins of the drawn parents go into a hash set, each parent's once (a parent drawn again
+    adds no bin: after a sharp frame most draws repeat a few thousand parents).
     """
     batch = max(n_min, 1)
     cap = 16
@@ -188,6 +189,7 @@ def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  
     table = np.empty((cap, D), dtype=np.int64)
     used = np.zeros(cap, dtype=np.bool_)
     key = np.empty(D, dtype=np.int64)
+    seen = np.zeros(states.shape[0], dtype=np.bool_)  # parents whose bin is in the set already
     n_bins = np.int64(0)  # not the literal 0: _kld_count_nb compiles once, for int64, as its Python caller calls it
     total = 0
     needed = n_min
@@ -197,6 +199,9 @@ def _kld_kernel(cdf, states, bin_size, rng, epsilon, z, n_min, n_max, chosen):  
         for i in range(take):
             j = min(np.searchsorted(cdf, (u + i) / take, side="right"), cdf.shape[0] - 1)
             chosen[total + i] = j
+            if seen[j]:
+                continue
+            seen[j] = True
             for a in range(D):
                 key[a] = np.int64(np.floor(states[j, a] / bin_size[a]))
             n_bins += _bin_insert_nb(table, used, key)
