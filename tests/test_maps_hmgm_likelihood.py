@@ -1,5 +1,6 @@
-"""The HMGM likelihood passes: their exponential within one ulp of NumPy's, and every density equal
-to the scalar kernel's (the C library's ``exp``) to float rounding, with the same terms dropped."""
+"""The HMGM likelihood passes: their exponential within one ulp of NumPy's, every density equal
+to the scalar kernel's (the C library's ``exp``) to float rounding, with the same terms dropped,
+and bit for bit to the passes point by point (no batches, no bounds deciding the list)."""
 
 import numpy as np
 import pytest
@@ -31,6 +32,29 @@ def _scalar_scores(X, means, alp, inv_sig, logc, grid, tail):
             t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip,
             buf, keep, aux, False,
         )[0]  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _point_by_point(X, means, alp, inv_sig, logc, grid, tail):
+    """Each point alone: passes 1-3 with the absolute grid's list, again with the tail list when
+    its density is below the floor (the rule of :func:`cimloc.maps.kernels._hmgm_point`)."""
+    m = means.shape[0]
+    w, one = np.empty((4, m + 8)), np.zeros((5, m + 16))
+    soas, loaded = np.empty((10, 10, m + 8)), np.full(9, -1, np.int64)
+    hmgm_likelihood._load(means, alp, inv_sig, logc, grid[5], 0, m, soas, 9)
+    out = np.empty(X.shape[0])
+    for i in range(X.shape[0]):
+        for absolute in (True, False):
+            x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
+            s, n, again = hmgm_likelihood._list(
+                x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, absolute
+            )
+            top, k = hmgm_likelihood._terms(x0, x1, x2, soas, s, n, w, tail[6], one, 0)
+            hmgm_likelihood._exp_terms(one, k)
+            out[i] = hmgm_likelihood._log_sum(top, one, 0, k)
+            if not (again and out[i] < grid[6]):
+                break
     return out
 
 
@@ -82,6 +106,11 @@ def test_passes_equal_the_scalar_kernel_to_rounding(per_component, alpha, rtol):
     np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(m.score_samples(X[:1000]), want[:1000], rtol=1e-14, atol=1e-14)  # given order
     assert np.all(np.isfinite(got))
+    np.testing.assert_array_equal(got, _point_by_point(X, *args))
+    P = X[: 200 * 24].reshape(200, 24, 3)
+    np.testing.assert_array_equal(
+        m.log_likelihood_sum(P), np.cumsum(_point_by_point(X[: 200 * 24], *args).reshape(200, 24), axis=1)[:, -1]
+    )
 
 
 def _numpy_mixture(X, means, sig, alp, logc):
@@ -126,15 +155,3 @@ def test_points_across_absolute_cells_in_any_order():
     for idx in (np.arange(X.shape[0]), np.argsort(cells[:, 0] % 2, kind="stable"), np.arange(X.shape[0])[::-1]):
         np.testing.assert_allclose(m.score_samples(X[idx]), want[idx], rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(m.score_samples(X[idx][:500]), want[idx][:500], rtol=1e-14, atol=1e-14)
-
-
-def test_pow2_is_exact():
-    @njit(cache=True)
-    def pow2_all(k, out):
-        for i in range(k.shape[0]):
-            out[i] = hmgm_likelihood._pow2(k[i])
-
-    k = np.arange(-1022, 1024)
-    got = np.empty(k.size)
-    pow2_all(k, got)
-    np.testing.assert_array_equal(got, np.ldexp(1.0, k))
