@@ -40,20 +40,24 @@ def _point_by_point(X, means, alp, inv_sig, logc, grid, tail):
     """Each point alone: passes 1-3 with the absolute grid's list, again with the tail list when
     its density is below the floor (the rule of :func:`cimloc.maps.kernels._hmgm_point`)."""
     m = means.shape[0]
+    origin, inv_cell, dims, start, items, all_items, floor = grid
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, skip = tail
     w, one = np.empty((4, m + 8)), np.zeros((5, m + 16))
     soas, loaded = np.empty((10, 10, m + 8)), np.full(9, -1, np.int64)
-    hmgm_likelihood._load(means, alp, inv_sig, logc, grid[5], 0, m, soas, 9)
+    hmgm_likelihood._load(means, alp, inv_sig, logc, all_items, 0, m, soas, 9)
     out = np.empty(X.shape[0])
     for i in range(X.shape[0]):
         for absolute in (True, False):
             x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
+            # fmt: off
             s, n, again = hmgm_likelihood._list(
-                x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, absolute
-            )
-            top, k = hmgm_likelihood._terms(x0, x1, x2, soas, s, n, w, tail[6], one, 0)
+                x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, all_items.shape[0],
+                floor, t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, absolute)
+            # fmt: on
+            top, k = hmgm_likelihood._terms(x0, x1, x2, soas, s, n, w, skip, one, 0)
             hmgm_likelihood._exp_terms(one, k)
             out[i] = hmgm_likelihood._log_sum(top, one, 0, k)
-            if not (again and out[i] < grid[6]):
+            if not (again and out[i] < floor):
                 break
     return out
 

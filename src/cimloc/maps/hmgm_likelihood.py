@@ -161,8 +161,13 @@ def _log_sum(top, buf, lo, hi):
     return top + np.log(acc)
 
 
+# The per-point steps take the grids' arrays one by one, unpacked once in :func:`_score`: unpacking
+# the tuples at every point cost an atomic reference count (a call) per array.
+# fmt: off
 @njit(cache=True, inline="always", error_model="numpy")
-def _list(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, absolute):
+def _list(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, n_all, log_floor,
+          t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, absolute):
+    # fmt: on
     """``(s, n, again)``: the point's list loaded in ``soas[s]``, its length, and whether it is the
     absolute grid's list, to be replaced by the tail grid's if the density is below its floor.
 
@@ -172,8 +177,6 @@ def _list(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, absol
     absolute grid's list from ``loaded[1 + p]`` (``p`` the parities of the cell's indices: a tail
     cell, smaller than the absolute grid's, overlaps at most two of its cells per axis, so its
     points' lists stay loaded), each loaded when a point needs another; ``soas[9]`` all components."""
-    origin, inv_cell, dims, start, items, all_items, log_floor = grid
-    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, t_skip = tail
     c = tail_cell(x0, x1, x2, t_origin, t_inv_cell, t_dims)
     if absolute and (c < 0 or not t_log_ub[c] < log_floor - 1e-6):
         i, k, l, inside = cell_coords(x0, x1, x2, origin, inv_cell, dims)
@@ -184,40 +187,52 @@ def _list(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, absol
             if loaded[s] != lo:
                 _load(means, alp, inv_sig, logc, items, lo, hi, soas, s)
                 loaded[s] = lo
-            return s, hi - lo, hi - lo < all_items.shape[0]
+            return s, hi - lo, hi - lo < n_all
     if c >= 0:
         lo, hi = t_start[c], t_start[c + 1]
         if loaded[0] != c:
             _load(means, alp, inv_sig, logc, t_items, lo, hi, soas, 0)
             loaded[0] = c
         return 0, hi - lo, False
-    return 9, all_items.shape[0], False
+    return 9, n_all, False
 
 
+# fmt: off
 @njit(cache=True, inline="always", error_model="numpy")
-def _point_terms(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, w, buf, k):
+def _point_terms(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, n_all, log_floor,
+                 t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, skip, logs, w, buf, k):
+    # fmt: on
     """Passes 1-2 of a point with its list (:func:`_list`) into ``buf`` from column ``k``: ``(U, k +
     count, again)``, ``again`` when its density is still to be compared with the absolute grid's floor.
 
     For the absolute grid's list the sum's bounds often decide it before pass 3: every term is at
     most 1 and the largest at least 1/3, so ``U - log 3 <= log p <= U + log(count)`` (to rounding,
-    well within the margin); below the floor the point is evaluated with its tail list at once."""
-    s, n, again = _list(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, True)
-    top, k1 = _terms(x0, x1, x2, soas, s, n, w, tail[6], buf, k)
+    well within the margin; ``logs[c] = log c``); below the floor the point is evaluated with its
+    tail list at once."""
+    # fmt: off
+    s, n, again = _list(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, n_all,
+                        log_floor, t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, True)
+    # fmt: on
+    top, k1 = _terms(x0, x1, x2, soas, s, n, w, skip, buf, k)
     if again:
-        floor = grid[6]
-        margin = 1e-6 * (1.0 + abs(floor))
-        if top + np.log(k1 - k) < floor - margin:
-            s, n, _ = _list(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, False)
-            top, k1 = _terms(x0, x1, x2, soas, s, n, w, tail[6], buf, k)
+        margin = 1e-6 * (1.0 + abs(log_floor))
+        if top + logs[k1 - k] < log_floor - margin:
+            # fmt: off
+            s, n, _ = _list(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, n_all,
+                            log_floor, t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, False)
+            # fmt: on
+            top, k1 = _terms(x0, x1, x2, soas, s, n, w, skip, buf, k)
             again = False
-        elif top - _LOG3 > floor + margin:
+        elif top - _LOG3 > log_floor + margin:
             again = False
     return top, k1, again
 
 
+# fmt: off
 @njit(cache=True, inline="always", error_model="numpy")
-def _flush(X, p0, p1, i0, batch, out, means, alp, inv_sig, logc, grid, tail, soas, loaded):
+def _flush(X, p0, p1, i0, batch, out, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, n_all,
+           log_floor, t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, skip):
+    # fmt: on
     """Pass 3 on the batch of points ``p0:p1`` (their terms in ``batch``' ``buf``, their ``U``, term
     ends and ``again`` from ``p - i0``), each point's ``log p`` into ``out``; a point evaluated with the
     absolute grid's list whose density is below the grid's floor again with its tail list."""
@@ -227,10 +242,13 @@ def _flush(X, p0, p1, i0, batch, out, means, alp, inv_sig, logc, grid, tail, soa
     for p in range(p0, p1):
         lp = _log_sum(tops[p - i0], buf, lo, ends[p - i0])
         lo = ends[p - i0]
-        if again[p - i0] and lp < grid[6]:
+        if again[p - i0] and lp < log_floor:
             x0, x1, x2 = X[p, 0], X[p, 1], X[p, 2]
-            s, n, _ = _list(x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, False)
-            top, k1 = _terms(x0, x1, x2, soas, s, n, w, tail[6], one, 0)
+            # fmt: off
+            s, n, _ = _list(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, start, items, n_all,
+                            log_floor, t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded, False)
+            # fmt: on
+            top, k1 = _terms(x0, x1, x2, soas, s, n, w, skip, one, 0)
             _exp_terms(one, k1)
             lp = _log_sum(top, one, 0, k1)
         out[p] = lp
@@ -284,64 +302,42 @@ def _score(X, means, alp, inv_sig, logc, grid, tail, out):
     short one a point), then each point's sum in order (:func:`_flush`)."""
     n = out.shape[0]
     m = means.shape[0]
+    origin, inv_cell, dims, start, items, all_items, log_floor = grid
+    t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, skip = tail
+    n_all = all_items.shape[0]
     cap = max(BATCH_TERMS, m)
     n_chunks = max(1, min(n // 256, 64))
     n_blocks = (n + BLOCK - 1) // BLOCK
     for c in prange(n_chunks):
         w = np.empty((4, m + LANES))
         buf = np.zeros((5, cap + 2 * LANES))
-        one = np.zeros((5, m + 2 * LANES))
         soas = np.empty((10, 10, m + LANES))
-        _load(means, alp, inv_sig, logc, grid[5], 0, m, soas, 9)
+        _load(means, alp, inv_sig, logc, all_items, 0, m, soas, 9)
         loaded = np.full(9, -1, np.int64)
-        tops = np.empty(BLOCK)
-        ends = np.empty(BLOCK, np.int64)
-        again = np.empty(BLOCK, np.bool_)
+        logs = np.log(np.arange(m + 1).astype(np.float64))
+        tops, ends, again = np.empty(BLOCK), np.empty(BLOCK, np.int64), np.empty(BLOCK, np.bool_)
+        one = np.zeros((5, m + 2 * LANES))
         for b in range(c, n_blocks, n_chunks):
             i0, i1 = _block_range(b, n)
             p0 = i0  # the batch: points p0:i, their terms buf[:, :k]
             k = 0
-            for i in range(i0, i1):
-                if k + m > cap:
-                    _flush(
-                        X,
-                        p0,
-                        i,
-                        i0,
-                        (w, buf, one, tops, ends, again, k),
-                        out,
-                        means,
-                        alp,
-                        inv_sig,
-                        logc,
-                        grid,
-                        tail,
-                        soas,
-                        loaded,
-                    )
+            for i in range(i0, i1 + 1):
+                if i == i1 or k + m > cap:
+                    # fmt: off
+                    _flush(X, p0, i, i0, (w, buf, one, tops, ends, again, k), out, means, alp, inv_sig, logc,
+                           origin, inv_cell, dims, start, items, n_all, log_floor, t_origin, t_inv_cell, t_dims,
+                           t_start, t_items, t_log_ub, soas, loaded, skip)
+                    # fmt: on
                     p0 = i
                     k = 0
-                x0, x1, x2 = X[i, 0], X[i, 1], X[i, 2]
-                tops[i - i0], k, again[i - i0] = _point_terms(
-                    x0, x1, x2, means, alp, inv_sig, logc, grid, tail, soas, loaded, w, buf, k
-                )
-                ends[i - i0] = k
-            _flush(
-                X,
-                p0,
-                i1,
-                i0,
-                (w, buf, one, tops, ends, again, k),
-                out,
-                means,
-                alp,
-                inv_sig,
-                logc,
-                grid,
-                tail,
-                soas,
-                loaded,
-            )
+                if i < i1:
+                    # fmt: off
+                    tops[i - i0], k, again[i - i0] = _point_terms(
+                        X[i, 0], X[i, 1], X[i, 2], means, alp, inv_sig, logc, origin, inv_cell, dims, start, items,
+                        n_all, log_floor, t_origin, t_inv_cell, t_dims, t_start, t_items, t_log_ub, soas, loaded,
+                        skip, logs, w, buf, k)
+                    # fmt: on
+                    ends[i - i0] = k
 
 
 def hmgm_score_samples(X, means, alp, inv_sig, logc, grid: tuple, tail: tuple) -> np.ndarray:
