@@ -32,10 +32,13 @@ import numpy as np
 from benchmarks.harness import load_average, row
 from benchmarks.load import CONDITIONS
 
-#: Rounds (one call of each way) per load.
-ROUNDS = 400
+#: Rounds (one call of each way) per load.  400 gave a 90 % interval of 0.79-0.97 beside a
+#: spinner (session 7): a few preemptions of a few milliseconds, landing on one way's calls by
+#: chance, moved the means by 10 %; 2000 (about 10 s per load) narrow it about twofold, and a
+#: filter run makes thousands of such calls, so the fresh start's first trial is still in it.
+ROUNDS = 2000
 #: Consecutive rounds resampled together, and resamples, for the ratio's interval.
-GROUP = 10
+GROUP = 25
 BOOTSTRAP = 2000
 
 
