@@ -23,7 +23,7 @@ from numba import njit
 from cimloc.geometry.rotations import wrap_pi_nb
 from cimloc.localize.particles import ParticleSet
 from cimloc.localize.step_kernels import pairwise_sum
-from cimloc.maps.hmgm_likelihood import _EXP_MIN, exp_nonpositive
+from cimloc.maps.hmgm_likelihood import EXP_MIN, exp_nonpositive
 
 #: The temperature search stops when its bracket on ``log T`` is this narrow (``T`` to 1e-8 relative).
 LOG_T_TOL = 1e-8
@@ -45,8 +45,8 @@ def _ess_kernel(lp, ll, inv_t, x, e, e2):  # pragma: no cover - compiled
         m = max(m, x[k])
     for k in range(n):
         d = x[k] - m
-        v = exp_nonpositive(max(d, _EXP_MIN))
-        v = v if d > _EXP_MIN else 0.0
+        v = exp_nonpositive(max(d, EXP_MIN))
+        v = v if d > EXP_MIN else 0.0
         e[k] = v
         e2[k] = v * v
     s1 = pairwise_sum(e)

@@ -29,7 +29,7 @@ from numba import njit, prange
 
 from cimloc.maps.culling import cell_range
 from cimloc.maps.hmg import log_hmg3_nb
-from cimloc.maps.hmgm_likelihood import exp_nonpositive
+from cimloc.maps.hmgm_likelihood import EXP_MIN, exp_nonpositive
 from cimloc.maps.kernels import LOG3, N_HMGM_STATS, N_PAIRS, PAIR_R_MIN, R_MIN, SKIP, _g_derivs, _sum_chunks
 
 __all__ = ["SLAB", "hmgm_em_pass", "in_cell_order"]
@@ -37,7 +37,6 @@ __all__ = ["SLAB", "hmgm_em_pass", "in_cell_order"]
 #: Points of one cell evaluated together (the vector loops' trip count).
 SLAB = 32
 _FMAX = float(np.finfo(np.float64).max)
-_EXP_MIN = -60.0  # exponentials' arguments are clamped here (the terms below are masked to 0)
 _DEN_MIN = 1e-300  # alpha + |d| floor, as in tail_culling.eq10_exponent
 # rows of the per-(candidate, point) scratch W: u, e, term then responsibility, softmax (3), 1 / (alpha + |d|) (3)
 _U, _E, _R, _P, _I = 0, 1, 2, 3, 6
@@ -138,9 +137,9 @@ def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum,
             d0 = g0 - gm
             d1 = g1 - gm
             d2 = g2 - gm
-            e0 = exp_nonpositive(max(d0, _EXP_MIN))
-            e1 = exp_nonpositive(max(d1, _EXP_MIN))
-            e2 = exp_nonpositive(max(d2, _EXP_MIN))
+            e0 = exp_nonpositive(max(d0, EXP_MIN))
+            e1 = exp_nonpositive(max(d1, EXP_MIN))
+            e2 = exp_nonpositive(max(d2, EXP_MIN))
             e0 = 1.0 if d0 == 0.0 else (e0 if d0 > -SKIP else 0.0)
             e1 = 1.0 if d1 == 0.0 else (e1 if d1 > -SKIP else 0.0)
             e2 = 1.0 if d2 == 0.0 else (e2 if d2 > -SKIP else 0.0)
@@ -165,7 +164,7 @@ def _slab_terms(n_p, cand, lo, n_c, xs, means, alp, inv_sig, logc, W, top, ssum,
         for p in range(n_p if rows[r] else 0):
             du = W[b + _U * SLAB + p] - top[p]
             e = W[b + _E * SLAB + p]
-            ex = exp_nonpositive(max(du, _EXP_MIN)) / e
+            ex = exp_nonpositive(max(du, EXP_MIN)) / e
             ex = ex if du > -skip and e > 0.0 else 0.0
             W[b + _R * SLAB + p] = ex
             ssum[p] += ex

@@ -46,17 +46,17 @@ import numpy as np
 from numba import get_num_threads, njit, prange
 
 from cimloc.maps.culling import cell_coords
-from cimloc.maps.kernels import BLOCK, SKIP, _block_range
+from cimloc.maps.kernels import BLOCK, LOG3, SKIP, _block_range
 from cimloc.maps.lanes import LANES, compress_terms, lanes_max, pow2
 from cimloc.maps.tail_culling import eq10_exponent, tail_cell
 
-__all__ = ["ORDER_MIN", "exp_nonpositive", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
+__all__ = ["EXP_MIN", "ORDER_MIN", "exp_nonpositive", "hmgm_log_likelihood_sum", "hmgm_score_samples"]
 
 _LN2_HI = 0.693145751953125  # 17 significant bits: k * _LN2_HI is exact for the k used here
 _LN2_LO = 1.42860682030941723212e-06  # ln 2 - _LN2_HI
 _INV_LN2 = 1.4426950408889634074
-_LOG3 = float(np.log(3.0))
-_EXP_MIN = -60.0  # arguments below are clamped (they are masked out by the callers)
+#: The least argument of :func:`exp_nonpositive`: callers clamp to it and mask the terms below to 0.
+EXP_MIN = -60.0
 
 #: Points from which the likelihood paths evaluate in the tail grid's cell order.
 ORDER_MIN = 4096
@@ -143,13 +143,13 @@ def _exp_terms(buf, k):
         g2 = buf[3, q]
         # one gap is 0 (the largest axis's): two exponentials, of the first and last gaps but
         # that one (a = g0 unless g0 = 0, b = g2 unless g2 = 0; the middle axis takes the other)
-        ea = exp_nonpositive(max(g1 if g0 == 0.0 else g0, _EXP_MIN))
-        eb = exp_nonpositive(max(g1 if g2 == 0.0 else g2, _EXP_MIN))
+        ea = exp_nonpositive(max(g1 if g0 == 0.0 else g0, EXP_MIN))
+        eb = exp_nonpositive(max(g1 if g2 == 0.0 else g2, EXP_MIN))
         e1 = ea if g0 == 0.0 else eb
         e = 1.0 if g0 == 0.0 else (ea if g0 > -SKIP else 0.0)
         e += 1.0 if g1 == 0.0 else (e1 if g1 > -SKIP else 0.0)
         e += 1.0 if g2 == 0.0 else (eb if g2 > -SKIP else 0.0)
-        buf[4, q] = exp_nonpositive(max(du, _EXP_MIN)) / e
+        buf[4, q] = exp_nonpositive(max(du, EXP_MIN)) / e
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -223,7 +223,7 @@ def _point_terms(x0, x1, x2, means, alp, inv_sig, logc, origin, inv_cell, dims, 
             # fmt: on
             top, k1 = _terms(x0, x1, x2, soas, s, n, w, skip, buf, k)
             again = False
-        elif top - _LOG3 > log_floor + margin:
+        elif top - LOG3 > log_floor + margin:
             again = False
     return top, k1, again
 
