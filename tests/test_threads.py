@@ -143,6 +143,17 @@ def test_size_classes_sites_and_thread_counts_are_measured_apart():
     assert threads.choice_for(("site", 1), 1000, 4) is not a
 
 
+def test_pick_counts_sum_the_calls_of_every_site_per_thread_count():
+    a = threads.choice_for(("site", 1), 1000, 2)
+    b = threads.choice_for(("other", 1), 1000, 2)
+    for choice, picks in ((a, (1, 2, 2)), (b, (1,))):
+        for n in picks:
+            choice.picks[n] += 1
+    assert threads.pick_counts() == {1: 2, 2: 2}
+    threads.reset_choices()
+    assert threads.pick_counts() == {}
+
+
 # -- threads_for itself, with two numba threads (in a child process) -----------------------
 
 

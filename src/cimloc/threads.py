@@ -225,6 +225,16 @@ def choice_for(site: tuple, work: float, n_max: int) -> ThreadChoice:
         return c
 
 
+def pick_counts() -> dict[int, int]:
+    """Calls so far per thread count, summed over every call site (benchmarks: which way timed runs went)."""
+    out: dict[int, int] = {}
+    with _lock:
+        for c in _choices.values():
+            for n, k in c.picks.items():
+                out[n] = out.get(n, 0) + k
+    return out
+
+
 def reset_choices() -> None:
     """Forget every measurement (tests, and benchmarks that change the machine's load)."""
     with _lock:
