@@ -28,9 +28,17 @@ Rows:
   tempering, roughening), the mean time per frame over the first 4 frames from the same
   start, against the float HMGM's (the float HMGM's row: against the same frames by the
   step piece by piece).  Targets: >= 30 frames/s for the CIM path, >= 10 for the float HMGM.
-- ``global_first_frames_hmgm_rtol``: the float HMGM's with ``HMGM.likelihood_rtol = 1e-6``
-  (each pixel's density at most 1e-6 relative below the exact one, never above), against the
-  exact float HMGM's frames.  Target: >= 10 frames/s.
+  The median of three runs, after two runs that compile, build the tables and let the
+  thread choice (:mod:`cimloc.threads`) finish its first trial at each call site: that trial
+  alternates one and two threads for its first 8 calls, which is 8 frames here (a one-time
+  cost of a process, like compiling, not of a frame). The second of those runs' frames are
+  in the params (``start_run_per_frame_s``), and so are the calls per thread count during
+  the timed runs (``thread_calls``).
+  The float HMGM is at its default tolerance (``HMGM.likelihood_rtol``,
+  :data:`cimloc.maps.hmgm.LIKELIHOOD_RTOL` = 1e-6: each pixel's density at most 1e-6 relative
+  below the exact mixture sum, never above).
+- ``global_first_frames_hmgm_exact``: the same frames with the exact sum
+  (``likelihood_rtol = 0``), against the default's frames; the same target, >= 10 frames/s.
 
 Every row carries the one-minute load average measured right after it: on a shared
 machine the medians move with the load, the minima much less.
@@ -51,7 +59,6 @@ PAPER_CHIP_FRAME_S = 1.33e-3
 
 GLOBAL_PARTICLES = 20_000
 GLOBAL_FRAMES = 4
-GLOBAL_RTOL = 1e-6  # the float HMGM's likelihood tolerance in the rtol row (cimloc.maps.HMGM.likelihood_rtol)
 
 
 _load = load_average
@@ -183,6 +190,7 @@ def _step_rows(T, cam, depth, backends) -> list[dict]:
 def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
     from cimloc.localize.filter import FilterConfig, ParticleFilter
     from cimloc.localize.initialization import FreeSpace, global_particles, simulate_imu_gravity
+    from cimloc.threads import pick_counts
 
     cfg = FilterConfig.for_global(GLOBAL_PARTICLES)
     bounds = np.stack([cloud.points.min(0), cloud.points.max(0)])
@@ -209,25 +217,31 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
 
     load_start = _load()
     res = {}
-    for name in ("cim", "hmgm", "hmgm_rtol"):
-        hmgm.likelihood_rtol = GLOBAL_RTOL if name == "hmgm_rtol" else 0.0
-        backend = backends[name.removesuffix("_rtol")]
+    default_rtol = hmgm.likelihood_rtol
+    rtols = {"cim": default_rtol, "hmgm": default_rtol, "hmgm_exact": 0.0}
+    for name in ("cim", "hmgm", "hmgm_exact"):
+        hmgm.likelihood_rtol = rtols[name]
+        backend = backends[name.removesuffix("_exact")]
         run(backend)  # compile, build the tables
-        runs = [run(backend) for _ in range(2 if name == "hmgm" else 3)]
+        start_run = run(backend)[0]  # the thread choice's first trial ends (8 calls a site)
+        calls0 = pick_counts()
+        runs = [run(backend) for _ in range(3)]
+        calls = {n: k - calls0.get(n, 0) for n, k in pick_counts().items()}
         per = np.array([r[0] for r in runs])
         pieces = {k: float(np.median([v for r in runs for v in r[3][k]])) * 1e3 for k in runs[0][3]}
         cpu = np.array([r[4] for r in runs])
-        res[name] = (per, runs[0][1], runs[0][2], pieces, cpu)
-    hmgm.likelihood_rtol = 0.0
+        res[name] = (per, runs[0][1], runs[0][2], pieces, cpu, start_run, calls)
+    hmgm.likelihood_rtol = default_rtol
     out = []
     general = float(run(backends["hmgm"], fused=False)[0].mean())  # one run: a frame takes seconds
+    default_s = float(np.median(res["hmgm"][0].mean(axis=1)))
     baselines = {
-        "cim": ("same frames, float HMGM likelihood", float(np.median(res["hmgm"][0].mean(axis=1)))),
+        "cim": ("same frames, float HMGM likelihood", default_s),
         "hmgm": ("same frames and likelihood, the step piece by piece (the general path)", general),
-        "hmgm_rtol": ("same frames, exact float HMGM likelihood", float(np.median(res["hmgm"][0].mean(axis=1)))),
+        "hmgm_exact": ("same frames, float HMGM likelihood at its default tolerance", default_s),
     }
-    for name, fps in (("cim", 30), ("hmgm", 10), ("hmgm_rtol", 10)):
-        per, kept, path, pieces, cpu = res[name]
+    for name, fps in (("cim", 30), ("hmgm", 10), ("hmgm_exact", 10)):
+        per, kept, path, pieces, cpu, start_run, calls = res[name]
         mean = float(np.median(per.mean(axis=1)))
         cpu_mean = float(np.median(cpu.mean(axis=1)))
         out.append(
@@ -245,11 +259,13 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
                 cpu_s_per_frame=cpu_mean,
                 frames_per_cpu_s=1.0 / cpu_mean,
                 min_per_frame_s=per.min(axis=0).tolist(),
+                start_run_per_frame_s=start_run.tolist(),
+                thread_calls={str(n): k for n, k in sorted(calls.items())},
                 path=path,
                 load_average_start=load_start,
                 load_average_1min=_load(),
                 cpus=os.cpu_count(),
-                likelihood_rtol=GLOBAL_RTOL if name == "hmgm_rtol" else 0.0,
+                likelihood_rtol=rtols[name],
                 target=f"frames_per_s >= {fps}",
             )
         )

@@ -94,13 +94,17 @@ def rows() -> list[dict]:
 
     out = []
     load0 = load_average()
-    # seeded: re-seeding of emptied components draws from random_state, so the scores repeat
+    # seeded: re-seeding of emptied components draws from random_state, so the scores repeat;
+    # likelihood_rtol 0: the scores compared below are the exact sums (the fits do not use it)
     fits = _alternating(
         {
             "gmm": lambda: GMM(N_COMP, "full", max_iter=ITERS, tol=0, init=means0, random_state=0).fit(X),
-            "hmgm": lambda: HMGM(N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0).fit(X),
+            "hmgm": lambda: HMGM(
+                N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0, likelihood_rtol=0.0
+            ).fit(X),
             "hmgm_rtol": lambda: HMGM(
-                N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0, fit_rtol=FIT_RTOL
+                N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0, fit_rtol=FIT_RTOL,
+                likelihood_rtol=0.0,
             ).fit(X),
         },
         FIT_REPEATS,

@@ -12,6 +12,7 @@ from cimloc.cim.modes import (
     BANK_DAC_BITS,
     CIM_MODES,
     GMM_REG_COVAR_M2,
+    MAP_LIKELIHOOD_RTOL,
     ModeError,
     banked_tiles,
     cim_mode_of,
@@ -90,6 +91,46 @@ def test_banked_map_has_the_cards_widths_over_one_tiles_dac_scale(box_cloud):
     cfg = load_preset("fgcim45").with_overrides({"dac.v_hi_V": 0.8})
     whole = fit_map(box_cloud, "hmgm", n_components=6, cim_mode="banked", config=cfg, max_iter=2)
     np.testing.assert_allclose(whole.sigma_, card.sigma_V * ext / 0.8, rtol=1e-12)
+
+
+@pytest.mark.parametrize("mode", CIM_MODES)
+def test_maps_for_localization_carry_the_likelihood_tolerance(tmp_path, box_cloud, mode):
+    """A map fitted for localization scores each point at most 1e-6 relative below its exact
+    mixture sum, never above; the fit and the file keep it; 0 asks for the exact sum."""
+    from cimloc.maps import HMGM
+    from cimloc.maps.culling import REL_BOUND
+    from cimloc.maps.hmg import log_hmg
+
+    model = fit_map(box_cloud, "hmgm", n_components=12, cim_mode=mode, max_iter=3)
+    assert model.likelihood_rtol == MAP_LIKELIHOOD_RTOL == 1e-6
+    exact = fit_map(box_cloud, "hmgm", n_components=12, cim_mode=mode, max_iter=3, likelihood_rtol=0.0)
+    np.testing.assert_array_equal(model.means_, exact.means_)  # the fit does not use it
+    # points on the map and around it, out to its tails
+    X = np.random.default_rng(1).uniform(box_cloud.min(axis=0) - 0.5, box_cloud.max(axis=0) + 0.5, (4000, 3))
+    # the exact sum by NumPy: eq. 11 per component, log-sum-exp over the mixture
+    per = np.stack(
+        [
+            np.log(w) - z + log_hmg(X, m, s, a)
+            for w, z, m, s, a in zip(model.weights_, model.log_norm_, model.means_, *_widths(model))
+        ],
+        axis=1,
+    )
+    top = per.max(axis=1)
+    ref = top + np.log(np.exp(per - top[:, None]).sum(axis=1))
+    # the exact path: within the culling grid's one-sided bound, log(1 + REL_BOUND)
+    gap = ref - exact.score_samples(X)
+    assert np.all(gap >= -1e-12) and np.all(gap <= np.log1p(REL_BOUND) + 1e-12)
+    # the map's: at most -log(1 - 1e-6) below that, and never above the exact sum
+    gap = ref - model.score_samples(X)
+    assert np.all(gap >= -1e-12) and np.all(gap <= np.log1p(REL_BOUND) - np.log1p(-1e-6) + 1e-12)
+    assert gap.max() > np.log1p(REL_BOUND)  # some terms were left out
+    model.save(tmp_path / "map.npz")
+    assert HMGM.load(tmp_path / "map.npz").likelihood_rtol == 1e-6
+
+
+def _widths(model):
+    m = model.n_components
+    return np.broadcast_to(model.sigma_, (m, 3)), np.broadcast_to(model.alpha_, (m, 3))
 
 
 def test_paper_map_and_gmm_baseline(box_cloud):

@@ -37,6 +37,7 @@ __all__ = [
     "BANK_OVERLAP",
     "COLUMNS_PER_COMPONENT",
     "DEFAULT_COMPONENTS",
+    "MAP_LIKELIHOOD_RTOL",
     "GMM_REG_COVAR_M2",
     "ModeError",
     "banked_tiles",
@@ -70,6 +71,14 @@ BANK_OVERLAP = 0.1
 COLUMNS_PER_COMPONENT = 2
 #: Default number of components of a map fitted for localization.
 DEFAULT_COMPONENTS = 512
+#: The likelihood tolerance an HMGM fitted for localization carries (``HMGM.likelihood_rtol``,
+#: saved with the map): each pixel's density at most one part in a million below the exact
+#: mixture sum, never above.  A particle's log-likelihood over N pixels moves by at most
+#: N x 1e-6 nats, far below what the fitted map knows (its widths and weights to a few per
+#: cent); the terms it leaves out make global localization's first frames (20,000 particles,
+#: most of their pixels in free space among many components' tails) about 1.4x faster.
+#: ``HMGM`` itself defaults to the exact sum, as its fit and its model score do.
+MAP_LIKELIHOOD_RTOL = 1e-6
 #: GMM baseline: covariance floor added to every component (m^2), a standard deviation of at
 #: least 1 cm along every axis, the depth noise of a Kinect at about 2 m.  With scikit-learn's
 #: 1e-6 (1 mm) a component fitted on a flat patch of 40 points is a few mm thin, and the
@@ -197,6 +206,7 @@ def fit_map(
     max_iter: int = 50,
     seed: int = 0,
     desc: str | None = None,
+    likelihood_rtol: float = MAP_LIKELIHOOD_RTOL,
 ):
     """Fit the map of ``cim_mode`` on world-frame ``points (P, 3)``.
 
@@ -206,7 +216,8 @@ def fit_map(
     divided by the DAC scale the array will use for these points' box (``"banked"``): the
     scale of :func:`mode_config` for ``preset`` and ``tile_m``, or of ``config`` when given
     (any configuration, banked or not).  ``card`` defaults to the configuration's.  At most
-    one component per 4 points.
+    one component per 4 points.  An HMGM carries ``likelihood_rtol`` (:data:`MAP_LIKELIHOOD_RTOL`;
+    0 for the exact sum); its fit is exact either way.
     """
     # Imported here: the mode's constants and configuration (the CLI's choices and defaults)
     # need no compiled kernels.
@@ -225,12 +236,15 @@ def fit_map(
         return gmm.fit(pts, desc=desc)
     _check(cim_mode, CIM_MODES, "cim_mode")
     if cim_mode == "paper":
-        return HMGM(n, sigma_m, alpha_m, max_iter=max_iter, random_state=seed).fit(pts, desc=desc)
+        hm = HMGM(n, sigma_m, alpha_m, max_iter=max_iter, random_state=seed, likelihood_rtol=likelihood_rtol)
+        return hm.fit(pts, desc=desc)
     bounds = np.stack([pts.min(axis=0), pts.max(axis=0)])
     cfg = mode_config("banked", bounds, preset=preset, tile_m=tile_m) if config is None else config
     card = load_card(cfg.device_card) if card is None else card
     scale = device_scale_V_per_m(bounds, cfg)
-    hm = HMGM.from_device_card(card, scale, n_components=n, max_iter=max_iter, random_state=seed)
+    hm = HMGM.from_device_card(
+        card, scale, n_components=n, max_iter=max_iter, random_state=seed, likelihood_rtol=likelihood_rtol
+    )
     return hm.fit(pts, desc=desc)
 
 
