@@ -51,6 +51,7 @@ def test_map_writes_an_hmgm_fitted_on_the_fused_frames(map_file, tum_folder, tmp
 
     m = HMGM.load(map_file)
     assert m.n_components == 48 and m.width_mode == "device"  # the banked mode is the default
+    assert m.likelihood_rtol == 1e-6  # the likelihood tolerance of maps for localization
     # the map sits where the room is: the fused cloud of a 4-6 m room
     ext = m.bounds_[1] - m.bounds_[0]
     assert np.all(ext > 2.0) and np.all(ext < 7.0)
@@ -185,6 +186,8 @@ def test_bad_files_exit_2_and_write_nothing(tum_folder, tmp_path, capsys):
         ["localize", "--dataset", str(tmp_path / "nowhere"), "--map", str(bad_map), "-o", str(tmp_path / "o3")],
         ["map", "--dataset", str(tmp_path / "nowhere"), "-o", str(tmp_path / "m.npz")],
         ["map", "--dataset", str(tum_folder), "-o", str(tmp_path / "m.npz"), "--components", "0"],
+        ["map", "--dataset", str(tum_folder), "-o", str(tmp_path / "m.npz"), "--likelihood-rtol", "0.5"],
+        ["map", "--dataset", str(tum_folder), "-o", str(tmp_path / "m.npz"), "--likelihood-rtol", "nan"],
     ]
     for argv in cases:
         assert main(argv) == 2, argv

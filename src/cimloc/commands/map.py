@@ -23,7 +23,15 @@ log = logging.getLogger(__name__)
 
 
 def register(subparsers) -> None:
-    from cimloc.cim.modes import BANK_TILE_M, CIM_MODES, DEFAULT_COMPONENTS, MODELS, PAPER_ALPHA_M, PAPER_SIGMA_M
+    from cimloc.cim.modes import (
+        BANK_TILE_M,
+        CIM_MODES,
+        DEFAULT_COMPONENTS,
+        MAP_LIKELIHOOD_RTOL,
+        MODELS,
+        PAPER_ALPHA_M,
+        PAPER_SIGMA_M,
+    )
     from cimloc.commands._bag_options import add_bag_options
     from cimloc.datasets.layouts import FOLDER_LAYOUTS
     from cimloc.runconfig import ConfigSpec, add_config_option
@@ -74,6 +82,13 @@ def register(subparsers) -> None:
     p.add_argument("--max-iter", type=int, default=50, help="EM iterations")
     p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
     p.add_argument(
+        "--likelihood-rtol",
+        type=float,
+        default=MAP_LIKELIHOOD_RTOL,
+        help="HMGM: relative tolerance of its likelihood, saved with the map: each density at most this "
+        "fraction below the exact mixture sum, never above (default %(default)g; 0: the exact sum)",
+    )
+    p.add_argument(
         "--gravity",
         default=None,
         metavar="X,Y,Z",
@@ -84,6 +99,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
     from cimloc.cim.modes import default_components, fit_map_cloud
     from cimloc.commands._bag_options import bag_options
     from cimloc.datasets import open_sequence
@@ -96,6 +113,8 @@ def run(args) -> int:
         raise InputError(f"{args.voxel_m}; expected a positive voxel size in metres", field="--voxel-m")
     if args.output.suffix != ".npz":
         raise InputError("expected a .npz map file name", path=args.output, field="-o")
+    if not (np.isfinite(args.likelihood_rtol) and 0.0 <= args.likelihood_rtol <= 1e-2):
+        raise InputError(f"{args.likelihood_rtol}; expected a tolerance in [0, 0.01]", field="--likelihood-rtol")
     gravity = None if args.gravity is None else parse_gravity(args.gravity)
     from cimloc.outdirs import check_output_file
 
@@ -129,6 +148,7 @@ def run(args) -> int:
         tile_m=args.tile_m,
         max_iter=args.max_iter,
         seed=args.seed,
+        likelihood_rtol=args.likelihood_rtol,
         desc="fitting the map",
     )
     model.save(args.output)
