@@ -28,15 +28,16 @@ Rows:
   tempering, roughening), the mean time per frame over the first 4 frames from the same
   start, against the float HMGM's (the float HMGM's row: against the same frames by the
   step piece by piece).  Targets: >= 30 frames/s for the CIM path, >= 10 for the float HMGM.
-  The median of three runs, after two runs that compile, build the tables and let the
+  The median of three runs, interleaved with the other rows' (a drift of the machine's speed
+  hits them alike), after two runs each that compile, build the tables and let the
   thread choice (:mod:`cimloc.threads`) finish its first trial at each call site: that trial
   alternates one and two threads for its first 8 calls, which is 8 frames here (a one-time
   cost of a process, like compiling, not of a frame). The second of those runs' frames are
   in the params (``start_run_per_frame_s``), and so are the calls per thread count during
   the timed runs (``thread_calls``).
-  The float HMGM is at its default tolerance (``HMGM.likelihood_rtol``,
-  :data:`cimloc.maps.hmgm.LIKELIHOOD_RTOL` = 1e-6: each pixel's density at most 1e-6 relative
-  below the exact mixture sum, never above).
+  The float HMGM is at the tolerance of the maps made for localization (``HMGM.likelihood_rtol``,
+  :data:`cimloc.cim.modes.MAP_LIKELIHOOD_RTOL` = 1e-6: each pixel's density at most 1e-6
+  relative below the exact mixture sum, never above).
 - ``global_first_frames_hmgm_exact``: the same frames with the exact sum
   (``likelihood_rtol = 0``), against the default's frames; the same target, >= 10 frames/s.
 
@@ -219,18 +220,32 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
     res = {}
     default_rtol = hmgm.likelihood_rtol
     rtols = {"cim": default_rtol, "hmgm": default_rtol, "hmgm_exact": 0.0}
-    for name in ("cim", "hmgm", "hmgm_exact"):
+    names = ("cim", "hmgm", "hmgm_exact")
+
+    def one(name):
         hmgm.likelihood_rtol = rtols[name]
-        backend = backends[name.removesuffix("_exact")]
-        run(backend)  # compile, build the tables
-        start_run = run(backend)[0]  # the thread choice's first trial ends (8 calls a site)
         calls0 = pick_counts()
-        runs = [run(backend) for _ in range(3)]
-        calls = {n: k - calls0.get(n, 0) for n, k in pick_counts().items()}
-        per = np.array([r[0] for r in runs])
-        pieces = {k: float(np.median([v for r in runs for v in r[3][k]])) * 1e3 for k in runs[0][3]}
-        cpu = np.array([r[4] for r in runs])
-        res[name] = (per, runs[0][1], runs[0][2], pieces, cpu, start_run, calls)
+        out = run(backends[name.removesuffix("_exact")])
+        calls[name].update({n: calls[name].get(n, 0) + k - calls0.get(n, 0) for n, k in pick_counts().items()})
+        return out
+
+    calls = {name: {} for name in names}
+    start_runs = {}
+    for name in names:
+        one(name)  # compile, build the tables
+        start_runs[name] = one(name)[0]  # the thread choice's first trial ends (8 calls a site)
+    calls = {name: {} for name in names}
+    # the three ways' runs interleaved, so that a drift of the machine's speed hits them alike
+    runs = {name: [] for name in names}
+    for _ in range(3):
+        for name in names:
+            runs[name].append(one(name))
+    for name in names:
+        per = np.array([r[0] for r in runs[name]])
+        pieces = {k: float(np.median([v for r in runs[name] for v in r[3][k]])) * 1e3 for k in runs[name][0][3]}
+        cpu = np.array([r[4] for r in runs[name]])
+        first = runs[name][0]
+        res[name] = (per, first[1], first[2], pieces, cpu, start_runs[name], calls[name])
     hmgm.likelihood_rtol = default_rtol
     out = []
     general = float(run(backends["hmgm"], fused=False)[0].mean())  # one run: a frame takes seconds

@@ -167,6 +167,15 @@ def test_likelihood_rtol_is_a_one_sided_bound(model, rtol):
     np.testing.assert_allclose(m.log_likelihood_sum(P), got[:6000].reshape(60, 100).sum(axis=1), rtol=1e-12)
     m.likelihood_rtol = 0.0
     np.testing.assert_array_equal(m.score_samples(X), exact)
+    # each tolerance's grid is kept while the parameters stay, and rebuilt when they change
+    tail = m._current_tail()
+    m.likelihood_rtol = rtol
+    rtol_tail = m._current_tail()
+    m.likelihood_rtol = 0.0
+    assert m._current_tail() is tail and tail.skip == kernels.SKIP and rtol_tail.skip < kernels.SKIP
+    m.weights_ = m.weights_[::-1].copy()
+    m._update_logc()
+    assert m._current_tail() is not tail
 
 
 def test_likelihood_rtol_checks_and_round_trips(tmp_path, model):

@@ -337,15 +337,14 @@ class HMGM(MixtureModel):
 
     # ------------------------------------------------------------- scoring
     def _current_tail(self) -> TailGrid:
-        """The tail grid (:mod:`cimloc.maps.tail_culling`) of the current parameters; off with culling off."""
-        key = (self._skip, *self._param_key())
-        if getattr(self, "_tail", None) is None or self._tail_key != key:
-            if self._tau <= 0:
-                self._tail = tail_off(self._skip)
-            else:
-                self._tail = build_tail_grid(self.means_, self._alp, self._inv_sig, self._logc, skip=self._skip)
-            self._tail_key = key
-        return self._tail
+        """The tail grid (:mod:`cimloc.maps.tail_culling`) of the current parameters and tolerance (kept per
+        tolerance while the parameters stay: switching back rebuilds nothing); off with culling off."""
+        if getattr(self, "_tails_key", None) != (key := self._param_key()):
+            self._tails, self._tails_key = {}, key
+        if (s := self._skip) not in self._tails:
+            w = (self.means_, self._alp, self._inv_sig, self._logc)
+            self._tails[s] = tail_off(s) if self._tau <= 0 else build_tail_grid(*w, skip=s)
+        return self._tails[s]
 
     def _score_kernel(self, X, grid):
         widths = (self.means_, self._alp, self._inv_sig, self._logc)
