@@ -44,6 +44,7 @@ def test_fit_scene03_writes_map_and_trace(scene03_ply, tmp_path, capsys):
     assert rows.shape == (model.n_iter_ + 1, 2)
     assert rows[-1, 1] == np.float64(f"{model.trace_[-1]:.10g}")
     assert model.means_.shape == (32, 3) and model.width_mode == "metres"
+    assert model.likelihood_rtol == 1e-6  # as cimloc map's maps
 
     rc = main(
         [
@@ -147,6 +148,7 @@ def test_fit_bad_input_exits_2_without_output(tmp_path, scene03_ply, capsys):
         [str(scene03_ply), "--sigma", "-0.01", "--alpha", "0.05"],
         [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "-m", "30000"],  # > points
         [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "--gravity", "0,0"],  # not a direction
+        [str(scene03_ply), "--sigma", "0.01", "--alpha", "0.05", "--likelihood-rtol=-1e-6"],
     ]
     for extra in cases:
         capsys.readouterr()

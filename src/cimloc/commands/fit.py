@@ -19,6 +19,7 @@ localization from it needs ``cimloc localize --gravity``.
 from __future__ import annotations
 
 import logging
+import math
 import re
 import time
 from pathlib import Path
@@ -31,6 +32,8 @@ if TYPE_CHECKING:
 
 
 def register(subparsers) -> None:
+    from cimloc.cim.modes import MAP_LIKELIHOOD_RTOL
+
     p = subparsers.add_parser(
         "fit",
         help="learn an HMGM or GMM map by EM",
@@ -58,6 +61,13 @@ def register(subparsers) -> None:
     p.add_argument("--max-iter", type=int, default=100, help="EM iterations at most")
     p.add_argument("--tol", type=float, default=1e-5, help="relative change of the model score")
     p.add_argument("--seed", type=int, default=0, help="seed of the EM initialization")
+    p.add_argument(
+        "--likelihood-rtol",
+        type=float,
+        default=MAP_LIKELIHOOD_RTOL,
+        help="HMGM: relative tolerance of its likelihood, saved with the map: each density at most this "
+        "fraction below the exact mixture sum, never above (default %(default)g, as cimloc map; 0: the exact sum)",
+    )
     p.add_argument("--voxel", type=float, default=0.02, help="voxel size (m) for fusing a sequence")
     p.add_argument("--format", default=None, help="sequence layout (tum, open3d, rgbd-scenes)")
     p.add_argument("--scene", default=None, help="scene number for the rgbd-scenes layout")
@@ -112,6 +122,7 @@ def build_model(args, points: np.ndarray):
         if args.sigma is not None or args.alpha is not None or args.device_card is not None:
             raise MapError("--sigma/--alpha/--device-card are HMGM options", field="--model")
         return GMM(args.components, args.covariance, **common)
+    common["likelihood_rtol"] = args.likelihood_rtol
     if args.device_card is not None:
         if args.sigma is not None or args.alpha is not None:
             raise MapError("give either --sigma/--alpha or --device-card, not both", field="--device-card")
@@ -156,6 +167,8 @@ def run(args) -> int:
 
     if args.voxel <= 0:
         raise MapError(f"voxel size must be > 0 m, got {args.voxel}", field="--voxel")
+    if not (math.isfinite(args.likelihood_rtol) and 0.0 <= args.likelihood_rtol <= 1e-2):
+        raise MapError(f"{args.likelihood_rtol}; expected a tolerance in [0, 0.01]", field="--likelihood-rtol")
     from cimloc.outdirs import check_output_file
 
     # before fitting, not after the map is written; files cimloc wrote may be replaced
