@@ -44,6 +44,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
         "resources",
         "runconfig",
         "threads",
+        "openmp",
         "progress",
         "plotting",
     ),

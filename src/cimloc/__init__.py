@@ -18,8 +18,10 @@ from pathlib import Path
 
 from cimloc.errors import CimlocError, InputError
 from cimloc.kernel_cache import stamp_by_package
+from cimloc.openmp import limit_spinning
 
 stamp_by_package(Path(__file__).parent)  # a change anywhere in cimloc recompiles its cached kernels
+limit_spinning()  # before any parallel kernel starts numba's OpenMP workers
 
 __version__ = "0.1.0"
 

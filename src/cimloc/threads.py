@@ -37,7 +37,8 @@ The first calls of a site are a trial (one thread is the choice in use until it 
 Turning busy is left within a few calls; turning idle again is seen at the next trial,
 which after a slow one waits for :data:`PROBE_COST_RATIO` times its cost.
 Work below ``min_parallel_work`` always runs on one thread, where waking a second thread
-costs more than it saves. The kernels run under it give the same numbers on any thread
+costs more than it saves. How long the idle workers spin between calls is
+:mod:`cimloc.openmp`'s. The kernels run under it give the same numbers on any thread
 count (their reductions are over fixed chunks), so the choice changes speed only.
 """
 
