@@ -103,7 +103,14 @@ def rows() -> list[dict]:
                 N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0, likelihood_rtol=0.0
             ).fit(X),
             "hmgm_rtol": lambda: HMGM(
-                N_COMP, SIGMA, ALPHA, max_iter=ITERS, tol=0, init=means0, random_state=0, fit_rtol=FIT_RTOL,
+                N_COMP,
+                SIGMA,
+                ALPHA,
+                max_iter=ITERS,
+                tol=0,
+                init=means0,
+                random_state=0,
+                fit_rtol=FIT_RTOL,
                 likelihood_rtol=0.0,
             ).fit(X),
         },
