@@ -224,22 +224,21 @@ def _global_rows(cloud, T, cam, depth, hmgm, backends) -> list[dict]:
 
     def one(name):
         hmgm.likelihood_rtol = rtols[name]
-        calls0 = pick_counts()
-        out = run(backends[name.removesuffix("_exact")])
-        calls[name].update({n: calls[name].get(n, 0) + k - calls0.get(n, 0) for n, k in pick_counts().items()})
-        return out
+        return run(backends[name.removesuffix("_exact")])
 
-    calls = {name: {} for name in names}
     start_runs = {}
     for name in names:
         one(name)  # compile, build the tables
         start_runs[name] = one(name)[0]  # the thread choice's first trial ends (8 calls a site)
-    calls = {name: {} for name in names}
     # the three ways' runs interleaved, so that a drift of the machine's speed hits them alike
     runs = {name: [] for name in names}
+    calls = {name: {} for name in names}  # the timed runs' calls per thread count
     for _ in range(3):
         for name in names:
+            calls0 = pick_counts()
             runs[name].append(one(name))
+            for n, k in pick_counts().items():
+                calls[name][n] = calls[name].get(n, 0) + k - calls0.get(n, 0)
     for name in names:
         per = np.array([r[0] for r in runs[name]])
         pieces = {k: float(np.median([v for r in runs[name] for v in r[3][k]])) * 1e3 for k in runs[name][0][3]}

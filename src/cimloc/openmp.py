@@ -2,7 +2,7 @@
 
 numba's threading layer here is OpenMP (GNU libgomp). After each parallel region its worker
 threads busy-wait for the next one, by default for ``GOMP_SPINCOUNT`` = 300,000 iterations
-(several milliseconds on the 2-core machine the benchmarks run on), before sleeping. On an
+(not timed here; milliseconds, judging by the thread rows below), before sleeping. On an
 idle machine that spin is free; beside other work it takes a core from the caller's own
 thread and from everything else, for milliseconds after every call. In ``make bench``'s
 thread rows beside a spinning process (three runs, interleaved, load 2.4-5.8), 10,000

@@ -76,7 +76,7 @@ DEFAULT_COMPONENTS = 512
 #: mixture sum, never above.  A particle's log-likelihood over N pixels moves by at most
 #: N x 1e-6 nats, far below what the fitted map knows (its widths and weights to a few per
 #: cent); the terms it leaves out make global localization's first frames (20,000 particles,
-#: most of their pixels in free space among many components' tails) about 1.4x faster.
+#: most of their pixels in free space among many components' tails) 1.15-1.3x faster.
 #: ``HMGM`` itself defaults to the exact sum, as its fit and its model score do.
 MAP_LIKELIHOOD_RTOL = 1e-6
 #: GMM baseline: covariance floor added to every component (m^2), a standard deviation of at

@@ -19,7 +19,6 @@ localization from it needs ``cimloc localize --gravity``.
 from __future__ import annotations
 
 import logging
-import math
 import re
 import time
 from pathlib import Path
@@ -167,8 +166,9 @@ def run(args) -> int:
 
     if args.voxel <= 0:
         raise MapError(f"voxel size must be > 0 m, got {args.voxel}", field="--voxel")
-    if not (math.isfinite(args.likelihood_rtol) and 0.0 <= args.likelihood_rtol <= 1e-2):
-        raise MapError(f"{args.likelihood_rtol}; expected a tolerance in [0, 0.01]", field="--likelihood-rtol")
+    from cimloc.maps.kernels import check_rtol
+
+    check_rtol(args.likelihood_rtol, "--likelihood-rtol")  # before the input is read
     from cimloc.outdirs import check_output_file
 
     # before fitting, not after the map is written; files cimloc wrote may be replaced

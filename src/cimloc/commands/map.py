@@ -99,8 +99,6 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    import numpy as np
-
     from cimloc.cim.modes import default_components, fit_map_cloud
     from cimloc.commands._bag_options import bag_options
     from cimloc.datasets import open_sequence
@@ -113,8 +111,9 @@ def run(args) -> int:
         raise InputError(f"{args.voxel_m}; expected a positive voxel size in metres", field="--voxel-m")
     if args.output.suffix != ".npz":
         raise InputError("expected a .npz map file name", path=args.output, field="-o")
-    if not (np.isfinite(args.likelihood_rtol) and 0.0 <= args.likelihood_rtol <= 1e-2):
-        raise InputError(f"{args.likelihood_rtol}; expected a tolerance in [0, 0.01]", field="--likelihood-rtol")
+    from cimloc.maps.kernels import check_rtol
+
+    check_rtol(args.likelihood_rtol, "--likelihood-rtol")  # before any work
     gravity = None if args.gravity is None else parse_gravity(args.gravity)
     from cimloc.outdirs import check_output_file
 

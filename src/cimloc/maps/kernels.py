@@ -69,6 +69,14 @@ def threads_for(work: float):
     return _threads_for(work, PARALLEL_PAIRS, site=(f.f_code, f.f_lineno))
 
 
+def check_rtol(rtol, name: str = "likelihood_rtol") -> float:
+    """``rtol`` as a float if it is a tolerance of the HMGM paths (a number in ``[0, 0.01]``), else a
+    :class:`MapError` naming ``name``."""
+    if not (isinstance(rtol, (int, float, np.number)) and np.isfinite(rtol) and 0.0 <= rtol <= 1e-2):
+        raise MapError(f"{name} must be in [0, 0.01], got {rtol!r}", field=name)
+    return float(rtol)
+
+
 def skip_for_rtol(rtol: float, n_components: int, name: str = "likelihood_rtol") -> float:
     """Nats below a point's largest term from which the HMGM likelihood paths drop terms.
 
@@ -79,9 +87,7 @@ def skip_for_rtol(rtol: float, n_components: int, name: str = "likelihood_rtol")
     log by at most ``log 3``), at most ``M`` of them, so the density is at most ``rtol``
     relative below the exact one: ``0 <= log p - log p_rtol <= -log(1 - rtol)``.
     """
-    if not (isinstance(rtol, (int, float, np.number)) and np.isfinite(rtol) and 0.0 <= rtol <= 1e-2):
-        raise MapError(f"{name} must be in [0, 0.01], got {rtol!r}", field=name)
-    if rtol == 0.0:
+    if check_rtol(rtol, name) == 0.0:
         return SKIP
     return float(min(SKIP, np.log(3.0 * max(int(n_components), 1) / rtol)))
 
